@@ -1,0 +1,119 @@
+# CRAFT (LS2N), suspended configuration, as run by cdpr-hil.
+# Geometry, payload and tension bounds come from ../shared/craft/geometry.yaml
+# (public CRAFT_configuration.mat). Every other value is marked
+# "assumption:" with one line of why; change those to your rig's figures.
+# Units: SI (m, kg, s, N, N·m at the drum, rad). Cables are numbered 1..8.
+
+robot:
+  name: CRAFT
+  gravity: 9.81
+  exit_points:            # A_i at the initial pose, base frame (public)
+    1: [0.37925, 0.01034, 2.77973]
+    2: [0.05785, 0.31343, 2.77740]
+    3: [0.05316, 3.93468, 2.78177]
+    4: [0.36528, 4.25191, 2.78464]
+    5: [3.37292, 4.24985, 2.78599]
+    6: [3.68903, 3.95024, 2.78387]
+    7: [3.69809, 0.31539, 2.78740]
+    8: [3.38582, 0.00868, 2.78214]
+  platform_anchors:       # B_i, platform frame (public)
+    1: [ 0.12110, -0.17183, -0.08287]
+    2: [-0.17299,  0.11278,  0.09556]
+    3: [-0.17026, -0.11137, -0.07277]
+    4: [ 0.11399,  0.17211,  0.09371]
+    5: [-0.11777,  0.17229, -0.07297]
+    6: [ 0.17314, -0.10911,  0.08980]
+    7: [ 0.17187,  0.11739, -0.07403]
+    8: [-0.10973, -0.17267,  0.09110]
+  platform_box: [0.28, 0.28, 0.20]
+  frame_box: {min: [-0.20, -0.20, 0.0], max: [3.76, 4.35, 2.879]}
+  initial_pose:
+    position: [1.78395, 2.22966, 0.86889]
+    orientation_deg: [-0.025, -0.05, 0.032]
+  payload_mass: 10.0                  # kg (public, simulator script)
+  platform_inertia_diag: [0.01, 0.01, 0.01]   # kg m^2 (public, simulator script)
+
+pulleys:
+  radius: 0.025         # assumption: small guiding pulley, 50 mm diameter, typical for 2 mm cable
+  swivel_axis: [0.0, 0.0, 1.0]   # assumption: winches at the foot of the posts, cable runs up the post into a swivel pulley
+  post_length: 2.2      # assumption: cable run from the drum to the pulley along the post (elastic, enters l_u)
+
+winch:
+  drum_radius: 0.03     # assumption: 60 mm drum; r_d of eq. (7)
+  inertia: 0.02         # assumption: motor + gearbox + drum reflected to the drum (kg m^2), I_m of eq. (3)
+  friction_coulomb: 0.12   # assumption: f_s of eq. (3), N·m at the drum, identified at mid load
+  friction_viscous: 0.05   # assumption: f_v of eq. (3), N·m s/rad
+  torque_max: 8.0       # assumption: saturation of eq. (7), N·m at the drum (about 2.5x r_d tau_max)
+
+cable:
+  axial_stiffness: 20000.0   # assumption: ES (N) of a 2 mm braided polymer cable, identified on a test bench
+
+tension:
+  min: 1.0              # N (public, paper)
+  max: 100.0            # N (public, paper)
+  margin: 2.0           # N: the trajectory check wants every desired tension this far inside [min, max]
+
+control:
+  rate_hz: 1000.0
+  # Joint PID of eqs. (1)-(3) with poles at -bandwidth (triple): Kd = 3w, Kp = 3w^2, Ki = w^3.
+  pid_bandwidth: 40.0   # assumption: rad/s, a decade under the 1 kHz loop and above the platform modes
+  velocity_filter_hz: 80.0   # assumption: first-order filter of the encoder difference, keeps quantisation out of Kd
+  integral_limit: 0.05  # assumption: rad s, anti-windup bound of the PID integral
+
+trajectory:               # Section I-C: 60 s, eight quintic phases (data, not code)
+  waypoints:              # [x, y, z] m and [roll, pitch, yaw] deg (R = Rz(yaw) Ry(pitch) Rx(roll))
+    - {position: [1.78395, 2.22966, 0.86889], orientation_deg: [-0.025, -0.05, 0.032]}
+    - {position: [1.40, 1.80, 0.95], orientation_deg: [0.0, 0.0, 5.0]}
+    - {position: [1.40, 2.70, 1.10], orientation_deg: [3.0, 0.0, 0.0]}
+    - {position: [2.20, 2.70, 1.10], orientation_deg: [0.0, -3.0, -5.0]}
+    - {position: [2.20, 1.80, 0.85], orientation_deg: [0.0, 0.0, 0.0]}
+    - {position: [1.78, 2.23, 1.30], orientation_deg: [0.0, 0.0, 0.0]}
+    - {position: [2.10, 2.55, 0.95], orientation_deg: [0.0, 3.0, 5.0]}
+    - {position: [1.50, 2.00, 1.00], orientation_deg: [-3.0, 0.0, 0.0]}
+    - {position: [1.78395, 2.22966, 0.86889], orientation_deg: [-0.025, -0.05, 0.032]}
+  durations: [7.5, 7.5, 7.5, 7.5, 7.5, 7.5, 7.5, 7.5]
+
+safety:
+  threshold: 5.0              # T_h of eq. (9), N (paper)
+  severe_force: 10.0          # f_eq level between minor and severe, N (paper)
+  end_force: 5.0              # |f_eq| under this ... (paper)
+  end_hold: 1.0               # ... for this long ends the collision, s (paper)
+  management_duration: 5.0    # s(t) of Strategy 1 ramps tau_max to tau_min over this, s (paper)
+  release_alpha: 1.5          # alpha of eq. (19) (paper)
+  release_duration: 1.0       # assumption: s, the release l_c of Strategy 2 is ramped over this to avoid a torque step
+  recovery_duration: 3.0      # assumption: s, tau_max, Gamma_c scale and release restored over this
+  strategy: auto              # auto | 1 | 2 | none
+  identifier: composite       # largest | gx | composite | wrench
+
+plant:                        # the emulated CRAFT: the truth the supervisor does not see
+  substeps: 4                 # assumption: 4 x 250 us semi-implicit steps per 1 ms tick (energy test)
+  mass_factor: 1.02           # assumption: true payload 2% heavier than the model
+  stiffness_factor: 0.99      # assumption: true ES 1% under the identified value
+  friction_factor: 1.15       # assumption: true winch friction 15% over the model
+  gear_efficiency: 0.85       # assumption: forward efficiency of the winch gearbox
+  non_backdrivable: true      # CRAFT's winches cannot be back-driven by cable tension (paper, Section V-B)
+  cable_damping: 0.02         # assumption: s, strain-rate damping time (tau_damp = ES * 0.02 * strain rate)
+  comm_cable:                 # the unmodelled communication cable of Section II
+    mass_per_length: 0.08     # assumption: kg/m, a shielded multicore cable
+    hang_point: [1.78, 2.23, 2.879]   # assumption: it leaves a large pulley at the frame top centre
+  tension_noise: 0.6          # assumption: N, std of the dynamometer noise (paper: about +-2 N peak)
+  tension_range: 500.0        # assumption: N, full scale of the dynamometer
+  encoder_counts_per_rev: 1048576   # assumption: 20-bit absolute encoder
+  hand:
+    stiffness: 1500.0         # assumption: N/m, a pressing hand and forearm (soft tissue and arm compliance)
+    damping: 30.0             # assumption: N s/m
+
+can:
+  dbc: craft.dbc              # relative to this file
+  channels:                   # one python-can bus each; interface: virtual here, socketcan on the rig / vcan
+    - name: can0
+      interface: virtual
+      channel: craft0
+      bitrate: 1000000
+      messages: [TORQUE_CMD_1_4, ENCODER_1_2, ENCODER_3_4, TENSION_1_4, SUPERVISOR_STATUS, PLANT_STATUS]
+    - name: can1
+      interface: virtual
+      channel: craft1
+      bitrate: 1000000
+      messages: [TORQUE_CMD_5_8, ENCODER_5_6, ENCODER_7_8, TENSION_5_8]
+  sensor_grace_ticks: 5       # assumption: a sensor older than this many ticks is stale

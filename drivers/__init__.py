@@ -1,0 +1,1 @@
+"""Everything CAN: buses from config, DBC codecs, endpoints on both sides, bus load."""

@@ -1,0 +1,128 @@
+"""Frame codecs derived from the DBC.
+
+cantools reads the DBC and stays the reference codec. For the 1 kHz path, each
+message whose signals are all byte-aligned little-endian integers of 8, 16 or
+32 bits is compiled to one struct format (the same layout, read from the DBC),
+which packs and unpacks a whole frame in one call; any other message falls back
+to cantools. Tests check the two against each other on random values.
+
+Signals are named KIND_<cable> (TORQUE_3, ENCODER_7, TENSION_1); a message maps
+to a kind and the 0-based cable indices of its signals, in signal order.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import cantools
+import numpy as np
+
+_CABLE_SIGNAL = re.compile(r"^(TORQUE|ENCODER|TENSION)_([1-8])$")
+_FORMATS = {(8, False): "B", (8, True): "b", (16, False): "H", (16, True): "h", (32, False): "I", (32, True): "i"}
+
+
+class FrameError(ValueError):
+    """A frame that cannot be decoded: wrong length, bad value."""
+
+
+@dataclass(frozen=True)
+class MessageCodec:
+    frame_id: int
+    name: str
+    length: int
+    kind: str | None              # TORQUE | ENCODER | TENSION | None (status frames)
+    cables: tuple[int, ...]       # 0-based cable per signal, for cable frames
+    scale: np.ndarray
+    offset: np.ndarray
+    raw_min: np.ndarray
+    raw_max: np.ndarray
+    cycle_time_ms: int | None
+    message: cantools.database.can.Message
+    _struct: struct.Struct | None
+
+    @classmethod
+    def from_message(cls, m: cantools.database.can.Message) -> MessageCodec:
+        sigs = sorted(m.signals, key=lambda s: s.start)
+        kinds = {_CABLE_SIGNAL.match(s.name).group(1) if _CABLE_SIGNAL.match(s.name) else None for s in sigs}
+        if len(kinds) != 1:
+            raise ValueError(f"{m.name}: mixes cable signals with others")
+        kind = kinds.pop()
+        cables = tuple(int(_CABLE_SIGNAL.match(s.name).group(2)) - 1 for s in sigs) if kind else ()
+        fmt, pos = "<", 0
+        for s in sigs:
+            code = _FORMATS.get((s.length, s.is_signed))
+            if code is None or s.byte_order != "little_endian" or s.start != pos or s.start % 8:
+                fmt = ""
+                break
+            fmt += code
+            pos += s.length
+        if fmt and pos < 8 * m.length:
+            fmt += f"{m.length - pos // 8}x"
+        lo = np.array([-(2 ** (s.length - 1)) if s.is_signed else 0 for s in sigs], float)
+        hi = np.array([2 ** (s.length - 1) - 1 if s.is_signed else 2**s.length - 1 for s in sigs], float)
+        return cls(
+            m.frame_id, m.name, m.length, kind, cables,
+            np.array([s.scale for s in sigs], float), np.array([s.offset for s in sigs], float),
+            lo, hi, m.cycle_time, m, struct.Struct(fmt) if fmt else None,
+        )
+
+    @property
+    def signal_names(self) -> list[str]:
+        return [s.name for s in sorted(self.message.signals, key=lambda s: s.start)]
+
+    def encode(self, values: np.ndarray) -> bytes:
+        """Physical values, in signal order, saturated to the signals' raw range."""
+        raw = np.clip(np.rint((np.asarray(values, float) - self.offset) / self.scale), self.raw_min, self.raw_max)
+        if self._struct is not None:
+            return self._struct.pack(*raw.astype(np.int64).tolist())
+        return self.message.encode(dict(zip(self.signal_names, raw * self.scale + self.offset, strict=True)))
+
+    def decode(self, data: bytes | bytearray) -> np.ndarray:
+        """Physical values in signal order; FrameError on a frame of the wrong length."""
+        if len(data) != self.length:
+            raise FrameError(f"{self.name}: {len(data)} bytes, expected {self.length}")
+        if self._struct is not None:
+            return np.array(self._struct.unpack(bytes(data)), float) * self.scale + self.offset
+        d = self.message.decode(bytes(data), decode_choices=False, scaling=True)
+        return np.array([float(d[n]) for n in self.signal_names])
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The DBC, compiled, with the channel that carries each message."""
+
+    messages: dict[int, MessageCodec]          # by frame id
+    channel_of: dict[int, str]                 # frame id -> channel name
+    database: cantools.database.can.Database
+
+    def by_name(self, name: str) -> MessageCodec:
+        for m in self.messages.values():
+            if m.name == name:
+                return m
+        raise KeyError(name)
+
+    def of_kind(self, kind: str) -> list[MessageCodec]:
+        return [m for m in self.messages.values() if m.kind == kind]
+
+
+def load_layout(dbc: str | Path, channel_messages: dict[str, list[str]]) -> Layout:
+    """Compile a DBC and check that the channels carry each cable signal exactly once."""
+    db = cantools.database.load_file(str(dbc))
+    names = {m.name: m for m in db.messages}
+    messages: dict[int, MessageCodec] = {}
+    channel_of: dict[int, str] = {}
+    for channel, wanted in channel_messages.items():
+        for name in wanted:
+            if name not in names:
+                raise ValueError(f"channel {channel}: message {name} is not in {Path(dbc).name}")
+            codec = MessageCodec.from_message(names[name])
+            messages[codec.frame_id] = codec
+            channel_of[codec.frame_id] = channel
+    for kind in ("TORQUE", "ENCODER", "TENSION"):
+        cables = sorted(c for m in messages.values() if m.kind == kind for c in m.cables)
+        if cables != list(range(8)):
+            raise ValueError(f"the channels carry {kind} for cables {[c + 1 for c in cables]}, need 1..8 once each")
+    return Layout(messages, channel_of, db)

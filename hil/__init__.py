@@ -1,0 +1,1 @@
+"""cdpr-hil runtime: configuration, robot model, control, plant, loop, telemetry, CLI."""

@@ -1,0 +1,308 @@
+"""Configuration: YAML files validated into frozen pydantic models.
+
+A bad file never produces a traceback for the user: `load_config` raises
+`ConfigError`, whose text names the file, the key and the reason, and the CLI
+prints that one line and exits non-zero.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+N_CABLES = 8
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+
+
+class ConfigError(Exception):
+    """A configuration that cannot be used: `file: key: reason`."""
+
+    def __init__(self, file: str | Path, key: str, reason: str):
+        self.file, self.key, self.reason = str(file), key, reason
+        super().__init__(f"{file}: {key}: {reason}")
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _cable_map(value: dict) -> dict:
+    if not isinstance(value, dict):
+        raise ValueError("must be a mapping of cable number 1..8 to [x, y, z]")
+    keys = sorted(int(k) for k in value)
+    if keys != list(range(1, N_CABLES + 1)):
+        raise ValueError(f"must name cables 1..{N_CABLES} exactly once, got {keys}")
+    return {int(k): v for k, v in value.items()}
+
+
+class Pose(Strict):
+    position: Vec3
+    orientation_deg: Vec3
+
+
+class Box(Strict):
+    min: Vec3
+    max: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Box:
+        if any(lo >= hi for lo, hi in zip(self.min, self.max, strict=True)):
+            raise ValueError("min must be below max on every axis")
+        return self
+
+
+class Robot(Strict):
+    name: str
+    gravity: PositiveFloat
+    exit_points: dict[int, Vec3]
+    platform_anchors: dict[int, Vec3]
+    platform_box: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)]
+    frame_box: Box
+    initial_pose: Pose
+    payload_mass: PositiveFloat
+    platform_inertia_diag: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)]
+
+    _cables = field_validator("exit_points", "platform_anchors", mode="before")(_cable_map)
+
+    @field_validator("exit_points")
+    @classmethod
+    def _distinct(cls, v: dict[int, list[float]]) -> dict[int, list[float]]:
+        pts = np.array([v[i] for i in sorted(v)])
+        gaps = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(len(pts))
+        if gaps.min() < 1e-3:
+            i, j = np.unravel_index(np.argmin(gaps), gaps.shape)
+            raise ValueError(f"exit points of cables {i + 1} and {j + 1} coincide")
+        return v
+
+
+class Pulleys(Strict):
+    radius: NonNegFloat
+    swivel_axis: Vec3
+    post_length: NonNegFloat
+
+    @field_validator("swivel_axis")
+    @classmethod
+    def _unit(cls, v: list[float]) -> list[float]:
+        n = float(np.linalg.norm(v))
+        if n < 1e-9:
+            raise ValueError("swivel axis must not be zero")
+        return [x / n for x in v]
+
+
+class Winch(Strict):
+    drum_radius: PositiveFloat
+    inertia: PositiveFloat
+    friction_coulomb: NonNegFloat
+    friction_viscous: NonNegFloat
+    torque_max: PositiveFloat
+
+
+class Cable(Strict):
+    axial_stiffness: PositiveFloat
+
+
+class Tension(Strict):
+    min: PositiveFloat
+    max: PositiveFloat
+    margin: NonNegFloat
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Tension:
+        if self.min >= self.max:
+            raise ValueError(f"min ({self.min}) must be below max ({self.max})")
+        if 2 * self.margin >= self.max - self.min:
+            raise ValueError("margin leaves no room between min and max")
+        return self
+
+
+class Control(Strict):
+    rate_hz: PositiveFloat
+    pid_bandwidth: PositiveFloat
+    velocity_filter_hz: PositiveFloat
+    integral_limit: PositiveFloat
+
+    @model_validator(mode="after")
+    def _sampled(self) -> Control:
+        if self.pid_bandwidth * 10 > 2 * np.pi * self.rate_hz:
+            raise ValueError("pid_bandwidth must stay a decade under the loop rate")
+        if self.velocity_filter_hz >= self.rate_hz / 2:
+            raise ValueError("velocity_filter_hz must be under the Nyquist rate")
+        return self
+
+
+class Trajectory(Strict):
+    waypoints: list[Pose]
+    durations: list[PositiveFloat]
+
+    @model_validator(mode="after")
+    def _shapes(self) -> Trajectory:
+        if len(self.waypoints) != len(self.durations) + 1:
+            raise ValueError(
+                f"{len(self.durations)} durations need {len(self.durations) + 1} waypoints, "
+                f"got {len(self.waypoints)}"
+            )
+        return self
+
+
+class Safety(Strict):
+    threshold: PositiveFloat
+    severe_force: PositiveFloat
+    end_force: PositiveFloat
+    end_hold: PositiveFloat
+    management_duration: PositiveFloat
+    release_alpha: PositiveFloat
+    release_duration: PositiveFloat
+    recovery_duration: PositiveFloat
+    strategy: Literal["auto", "1", "2", "none"]
+    identifier: Literal["largest", "gx", "composite", "wrench"]
+
+    @field_validator("strategy", mode="before")
+    @classmethod
+    def _str(cls, v: object) -> object:
+        return str(v) if isinstance(v, int) else v
+
+
+class CommCable(Strict):
+    mass_per_length: NonNegFloat
+    hang_point: Vec3
+
+
+class Hand(Strict):
+    stiffness: PositiveFloat
+    damping: NonNegFloat
+
+
+class Plant(Strict):
+    substeps: Annotated[int, Field(ge=1, le=100)]
+    mass_factor: PositiveFloat
+    stiffness_factor: PositiveFloat
+    friction_factor: PositiveFloat
+    gear_efficiency: Annotated[float, Field(gt=0, le=1)]
+    non_backdrivable: bool
+    cable_damping: NonNegFloat
+    comm_cable: CommCable
+    tension_noise: NonNegFloat
+    tension_range: PositiveFloat
+    encoder_counts_per_rev: Annotated[int, Field(ge=16)]
+    hand: Hand
+
+
+class Channel(Strict):
+    name: str
+    interface: str
+    channel: str | int
+    fd: bool = False
+    bitrate: Annotated[int, Field(gt=0)] = 1_000_000
+    data_bitrate: Annotated[int, Field(gt=0)] | None = None
+    options: dict[str, object] = Field(default_factory=dict)   # passed to can.Bus as keyword arguments
+    messages: Annotated[list[str], Field(min_length=1)]          # DBC messages carried on this channel
+
+    @model_validator(mode="after")
+    def _fd(self) -> Channel:
+        if self.data_bitrate is not None and not self.fd:
+            raise ValueError("data_bitrate is only meaningful with fd: true")
+        return self
+
+
+class Can(Strict):
+    dbc: str
+    channels: Annotated[list[Channel], Field(min_length=1)]
+    sensor_grace_ticks: Annotated[int, Field(ge=1)]
+
+    @field_validator("channels")
+    @classmethod
+    def _names(cls, v: list[Channel]) -> list[Channel]:
+        names = [c.name for c in v]
+        if len(set(names)) != len(names):
+            raise ValueError(f"channel names must be distinct, got {names}")
+        carried = [m for c in v for m in c.messages]
+        if len(set(carried)) != len(carried):
+            raise ValueError("a message is assigned to two channels")
+        return v
+
+
+class Config(Strict):
+    robot: Robot
+    pulleys: Pulleys
+    winch: Winch
+    cable: Cable
+    tension: Tension
+    control: Control
+    trajectory: Trajectory
+    safety: Safety
+    plant: Plant
+    can: Can
+    source: str = ""      # the file this came from, for messages and relative paths
+
+    @model_validator(mode="after")
+    def _cross(self) -> Config:
+        if self.winch.torque_max <= self.winch.drum_radius * self.tension.max:
+            raise ValueError(
+                "winch.torque_max must exceed drum_radius * tension.max, or tau_max cannot be held"
+            )
+        return self
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.control.rate_hz
+
+    def resolve(self, relative: str) -> Path:
+        """A path named in the config, relative to the config file."""
+        return (Path(self.source).parent / relative).resolve()
+
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "craft.yaml"
+
+
+def _key(loc: tuple) -> str:
+    return ".".join(str(p) for p in loc) or "(top level)"
+
+
+def read_yaml(path: str | Path) -> object:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(path, "(file)", e.strerror or str(e)) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark else "(file)"
+        raise ConfigError(path, where, f"not valid YAML: {getattr(e, 'problem', e)}") from None
+
+
+def validation_error(path: str | Path, err: ValidationError) -> ConfigError:
+    first = err.errors()[0]
+    loc = tuple(p for p in first["loc"] if p not in ("function-after", "function-before"))
+    return ConfigError(path, _key(loc), first["msg"].removeprefix("Value error, "))
+
+
+def load_config(path: str | Path = DEFAULT_CONFIG, overrides: dict | None = None) -> Config:
+    """Read and validate a config file; `overrides` is merged key by key (tests, CLI)."""
+    data = read_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(path, "(top level)", "must be a mapping of sections")
+    if overrides:
+        data = _merge(data, overrides)
+    try:
+        return Config(**data, source=str(Path(path).resolve()))
+    except ValidationError as e:
+        raise validation_error(path, e) from None
+    except TypeError as e:
+        raise ConfigError(path, "(top level)", str(e)) from None
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    out = dict(base)
+    for k, v in extra.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out

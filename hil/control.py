@@ -1,0 +1,111 @@
+"""The CRAFT control scheme of Fig. 2 / Fig. 10, one tick:
+
+trajectory(t) -> IGEM at the desired pose -> IDM (w_ext) -> QP (tau_d, with the
+safety action's per-cable tau_max) -> elasto-static inverse (q_d, plus the
+release offset) -> joint PID (Gamma_c, scaled per cable) -> sat(r_d tau_d + Gamma_c).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from safety.action import Action
+
+from .config import Config
+from .joint import JointState, PidGains, motor_command, pid_step
+from .model import CableRobot, Geometry, drum_angle, igem, inverse_dynamics, unstretched_length
+from .tension import TensionDistributor, TensionResult
+from .trajectory import Desired, QuinticTrajectory
+
+
+@dataclass(frozen=True)
+class JointReference:
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    desired: Desired
+    geometry: Geometry        # IGEM at the desired pose: U_d = geometry.u.T, W_d = geometry.w
+    w_ext: np.ndarray
+    qp: TensionResult
+    tau_d: np.ndarray         # the tensions used this tick (the last feasible ones if the QP failed)
+    reference: JointReference
+    gamma_c: np.ndarray       # joint corrector output, before the safety scale
+    torque: np.ndarray        # Gamma_mg, saturated
+    saturated: np.ndarray     # bool per cable
+
+
+def joint_reference(
+    robot: CableRobot,
+    geo: Geometry,
+    twist: np.ndarray,
+    tau_d: np.ndarray,
+    history: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    dt: float,
+) -> tuple[JointReference, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """q_d from the elasto-static inverse of the IGEM, with its derivatives.
+
+    l_u = L - s with the stretch s = L tau/(ES + tau). dL/dt = W^T v exactly (W^T is the
+    length Jacobian); d2L/dt2 and the stretch rates come from backward differences over
+    the previous ticks (the stretch is millimetres; its rate terms are small corrections).
+    """
+    l_u = unstretched_length(geo.length, tau_d, robot.stiffness)
+    stretch = geo.length - l_u
+    l_dot = geo.w.T @ twist
+    if history is None:
+        history = (l_dot, stretch, stretch)
+    l_dot_prev, s1, s2 = history
+    l_ddot = (l_dot - l_dot_prev) / dt
+    s_dot = (stretch - s1) / dt
+    s_ddot = (stretch - 2 * s1 + s2) / dt**2
+    q = drum_angle(robot, l_u)
+    ref = JointReference(q, -(l_dot - s_dot) / robot.drum_radius, -(l_ddot - s_ddot) / robot.drum_radius)
+    return ref, (l_dot, stretch, s1)
+
+
+class Controller:
+    """The control scheme with its state: the QP, the PID state and the derivative history."""
+
+    def __init__(self, cfg: Config, robot: CableRobot, trajectory: QuinticTrajectory):
+        self.cfg, self.robot, self.trajectory = cfg, robot, trajectory
+        self.dt = cfg.period
+        self.gains = PidGains.triple_pole(cfg.control.pid_bandwidth)
+        rc = 1.0 / (2 * np.pi * cfg.control.velocity_filter_hz)
+        self.alpha = self.dt / (self.dt + rc)
+        self.qp = TensionDistributor()
+        self.joint = JointState.zeros(len(robot.l_ref))
+        self._history: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.last_tau: np.ndarray | None = None
+        self.qp_failures = 0
+
+    def desired_tension(self, geo: Geometry, w_ext: np.ndarray, action: Action) -> tuple[TensionResult, np.ndarray]:
+        result = self.qp.solve(geo.w, w_ext, self.robot.tau_min, action.tau_max)
+        if result.ok:
+            self.last_tau = result.tau
+            return result, result.tau
+        self.qp_failures += 1
+        held = self.last_tau if self.last_tau is not None else np.full_like(self.robot.tau_min, self.robot.tau_min)
+        return result, held
+
+    def step(self, t: float, q: np.ndarray, action: Action) -> ControlOutput:
+        robot = self.robot
+        des = self.trajectory(t)
+        geo = igem(robot, des.position, des.rot)
+        w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
+        qp, tau_d = self.desired_tension(geo, w_ext, action)
+        ref, self._history = joint_reference(
+            robot, geo, np.concatenate((des.velocity, des.omega)), tau_d, self._history, self.dt
+        )
+        ref = JointReference(ref.q + action.q_offset, ref.qd + action.q_offset_rate, ref.qdd)
+        gamma_c, self.joint = pid_step(
+            self.joint, self.gains, robot.winch_inertia, robot.friction_coulomb, robot.friction_viscous,
+            ref.q, ref.qd, ref.qdd, q, self.dt, self.alpha, self.cfg.control.integral_limit,
+            hold_integral=action.gamma_c_scale < 1.0,
+        )
+        torque, saturated = motor_command(robot.drum_radius, tau_d, gamma_c, action.gamma_c_scale, robot.torque_max)
+        return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated)

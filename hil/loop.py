@@ -1,0 +1,119 @@
+"""The fixed-rate loop and its two clocks.
+
+lockstep: simulated time; the emulated plant is advanced exactly one period per
+tick, right after the supervisor wrote its torques; as fast as the CPU allows and
+deterministic for a seed.
+realtime: wall clock with absolute deadlines t0 + k * period; every tick's wake-up
+jitter and compute time are recorded, and every tick that ends after the start of
+the next period is a missed deadline.
+
+Each tick's record goes into preallocated arrays (no allocation of the record on the
+hot path beyond numpy's small temporaries); the summary and the telemetry read them.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from .emulated import EmulatedPlant
+from .pose import angles_of
+from .supervisor import Supervisor
+
+STAGES = ("read", "update", "write", "plant")
+
+
+@dataclass
+class Recorder:
+    n: int
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    count: int = 0
+
+    SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {
+        "t": (), "q": (8,), "tau_m": (8,), "tau_d": (8,), "q_d": (8,), "gamma_c": (8,), "torque": (8,),
+        "p_des": (3,), "angles_des": (3,), "p_true": (3,), "angles_true": (3,), "tension_true": (8,),
+        "contact_force": (), "contact_cable": (), "qp_ok": (), "stage_s": (len(STAGES),), "jitter_s": (),
+        "tau_max": (8,), "gamma_scale": (8,),
+    }
+
+    def __post_init__(self) -> None:
+        self.arrays = {k: np.full((self.n, *s), np.nan) for k, s in self.SHAPES.items()}
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.arrays[key][: self.count]
+
+
+@dataclass
+class LoopResult:
+    ticks: int
+    wall_s: float
+    deadline_misses: int
+    stopped_by: str | None = None
+
+
+def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPlant | None,
+            stages: list[float], jitter: float, out) -> None:
+    a = rec.arrays
+    a["t"][k] = t
+    meas_q, meas_tau = sup.endpoint.encoder.value, sup.endpoint.tension.value
+    a["q"][k], a["tau_m"][k] = meas_q, meas_tau
+    if out is not None:
+        a["tau_d"][k], a["q_d"][k], a["gamma_c"][k] = out.tau_d, out.reference.q, out.gamma_c
+        a["p_des"][k], a["angles_des"][k], a["qp_ok"][k] = out.desired.position, out.desired.angles, out.qp.ok
+    a["torque"][k] = sup.torque
+    a["tau_max"][k], a["gamma_scale"][k] = sup.action.tau_max, sup.action.gamma_c_scale
+    a["stage_s"][k], a["jitter_s"][k] = stages, jitter
+    if plant is not None:
+        # Ground truth, for the harness only: the plant's state after this tick.
+        st, truth = plant.plant.state, plant.plant.truth
+        a["p_true"][k], a["angles_true"][k] = st.position, angles_of(st.rot)
+        a["tension_true"][k], a["contact_force"][k], a["contact_cable"][k] = (
+            truth.tension, truth.contact_force, truth.contact_cable)
+    rec.count = k + 1
+
+
+def run_loop(sup: Supervisor, plant: EmulatedPlant | None, n_ticks: int, clock: str, rec: Recorder,
+             should_stop=lambda: None) -> LoopResult:
+    """Run n_ticks; `plant` None means the plant is elsewhere (another process, the rig)."""
+    dt = sup.cfg.period
+    perf = time.perf_counter
+    misses = 0
+    stopped = None
+    if plant is not None:
+        plant.publish(0.0)
+    wall0 = perf()
+    k = 0
+    for k in range(n_ticks):
+        t = k * dt
+        jitter = 0.0
+        if clock == "realtime":
+            deadline = wall0 + t
+            while (now := perf()) < deadline:
+                if deadline - now > 3e-4:
+                    time.sleep(deadline - now - 2e-4)
+            jitter = perf() - deadline
+            stamp = perf() - wall0
+        else:
+            stamp = t
+        c0 = perf()
+        meas = sup.read(stamp)
+        c1 = perf()
+        out = sup.update(t, meas)
+        c2 = perf()
+        sup.write(stamp, k)
+        c3 = perf()
+        if plant is not None:
+            plant.step(stamp)
+        c4 = perf()
+        if clock == "realtime":
+            if c4 - wall0 > t + dt:
+                misses += 1
+        elif c3 - c0 > dt:
+            misses += 1
+        _record(rec, k, t, sup, plant, [c1 - c0, c2 - c1, c3 - c2, c4 - c3], jitter, out)
+        if (stopped := should_stop()) is not None:
+            break
+    return LoopResult(rec.count, perf() - wall0, misses, stopped)

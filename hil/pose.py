@@ -1,0 +1,68 @@
+"""The pose convention, stated once.
+
+A pose is a position p (m, base frame) and the fixed-axis roll-pitch-yaw angles
+(a, b, c) (rad): R = Rz(c) @ Ry(b) @ Rx(a) maps platform-frame vectors to the
+base frame. Twists are [dp/dt, omega] with omega the angular velocity in the
+base frame; wrenches are [force, moment about the platform origin], base frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def rotation(angles: np.ndarray) -> np.ndarray:
+    a, b, c = angles
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    return np.array(
+        [
+            [cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa],
+            [sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa],
+            [-sb, cb * sa, cb * ca],
+        ]
+    )
+
+
+def rate_matrix(angles: np.ndarray) -> np.ndarray:
+    """E(angles) such that omega = E @ d(angles)/dt."""
+    _, b, c = angles
+    cb, sb, cc, sc = np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    return np.array([[cb * cc, -sc, 0.0], [cb * sc, cc, 0.0], [-sb, 0.0, 1.0]])
+
+
+def angular_velocity_acceleration(
+    angles: np.ndarray, rates: np.ndarray, accels: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """omega and d(omega)/dt from the angles and their first two derivatives."""
+    _, b, c = angles
+    _, db, dc = rates
+    cb, sb, cc, sc = np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    e = rate_matrix(angles)
+    de = np.array(
+        [
+            [-sb * cc * db - cb * sc * dc, -cc * dc, 0.0],
+            [-sb * sc * db + cb * cc * dc, -sc * dc, 0.0],
+            [-cb * db, 0.0, 0.0],
+        ]
+    )
+    return e @ rates, e @ accels + de @ rates
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def rotate_by(r: np.ndarray, omega_dt: np.ndarray) -> np.ndarray:
+    """R advanced by a base-frame rotation vector (Rodrigues), re-orthonormalised."""
+    angle = float(np.linalg.norm(omega_dt))
+    if angle < 1e-12:
+        return r
+    k = skew(omega_dt / angle)
+    step = np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+    u, _, vt = np.linalg.svd(step @ r)
+    return u @ vt
+
+
+def angles_of(r: np.ndarray) -> np.ndarray:
+    """Inverse of `rotation` (away from pitch = +-90 deg)."""
+    return np.array([np.arctan2(r[2, 1], r[2, 2]), -np.arcsin(np.clip(r[2, 0], -1, 1)), np.arctan2(r[1, 0], r[0, 0])])

@@ -1,0 +1,104 @@
+"""One run, composed: config + scenario -> buses, endpoints, CAN log, supervisor,
+(emulated plant), loop -> summary.json, CAN log and Rerun recording in the run's
+directory. Whatever ends the run (its duration, Ctrl-C, SIGTERM, an exception),
+everything recorded until then is written."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from drivers.bus import open_buses
+from drivers.busload import bus_loads, check_loads
+from drivers.canlog import CanLog
+from drivers.codec import load_layout
+from drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+
+from .config import Config
+from .emulated import EmulatedPlant
+from .loop import LoopResult, Recorder, run_loop
+from .plant import Plant
+from .scenario import Scenario
+from .summary import build_summary, write_summary
+from .supervisor import Supervisor
+from .telemetry import open_stream, send_run
+from .trajectory import QuinticTrajectory
+
+
+@dataclass
+class RunOutput:
+    summary: dict
+    recorder: Recorder
+    out_dir: Path
+    warnings: list[str]
+
+
+def layout_of(cfg: Config):
+    return load_layout(cfg.resolve(cfg.can.dbc), {ch.name: ch.messages for ch in cfg.can.channels})
+
+
+def trajectory_of(cfg: Config, scenario: Scenario) -> QuinticTrajectory:
+    return QuinticTrajectory.from_config(scenario.trajectory or cfg.trajectory)
+
+
+class _Signals:
+    """SIGTERM (and SIGINT) end the loop at the next tick, so that the run writes everything."""
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+        self._old: dict[int, object] = {}
+
+    def __enter__(self) -> _Signals:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError):   # not the main thread: leave the handlers alone
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        self.received = signal.Signals(signum).name
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep", duration: float | None = None,
+        rerun_mode: str = "save", emulate: bool = True) -> RunOutput:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    layout = layout_of(cfg)
+    warnings = check_loads(bus_loads(layout, cfg.can.channels, cfg.control.rate_hz))
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    duration = scenario.duration if duration is None else duration
+    n_ticks = round(duration * cfg.control.rate_hz)
+    rec = Recorder(n_ticks)
+    log = CanLog(out_dir / "can.log")
+    sup_buses = open_buses(cfg.can.channels)
+    plant_buses = open_buses(cfg.can.channels) if emulate else {}
+    sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log), trajectory_of(cfg, scenario))
+    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses)) if emulate else None
+    result = LoopResult(0, 0.0, 0, None)
+    try:
+        with _Signals() as sigs:
+            result = run_loop(sup, plant, n_ticks, clock, rec, should_stop=lambda: sigs.received)
+    except BaseException as exc:       # written below, then re-raised
+        result = LoopResult(rec.count, 0.0, 0, f"exception: {type(exc).__name__}: {exc}")
+        raise
+    finally:
+        sup.finalize()
+        log.close()
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()
+        summary = build_summary(rec, result, clock, scenario, {
+            "period": cfg.period, "qp_failures": sup.controller.qp_failures,
+            "can": {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
+                    "log": "can.log"},
+        })
+        write_summary(out_dir / "summary.json", summary)
+        stream, _ = open_stream(rerun_mode, out_dir, scenario.name)
+        if stream is not None and rec.count:
+            send_run(stream, rec, cfg.safety.threshold, summary["events"])
+    return RunOutput(summary, rec, out_dir, warnings)

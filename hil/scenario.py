@@ -1,0 +1,75 @@
+"""Scenario files (BRIEF, contracts): a YAML list of scenarios, each with name,
+seed, duration, an optional trajectory, and the collisions the emulated hand makes."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, TypeAdapter, ValidationError, model_validator
+
+from .config import (
+    FiniteFloat,
+    NonNegFloat,
+    PositiveFloat,
+    Strict,
+    Trajectory,
+    Vec3,
+    read_yaml,
+    validation_error,
+)
+
+
+class Collision(Strict):
+    cable: Annotated[int, Field(ge=1, le=8)]
+    start: NonNegFloat                          # s, contact onset (simulated time)
+    position: Annotated[float, Field(ge=0.05, le=0.95)]   # fraction of the free length from the pulley exit
+    depth: PositiveFloat                        # m, hand indentation at full press
+    ramp: PositiveFloat                         # s, press
+    hold: NonNegFloat                           # s, held at full depth
+    release: PositiveFloat                      # s, withdraw
+    direction: Vec3 | Literal["auto"] = "auto"  # push direction; auto: horizontal, across the cable
+
+    @property
+    def end(self) -> float:
+        return self.start + self.ramp + self.hold + self.release
+
+    @model_validator(mode="after")
+    def _direction(self) -> Collision:
+        if self.direction != "auto" and sum(x * x for x in self.direction) < 1e-12:
+            raise ValueError("direction must not be zero")
+        return self
+
+
+class Scenario(Strict):
+    name: str
+    seed: Annotated[int, Field(ge=0)]
+    duration: PositiveFloat
+    trajectory: Trajectory | None = None
+    collisions: list[Collision] = Field(default_factory=list)
+    note: str = ""
+    expect: dict[str, FiniteFloat | str | bool] = Field(default_factory=dict)  # for evaluation reports
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Scenario:
+        spans = sorted((c.start, c.end) for c in self.collisions)
+        for (_, end), (start, _) in itertools.pairwise(spans):
+            if start < end:
+                raise ValueError("collisions overlap in time: one hand at a time")
+        return self
+
+
+_SCENARIOS = TypeAdapter(list[Scenario])
+
+
+def load_scenarios(path: str | Path) -> list[Scenario]:
+    data = read_yaml(path)
+    try:
+        return _SCENARIOS.validate_python(data)
+    except ValidationError as e:
+        raise validation_error(path, e) from None
+
+
+def default_scenario(duration: float, seed: int = 0) -> Scenario:
+    return Scenario(name="no-collision", seed=seed, duration=duration)

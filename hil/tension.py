@@ -1,0 +1,90 @@
+"""Tension distribution of eqs. (5)-(6) with osqp.
+
+tau = tau_p + N lambda, tau_p = -W^+ w_ext, N an orthonormal basis of ker W.
+Since N^T tau_p = 0, ||tau||^2 = ||tau_p||^2 + ||lambda||^2: the QP in lambda
+has the constant Hessian P = 2 I and q = 0; only A = N and the bounds
+tau_min - tau_p <= N lambda <= tau_max - tau_p change from tick to tick. The
+problem is set up once; every tick updates A and the bounds, and osqp starts
+from the previous solution (the basis is rotated to stay aligned with the
+previous one, so that lambda varies smoothly). When tau_p itself lies within
+the bounds, lambda = 0 is the exact optimum and osqp is not called (its polish
+step would only print that no constraint is active).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+from scipy import sparse
+
+_INFEASIBLE = {osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE}
+
+
+@dataclass(frozen=True)
+class TensionResult:
+    ok: bool                  # a solution within the bounds was found
+    infeasible: bool          # osqp proved that no tension meets the bounds
+    status: str               # osqp's status text ("solved", "primal infeasible", ...)
+    tau: np.ndarray | None    # (n,) tensions when ok, None otherwise: never a clipped guess
+    particular: np.ndarray    # tau_p = -W^+ w_ext
+    null_basis: np.ndarray    # N (n, n - 6)
+
+
+def null_space_split(w: np.ndarray, w_ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """tau_p = -W^+ w_ext and an orthonormal basis N of ker W (from one SVD)."""
+    u, s, vt = np.linalg.svd(w)
+    m = w.shape[0]
+    if s[-1] < 1e-9 * s[0]:
+        raise np.linalg.LinAlgError("wrench matrix is rank deficient")
+    tau_p = -(vt[:m].T @ ((u.T @ w_ext) / s))
+    return tau_p, vt[m:].T
+
+
+class TensionDistributor:
+    """One osqp problem, set up once and updated every tick."""
+
+    def __init__(self, n_cables: int = 8, dof: int = 6, eps: float = 1e-7):
+        self.dim = n_cables - dof
+        self._prev_basis: np.ndarray | None = None
+        pattern = sparse.csc_matrix(np.ones((n_cables, self.dim)))
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            sparse.csc_matrix(2.0 * np.eye(self.dim)),
+            np.zeros(self.dim),
+            pattern,
+            -np.ones(n_cables),
+            np.ones(n_cables),
+            verbose=False,
+            eps_abs=eps,
+            eps_rel=eps,
+            polishing=True,
+            warm_starting=True,
+            max_iter=4000,
+        )
+
+    def _aligned(self, basis: np.ndarray) -> np.ndarray:
+        if self._prev_basis is not None:
+            # Orthogonal Procrustes: the rotation of the new basis closest to the previous one.
+            a, _, bt = np.linalg.svd(basis.T @ self._prev_basis)
+            basis = basis @ (a @ bt)
+        self._prev_basis = basis
+        return basis
+
+    def solve(
+        self, w: np.ndarray, w_ext: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray, force_qp: bool = False
+    ) -> TensionResult:
+        tau_p, basis = null_space_split(w, w_ext)
+        basis = self._aligned(basis)
+        if not force_qp and np.all(tau_p >= tau_min) and np.all(tau_p <= tau_max):
+            return TensionResult(True, False, "unconstrained", tau_p, tau_p, basis)
+        self._solver.update(Ax=basis.ravel(order="F"), l=tau_min - tau_p, u=tau_max - tau_p)
+        res = self._solver.solve(raise_error=False)
+        status = osqp.SolverStatus(res.info.status_val)
+        if status == osqp.SolverStatus.OSQP_SOLVED:
+            tau = tau_p + basis @ res.x
+            if np.all(tau >= tau_min - 1e-4) and np.all(tau <= tau_max + 1e-4):
+                return TensionResult(True, False, res.info.status, tau, tau_p, basis)
+            return TensionResult(False, False, "solved out of bounds", None, tau_p, basis)
+        return TensionResult(False, status in _INFEASIBLE, res.info.status, None, tau_p, basis)

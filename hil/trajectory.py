@@ -1,0 +1,62 @@
+"""The experimental trajectory of Section I-C: phases of fifth-order polynomials
+with zero velocity and acceleration at every boundary, in position and in the
+roll-pitch-yaw angles (see hil.pose), from waypoints and durations in the config."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Trajectory as TrajectoryConfig
+from .pose import angular_velocity_acceleration, rotation
+
+
+@dataclass(frozen=True)
+class Desired:
+    """The desired platform motion at one instant (base frame)."""
+
+    position: np.ndarray
+    angles: np.ndarray
+    rot: np.ndarray
+    velocity: np.ndarray
+    omega: np.ndarray
+    accel: np.ndarray
+    omega_dot: np.ndarray
+
+
+def quintic(s: float) -> tuple[float, float, float]:
+    """10s^3 - 15s^4 + 6s^5 and its first two derivatives in s, for s in [0, 1]."""
+    s2 = s * s
+    return s2 * s * (10 - 15 * s + 6 * s2), 30 * s2 * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s)
+
+
+@dataclass(frozen=True)
+class QuinticTrajectory:
+    poses: np.ndarray       # (n+1, 6): x, y, z (m), roll, pitch, yaw (rad)
+    starts: np.ndarray      # (n+1,): phase start times, last = total duration
+
+    @classmethod
+    def from_config(cls, cfg: TrajectoryConfig) -> QuinticTrajectory:
+        poses = np.array([[*w.position, *np.radians(w.orientation_deg)] for w in cfg.waypoints])
+        return cls(poses, np.concatenate(([0.0], np.cumsum(cfg.durations))))
+
+    @property
+    def duration(self) -> float:
+        return float(self.starts[-1])
+
+    def coordinates(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pose coordinates (6,) and their first two time derivatives; held at the ends."""
+        if t <= 0.0 or t >= self.duration:
+            pose = self.poses[0] if t <= 0.0 else self.poses[-1]
+            return pose.copy(), np.zeros(6), np.zeros(6)
+        k = min(int(np.searchsorted(self.starts, t, side="right")) - 1, len(self.starts) - 2)
+        span = self.starts[k + 1] - self.starts[k]
+        s, ds, dds = quintic((t - self.starts[k]) / span)
+        delta = self.poses[k + 1] - self.poses[k]
+        return self.poses[k] + s * delta, (ds / span) * delta, (dds / span**2) * delta
+
+    def __call__(self, t: float) -> Desired:
+        x, dx, ddx = self.coordinates(t)
+        omega, omega_dot = angular_velocity_acceleration(x[3:], dx[3:], ddx[3:])
+        return Desired(x[:3], x[3:], rotation(x[3:]), dx[:3], omega, ddx[:3], omega_dot)

@@ -1,0 +1,21 @@
+"""What the safety pipeline asks of the controller for the next tick (BRIEF, point 5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Action:
+    tau_max: np.ndarray                                   # per-cable upper bound of the QP (N)
+    gamma_c_scale: np.ndarray                             # per-cable factor on Gamma_c (0..1)
+    q_offset: np.ndarray = field(default_factory=lambda: np.zeros(8))      # added to q_d (rad), release
+    q_offset_rate: np.ndarray = field(default_factory=lambda: np.zeros(8))  # its time derivative
+    stop: bool = False                                    # protective stop requested
+    tau_max_floor_cable: int | None = None                # cable whose bound may be lifted when infeasible
+
+    @classmethod
+    def nominal(cls, tau_max: np.ndarray) -> Action:
+        return cls(tau_max=tau_max.copy(), gamma_c_scale=np.ones_like(tau_max))
