@@ -66,7 +66,7 @@ trajectory:               # Section I-C: 60 s, eight quintic phases (data, not c
     - {position: [1.40, 1.80, 0.95], orientation_deg: [0.0, 0.0, 5.0]}
     - {position: [1.40, 2.70, 1.10], orientation_deg: [3.0, 0.0, 0.0]}
     - {position: [2.20, 2.70, 1.10], orientation_deg: [0.0, -3.0, -5.0]}
-    - {position: [2.20, 1.80, 0.85], orientation_deg: [0.0, 0.0, 0.0]}
+    - {position: [2.05, 2.50, 1.00], orientation_deg: [0.0, 2.5, 4.0]}
     - {position: [1.78, 2.23, 1.30], orientation_deg: [0.0, 0.0, 0.0]}
     - {position: [2.10, 2.55, 0.95], orientation_deg: [0.0, 3.0, 5.0]}
     - {position: [1.50, 2.00, 1.00], orientation_deg: [-3.0, 0.0, 0.0]}

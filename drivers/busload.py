@@ -45,14 +45,14 @@ class ChannelLoad:
 
 
 def bus_loads(layout: Layout, channels: list, rate_hz: float) -> list[ChannelLoad]:
-    """Load of every channel; messages without a cycle time are counted at the loop rate."""
+    """Load of every channel: cable frames go out every tick, the others at their DBC cycle time."""
     out = []
     for ch in channels:
         msgs, busy, frames = [], 0.0, 0.0
         for m in layout.messages.values():
             if layout.channel_of[m.frame_id] != ch.name:
                 continue
-            per_s = 1000.0 / m.cycle_time_ms if m.cycle_time_ms else rate_hz
+            per_s = rate_hz if m.kind or not m.cycle_time_ms else 1000.0 / m.cycle_time_ms
             ext = m.message.is_extended_frame
             if ch.fd:
                 t = fd_frame_time(m.length, ch.bitrate, ch.data_bitrate or ch.bitrate, ext)

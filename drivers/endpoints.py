@@ -53,16 +53,22 @@ class Latest:
 class Endpoint:
     """Common part: buses by channel, the layout, counters, the log."""
 
-    def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None):
+    def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None,
+                 rate_hz: float = 1000.0):
         self.layout, self.buses, self.log = layout, buses, log
+        self.rate_hz = rate_hz
         self.counters = FrameCounters()
         self._tx = {m.frame_id: (m, buses[layout.channel_of[m.frame_id]]) for m in layout.messages.values()}
+
+    def _every(self, codec: MessageCodec) -> int:
+        """Ticks between two frames of a periodic (status) message."""
+        return max(1, round((codec.cycle_time_ms or 0) * self.rate_hz / 1000.0))
 
     def _send(self, codec: MessageCodec, values: np.ndarray, now: float) -> None:
         _, bus = self._tx[codec.frame_id]
         msg = can.Message(
             arbitration_id=codec.frame_id, data=codec.encode(values), is_extended_id=False,
-            timestamp=now, channel=self.layout.channel_of[codec.frame_id],
+            timestamp=now, channel=self.layout.channel_of[codec.frame_id], is_rx=False,
         )
         try:
             bus.send(msg)
@@ -102,8 +108,9 @@ class Endpoint:
 class SupervisorEndpoint(Endpoint):
     """Reads encoders and dynamometers, writes motor torques and the heartbeat."""
 
-    def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None):
-        super().__init__(layout, buses, log)
+    def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None,
+                 rate_hz: float = 1000.0):
+        super().__init__(layout, buses, log, rate_hz)
         self.encoder, self.tension = Latest(), Latest()
         self.plant_tick = -1
         self._torque = layout.of_kind("TORQUE")
@@ -121,15 +128,16 @@ class SupervisorEndpoint(Endpoint):
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
         for codec in self._torque:
             self._send(codec, torque[list(codec.cables)], now)
-        if self._status is not None and tick % _every(self._status) == 0:
+        if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, state], float), now)
 
 
 class PlantEndpoint(Endpoint):
     """Reads motor torques, writes encoders, dynamometers and the plant heartbeat."""
 
-    def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None):
-        super().__init__(layout, buses, log)
+    def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None,
+                 rate_hz: float = 1000.0):
+        super().__init__(layout, buses, log, rate_hz)
         self.torque = Latest(value=np.zeros(N))
         self._encoder = layout.of_kind("ENCODER")
         self._tension = layout.of_kind("TENSION")
@@ -145,13 +153,10 @@ class PlantEndpoint(Endpoint):
             self._send(codec, q[list(codec.cables)], now)
         for codec in self._tension:
             self._send(codec, tau[list(codec.cables)], now)
-        if self._status is not None and tick % _every(self._status) == 0:
+        if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, flags], float), now)
 
 
 def _names(layout: Layout) -> set[str]:
     return {m.name for m in layout.messages.values()}
 
-
-def _every(codec: MessageCodec) -> int:
-    return max(1, int(codec.cycle_time_ms or 1))

@@ -291,6 +291,12 @@ def load_config(path: str | Path = DEFAULT_CONFIG, overrides: dict | None = None
     data = read_yaml(path)
     if not isinstance(data, dict):
         raise ConfigError(path, "(top level)", "must be a mapping of sections")
+    if "extends" in data:     # a variant: the base file, with this file's keys merged over it
+        base_path = Path(path).parent / str(data.pop("extends"))
+        base = read_yaml(base_path)
+        if not isinstance(base, dict):
+            raise ConfigError(base_path, "(top level)", "must be a mapping of sections")
+        data = _merge(base, data)
     if overrides:
         data = _merge(data, overrides)
     try:

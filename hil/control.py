@@ -45,27 +45,28 @@ def joint_reference(
     geo: Geometry,
     twist: np.ndarray,
     tau_d: np.ndarray,
-    history: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    history: tuple[np.ndarray, np.ndarray] | None,
     dt: float,
-) -> tuple[JointReference, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+) -> tuple[JointReference, tuple[np.ndarray, np.ndarray]]:
     """q_d from the elasto-static inverse of the IGEM, with its derivatives.
 
     l_u = L - s with the stretch s = L tau/(ES + tau). dL/dt = W^T v exactly (W^T is the
-    length Jacobian); d2L/dt2 and the stretch rates come from backward differences over
-    the previous ticks (the stretch is millimetres; its rate terms are small corrections).
+    length Jacobian); d2L/dt2 and ds/dt come from backward differences over the previous
+    ticks. The stretch's second derivative is left out of q_d'': it is a sub-micrometre
+    term, and tau_d' jumps where the quintic's jerk does (phase boundaries), which a
+    second difference would turn into one-tick spikes of the feed-forward torque.
     """
     l_u = unstretched_length(geo.length, tau_d, robot.stiffness)
     stretch = geo.length - l_u
     l_dot = geo.w.T @ twist
     if history is None:
-        history = (l_dot, stretch, stretch)
-    l_dot_prev, s1, s2 = history
+        history = (l_dot, stretch)
+    l_dot_prev, s1 = history
     l_ddot = (l_dot - l_dot_prev) / dt
     s_dot = (stretch - s1) / dt
-    s_ddot = (stretch - 2 * s1 + s2) / dt**2
     q = drum_angle(robot, l_u)
-    ref = JointReference(q, -(l_dot - s_dot) / robot.drum_radius, -(l_ddot - s_ddot) / robot.drum_radius)
-    return ref, (l_dot, stretch, s1)
+    ref = JointReference(q, -(l_dot - s_dot) / robot.drum_radius, -l_ddot / robot.drum_radius)
+    return ref, (l_dot, stretch)
 
 
 class Controller:
@@ -79,7 +80,7 @@ class Controller:
         self.alpha = self.dt / (self.dt + rc)
         self.qp = TensionDistributor()
         self.joint = JointState.zeros(len(robot.l_ref))
-        self._history: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._history: tuple[np.ndarray, np.ndarray] | None = None
         self.last_tau: np.ndarray | None = None
         self.qp_failures = 0
 

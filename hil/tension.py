@@ -45,7 +45,7 @@ def null_space_split(w: np.ndarray, w_ext: np.ndarray) -> tuple[np.ndarray, np.n
 class TensionDistributor:
     """One osqp problem, set up once and updated every tick."""
 
-    def __init__(self, n_cables: int = 8, dof: int = 6, eps: float = 1e-7):
+    def __init__(self, n_cables: int = 8, dof: int = 6, eps: float = 1e-6):
         self.dim = n_cables - dof
         self._prev_basis: np.ndarray | None = None
         pattern = sparse.csc_matrix(np.ones((n_cables, self.dim)))
@@ -61,7 +61,7 @@ class TensionDistributor:
             eps_rel=eps,
             polishing=True,
             warm_starting=True,
-            max_iter=4000,
+            max_iter=20000,
         )
 
     def _aligned(self, basis: np.ndarray) -> np.ndarray:

@@ -1,0 +1,197 @@
+"""The `hil` command (BRIEF, contracts): run, emulate, hub, bus-load, check-trajectory.
+
+A bad config or scenario prints one line (file: key: reason) and exits 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import DEFAULT_CONFIG, ConfigError, load_config
+from .scenario import Scenario, default_scenario, load_scenarios
+
+
+def _scenario(args: argparse.Namespace, cfg) -> Scenario:
+    if args.scenario is None:
+        return default_scenario(args.duration or sum(cfg.trajectory.durations))
+    scenarios = load_scenarios(args.scenario)
+    if not scenarios:
+        raise ConfigError(args.scenario, "(top level)", "no scenario in the file")
+    if args.name:
+        named = [s for s in scenarios if s.name == args.name]
+        if not named:
+            raise ConfigError(args.scenario, "name", f"no scenario named {args.name!r}")
+        return named[0]
+    return scenarios[0]
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .run import run
+
+    cfg = load_config(args.config)
+    scenario = _scenario(args, cfg)
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    result = run(cfg, scenario, out, clock=args.clock, duration=args.duration, rerun_mode=args.rerun,
+                 emulate=not args.no_plant)
+    s = result.summary
+    tr, tm, te = s["tracking"], s["timing"], s["tension"]
+    print(f"{s['scenario']}: {s['ticks']} ticks ({s['duration_s']} s simulated) in {s['wall_s']} s wall, "
+          f"{s['realtime_factor']}x real time, clock {s['clock']}")
+    print(f"  tracking: rms {tr['position_rms_mm']} mm, max {tr['position_max_mm']} mm, "
+          f"orientation max {tr['orientation_max_deg']} deg")
+    print(f"  desired tension {te['desired_min_n']}..{te['desired_max_n']} N, QP failures {te['qp_failures']}")
+    print(f"  tick p50 {tm['tick_p50_us']} us, p99 {tm['tick_p99_us']} us, deadline misses {tm['deadline_misses']}")
+    for c in s["collisions"]:
+        print(f"  collision on cable {c['cable_true']} at {c['t_onset']} s: peak contact force "
+              f"{c['peak_contact_force_n']} N, peak tension {c['peak_tension_n']} N, detected at {c['t_detected']}")
+    print(f"  wrote {out}/summary.json, {out}/can.log" + (f", {out}/recording.rrd" if args.rerun == "save" else ""))
+    return 0
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    """The emulated plant alone, in real time on the configured buses."""
+    from drivers.bus import open_buses
+    from drivers.endpoints import PlantEndpoint
+
+    from .emulated import EmulatedPlant
+    from .plant import Plant
+    from .run import layout_of
+
+    cfg = load_config(args.config)
+    scenario = _scenario(args, cfg)
+    buses = open_buses(cfg.can.channels)
+    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout_of(cfg), buses, rate_hz=cfg.control.rate_hz))
+    dt = cfg.period
+    n = round((args.duration or scenario.duration) * cfg.control.rate_hz)
+    late = 0
+    print(f"emulating {scenario.name} for {n} ticks on {[c.channel for c in cfg.can.channels]}", flush=True)
+    t0 = time.perf_counter()
+    plant.publish(0.0)
+    try:
+        for k in range(n):
+            deadline = t0 + (k + 1) * dt
+            while (now := time.perf_counter()) < deadline:
+                if deadline - now > 3e-4:
+                    time.sleep(deadline - now - 2e-4)
+            plant.step(now - t0)
+            if time.perf_counter() - t0 > (k + 2) * dt:
+                late += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for b in buses.values():
+            b.shutdown()
+    wall = time.perf_counter() - t0
+    print(json.dumps({"ticks": plant.tick, "wall_s": round(wall, 3), "late_ticks": late,
+                      "frames": plant.endpoint.counters.as_dict()}))
+    return 0
+
+
+def cmd_hub(args: argparse.Namespace) -> int:
+    """A python-can-remote hub on 127.0.0.1: one port per channel, each a virtual bus."""
+    import threading
+
+    from can_remote.server import RemoteServer
+
+    cfg = load_config(args.config)
+    servers = []
+    for ch in cfg.can.channels:
+        url = str(ch.channel)
+        if ch.interface != "remote" or not url.startswith("ws://127.0.0.1:"):
+            raise ConfigError(cfg.source, "can.channels", "the hub serves remote channels on ws://127.0.0.1:PORT/")
+        port = int(url.rsplit(":", 1)[1].strip("/"))
+        srv = RemoteServer("127.0.0.1", port, channel=f"hub-{ch.name}", interface="virtual",
+                           receive_own_messages=False)
+        servers.append(srv)
+        threading.Thread(target=srv.serve_forever, daemon=True).start()
+        print(f"hub: {ch.name} on {url}", flush=True)
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        for s in servers:
+            s.shutdown()
+
+
+def cmd_bus_load(args: argparse.Namespace) -> int:
+    from drivers.busload import bus_loads, check_loads, format_loads
+
+    from .run import layout_of
+
+    cfg = load_config(args.config)
+    loads = bus_loads(layout_of(cfg), cfg.can.channels, cfg.control.rate_hz)
+    print(f"bus load at {cfg.control.rate_hz:g} Hz, worst-case bit stuffing:")
+    print(format_loads(loads))
+    try:
+        for w in check_loads(loads):
+            print(f"warning: {w}")
+    except ValueError as e:
+        print(f"error: {e}")
+        return 1
+    return 0
+
+
+def cmd_check_trajectory(args: argparse.Namespace) -> int:
+    from .feasibility import check_trajectory, format_check
+    from .model import build_robot
+    from .trajectory import QuinticTrajectory
+
+    cfg = load_config(args.config)
+    chk = check_trajectory(cfg, build_robot(cfg), QuinticTrajectory.from_config(cfg.trajectory), args.step)
+    print(format_check(chk))
+    return 0 if chk.within_margin else 1
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hil", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp: argparse.ArgumentParser, scenario: bool = True) -> None:
+        sp.add_argument("--config", default=str(DEFAULT_CONFIG), help="YAML config (default: CRAFT)")
+        if scenario:
+            sp.add_argument("--scenario", help="scenario file (YAML); default: the trajectory, no collision")
+            sp.add_argument("--name", help="which scenario of the file (default: the first)")
+            sp.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
+
+    r = sub.add_parser("run", help="the supervisor against the emulated plant (or the rig)")
+    common(r)
+    r.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    r.add_argument("--rerun", choices=("off", "spawn", "serve", "save"), default="save")
+    r.add_argument("--out", help="run directory (default: runs/<scenario>-<time>)")
+    r.add_argument("--no-plant", action="store_true", help="the plant is elsewhere (hil emulate, the rig)")
+    r.set_defaults(func=cmd_run)
+    e = sub.add_parser("emulate", help="the emulated plant alone on the configured buses, in real time")
+    common(e)
+    e.set_defaults(func=cmd_emulate)
+    h = sub.add_parser("hub", help="serve the configured remote channels on 127.0.0.1 (two-process runs)")
+    common(h, scenario=False)
+    h.set_defaults(func=cmd_hub)
+    b = sub.add_parser("bus-load", help="load of every CAN channel at the loop rate")
+    common(b, scenario=False)
+    b.set_defaults(func=cmd_bus_load)
+    c = sub.add_parser("check-trajectory", help="desired tensions within bounds; Strategy 1 workspace per cable")
+    common(c, scenario=False)
+    c.add_argument("--step", type=float, default=0.01, help="sampling step (s)")
+    c.set_defaults(func=cmd_check_trajectory)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    np.seterr(all="ignore")
+    try:
+        return args.func(args)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""CAN: the DBC-derived codec against cantools, the bus-load budget, the layout checks,
+and the endpoints' handling of frames they cannot use."""
+
+import can
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivers.busload import bus_loads, check_loads, classic_frame_bits
+from drivers.codec import FrameError, load_layout
+from drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+from hil.config import DEFAULT_CONFIG, load_config
+from hil.run import layout_of
+
+
+@pytest.fixture(scope="module")
+def layout(cfg):
+    return layout_of(cfg)
+
+
+def test_every_message_has_the_fast_path(layout):
+    assert all(m._struct is not None for m in layout.messages.values())
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_fast_codec_equals_cantools(layout, data):
+    for m in layout.messages.values():
+        values = [data.draw(st.floats(s.minimum, s.maximum, allow_nan=False)) for s in
+                  sorted(m.message.signals, key=lambda s: s.start)]
+        fast = m.encode(values)
+        raw = np.clip(np.rint((np.array(values) - m.offset) / m.scale), m.raw_min, m.raw_max)
+        ref = m.message.encode(dict(zip(m.signal_names, raw * m.scale + m.offset, strict=True)))
+        assert fast == ref
+        decoded = m.message.decode(ref, decode_choices=False)
+        assert np.allclose(m.decode(fast), [decoded[n] for n in m.signal_names], rtol=0, atol=1e-9)
+
+
+def test_out_of_range_values_saturate(layout):
+    m = layout.by_name("TORQUE_CMD_1_4")
+    assert np.allclose(m.decode(m.encode([100.0, -100.0, 0.0, 1.0])), [32.767, -32.768, 0.0, 1.0])
+
+
+def test_wrong_length_is_a_frame_error(layout):
+    with pytest.raises(FrameError, match="7 bytes"):
+        layout.by_name("TENSION_1_4").decode(bytes(7))
+
+
+def test_layout_must_carry_every_cable_once(cfg):
+    channels = {ch.name: ch.messages for ch in cfg.can.channels}
+    channels["can1"] = [m for m in channels["can1"] if m != "ENCODER_7_8"]
+    with pytest.raises(ValueError, match=r"ENCODER for cables \[1, 2, 3, 4, 5, 6\]"):
+        load_layout(cfg.resolve(cfg.can.dbc), channels)
+    with pytest.raises(ValueError, match="not in craft.dbc"):
+        load_layout(cfg.resolve(cfg.can.dbc), {"can0": ["NO_SUCH_FRAME"]})
+
+
+def test_bus_load_by_hand(cfg, layout):
+    assert classic_frame_bits(8) == 135 and classic_frame_bits(0) == 55     # 47 + 8n + (34 + 8n - 1)//4
+    loads = {c.channel: c for c in bus_loads(layout, cfg.can.channels, 1000.0)}
+    # can0: four 8-byte frames per tick plus two 8-byte status frames at 100 Hz.
+    assert np.isclose(loads["can0"].bits_per_s, 4 * 135 * 1000 + 2 * 135 * 100)
+    assert np.isclose(loads["can1"].load, 4 * 135 * 1000 / 1e6)
+    assert check_loads(list(loads.values())) == []                            # the CRAFT layout fits
+
+
+def test_one_classic_bus_cannot_carry_craft(tmp_path):
+    """All 24 cable signals on one 1 Mbit/s channel: over 100%, refused; at 70..100% warned."""
+    cfg = load_config(DEFAULT_CONFIG)
+    one = [type(cfg.can.channels[0])(name="can0", interface="virtual", channel="x", bitrate=1_000_000,
+                                     messages=[m for ch in cfg.can.channels for m in ch.messages])]
+    layout = load_layout(cfg.resolve(cfg.can.dbc), {"can0": one[0].messages})
+    loads = bus_loads(layout, one, 1000.0)
+    assert loads[0].load > 1.0
+    with pytest.raises(ValueError, match="does not fit"):
+        check_loads(loads)
+    assert check_loads(bus_loads(layout, one, 700.0))[0].startswith("can0 at 78%")   # (8 x 700 + 2 x 100) x 135 bit
+    fd = [one[0].model_copy(update={"fd": True, "data_bitrate": 5_000_000})]
+    assert bus_loads(layout, fd, 1000.0)[0].load < 0.6                        # CAN FD at 5 Mbit/s data fits
+
+
+def test_endpoints_count_frames_they_cannot_use(cfg, layout):
+    channels = {"can0": "t-ep-0", "can1": "t-ep-1"}
+    sup_buses = {n: can.Bus(interface="virtual", channel=c) for n, c in channels.items()}
+    raw = can.Bus(interface="virtual", channel="t-ep-0")
+    plant_buses = {n: can.Bus(interface="virtual", channel=c) for n, c in channels.items()}
+    try:
+        sup = SupervisorEndpoint(layout, sup_buses)
+        plant = PlantEndpoint(layout, plant_buses)
+        plant.write(np.arange(8) * 0.1, np.arange(8) + 10.0, now=0.5, tick=0)
+        raw.send(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False))       # unknown
+        raw.send(can.Message(arbitration_id=0x110, data=bytes(5), is_extended_id=False))       # short
+        raw.send(can.Message(arbitration_id=0x110, is_error_frame=True, is_extended_id=False))  # error frame
+        sup.read(now=1.0)
+        assert sup.counters.unknown_id == 1 and sup.counters.bad_length == 1 and sup.counters.error_frames == 1
+        assert np.allclose(sup.encoder.value, np.arange(8) * 0.1, atol=1e-6)
+        assert np.allclose(sup.tension.value, np.arange(8) + 10.0, atol=0.005)
+        assert np.allclose(sup.encoder.age(1.25), 0.25)
+        sup.write(np.linspace(-1, 1, 8), now=1.0, tick=3)
+        plant.read(now=1.001)
+        assert np.allclose(plant.torque.value, np.linspace(-1, 1, 8), atol=1e-3)
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values(), raw):
+            b.shutdown()

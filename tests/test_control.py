@@ -1,0 +1,68 @@
+"""Joint control and the joint reference."""
+
+import numpy as np
+
+from hil.control import Controller
+from hil.joint import JointState, PidGains, motor_command, pid_step
+from safety.action import Action
+
+
+def test_triple_pole_gains_make_eq1_stable():
+    g = PidGains.triple_pole(40.0)
+    roots = np.roots([1.0, g.kd, g.kp, g.ki])          # e''' + Kd e'' + Kp e' + Ki e = 0
+    assert np.allclose(roots.real, -40.0, atol=1e-2) and np.all(roots.real < 0)
+
+
+def test_pid_drives_an_inertia_to_its_reference():
+    """A frictionless drum I q'' = Gamma_c: the stable sign of eq. (2) brings q to q_d; the
+    printed sign (feedback on q - q_d) would diverge."""
+    inertia, dt = np.full(8, 0.02), 1e-3
+    gains = PidGains.triple_pole(40.0)
+    for sign, converges in ((1.0, True), (-1.0, False)):
+        q, qd, state = np.zeros(8), np.zeros(8), JointState.zeros()
+        target = np.linspace(0.1, 0.8, 8)
+        for _ in range(1500):
+            g = gains if sign > 0 else PidGains(-gains.kp, -gains.ki, -gains.kd)
+            gamma, state = pid_step(state, g, inertia, np.zeros(8), np.zeros(8), target, np.zeros(8),
+                                    np.zeros(8), q, dt, 1.0, 10.0)
+            qd = qd + dt * gamma / inertia
+            q = q + dt * qd
+        assert (np.abs(q - target).max() < 1e-3) == converges
+
+
+def test_friction_compensation_follows_the_desired_velocity():
+    state = JointState.zeros()
+    gamma, _ = pid_step(state, PidGains(0, 0, 0), np.ones(8), np.full(8, 0.2), np.full(8, 0.1), np.zeros(8),
+                        np.linspace(-1, 1, 8), np.zeros(8), np.zeros(8), 1e-3, 1.0, 1.0)
+    qd_d = np.linspace(-1, 1, 8)
+    assert np.allclose(gamma, 0.2 * np.sign(qd_d) + 0.1 * qd_d)
+
+
+def test_saturation_and_scale():
+    out, sat = motor_command(np.full(8, 0.03), np.full(8, 50.0), np.linspace(-20, 20, 8), np.linspace(0, 1, 8),
+                             np.full(8, 8.0))
+    assert np.all(np.abs(out) <= 8.0) and sat[-1] and not sat[0]
+    assert np.isclose(out[0], 1.5)                      # scale 0: only r_d tau_d remains
+
+
+def test_joint_reference_derivatives_are_consistent(cfg, robot, trajectory):
+    """q_d' and q_d'' against finite differences of the q_d sequence along the trajectory."""
+    ctl = Controller(cfg, robot, trajectory)
+    act = Action.nominal(robot.tau_max)
+    qs, qds, qdds = [], [], []
+    q = None
+    for k in range(4000, 9000):
+        out = ctl.step(k * 1e-3, out.reference.q if q is not None else np.zeros(8), act)
+        q = out.reference.q
+        qs.append(out.reference.q)
+        qds.append(out.reference.qd)
+        qdds.append(out.reference.qdd)
+    # The backward differences need two ticks of history: skip the first few.
+    qs, qds, qdds = np.array(qs)[5:], np.array(qds)[5:], np.array(qdds)[5:]
+    fd = (qs[2:] - qs[:-2]) / 2e-3
+    assert np.abs(fd - qds[1:-1]).max() < 2e-3 * np.abs(qds).max() + 1e-4
+    fdd = (qds[2:] - qds[:-2]) / 2e-3
+    # Away from the phase boundaries (where the quintic's jerk, hence tau_d', jumps).
+    t = (np.arange(4005, 9000) * 1e-3)[1:-1]
+    away = np.min(np.abs(t[:, None] - trajectory.starts[None]), axis=1) > 3e-3
+    assert np.abs(fdd - qdds[1:-1])[away].max() < 0.02 * np.abs(qdds).max()

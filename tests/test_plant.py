@@ -1,0 +1,144 @@
+"""The emulated plant: energy balance of the integrator, the hand against a hand
+computation, the non-backdrivable winch, unilateral cables."""
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from hil.config import DEFAULT_CONFIG, load_config
+from hil.plant import Plant, auto_direction
+from hil.scenario import Collision, Scenario
+
+CONSERVATIVE = {
+    "winch": {"friction_coulomb": 0.0, "friction_viscous": 0.0},
+    "plant": {"cable_damping": 0.0, "non_backdrivable": False, "gear_efficiency": 1.0,
+              "comm_cable": {"mass_per_length": 0.0}},
+}
+
+
+def plant_with(overrides=None, collisions=(), seed=0):
+    cfg = load_config(DEFAULT_CONFIG, overrides)
+    return Plant(cfg, Scenario(name="t", seed=seed, duration=10.0, collisions=list(collisions)))
+
+
+def total_energy(plant, torque):
+    # The constant motor torque is a conservative load: its potential is -Gamma . q.
+    return plant.energy() - float(torque @ plant.state.q)
+
+
+@pytest.mark.parametrize("substeps", [2, 4])
+def test_energy_is_conserved_without_dissipation(substeps):
+    plant = plant_with({**CONSERVATIVE, "plant": {**CONSERVATIVE["plant"], "substeps": substeps}})
+    torque = plant.robot.drum_radius * plant.truth.tension        # holds the equilibrium
+    plant.state.velocity[:] = [0.05, -0.03, 0.02]
+    plant.state.omega[:] = [0.05, 0.0, -0.04]
+    plant._tension(plant.state)
+    e0 = total_energy(plant, torque)
+    kinetic0 = 0.5 * plant.robot.mass * 0.05**2
+    drift = []
+    for _ in range(2000):
+        plant.advance(torque)
+        drift.append(total_energy(plant, torque) - e0)
+    drift = np.abs(drift)
+    assert drift.max() < 0.03 * kinetic0, drift.max() / kinetic0
+    # The motion is real: the platform oscillated (elastic and kinetic energy exchanged).
+    assert np.linalg.norm(plant.state.velocity) > 1e-3
+
+
+def test_damping_and_friction_only_dissipate():
+    plant = plant_with({"plant": {"comm_cable": {"mass_per_length": 0.0}}})
+    torque = plant.robot.drum_radius * plant.truth.tension
+    plant.state.velocity[:] = [0.05, -0.03, 0.02]
+    plant._tension(plant.state)
+    energies = []
+    for _ in range(1000):
+        plant.advance(torque)
+        energies.append(plant.energy() - float(torque @ plant.state.q))
+    energies = np.array(energies)
+    assert energies[-1] < energies[0] and np.all(np.diff(energies) < 1e-6)
+
+
+def test_at_rest_the_homed_plant_is_in_equilibrium():
+    plant = plant_with()
+    torque = plant.robot.drum_radius * plant.truth.tension
+    p0 = plant.state.position.copy()
+    for _ in range(500):
+        plant.advance(torque)
+    assert np.linalg.norm(plant.state.position - p0) < 1e-4
+
+
+def test_non_backdrivable_winch_is_not_turned_by_tension():
+    plant = plant_with()
+    q0 = plant.state.q.copy()
+    for _ in range(300):
+        plant.advance(np.zeros(8))            # no motor torque: tension alone pulls on the drums
+    assert np.abs(plant.state.q - q0).max() == 0.0
+    free = plant_with({"plant": {"non_backdrivable": False}})
+    for _ in range(300):
+        free.advance(np.zeros(8))
+    assert np.all(free.state.q < q0 - 1e-3)   # backdrivable: the cables unwind the drums
+
+
+def test_only_motor_torque_pays_out_a_non_backdrivable_winch():
+    plant = plant_with()
+    q0 = plant.state.q.copy()
+    torque = plant.robot.drum_radius * plant.truth.tension
+    torque[2] = -0.5                          # drive drum 3 backwards
+    for _ in range(200):
+        plant.advance(torque)
+    assert plant.state.q[2] < q0[2] - 1e-3
+
+
+def test_a_slack_cable_pulls_nothing():
+    plant = plant_with()
+    plant.state.q[4] -= 0.05 / plant.robot.drum_radius[4]      # pay out 5 cm of cable 5
+    plant._tension(plant.state)
+    assert plant.truth.tension[4] == 0.0
+    assert np.all(plant.truth.tension[np.arange(8) != 4] > 0)
+
+
+def test_hand_contact_force_against_a_hand_computation():
+    """Point pulleys, platform held: the hand pushes cable 3 across at 40% of its length.
+    Balance k (delta - x) = tau(x) (x / a1 + x / a2) with the bent length solved by brentq."""
+    depth, frac, cable = 0.12, 0.4, 3
+    col = Collision(cable=cable, start=0.0, position=frac, depth=depth, ramp=0.1, hold=5.0, release=0.1)
+    # Static case: no hand damping (with damping the contact point only creeps there).
+    plant = plant_with({"pulleys": {"radius": 0.0}, "plant": {"hand": {"stiffness": 1500.0, "damping": 0.0}}}, [col])
+    s = plant.state
+    s.t = 1.0                                  # in the hold phase
+    plant._tension(s)
+    contact = plant.contacts[0]
+    rob, i = plant.robot, cable - 1
+    a = rob.swivel_points[i]
+    b = s.position + s.rot @ rob.anchors[i]
+    length = np.linalg.norm(b - a)
+    d = auto_direction((b - a) / length)
+    assert np.allclose(contact.direction, d)
+    l_u = rob.l_ref[i] - rob.drum_radius[i] * s.q[i]
+    k = plant.hand_k
+    l1, l2 = frac * length, (1 - frac) * length
+
+    def balance(x):
+        a1, a2 = np.hypot(l1, x), np.hypot(l2, x)
+        tau = rob.stiffness[i] * (rob.post_length[i] + a1 + a2 - l_u) / l_u
+        return k * (depth - x) - tau * (x / a1 + x / a2)
+
+    x = brentq(balance, 0.0, depth, xtol=1e-12)
+    assert abs(contact.x - x) < 1e-6
+    assert abs(contact.force - k * (depth - x)) < 1e-3
+    assert plant.truth.contact_force == contact.force > 1.0
+    # The bent cable pulls the platform toward the contact point, not the pulley.
+    bend = contact.origin + contact.x * contact.direction
+    tension = rob.stiffness[i] * (rob.post_length[i] + np.linalg.norm(bend - a) + np.linalg.norm(b - bend) - l_u) / l_u
+    assert abs(plant.truth.tension[i] - tension) < 1e-6
+
+
+def test_measurements_are_quantised_and_noisy():
+    plant = plant_with(seed=5)
+    q, tau = plant.measure()
+    step = 2 * np.pi / plant.cfg.plant.encoder_counts_per_rev
+    assert np.allclose(np.round(q / step) * step, q) and np.abs(q - plant.state.q).max() <= step / 2 + 1e-12
+    errs = np.array([plant.measure()[1] - plant.truth.tension for _ in range(2000)])
+    assert abs(errs.std() - plant.cfg.plant.tension_noise) < 0.05
+    other = plant_with(seed=6)
+    assert not np.allclose(other.measure()[1], plant_with(seed=5).measure()[1])

@@ -1,0 +1,79 @@
+"""End to end in lock-step against the emulated plant, through the CAN buses."""
+
+import json
+
+import can
+import cantools
+import numpy as np
+import pytest
+
+from hil.run import run
+from hil.scenario import Scenario
+from hil.summary import TIMING_KEYS
+
+
+def strip_timing(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in TIMING_KEYS}
+
+
+@pytest.mark.slow
+def test_the_60s_trajectory_without_collision(cfg, tmp_path):
+    out = run(cfg, Scenario(name="traj", seed=1, duration=60.0), tmp_path, rerun_mode="off")
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["ticks"] == 60000 and s["duration_s"] == 60.0
+    assert s["tracking"]["position_max_mm"] < 10.0
+    assert cfg.tension.min <= s["tension"]["desired_min_n"] and s["tension"]["desired_max_n"] <= cfg.tension.max
+    assert s["tension"]["qp_failures"] == 0
+    # The paper's observation: without collision |dtau| stays within about 4.5 N.
+    dtau = out.recorder["tau_m"] - out.recorder["tau_d"]
+    assert np.abs(dtau[500:]).max() < 5.0 and 0.4 < dtau.std() < 1.2
+    print("60 s lock-step:", json.dumps({k: s[k] for k in ("tracking", "tension", "wall_s", "realtime_factor")}))
+
+
+@pytest.fixture(scope="module")
+def short_runs(cfg, tmp_path_factory):
+    runs = {}
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        d = tmp_path_factory.mktemp(name)
+        runs[name] = run(cfg, Scenario(name="short", seed=seed, duration=2.0), d, rerun_mode="off")
+    return runs
+
+
+def test_same_seed_same_summary(short_runs):
+    a, b = (json.loads((short_runs[k].out_dir / "summary.json").read_text()) for k in "ab")
+    assert strip_timing(a) == strip_timing(b)
+    assert np.array_equal(short_runs["a"].recorder["tau_m"], short_runs["b"].recorder["tau_m"])
+
+
+def test_different_seed_different_noise(short_runs):
+    ta, tc = short_runs["a"].recorder["tau_m"], short_runs["c"].recorder["tau_m"]
+    assert not np.allclose(ta, tc)
+
+
+def test_the_can_log_gives_back_the_measurements(cfg, short_runs):
+    """Decode can.log with cantools and the DBC: the encoder and tension values the
+    supervisor received at each tick are the ones it controlled on."""
+    rec = short_runs["a"].recorder
+    db = cantools.database.load_file(str(cfg.resolve(cfg.can.dbc)))
+    q = {}
+    tau = {}
+    sent_torque = {}
+    for msg in can.LogReader(str(short_runs["a"].out_dir / "can.log")):
+        k = round(msg.timestamp * 1000)
+        m = db.get_message_by_frame_id(msg.arbitration_id)
+        values = m.decode(msg.data)
+        for name, v in values.items():
+            kind, _, cable = name.partition("_")
+            if kind == "ENCODER" and msg.is_rx:
+                q.setdefault(k, {})[int(cable)] = v
+            elif kind == "TENSION" and msg.is_rx:
+                tau.setdefault(k, {})[int(cable)] = v
+            elif kind == "TORQUE" and not msg.is_rx:
+                sent_torque.setdefault(k, {})[int(cable)] = v
+    ticks = rec["t"]
+    assert len(q) == len(ticks)
+    for i, t in enumerate(ticks):
+        k = round(t * 1000)
+        assert np.allclose([q[k][c] for c in range(1, 9)], rec["q"][i], atol=1e-9)
+        assert np.allclose([tau[k][c] for c in range(1, 9)], rec["tau_m"][i], atol=1e-9)
+        assert np.allclose([sent_torque[k][c] for c in range(1, 9)], rec["torque"][i], atol=5e-4)

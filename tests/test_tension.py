@@ -1,0 +1,93 @@
+"""osqp against the exact polygon solver of tools/exact_tension.py."""
+
+import numpy as np
+import pytest
+
+from hil.feasibility import check_trajectory
+from hil.model import igem, inverse_dynamics
+from hil.pose import rotation
+from hil.tension import TensionDistributor
+from tools.exact_tension import exact_min_norm
+
+
+def random_problem(rng, robot):
+    p = np.array([rng.uniform(0.9, 2.7), rng.uniform(1.0, 3.4), rng.uniform(0.4, 1.8)])
+    r = rotation(np.radians(rng.uniform(-8, 8, 3)))
+    geo = igem(robot, p, r)
+    w_ext = inverse_dynamics(robot, r, rng.normal(0, 0.5, 3), rng.normal(0, 0.3, 3), rng.normal(0, 0.5, 3))
+    tau_max = robot.tau_max.copy()
+    if rng.random() < 0.6:                       # the safety pipeline lowers one bound
+        tau_max[rng.integers(8)] = robot.tau_min[0]
+    return geo, w_ext, tau_max
+
+
+def test_osqp_agrees_with_the_exact_solver_on_1000_feasible_poses(robot):
+    rng = np.random.default_rng(42)
+    qp = TensionDistributor()
+    feasible = infeasible = constrained = 0
+    worst = 0.0
+    while feasible < 1000:
+        geo, w_ext, tau_max = random_problem(rng, robot)
+        res = qp.solve(geo.w, w_ext, robot.tau_min, tau_max, force_qp=True)
+        lam = exact_min_norm(res.null_basis, robot.tau_min - res.particular, tau_max - res.particular)
+        if lam is None:
+            infeasible += 1
+            assert not res.ok and res.infeasible, res.status
+            continue
+        assert res.ok, res.status
+        exact = res.particular + res.null_basis @ lam
+        worst = max(worst, np.abs(res.tau - exact).max())
+        constrained += bool(np.abs(lam).max() > 0)
+        feasible += 1
+    assert worst < 1e-3
+    assert constrained > 300 and infeasible > 50       # both kinds of case were exercised
+    print(f"max |osqp - exact| = {worst:.2e} N over {feasible} poses ({constrained} with active bounds); "
+          f"{infeasible} infeasible detected")
+
+
+def test_the_unconstrained_shortcut_is_the_qp_optimum(robot, trajectory):
+    qp = TensionDistributor()
+    for t in np.linspace(0, 60, 31):
+        des = trajectory(float(t))
+        geo = igem(robot, des.position, des.rot)
+        w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
+        a = qp.solve(geo.w, w_ext, robot.tau_min, robot.tau_max)
+        b = qp.solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
+        assert a.status == "unconstrained" and np.abs(a.tau - b.tau).max() < 1e-6
+
+
+def test_infeasible_is_reported_never_clipped(robot):
+    geo = igem(robot, np.array([1.78, 2.23, 0.87]), np.eye(3))
+    w_ext = inverse_dynamics(robot, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, np.full(8, 5.0))   # 8 x 5 N cannot hold 98 N
+    assert not res.ok and res.infeasible and res.tau is None
+
+
+def test_per_cable_upper_bound_is_honoured(robot):
+    geo = igem(robot, np.array([1.5, 2.0, 0.9]), np.eye(3))
+    w_ext = inverse_dynamics(robot, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    qp = TensionDistributor()
+    for c in range(8):
+        tau_max = robot.tau_max.copy()
+        tau_max[c] = 3.0
+        res = qp.solve(geo.w, w_ext, robot.tau_min, tau_max)
+        if res.ok:
+            assert res.tau[c] <= 3.0 + 1e-6 and np.abs(geo.w @ res.tau + w_ext).max() < 1e-6
+
+
+@pytest.fixture(scope="module")
+def check(cfg, robot, trajectory):
+    return check_trajectory(cfg, robot, trajectory, step=0.05)
+
+
+def test_trajectory_tensions_within_bounds_with_margin(check):
+    assert check.feasible.all() and check.within_margin
+    assert np.nanmin(check.tau) >= check.tau_min + check.margin
+
+
+def test_strategy_1_workspace_covers_the_papers_collision_times(check):
+    """Fig. 4/8: cable 8 near 31.9 s; Fig. 5: cable 8 near 10 s, 4 near 30 s, 7 near 50 s."""
+    def held(cable, t):
+        return bool(check.held_feasible[np.argmin(np.abs(check.times - t)), cable - 1])
+
+    assert held(8, 10.0) and held(4, 30.0) and held(7, 50.0) and held(8, 31.9) and held(8, 32.6)

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Create or reuse the project's environment (.venv) and install the project into it.
+# Sourced by tools/demo and tools/test; re-installs only when pyproject.toml changed.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="$ROOT/.venv"
+PY="${PYTHON:-python3}"
+if [ ! -x "$VENV/bin/python" ]; then
+  "$PY" -m venv "$VENV"
+  "$VENV/bin/python" -m pip install --quiet --upgrade pip
+fi
+STAMP="$VENV/.cdpr-hil-installed"
+HASH="$(sha256sum "$ROOT/pyproject.toml" | cut -d' ' -f1)"
+if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$HASH" ]; then
+  "$VENV/bin/python" -m pip install --quiet -e "$ROOT[dev]"
+  echo "$HASH" > "$STAMP"
+fi
+export PATH="$VENV/bin:$PATH"
