@@ -25,8 +25,8 @@ class TrajectoryCheck:
 
     @property
     def within_margin(self) -> bool:
-        ok = self.feasible.all()
-        return bool(ok and np.all(self.tau >= self.tau_min + self.margin) and np.all(self.tau <= self.tau_max - self.margin))
+        lo, hi = self.tau_min + self.margin, self.tau_max - self.margin
+        return bool(self.feasible.all() and np.all(self.tau >= lo) and np.all(self.tau <= hi))
 
     def intervals(self, cable: int) -> list[tuple[float, float]]:
         """Time spans (s) where cable (1..8) can be held at tau_min."""

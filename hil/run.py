@@ -78,8 +78,9 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     log = CanLog(out_dir / "can.log")
     sup_buses = open_buses(cfg.can.channels)
     plant_buses = open_buses(cfg.can.channels) if emulate else {}
-    sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, cfg.control.rate_hz), trajectory_of(cfg, scenario))
-    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=cfg.control.rate_hz)) if emulate else None
+    rate = cfg.control.rate_hz
+    sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, rate), trajectory_of(cfg, scenario))
+    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate)) if emulate else None
     result = LoopResult(0, 0.0, 0, None)
     try:
         with _Signals() as sigs:

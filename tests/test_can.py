@@ -52,7 +52,7 @@ def test_layout_must_carry_every_cable_once(cfg):
     channels["can1"] = [m for m in channels["can1"] if m != "ENCODER_7_8"]
     with pytest.raises(ValueError, match=r"ENCODER for cables \[1, 2, 3, 4, 5, 6\]"):
         load_layout(cfg.resolve(cfg.can.dbc), channels)
-    with pytest.raises(ValueError, match="not in craft.dbc"):
+    with pytest.raises(ValueError, match=r"not in craft\.dbc"):
         load_layout(cfg.resolve(cfg.can.dbc), {"can0": ["NO_SUCH_FRAME"]})
 
 

@@ -50,9 +50,9 @@ def test_joint_reference_derivatives_are_consistent(cfg, robot, trajectory):
     ctl = Controller(cfg, robot, trajectory)
     act = Action.nominal(robot.tau_max)
     qs, qds, qdds = [], [], []
-    q = None
+    q = np.zeros(8)
     for k in range(4000, 9000):
-        out = ctl.step(k * 1e-3, out.reference.q if q is not None else np.zeros(8), act)
+        out = ctl.step(k * 1e-3, q, act)
         q = out.reference.q
         qs.append(out.reference.q)
         qds.append(out.reference.qd)

@@ -135,7 +135,7 @@ def test_hand_contact_force_against_a_hand_computation():
 
 def test_measurements_are_quantised_and_noisy():
     plant = plant_with(seed=5)
-    q, tau = plant.measure()
+    q, _tau = plant.measure()
     step = 2 * np.pi / plant.cfg.plant.encoder_counts_per_rev
     assert np.allclose(np.round(q / step) * step, q) and np.abs(q - plant.state.q).max() <= step / 2 + 1e-12
     errs = np.array([plant.measure()[1] - plant.truth.tension for _ in range(2000)])

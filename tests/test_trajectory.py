@@ -26,7 +26,7 @@ def test_continuity_and_rest_at_every_phase_boundary(trajectory):
 def test_derivatives_are_the_finite_differences(trajectory):
     h = 1e-5
     for t in np.linspace(0.3, 59.7, 200):
-        x, dx, ddx = trajectory.coordinates(t)
+        _x, dx, ddx = trajectory.coordinates(t)
         xp, dxp, _ = trajectory.coordinates(t + h)
         xm, dxm, _ = trajectory.coordinates(t - h)
         assert np.allclose((xp - xm) / (2 * h), dx, atol=1e-7)
