@@ -13,6 +13,7 @@ hot path beyond numpy's small temporaries); the summary and the telemetry read t
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -78,14 +79,24 @@ def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPla
 def run_loop(sup: Supervisor, plant: EmulatedPlant | None, n_ticks: int, clock: str, rec: Recorder,
              should_stop=lambda: None) -> LoopResult:
     """Run n_ticks; `plant` None means the plant is elsewhere (another process, the rig)."""
+    if plant is not None:
+        plant.publish(0.0)
+    # No cyclic garbage is made per tick: keep the collector's pauses out of the loop.
+    gc.collect()
+    gc.disable()
+    try:
+        return _ticks(sup, plant, n_ticks, clock, rec, should_stop)
+    finally:
+        gc.enable()
+
+
+def _ticks(sup: Supervisor, plant: EmulatedPlant | None, n_ticks: int, clock: str, rec: Recorder,
+           should_stop) -> LoopResult:
     dt = sup.cfg.period
     perf = time.perf_counter
     misses = 0
     stopped = None
-    if plant is not None:
-        plant.publish(0.0)
     wall0 = perf()
-    k = 0
     for k in range(n_ticks):
         t = k * dt
         jitter = 0.0

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .config import N_CABLES, Config
-from .pose import rotation
+from .pose import cross, rotation
 
 HOMING_TENSION = 20.0  # N: cable tension at which the encoders are zeroed (a convention)
 
@@ -81,7 +81,7 @@ def pulley_exit(
 
 def wrench_matrix(u: np.ndarray, lever: np.ndarray) -> np.ndarray:
     """W (6x8) from unit vectors (8,3) and the anchors relative to the platform origin (8,3)."""
-    return np.vstack((u.T, np.cross(lever, u).T))
+    return np.vstack((u.T, cross(lever, u).T))
 
 
 def igem(robot: CableRobot, position: np.ndarray, rot: np.ndarray) -> Geometry:
@@ -116,7 +116,7 @@ def inverse_dynamics(
     w = np.empty(6)
     w[:3] = robot.mass * accel
     w[2] += robot.mass * robot.gravity          # - w_g, gravity along -z
-    w[3:] = inertia @ omega_dot + np.cross(omega, inertia @ omega)
+    w[3:] = inertia @ omega_dot + cross(omega, inertia @ omega)
     if w_e is not None:
         w -= w_e
     return w

@@ -16,7 +16,11 @@ in `substeps` semi-implicit Euler steps).
   never turns the drum: only motor torque does.
 - Hand: a compliant hand (stiffness, damping) pressing cable c at a point. The
   cable bends around the contact point C (two straight segments, one tension);
-  C sits where the hand force balances the cable's pull, solved every substep.
+  C sits where the hand force balances the cable's pull, solved every substep:
+  along the push direction d, C = origin + x d balances k (delta - x) + c (delta' - x')
+  (the hand) against tau(x) (e1 + e2).d (the two segments pulling C back); both sides
+  are monotone in x, so a bracketed secant (Illinois) search on [x_free, delta] finds it.
+The inner loop is compiled (hil.plant_kernel).
 """
 
 from __future__ import annotations
@@ -26,9 +30,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import plant_kernel as kernel
 from .config import Config
 from .model import CableRobot, build_robot, igem, pulley_exit, unstretched_length
-from .pose import rotate_by, rotation
+from .pose import rotation
 from .scenario import Collision, Scenario
 from .trajectory import quintic
 
@@ -86,6 +91,9 @@ def auto_direction(u: np.ndarray) -> np.ndarray:
     return d / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
 
 
+_ZERO3 = np.zeros(3)
+
+
 def _norm(v: np.ndarray) -> float:
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
@@ -114,6 +122,8 @@ class Plant:
         self.torque = np.zeros(8)
         self.truth = Truth()
         self.inertia_body = self.robot.inertia_body
+        self.inertia_body_inv = np.linalg.inv(self.inertia_body)
+        self._tau, self._pull, self._lever = np.zeros(8), np.zeros((8, 3)), np.zeros((8, 3))
         self.state = self._equilibrium_start()
         self._tension(self.state)
 
@@ -141,147 +151,50 @@ class Plant:
                 return c
         return None
 
-    def _tension(self, s: PlantState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Cable tensions, the unit vectors along which they pull the anchors, and the levers."""
-        rob = self.robot
-        lever = rob.anchors @ s.rot.T
-        anchors = s.position + lever
-        targets = anchors.copy()
+    def _hand(self, s: PlantState) -> tuple:
+        """The kernel's contact arguments at time s.t (the hand meets the straight cable at onset)."""
         contact = self._active_contact(s.t)
-        bend = None
-        if contact is not None:
-            bend = self._contact_point(contact, s, anchors)
-            if bend is not None:
-                targets[contact.collision.cable - 1] = bend
-        _exits, u, free, arc = pulley_exit(rob.swivel_points, rob.swivel_axes, rob.pulley_radius, targets)
-        length = rob.post_length + arc + free
-        pull = -u                                # from the anchor toward the pulley
-        anchor_vel = s.velocity + np.cross(s.omega, lever)
-        l_dot = np.sum(u * anchor_vel, axis=1)
-        if bend is not None:
-            i = contact.collision.cable - 1
-            seg = anchors[i] - bend
-            seg_len = _norm(seg)
-            length[i] += seg_len
-            pull[i] = -seg / seg_len
-            l_dot[i] = -pull[i] @ anchor_vel[i]
-        l_u = rob.l_ref - rob.drum_radius * s.q
-        strain = (length - l_u) / l_u
-        strain_rate = (l_dot + rob.drum_radius * s.qd) / l_u
-        tau = rob.stiffness * (strain + self.damping_time * strain_rate)
-        tau = np.where(strain > 0.0, np.maximum(tau, 0.0), 0.0)
-        self.truth.tension = tau
-        if bend is None:
-            self.truth.contact_force, self.truth.contact_cable, self.truth.contact_point = 0.0, 0, None
-        return tau, pull, lever
-
-    def _contact_point(self, contact: Contact, s: PlantState, anchors: np.ndarray) -> np.ndarray | None:
-        """Where the hand holds the cable, or None if the hand does not touch it.
-
-        Along the push direction d, the hand rest point is origin + delta d. The contact
-        point C = origin + x d balances k (delta - x) + c (delta' - x') (the hand) against
-        tau(x) (e1 + e2).d (the two cable segments pulling C back); both sides are monotone
-        in x, so a bracketed secant (Illinois) search on [x_free, delta] finds it.
-        """
-        rob = self.robot
+        if contact is None:
+            return None, (-1, _ZERO3, _ZERO3, 0.0, 0.0, 0.0)
         i = contact.collision.cable - 1
-        anchor = anchors[i]
-        swivel, axis, radius = rob.swivel_points[i : i + 1], rob.swivel_axes[i : i + 1], rob.pulley_radius[i : i + 1]
-        if contact.origin is None:                 # onset: the hand meets the straight cable
-            exit_pt, u, free, _ = pulley_exit(swivel, axis, radius, anchor[None])
+        if contact.origin is None:
+            rob = self.robot
+            anchor = s.position + s.rot @ rob.anchors[i]
+            exit_pt, u, free, _ = pulley_exit(rob.swivel_points[i : i + 1], rob.swivel_axes[i : i + 1],
+                                              rob.pulley_radius[i : i + 1], anchor[None])
             contact.origin = exit_pt[0] + contact.collision.position * free[0] * u[0]
             d = contact.collision.direction
             contact.direction = auto_direction(u[0]) if d == "auto" else np.asarray(d, float) / _norm(np.asarray(d))
             contact.x = 0.0
-        origin, d = contact.origin, contact.direction
-        delta, delta_rate = contact.depth(s.t)
-        # Where the straight cable crosses the push line now (the platform moves).
-        exit_pt, u, _, _ = pulley_exit(swivel, axis, radius, anchor[None])
-        exit_pt, u = exit_pt[0], u[0]
-        rel = origin - exit_pt
-        along = rel @ u
-        x_free = -((rel - along * u) @ d)
-        if delta <= x_free:
-            contact.force, contact.x = 0.0, x_free
-            return None
-        # Exit point with the bend at the previous contact point (it moves by micrometres).
-        bend_prev = origin + max(contact.x, x_free) * d
-        exit_pt, _, _, arc = pulley_exit(swivel, axis, radius, bend_prev[None])
-        exit_pt, arc0 = exit_pt[0], rob.post_length[i] + arc[0]
-        l_u = rob.l_ref[i] - rob.drum_radius[i] * s.q[i]
-        es = rob.stiffness[i]
-        x_prev = contact.x
-        k, c, h = self.hand_k, self.hand_c, self.h
+        delta, rate = contact.depth(s.t)
+        return contact, (i, contact.origin, contact.direction, delta, rate, contact.x)
 
-        def residual(x: float) -> tuple[float, float]:
-            p = origin + x * d
-            e1, e2 = exit_pt - p, anchor - p
-            n1, n2 = _norm(e1), _norm(e2)
-            strain = (arc0 + n1 + n2 - l_u) / l_u
-            tau = es * strain if strain > 0.0 else 0.0
-            hand = k * (delta - x) + c * (delta_rate - (x - x_prev) / h)
-            return hand + tau * ((e1 / n1 + e2 / n2) @ d), max(hand, 0.0)
-
-        lo, hi = x_free, delta
-        f_lo, _ = residual(lo)
-        f_hi, _ = residual(hi)
-        if f_hi >= 0.0:                             # cable slack: the hand reaches its rest point
-            x = hi
-        elif f_lo <= 0.0:
-            x = lo
+    def _tension(self, s: PlantState) -> None:
+        """Tensions, pulls and levers of state s into the work arrays, and the contact (truth)."""
+        rob = self.robot
+        contact, args = self._hand(s)
+        touching, x, force, bx, by, bz = kernel.evaluate(
+            rob.swivel_points, rob.swivel_axes, rob.pulley_radius, rob.post_length, rob.anchors, rob.drum_radius,
+            rob.stiffness, rob.l_ref, self.damping_time, s.position, s.rot, s.velocity, s.omega, s.q, s.qd,
+            *args, self.hand_k, self.hand_c, self.h, self._tau, self._pull, self._lever)
+        self.truth.tension = self._tau.copy()
+        if contact is not None:
+            contact.x, contact.force = x, force
+        if touching:
+            self.truth.contact_force, self.truth.contact_cable = force, contact.collision.cable
+            self.truth.contact_point = np.array([bx, by, bz])
         else:
-            side = 0
-            x = lo
-            for _ in range(40):
-                x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
-                f, _ = residual(x)
-                if abs(f) < 1e-6 or hi - lo < 1e-10:
-                    break
-                if f > 0.0:
-                    lo, f_lo = x, f
-                    if side == 1:
-                        f_hi *= 0.5
-                    side = 1
-                else:
-                    hi, f_hi = x, f
-                    if side == -1:
-                        f_lo *= 0.5
-                    side = -1
-        _, force = residual(x)
-        contact.x, contact.force = x, force
-        point = origin + x * d
-        self.truth.contact_force, self.truth.contact_cable, self.truth.contact_point = force, i + 1, point
-        return point
+            self.truth.contact_force, self.truth.contact_cable, self.truth.contact_point = 0.0, 0, None
 
     def _substep(self, s: PlantState) -> None:
-        rob, h = self.robot, self.h
-        tau, pull, lever = self._tension(s)
-        # Platform.
-        forces = tau[:, None] * pull
-        force = forces.sum(axis=0)
-        force[2] -= rob.mass * rob.gravity + self.comm_weight * _norm(self.hang_point - s.position)
-        moment = np.cross(lever, forces).sum(axis=0)
-        inertia = s.rot @ self.inertia_body @ s.rot.T
-        omega_dot = np.linalg.solve(inertia, moment - np.cross(s.omega, inertia @ s.omega))
-        s.velocity += (h / rob.mass) * force
-        s.omega += h * omega_dot
-        s.position += h * s.velocity
-        s.rot = rotate_by(s.rot, h * s.omega)
-        # Winches.
-        load = rob.drum_radius * tau
-        drive_in = self.torque - load / self.eta - rob.friction_coulomb      # net torque if winding in
-        drive_out = self.torque - self.eta_back * load + rob.friction_coulomb  # net torque if paying out
-        qd = s.qd
-        moving_in, moving_out = qd > 0.0, qd < 0.0
-        at_rest = ~(moving_in | moving_out)
-        net = np.where(moving_in | (at_rest & (drive_in > 0.0)), drive_in, 0.0)
-        net = np.where(moving_out | (at_rest & (drive_out < 0.0)), drive_out, net)
-        new_qd = (qd + h * net / rob.winch_inertia) / (1.0 + h * rob.friction_viscous / rob.winch_inertia)
-        # Friction cannot reverse the motion within a step: it stops the drum.
-        new_qd = np.where(qd * new_qd < 0.0, 0.0, new_qd)
-        s.qd = new_qd
-        s.q = s.q + h * new_qd
-        s.t += h
+        rob = self.robot
+        self._tension(s)
+        kernel.integrate(
+            self._tau, self._pull, self._lever, rob.mass, rob.gravity,
+            self.comm_weight * _norm(self.hang_point - s.position), self.inertia_body, self.inertia_body_inv,
+            self.eta, self.eta_back, self.torque, rob.drum_radius, rob.winch_inertia, rob.friction_coulomb,
+            rob.friction_viscous, self.h, s.position, s.rot, s.velocity, s.omega, s.q, s.qd)
+        s.t += self.h
 
     # -- the tick -------------------------------------------------------------------
 

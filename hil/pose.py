@@ -48,6 +48,13 @@ def angular_velocity_acceleration(
     return e @ rates, e @ accels + de @ rates
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b along the last axis; np.cross's axis handling costs more than the product for 3-vectors."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
@@ -59,8 +66,8 @@ def rotate_by(r: np.ndarray, omega_dt: np.ndarray) -> np.ndarray:
         return r
     k = skew(omega_dt / angle)
     step = np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
-    u, _, vt = np.linalg.svd(step @ r)
-    return u @ vt
+    r = step @ r
+    return 1.5 * r - 0.5 * (r @ r.T) @ r      # one Newton step of the polar decomposition: stays orthonormal
 
 
 def angles_of(r: np.ndarray) -> np.ndarray:

@@ -1,0 +1,110 @@
+"""Benchmark of the control stages per tick along the CRAFT trajectory.
+
+    .venv/bin/python tools/bench_control.py [--ticks N]
+
+Prints p50 / p99 (us) of IGEM, IDM, tension distribution and joint control, and the
+tension distribution three ways in the same run: osqp on every tick (forced), the
+exact polygon solver of tools/exact_tension.py, and the production path (osqp only
+when a bound is active). Runs once with nominal bounds and once with cable 8 held at
+tau_min (the safety pipeline's Strategy 1), where osqp has active constraints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from hil.config import load_config  # noqa: E402
+from hil.control import joint_reference  # noqa: E402
+from hil.joint import JointState, PidGains, pid_step  # noqa: E402
+from hil.model import build_robot, igem, inverse_dynamics  # noqa: E402
+from hil.tension import TensionDistributor  # noqa: E402
+from hil.trajectory import QuinticTrajectory  # noqa: E402
+from tools.exact_tension import exact_min_norm  # noqa: E402
+
+
+@contextlib.contextmanager
+def quiet_stdout():
+    """osqp's C code prints a line when polishing finds no active set: hide fd 1 meanwhile."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
+    cfg = load_config()
+    robot = build_robot(cfg)
+    traj = QuinticTrajectory.from_config(cfg.trajectory)
+    gains = PidGains.triple_pole(cfg.control.pid_bandwidth)
+    tau_max = robot.tau_max.copy()
+    if held_cable is not None:
+        tau_max[held_cable - 1] = robot.tau_min[0]
+    qp_forced, qp_prod = TensionDistributor(), TensionDistributor()
+    state, history = JointState.zeros(), None
+    times = {k: np.zeros(ticks) for k in ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint")}
+    perf = time.perf_counter
+    dt = cfg.period
+    step = traj.duration / ticks
+    worst = 0.0
+    for k in range(ticks):
+        t = k * step
+        des = traj(t)
+        t0 = perf()
+        geo = igem(robot, des.position, des.rot)
+        t1 = perf()
+        w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
+        t2 = perf()
+        forced = qp_forced.solve(geo.w, w_ext, robot.tau_min, tau_max, force_qp=True)
+        t3 = perf()
+        lam = exact_min_norm(forced.null_basis, robot.tau_min - forced.particular, tau_max - forced.particular)
+        t4 = perf()
+        prod = qp_prod.solve(geo.w, w_ext, robot.tau_min, tau_max)
+        t5 = perf()
+        tau = prod.tau if prod.ok else robot.tau_min
+        ref, history = joint_reference(robot, geo, np.concatenate((des.velocity, des.omega)), tau, history, dt)
+        _, state = pid_step(state, gains, robot.winch_inertia, robot.friction_coulomb, robot.friction_viscous,
+                            ref.q, ref.qd, ref.qdd, ref.q, dt, 0.3, 0.05)
+        t6 = perf()
+        for key, a, b in (("igem", t0, t1), ("idm", t1, t2), ("osqp_forced", t2, t3), ("exact", t3, t4),
+                          ("tension_production", t4, t5), ("joint", t5, t6)):
+            times[key][k] = b - a
+        if lam is not None and forced.ok:
+            worst = max(worst, float(np.abs(forced.tau - (forced.particular + forced.null_basis @ lam)).max()))
+    times["worst_diff"] = np.array([worst])
+    return times
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--ticks", type=int, default=6000, help="samples along the 60 s trajectory")
+    args = ap.parse_args()
+    results = {}
+    for label, held in (("nominal bounds", None), ("cable 8 held at tau_min", 8)):
+        with quiet_stdout():
+            results[label] = run(args.ticks, held)
+    print(f"control stages per tick, {args.ticks} ticks along the CRAFT trajectory (us, p50 / p99)")
+    for label, tm in results.items():
+        print(f"\n{label}:")
+        for key in ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint"):
+            us = tm[key] * 1e6
+            print(f"  {key:<20} {np.percentile(us, 50):8.1f} / {np.percentile(us, 99):8.1f}")
+        ratio = np.median(tm["osqp_forced"]) / np.median(tm["exact"])
+        print(f"  osqp / exact solver (medians): {ratio:.3f}   max |osqp - exact| {tm['worst_diff'][0]:.1e} N")
+
+
+if __name__ == "__main__":
+    main()
