@@ -14,6 +14,7 @@ hot path beyond numpy's small temporaries); the summary and the telemetry read t
 from __future__ import annotations
 
 import gc
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -25,6 +26,7 @@ from .pose import angles_of
 from .supervisor import Supervisor
 
 STAGES = ("read", "update", "write", "plant")
+GIL_SLICE_S = 1e-4
 
 
 @dataclass
@@ -37,7 +39,7 @@ class Recorder:
         "t": (), "q": (8,), "tau_m": (8,), "tau_d": (8,), "q_d": (8,), "gamma_c": (8,), "torque": (8,),
         "p_des": (3,), "angles_des": (3,), "p_true": (3,), "angles_true": (3,), "tension_true": (8,),
         "contact_force": (), "contact_cable": (), "qp_ok": (), "stage_s": (len(STAGES),), "jitter_s": (),
-        "tau_max": (8,), "gamma_scale": (8,),
+        "tau_max": (8,), "gamma_scale": (8,), "meas_age": (),
     }
 
     def __post_init__(self) -> None:
@@ -56,7 +58,7 @@ class LoopResult:
 
 
 def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPlant | None,
-            stages: list[float], jitter: float, out) -> None:
+            stages: list[float], jitter: float, meas, out) -> None:
     a = rec.arrays
     a["t"][k] = t
     meas_q, meas_tau = sup.endpoint.encoder.value, sup.endpoint.tension.value
@@ -67,6 +69,7 @@ def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPla
     a["torque"][k] = sup.torque
     a["tau_max"][k], a["gamma_scale"][k] = sup.action.tau_max, sup.action.gamma_c_scale
     a["stage_s"][k], a["jitter_s"][k] = stages, jitter
+    a["meas_age"][k] = meas.age
     if plant is not None:
         # Ground truth, for the harness only: the plant's state after this tick.
         st, truth = plant.plant.state, plant.plant.truth
@@ -81,12 +84,16 @@ def run_loop(sup: Supervisor, plant: EmulatedPlant | None, n_ticks: int, clock: 
     """Run n_ticks; `plant` None means the plant is elsewhere (another process, the rig)."""
     if plant is not None:
         plant.publish(0.0)
-    # No cyclic garbage is made per tick: keep the collector's pauses out of the loop.
+    # No cyclic garbage is made per tick: keep the collector's pauses out of the loop. Any
+    # background thread (telemetry) gets the GIL in short slices, not 5 ms ones.
     gc.collect()
     gc.disable()
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(GIL_SLICE_S)
     try:
         return _ticks(sup, plant, n_ticks, clock, rec, should_stop)
     finally:
+        sys.setswitchinterval(switch)
         gc.enable()
 
 
@@ -124,7 +131,9 @@ def _ticks(sup: Supervisor, plant: EmulatedPlant | None, n_ticks: int, clock: st
                 misses += 1
         elif c3 - c0 > dt:
             misses += 1
-        _record(rec, k, t, sup, plant, [c1 - c0, c2 - c1, c3 - c2, c4 - c3], jitter, out)
+        _record(rec, k, t, sup, plant, [c1 - c0, c2 - c1, c3 - c2, c4 - c3], jitter, meas, out)
+        if sup.endpoint.log is not None:
+            sup.endpoint.log.write_pending()      # the idle part of the period
         if (stopped := should_stop()) is not None:
             break
     return LoopResult(rec.count, perf() - wall0, misses, stopped)

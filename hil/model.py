@@ -85,6 +85,19 @@ def wrench_matrix(u: np.ndarray, lever: np.ndarray) -> np.ndarray:
 
 
 def igem(robot: CableRobot, position: np.ndarray, rot: np.ndarray) -> Geometry:
+    """The IGEM at a pose (compiled: the same formulas as `igem_reference`, checked by the tests)."""
+    from .plant_kernel import igem_into
+
+    n = len(robot.l_ref)
+    anchors, exits, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    free, length, w = np.empty(n), np.empty(n), np.empty((6, n))
+    igem_into(robot.swivel_points, robot.swivel_axes, robot.pulley_radius, robot.post_length, robot.anchors,
+              position, rot, anchors, exits, u, free, length, w)
+    return Geometry(anchors, exits, u, free, length, w)
+
+
+def igem_reference(robot: CableRobot, position: np.ndarray, rot: np.ndarray) -> Geometry:
+    """The IGEM in numpy, vectorised over the cables: the reference for the compiled one."""
     lever = robot.anchors @ rot.T
     anchors = position + lever
     exits, u, free, arc = pulley_exit(robot.swivel_points, robot.swivel_axes, robot.pulley_radius, anchors)

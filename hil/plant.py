@@ -125,6 +125,7 @@ class Plant:
         self.inertia_body_inv = np.linalg.inv(self.inertia_body)
         self._tau, self._pull, self._lever = np.zeros(8), np.zeros((8, 3)), np.zeros((8, 3))
         self.state = self._equilibrium_start()
+        self._warm_up()
         self._tension(self.state)
 
     # -- set-up ---------------------------------------------------------------------
@@ -142,6 +143,13 @@ class Plant:
         l_u = unstretched_length(geo.length, tau, self.robot.stiffness)
         q0 = (self.robot.l_ref - l_u) / self.robot.drum_radius
         return PlantState(0.0, p0, rot0, np.zeros(3), np.zeros(3), q0, np.zeros(8))
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the kernel now, not on the first tick."""
+        s = self.state
+        scratch = PlantState(s.t, s.position.copy(), s.rot.copy(), s.velocity.copy(), s.omega.copy(), s.q.copy(),
+                             s.qd.copy())
+        self._substep(scratch)
 
     # -- one substep ----------------------------------------------------------------
 

@@ -191,3 +191,23 @@ def integrate(tension, pull, lever, mass, gravity, extra_fz, ib, ib_inv, eta, et
             new = 0.0
         qd[j] = new
         q[j] += h * new
+
+
+@njit(cache=True)
+def igem_into(sw, ax, rad, post, anc_b, p, rot, anchors, exits, u, free, length, w):
+    """hil.model.igem for all cables, written into the given arrays (the supervisor's hot path)."""
+    for j in range(anc_b.shape[0]):
+        lx = rot[0, 0] * anc_b[j, 0] + rot[0, 1] * anc_b[j, 1] + rot[0, 2] * anc_b[j, 2]
+        ly = rot[1, 0] * anc_b[j, 0] + rot[1, 1] * anc_b[j, 1] + rot[1, 2] * anc_b[j, 2]
+        lz = rot[2, 0] * anc_b[j, 0] + rot[2, 1] * anc_b[j, 1] + rot[2, 2] * anc_b[j, 2]
+        bx, by, bz = p[0] + lx, p[1] + ly, p[2] + lz
+        ex, ey, ez, ux, uy, uz, fr, arc = pulley1(sw[j], ax[j], rad[j], bx, by, bz)
+        anchors[j, 0], anchors[j, 1], anchors[j, 2] = bx, by, bz
+        exits[j, 0], exits[j, 1], exits[j, 2] = ex, ey, ez
+        u[j, 0], u[j, 1], u[j, 2] = ux, uy, uz
+        free[j] = fr
+        length[j] = post[j] + arc + fr
+        w[0, j], w[1, j], w[2, j] = ux, uy, uz
+        w[3, j] = ly * uz - lz * uy
+        w[4, j] = lz * ux - lx * uz
+        w[5, j] = lx * uy - ly * ux

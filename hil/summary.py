@@ -41,6 +41,11 @@ def timing(rec: Recorder, result: LoopResult, clock: str) -> dict:
         "stage_p50_us": {s: _f(np.percentile(stages[:, i], 50) * 1e6, 1) for i, s in enumerate(STAGES)},
         "stage_p99_us": {s: _f(np.percentile(stages[:, i], 99) * 1e6, 1) for i, s in enumerate(STAGES)},
     }
+    age = rec["meas_age"][np.isfinite(rec["meas_age"])] * 1e3
+    if age.size:
+        out["measurement_age_p50_ms"] = _f(np.percentile(age, 50), 3)
+        out["measurement_age_p99_ms"] = _f(np.percentile(age, 99), 3)
+        out["measurement_age_max_ms"] = _f(age.max(), 3)
     if clock == "realtime":
         j = rec["jitter_s"] * 1e6
         out["wakeup_jitter_p50_us"], out["wakeup_jitter_p99_us"] = _f(np.percentile(j, 50), 1), _f(

@@ -31,6 +31,11 @@ class Measurement:
     tension_age: np.ndarray
 
     @property
+    def age(self) -> float:
+        """Age of the oldest sensor value (s); inf before every sensor was heard."""
+        return float(max(self.encoder_age.max(), self.tension_age.max()))
+
+    @property
     def complete(self) -> bool:
         return bool(np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.tau)))
 

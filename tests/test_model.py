@@ -121,3 +121,15 @@ def test_desired_tensions_balance_the_wrench(robot, trajectory, t):
     res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, robot.tau_max)
     assert res.ok
     assert np.abs(geo.w @ res.tau + w_ext).max() < 1e-8
+
+
+def test_compiled_igem_equals_the_numpy_reference(robot):
+    from hil.model import igem_reference
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        p, a = random_pose(rng)
+        r = rotation(a)
+        g, ref = igem(robot, p, r), igem_reference(robot, p, r)
+        for name in ("anchors", "exits", "u", "free", "length", "w"):
+            assert np.allclose(getattr(g, name), getattr(ref, name), rtol=0, atol=1e-12), name

@@ -22,13 +22,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from hil.config import load_config  # noqa: E402
-from hil.control import joint_reference  # noqa: E402
-from hil.joint import JointState, PidGains, pid_step  # noqa: E402
-from hil.model import build_robot, igem, inverse_dynamics  # noqa: E402
-from hil.tension import TensionDistributor  # noqa: E402
-from hil.trajectory import QuinticTrajectory  # noqa: E402
-from tools.exact_tension import exact_min_norm  # noqa: E402
+from hil.config import load_config
+from hil.control import joint_reference
+from hil.joint import JointState, PidGains, pid_step
+from hil.model import build_robot, igem, inverse_dynamics
+from hil.tension import TensionDistributor
+from hil.trajectory import QuinticTrajectory
+from tools.exact_tension import exact_min_norm
 
 
 @contextlib.contextmanager
