@@ -286,17 +286,27 @@ def validation_error(path: str | Path, err: ValidationError) -> ConfigError:
     return ConfigError(path, _key(loc), first["msg"].removeprefix("Value error, "))
 
 
-def load_config(path: str | Path = DEFAULT_CONFIG, overrides: dict | None = None) -> Config:
-    """Read and validate a config file; `overrides` is merged key by key (tests, CLI)."""
+def read_config_data(path: str | Path, depth: int = 0) -> dict:
+    """The YAML of a config with its `extends:` chain merged (a variant names its base file;
+    the base's relative paths stay relative to the base)."""
     data = read_yaml(path)
     if not isinstance(data, dict):
         raise ConfigError(path, "(top level)", "must be a mapping of sections")
-    if "extends" in data:     # a variant: the base file, with this file's keys merged over it
-        base_path = Path(path).parent / str(data.pop("extends"))
-        base = read_yaml(base_path)
-        if not isinstance(base, dict):
-            raise ConfigError(base_path, "(top level)", "must be a mapping of sections")
-        data = _merge(base, data)
+    if "extends" not in data:
+        return data
+    if depth > 8:
+        raise ConfigError(path, "extends", "more than 8 levels: a cycle?")
+    base_path = Path(path).parent / str(data.pop("extends"))
+    base = read_config_data(base_path, depth + 1)
+    can = base.get("can")
+    if isinstance(can, dict) and isinstance(can.get("dbc"), str):
+        can["dbc"] = str((base_path.parent / can["dbc"]).resolve())
+    return _merge(base, data)
+
+
+def load_config(path: str | Path = DEFAULT_CONFIG, overrides: dict | None = None) -> Config:
+    """Read and validate a config file; `overrides` is merged key by key (tests, CLI)."""
+    data = read_config_data(path)
     if overrides:
         data = _merge(data, overrides)
     try:

@@ -92,6 +92,7 @@ def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scena
         "collisions": collision_truth(rec, scenario),
         "can": extra.get("can", {}),
         "stopped_by": result.stopped_by,
+        "missing_measurement_ticks": extra.get("missing_measurement_ticks", 0),
     }
 
 

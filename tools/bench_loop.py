@@ -1,0 +1,60 @@
+"""Benchmark of the loop against the emulated plant, in one process.
+
+    .venv/bin/python tools/bench_loop.py [--duration 60] [--skip-realtime]
+
+Lock-step: the CRAFT trajectory as fast as it runs; prints the speed as a multiple
+of real time and the tick compute p50 / p99 of every stage. Real time: the same
+trajectory against the wall clock; prints missed deadlines and wake-up jitter.
+Every figure comes from the run's summary.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from hil.config import load_config  # noqa: E402
+from hil.run import run  # noqa: E402
+from hil.scenario import Scenario  # noqa: E402
+
+
+def report(summary: dict) -> str:
+    t = summary["timing"]
+    lines = [f"  {summary['ticks']} ticks, {summary['duration_s']} s simulated in {summary['wall_s']} s wall: "
+             f"{summary['realtime_factor']}x real time",
+             f"  supervisor tick (read+update+write): p50 {t['tick_p50_us']} us, p99 {t['tick_p99_us']} us, "
+             f"max {t['tick_max_us']} us; deadline misses {t['deadline_misses']} ({t['deadline_rule']})"]
+    for stage in t["stage_p50_us"]:
+        lines.append(f"    {stage:<7} p50 {t['stage_p50_us'][stage]:8.1f} us   p99 {t['stage_p99_us'][stage]:8.1f} us")
+    if "wakeup_jitter_p50_us" in t:
+        lines.append(f"  wake-up jitter: p50 {t['wakeup_jitter_p50_us']} us, p99 {t['wakeup_jitter_p99_us']} us, "
+                     f"max {t['wakeup_jitter_max_us']} us")
+    tr = summary["tracking"]
+    lines.append(f"  tracking max {tr['position_max_mm']} mm, QP failures {summary['tension']['qp_failures']}")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--skip-realtime", action="store_true")
+    args = ap.parse_args()
+    cfg = load_config()
+    clocks = ["lockstep"] if args.skip_realtime else ["lockstep", "realtime"]
+    for clock in clocks:
+        with tempfile.TemporaryDirectory() as d:
+            out = run(cfg, Scenario(name=f"bench-{clock}", seed=1, duration=args.duration), Path(d),
+                      clock=clock, rerun_mode="off")
+        print(f"{clock}:")
+        print(report(out.summary))
+        print("  " + json.dumps({"clock": clock, "realtime_factor": out.summary["realtime_factor"],
+                                 "timing": out.summary["timing"]}))
+
+
+if __name__ == "__main__":
+    main()

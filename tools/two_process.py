@@ -1,0 +1,104 @@
+"""A two-process run: the emulated plant in one process (`hil emulate`), the supervisor
+in another (`hil run --no-plant`), over python-can-remote served by `hil hub` on
+127.0.0.1 (config/two-process.yaml), both in real time.
+
+    .venv/bin/python tools/two_process.py [--duration S] [--config PATH] [--out DIR]
+
+Prints what the link sustained: measurement frames the supervisor received per
+second against the 6000/s the plant sends, the age of the measurements it used,
+its deadline misses, and the plant's late ticks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+HIL = [sys.executable, "-m", "hil.cli"]
+
+
+def wait_for_ports(ports: list[int], timeout: float = 10.0) -> None:
+    import socket
+
+    end = time.monotonic() + timeout
+    for port in ports:
+        while True:
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                    break
+            except OSError:
+                if time.monotonic() > end:
+                    raise RuntimeError(f"hub did not open 127.0.0.1:{port}") from None
+                time.sleep(0.05)
+
+
+def two_process_run(duration: float, config: Path, out: Path) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    hub = subprocess.Popen([*HIL, "hub", "--config", str(config)], cwd=ROOT, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    try:
+        try:
+            wait_for_ports([54701, 54702])
+        except RuntimeError:
+            hub.terminate()
+            raise RuntimeError(f"hub did not start: {hub.communicate(timeout=10)[0][-2000:]}") from None
+        plant = subprocess.Popen([*HIL, "emulate", "--config", str(config), "--duration", str(duration + 1.0)],
+                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(0.5)
+        sup = subprocess.run([*HIL, "run", "--config", str(config), "--no-plant", "--clock", "realtime",
+                              "--duration", str(duration), "--rerun", "off", "--out", str(out)],
+                             cwd=ROOT, capture_output=True, text=True, timeout=duration + 120)
+        plant_out, plant_err = plant.communicate(timeout=duration + 60)
+    finally:
+        hub.terminate()
+        hub.wait(timeout=10)
+    if sup.returncode != 0:
+        raise RuntimeError(f"supervisor failed: {sup.stderr[-2000:]}")
+    summary = json.loads((out / "summary.json").read_text())
+    plant_report = json.loads(plant_out.strip().splitlines()[-1])
+    received = summary["can"]["supervisor"]["received"]
+    wall = summary["wall_s"]
+    return {
+        "duration_s": duration,
+        "measurement_frames_per_s": round(received / wall, 1),
+        "plant_frames_per_s": round(plant_report["frames"]["sent"] / plant_report["wall_s"], 1),
+        "tension_error_max_n": summary["tension"]["measured_error_max_n"],
+        "measurement_age_p50_ms": summary["timing"].get("measurement_age_p50_ms"),
+        "measurement_age_p99_ms": summary["timing"].get("measurement_age_p99_ms"),
+        "supervisor_deadline_misses": summary["timing"]["deadline_misses"],
+        "supervisor_tick_p99_us": summary["timing"]["tick_p99_us"],
+        "plant_late_ticks": plant_report["late_ticks"],
+        "plant_ticks": plant_report["ticks"],
+        "missing_measurement_ticks": summary.get("missing_measurement_ticks"),
+        "torque_frames_received_by_plant": plant_report["frames"]["received"],
+    }
+
+
+def config_at_rate(base: Path, rate_hz: float, out: Path) -> Path:
+    """A variant of the config at another loop rate (file written next to the run)."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"config-{rate_hz:g}hz.yaml"
+    path.write_text(f"extends: {base.resolve()}\ncontrol:\n  rate_hz: {rate_hz}\n")
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--config", type=Path, default=ROOT / "config" / "two-process.yaml")
+    ap.add_argument("--rates", type=float, nargs="+", default=[1000.0], help="loop rates to try (Hz)")
+    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "two-process")
+    args = ap.parse_args()
+    for rate in args.rates:
+        cfg = config_at_rate(args.config, rate, args.out) if rate != 1000.0 else args.config
+        report = two_process_run(args.duration, cfg, args.out / f"{rate:g}hz")
+        print(json.dumps({"rate_hz": rate, **report}))
+
+
+if __name__ == "__main__":
+    main()
