@@ -80,10 +80,15 @@ safety:
   end_hold: 1.0               # ... for this long ends the collision, s (paper)
   management_duration: 5.0    # s(t) of Strategy 1 ramps tau_max to tau_min over this, s (paper)
   release_alpha: 1.5          # alpha of eq. (19) (paper)
-  release_duration: 1.0       # assumption: s, the release l_c of Strategy 2 is ramped over this to avoid a torque step
+  release_speed: 0.05         # assumption: m/s, top speed of Strategy 2's release (13 mm in about 0.3 s)
+  release_max: 0.15           # assumption: m, most cable Strategy 2 pays out for one collision
   recovery_duration: 3.0      # assumption: s, tau_max, Gamma_c scale and release restored over this
   strategy: auto              # auto | 1 | 2 | none
   identifier: composite       # largest | gx | composite | wrench
+  identify_window: 0.02       # assumption: s, dtau averaged over this for identification and f_eq (noise down ~4.5x)
+  identify_delay: 0.0         # assumption: s from detection to identification (0: at once, as the paper; see docs/safety.md)
+  pause: true                 # assumption: the trajectory is brought to rest while a collision is handled (see safety/machine.py)
+  pause_duration: 0.5         # assumption: s, from full speed to rest and back
 
 plant:                        # the emulated CRAFT: the truth the supervisor does not see
   substeps: 4                 # assumption: 4 x 250 us semi-implicit steps per 1 ms tick (energy test)
@@ -102,6 +107,7 @@ plant:                        # the emulated CRAFT: the truth the supervisor doe
   hand:
     stiffness: 1500.0         # assumption: N/m, a pressing hand and forearm (soft tissue and arm compliance)
     damping: 30.0             # assumption: N s/m
+    max_force: 60.0           # assumption: N, a person gives way beyond this (scenarios may set less)
 
 can:
   dbc: craft.dbc              # relative to this file

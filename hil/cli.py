@@ -46,9 +46,16 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"orientation max {tr['orientation_max_deg']} deg")
     print(f"  desired tension {te['desired_min_n']}..{te['desired_max_n']} N, QP failures {te['qp_failures']}")
     print(f"  tick p50 {tm['tick_p50_us']} us, p99 {tm['tick_p99_us']} us, deadline misses {tm['deadline_misses']}")
+    for ev in s["events"]:
+        extra = ", ".join(f"{k} {v}" for k, v in ev.items() if k not in ("t", "kind", "cable", "detail"))
+        print(f"  {ev['t']:8.3f} s  {ev['kind']:<16} cable {ev.get('cable', '-')}  {extra}")
     for c in s["collisions"]:
-        print(f"  collision on cable {c['cable_true']} at {c['t_onset']} s: peak contact force "
-              f"{c['peak_contact_force_n']} N, peak tension {c['peak_tension_n']} N, detected at {c['t_detected']}")
+        print(f"  collision on cable {c['cable_true']} at {c['t_onset']} s: detected {c['t_detected']} s "
+              f"(latency {c['detection_latency_s']} s), identified cable {c['cable_identified']}, {c['severity']}, "
+              f"strategy {c['strategy']}; peak contact {c['peak_contact_force_n']} N, peak tension "
+              f"{c['peak_tension_n']} N, relief after {c['time_to_relief_s']} s; end detected "
+              f"{c['t_end_detected']} s (true end {c['t_end_true']} s)")
+    print(f"  false alarms: {s['false_alarms']}")
     print(f"  wrote {out}/summary.json, {out}/can.log" + (f", {out}/recording.rrd" if args.rerun == "save" else ""))
     return 0
 

@@ -159,10 +159,15 @@ class Safety(Strict):
     end_hold: PositiveFloat
     management_duration: PositiveFloat
     release_alpha: PositiveFloat
-    release_duration: PositiveFloat
+    release_speed: PositiveFloat
+    release_max: PositiveFloat
     recovery_duration: PositiveFloat
     strategy: Literal["auto", "1", "2", "none"]
     identifier: Literal["largest", "gx", "composite", "wrench"]
+    identify_window: PositiveFloat = 0.02
+    identify_delay: NonNegFloat = 0.0
+    pause: bool = True
+    pause_duration: PositiveFloat = 0.5
 
     @field_validator("strategy", mode="before")
     @classmethod
@@ -178,6 +183,7 @@ class CommCable(Strict):
 class Hand(Strict):
     stiffness: PositiveFloat
     damping: NonNegFloat
+    max_force: PositiveFloat
 
 
 class Plant(Strict):

@@ -16,7 +16,7 @@ from safety.action import Action
 from .config import Config
 from .joint import JointState, PidGains, motor_command, pid_step
 from .model import CableRobot, Geometry, drum_angle, igem, inverse_dynamics, unstretched_length
-from .tension import TensionDistributor, TensionResult
+from .tension import TensionDistributor, TensionResult, min_feasible_tension
 from .trajectory import Desired, QuinticTrajectory
 
 
@@ -38,6 +38,7 @@ class ControlOutput:
     gamma_c: np.ndarray       # joint corrector output, before the safety scale
     torque: np.ndarray        # Gamma_mg, saturated
     saturated: np.ndarray     # bool per cable
+    tension_floor: tuple[int, float] | None = None   # (cable, N): a lowered bound lifted to stay feasible
 
 
 def joint_reference(
@@ -69,6 +70,9 @@ def joint_reference(
     return ref, (l_dot, stretch)
 
 
+FLOOR_MARGIN = 0.5   # N above the least feasible tension: a feasible set, not a single point
+
+
 class Controller:
     """The control scheme with its state: the QP, the PID state and the derivative history."""
 
@@ -83,22 +87,53 @@ class Controller:
         self._history: tuple[np.ndarray, np.ndarray] | None = None
         self.last_tau: np.ndarray | None = None
         self.qp_failures = 0
+        # Trajectory time and its rate: the safety pipeline can bring the motion to rest and resume it.
+        self.traj_time, self.rate = 0.0, 1.0
+        self.pause_duration = cfg.safety.pause_duration
 
-    def desired_tension(self, geo: Geometry, w_ext: np.ndarray, action: Action) -> tuple[TensionResult, np.ndarray]:
-        result = self.qp.solve(geo.w, w_ext, self.robot.tau_min, action.tau_max)
+    def desired_tension(self, geo: Geometry, w_ext: np.ndarray,
+                        action: Action) -> tuple[TensionResult, np.ndarray, tuple[int, float] | None]:
+        """The QP; if it is infeasible because the safety pipeline lowered a bound, that bound is
+        lifted to the smallest tension the other cables allow (plus FLOOR_MARGIN) and the QP
+        solved again (BRIEF, point 4). A failure that remains is counted and the last tensions held."""
+        robot = self.robot
+        result = self.qp.solve(geo.w, w_ext, robot.tau_min, action.tau_max)
+        floor = None
+        lowered = np.flatnonzero(action.tau_max < robot.tau_max - 1e-9)
+        if result.infeasible and len(lowered) == 1:
+            c = int(lowered[0])
+            least = min_feasible_tension(result.particular, result.null_basis, robot.tau_min, robot.tau_max, c)
+            if least is not None:
+                floor = (c, least + FLOOR_MARGIN)
+                tau_max = action.tau_max.copy()
+                tau_max[c] = max(tau_max[c], floor[1])
+                result = self.qp.solve(geo.w, w_ext, robot.tau_min, tau_max)
         if result.ok:
             self.last_tau = result.tau
-            return result, result.tau
+            return result, result.tau, floor
         self.qp_failures += 1
-        held = self.last_tau if self.last_tau is not None else np.full_like(self.robot.tau_min, self.robot.tau_min)
-        return result, held
+        held = self.last_tau if self.last_tau is not None else robot.tau_min.copy()
+        return result, held, floor
+
+    def advance_time(self, target_rate: float) -> tuple[float, float, float]:
+        """Trajectory time, rate and rate derivative this tick: the rate moves toward the target
+        at 1 / pause_duration per second (a linear ramp of speed: a smooth stop, a smooth start)."""
+        slope = 1.0 / self.pause_duration
+        rate_dot = float(np.clip((target_rate - self.rate) / self.dt, -slope, slope))
+        t, rate = self.traj_time, self.rate
+        self.rate = rate + rate_dot * self.dt
+        self.traj_time = t + rate * self.dt
+        return t, rate, rate_dot if abs(target_rate - rate) > 1e-12 else 0.0
 
     def step(self, t: float, q: np.ndarray, action: Action) -> ControlOutput:
+        """One tick at loop time t. The trajectory runs on its own clock (equal to t until the
+        safety pipeline asks for a pause)."""
         robot = self.robot
-        des = self.trajectory(t)
+        traj_t, rate, rate_dot = self.advance_time(action.time_scale)
+        des = self.trajectory(traj_t, rate, rate_dot)
         geo = igem(robot, des.position, des.rot)
         w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
-        qp, tau_d = self.desired_tension(geo, w_ext, action)
+        qp, tau_d, floor = self.desired_tension(geo, w_ext, action)
         ref, self._history = joint_reference(
             robot, geo, np.concatenate((des.velocity, des.omega)), tau_d, self._history, self.dt
         )
@@ -109,4 +144,4 @@ class Controller:
             hold_integral=action.gamma_c_scale < 1.0,
         )
         torque, saturated = motor_command(robot.drum_radius, tau_d, gamma_c, action.gamma_c_scale, robot.torque_max)
-        return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated)
+        return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor)

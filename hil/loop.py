@@ -27,6 +27,7 @@ from .supervisor import Supervisor
 
 STAGES = ("read", "update", "write", "plant")
 GIL_SLICE_S = 1e-4
+SAFETY_STATES = ("monitoring", "managing", "recovering", "identifying")
 
 
 @dataclass
@@ -40,6 +41,7 @@ class Recorder:
         "p_des": (3,), "angles_des": (3,), "p_true": (3,), "angles_true": (3,), "tension_true": (8,),
         "contact_force": (), "contact_cable": (), "qp_ok": (), "stage_s": (len(STAGES),), "jitter_s": (),
         "tau_max": (8,), "gamma_scale": (8,), "meas_age": (),
+        "g": (8,), "f_eq": (), "safety_state": (), "q_offset": (8,),
     }
 
     def __post_init__(self) -> None:
@@ -67,7 +69,11 @@ def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPla
         a["tau_d"][k], a["q_d"][k], a["gamma_c"][k] = out.tau_d, out.reference.q, out.gamma_c
         a["p_des"][k], a["angles_des"][k], a["qp_ok"][k] = out.desired.position, out.desired.angles, out.qp.ok
     a["torque"][k] = sup.torque
-    a["tau_max"][k], a["gamma_scale"][k] = sup.action.tau_max, sup.action.gamma_c_scale
+    # The action as computed this tick (it acts on the next one).
+    a["tau_max"][k], a["gamma_scale"][k], a["q_offset"][k] = (
+        sup.action.tau_max, sup.action.gamma_c_scale, sup.action.q_offset)
+    sig = sup.safety.signals
+    a["g"][k], a["f_eq"][k], a["safety_state"][k] = sig.g, sig.f_eq, SAFETY_STATES.index(sig.state)
     a["stage_s"][k], a["jitter_s"][k] = stages, jitter
     a["meas_age"][k] = meas.age
     if plant is not None:

@@ -113,7 +113,7 @@ class Plant:
         self.damping_time = pc.cable_damping
         self.hang_point = np.array(pc.comm_cable.hang_point)
         self.comm_weight = pc.comm_cable.mass_per_length * cfg.robot.gravity
-        self.hand_k, self.hand_c = pc.hand.stiffness, pc.hand.damping
+        self.hand_k, self.hand_c, self.hand_max_force = pc.hand.stiffness, pc.hand.damping, pc.hand.max_force
         self.rng = np.random.default_rng(scenario.seed if seed is None else seed)
         self.noise = pc.tension_noise
         self.tension_range = pc.tension_range
@@ -163,7 +163,7 @@ class Plant:
         """The kernel's contact arguments at time s.t (the hand meets the straight cable at onset)."""
         contact = self._active_contact(s.t)
         if contact is None:
-            return None, (-1, _ZERO3, _ZERO3, 0.0, 0.0, 0.0)
+            return None, (-1, _ZERO3, _ZERO3, 0.0, 0.0, 0.0, 1.0)
         i = contact.collision.cable - 1
         if contact.origin is None:
             rob = self.robot
@@ -175,7 +175,8 @@ class Plant:
             contact.direction = auto_direction(u[0]) if d == "auto" else np.asarray(d, float) / _norm(np.asarray(d))
             contact.x = 0.0
         delta, rate = contact.depth(s.t)
-        return contact, (i, contact.origin, contact.direction, delta, rate, contact.x)
+        f_max = contact.collision.max_force or self.hand_max_force
+        return contact, (i, contact.origin, contact.direction, delta, rate, contact.x, f_max)
 
     def _tension(self, s: PlantState) -> None:
         """Tensions, pulls and levers of state s into the work arrays, and the contact (truth)."""

@@ -35,7 +35,7 @@ def pulley1(d, z, r, tx, ty, tz):
 
 
 @njit(cache=True)
-def _residual(x, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es, k, c, delta, delta_rate, x_prev, h):
+def _residual(x, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es, k, c, delta, delta_rate, x_prev, h, f_max):
     px, py, pz = origin[0] + x * dvec[0], origin[1] + x * dvec[1], origin[2] + x * dvec[2]
     e1x, e1y, e1z = ex - px, ey - py, ez - pz
     e2x, e2y, e2z = anchor[0] - px, anchor[1] - py, anchor[2] - pz
@@ -43,14 +43,14 @@ def _residual(x, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es, k, c, delta, d
     n2 = math.sqrt(e2x * e2x + e2y * e2y + e2z * e2z)
     strain = (arc0 + n1 + n2 - l_u) / l_u
     tau = es * strain if strain > 0.0 else 0.0
-    hand = k * (delta - x) + c * (delta_rate - (x - x_prev) / h)
+    hand = min(k * (delta - x) + c * (delta_rate - (x - x_prev) / h), f_max)   # the person gives way at f_max
     pull = (e1x / n1 + e2x / n2) * dvec[0] + (e1y / n1 + e2y / n2) * dvec[1] + (e1z / n1 + e2z / n2) * dvec[2]
     return hand + tau * pull, max(hand, 0.0)
 
 
 @njit(cache=True)
 def contact_point(i, anchor, sw, ax, rad, post, l_ref, drum, es, q, origin, dvec, delta, delta_rate, x_prev,
-                  k, c, h):
+                  k, c, h, f_max):
     """Where the hand holds cable i (see hil.plant.Plant): (touching, x, force)."""
     ex, ey, ez, ux, uy, uz, _, _ = pulley1(sw[i], ax[i], rad[i], anchor[0], anchor[1], anchor[2])
     rx, ry, rz = origin[0] - ex, origin[1] - ey, origin[2] - ez
@@ -64,8 +64,10 @@ def contact_point(i, anchor, sw, ax, rad, post, l_ref, drum, es, q, origin, dvec
     arc0 = post[i] + arc
     l_u = l_ref[i] - drum[i] * q[i]
     lo, hi = x_free, delta
-    f_lo, _ = _residual(lo, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es[i], k, c, delta, delta_rate, x_prev, h)
-    f_hi, _ = _residual(hi, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es[i], k, c, delta, delta_rate, x_prev, h)
+    f_lo, _ = _residual(lo, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es[i], k, c, delta, delta_rate, x_prev, h,
+                        f_max)
+    f_hi, _ = _residual(hi, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es[i], k, c, delta, delta_rate, x_prev, h,
+                        f_max)
     if f_hi >= 0.0:
         x = hi
     elif f_lo <= 0.0:
@@ -76,7 +78,7 @@ def contact_point(i, anchor, sw, ax, rad, post, l_ref, drum, es, q, origin, dvec
         for _ in range(60):
             x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
             f, _ = _residual(x, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es[i], k, c, delta, delta_rate,
-                             x_prev, h)
+                             x_prev, h, f_max)
             if abs(f) < 1e-7 or hi - lo < 1e-12:
                 break
             if f > 0.0:
@@ -89,13 +91,14 @@ def contact_point(i, anchor, sw, ax, rad, post, l_ref, drum, es, q, origin, dvec
                 if side == -1:
                     f_lo *= 0.5
                 side = -1
-    _, force = _residual(x, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es[i], k, c, delta, delta_rate, x_prev, h)
+    _, force = _residual(x, origin, dvec, ex, ey, ez, anchor, arc0, l_u, es[i], k, c, delta, delta_rate, x_prev, h,
+                         f_max)
     return True, x, force
 
 
 @njit(cache=True)
 def evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q, qd,
-             c_cable, origin, dvec, delta, delta_rate, x_prev, hand_k, hand_c, h,
+             c_cable, origin, dvec, delta, delta_rate, x_prev, f_max, hand_k, hand_c, h,
              tension, pull, lever):
     """Tensions, pull directions (anchor toward pulley or bend) and levers; the contact.
     c_cable < 0: no hand. Returns (touching, x, force, bend x, y, z)."""
@@ -109,7 +112,7 @@ def evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q,
     bx = by = bz = 0.0
     if c_cable >= 0:
         touching, x, force = contact_point(c_cable, anchors[c_cable], sw, ax, rad, post, l_ref, drum, es, q, origin,
-                                           dvec, delta, delta_rate, x_prev, hand_k, hand_c, h)
+                                           dvec, delta, delta_rate, x_prev, hand_k, hand_c, h, f_max)
         if touching:
             bx, by, bz = origin[0] + x * dvec[0], origin[1] + x * dvec[1], origin[2] + x * dvec[2]
     for j in range(n):

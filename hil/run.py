@@ -65,9 +65,17 @@ class _Signals:
             signal.signal(sig, old)
 
 
+def with_scenario_safety(cfg: Config, scenario: Scenario, identifier: str | None = None) -> Config:
+    """The config with the scenario's (or the caller's) strategy and identifier, if it names them."""
+    changes = {k: v for k, v in (("strategy", scenario.strategy),
+                                 ("identifier", identifier or scenario.identifier)) if v is not None}
+    return cfg.model_copy(update={"safety": cfg.safety.model_copy(update=changes)}) if changes else cfg
+
+
 def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep", duration: float | None = None,
-        rerun_mode: str = "save", emulate: bool = True) -> RunOutput:
+        rerun_mode: str = "save", emulate: bool = True, identifier: str | None = None) -> RunOutput:
     out_dir.mkdir(parents=True, exist_ok=True)
+    cfg = with_scenario_safety(cfg, scenario, identifier)
     layout = layout_of(cfg)
     warnings = check_loads(bus_loads(layout, cfg.can.channels, cfg.control.rate_hz))
     for w in warnings:
@@ -95,7 +103,7 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
             b.shutdown()
         summary = build_summary(rec, result, clock, scenario, {
             "period": cfg.period, "qp_failures": sup.controller.qp_failures,
-            "missing_measurement_ticks": sup.missing_measurements,
+            "missing_measurement_ticks": sup.missing_measurements, "events": sup.safety.events,
             "can": {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
                     "log": "can.log"},
         })

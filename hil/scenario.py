@@ -7,10 +7,9 @@ import itertools
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, TypeAdapter, ValidationError, model_validator
+from pydantic import Field, TypeAdapter, ValidationError, field_validator, model_validator
 
 from .config import (
-    FiniteFloat,
     NonNegFloat,
     PositiveFloat,
     Strict,
@@ -30,6 +29,7 @@ class Collision(Strict):
     hold: NonNegFloat                           # s, held at full depth
     release: PositiveFloat                      # s, withdraw
     direction: Vec3 | Literal["auto"] = "auto"  # push direction; auto: horizontal, across the cable
+    max_force: PositiveFloat | None = None      # N: the person gives way beyond this (default: the config's)
 
     @property
     def end(self) -> float:
@@ -49,7 +49,13 @@ class Scenario(Strict):
     trajectory: Trajectory | None = None
     collisions: list[Collision] = Field(default_factory=list)
     note: str = ""
-    expect: dict[str, FiniteFloat | str | bool] = Field(default_factory=dict)  # for evaluation reports
+    strategy: Literal["auto", "1", "2", "none"] | None = None     # overrides the config's safety.strategy
+    identifier: Literal["largest", "gx", "composite", "wrench"] | None = None
+
+    @field_validator("strategy", mode="before")
+    @classmethod
+    def _str(cls, v: object) -> object:
+        return str(v) if isinstance(v, int) else v
 
     @model_validator(mode="after")
     def _ordered(self) -> Scenario:

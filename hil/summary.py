@@ -54,29 +54,84 @@ def timing(rec: Recorder, result: LoopResult, clock: str) -> dict:
     return out
 
 
-def collision_truth(rec: Recorder, scenario: Scenario) -> list[dict]:
-    """One record per injected collision, from the plant's ground truth (the detection
-    fields are filled by the safety pipeline's events where it ran)."""
+MATCH_GRACE_S = 3.0   # a detection this long after a collision's true end still belongs to it
+RELIEF_FORCE_N = 5.0  # contact force under which the person is relieved
+
+
+def _first(events: list[dict], kind: str, after: float, before: float = np.inf) -> dict | None:
+    return next((e for e in events if e["kind"] == kind and after <= e["t"] <= before), None)
+
+
+def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> tuple[list[dict], int]:
+    """One record per injected collision (the plant's truth beside the pipeline's events),
+    and the number of detections that match no collision (false alarms)."""
     t = rec["t"]
+    detections = [e for e in events if e["kind"] == "detected"]
+    matched: set[int] = set()
     out = []
-    for c in scenario.collisions:
-        sel = (t >= c.start) & (t <= c.end + 5.0)
+    for c in sorted(scenario.collisions, key=lambda c: c.start):
         i = c.cable - 1
-        force = rec["contact_force"][sel]
-        touching = sel & (rec["contact_cable"] == c.cable)
-        out.append({
-            "cable_true": c.cable, "t_onset": _f(c.start), "t_detected": None, "cable_identified": None,
-            "severity": None, "strategy": None, "t_end_true": _f(t[touching].max() if touching.any() else c.end),
-            "t_end_detected": None, "peak_contact_force_n": _f(np.nanmax(force) if force.size else 0.0, 2),
-            "time_to_relief_s": None,
-            "peak_tension_n": _f(np.nanmax(rec["tension_true"][sel, i]) if sel.any() else None, 2),
+        touching = (rec["contact_cable"] == c.cable) & (t >= c.start)
+        t_end_true = float(t[touching].max()) if touching.any() else c.end
+        det = next((k for k, e in enumerate(detections) if k not in matched
+                    and c.start <= e["t"] <= t_end_true + MATCH_GRACE_S), None)
+        record = {"cable_true": c.cable, "t_onset": _f(c.start), "t_detected": None, "cable_identified": None,
+                  "identification_margin": None, "severity": None, "strategy": None, "t_end_true": _f(t_end_true),
+                  "t_end_detected": None, "detection_latency_s": None, "end_detection_delay_s": None}
+        t_det = None
+        if det is not None:
+            matched.add(det)
+            t_det = detections[det]["t"]
+            nxt = detections[det + 1]["t"] if det + 1 < len(detections) else np.inf
+            ident = _first(events, "identified", t_det, nxt)
+            end = _first(events, "end_detected", t_det, nxt)
+            until = end["t"] if end else nxt
+            sev = [e["severity"] for e in events
+                   if e["kind"] in ("classified", "escalated") and t_det <= e["t"] <= until]
+            strat = [e["strategy"] for e in events if e["kind"] == "strategy_started" and t_det <= e["t"] <= until]
+            record.update({
+                "t_detected": _f(t_det), "detection_latency_s": _f(t_det - c.start),
+                "cable_identified": ident["cable"] if ident else None,
+                "identification_margin": ident.get("margin") if ident else None,
+                "severity": sev[-1] if sev else None, "strategy": strat[-1] if strat else None,
+                "t_end_detected": end["t"] if end else None,
+                "end_detection_delay_s": _f(end["t"] - t_end_true) if end else None,
+                "infeasible": any(e["kind"] == "infeasible" and t_det <= e["t"] <= until for e in events),
+            })
+        window = (t >= c.start) & (t <= t_end_true + 1.0)
+        force = rec["contact_force"][window]
+        relief = None
+        if t_det is not None and force.size and np.nanmax(force) >= RELIEF_FORCE_N:
+            # From detection until the contact force, past its first crossing of 5 N, is back under it.
+            t_win = t[window]
+            above = np.flatnonzero(force >= RELIEF_FORCE_N)
+            later = np.flatnonzero((force < RELIEF_FORCE_N) & (np.arange(force.size) > above[0]))
+            relief = _f(max(float(t_win[later[0]]) - t_det, 0.0)) if later.size else None
+        record.update({
+            "peak_contact_force_n": _f(np.nanmax(force) if force.size else 0.0, 2),
+            "time_to_relief_s": relief,
+            "peak_tension_n": _f(np.nanmax(rec["tension_true"][window, i]) if window.any() else None, 2),
+            "tension_after_5s_n": _tension_after(rec, i, t_det, 5.0),
         })
-    return out
+        out.append(record)
+    windows = [(c.start, r["t_end_true"] + MATCH_GRACE_S) for c, r in
+               zip(sorted(scenario.collisions, key=lambda c: c.start), out, strict=True)]
+    false = [e for e in detections if not any(a <= e["t"] <= b for a, b in windows)]
+    return out, len(false)
+
+
+def _tension_after(rec: Recorder, cable: int, t_det: float | None, delay: float) -> float | None:
+    """The collided cable's true tension `delay` s after detection (Fig. 9 vs Fig. 11)."""
+    if t_det is None:
+        return None
+    k = np.searchsorted(rec["t"], t_det + delay)
+    return _f(rec["tension_true"][k, cable], 2) if k < rec.count else None
 
 
 def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scenario, extra: dict) -> dict:
     tau_d = rec["tau_d"]
     finite = np.isfinite(tau_d[:, 0])
+    collisions, false_alarms = collision_records(rec, scenario, extra.get("events", []))
     return {
         "scenario": scenario.name, "seed": scenario.seed,
         "duration_s": _f(rec.count * extra["period"]), "clock": clock, "ticks": result.ticks,
@@ -88,8 +143,8 @@ def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scena
                     "measured_error_max_n": _f(np.nanmax(np.abs(rec["tau_m"] - tau_d)) if finite.any() else None)},
         "timing": timing(rec, result, clock),
         "events": extra.get("events", []),
-        "false_alarms": extra.get("false_alarms", 0),
-        "collisions": collision_truth(rec, scenario),
+        "false_alarms": false_alarms,
+        "collisions": collisions,
         "can": extra.get("can", {}),
         "stopped_by": result.stopped_by,
         "missing_measurement_ticks": extra.get("missing_measurement_ticks", 0),

@@ -3,7 +3,8 @@
 Lifecycle: configured (buses open, model built) -> active (ticking) -> finalized
 (log flushed, buses shut). One tick:
   read():   drain the CAN buses into the latest encoder / dynamometer values;
-  update(): control (and the safety action of the previous tick) on them;
+  update(): control with the safety action of the previous tick, then the safety
+            pipeline, which gives the action for the next tick (BRIEF, point 5);
   write():  the motor torques, as CAN frames.
 Each is timed separately by the loop. The supervisor never sees the plant.
 """
@@ -16,6 +17,7 @@ import numpy as np
 
 from drivers.endpoints import SupervisorEndpoint
 from safety.action import Action
+from safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
 
 from .config import Config
 from .control import Controller, ControlOutput
@@ -48,6 +50,8 @@ class Supervisor:
         self.trajectory = trajectory or QuinticTrajectory.from_config(cfg.trajectory)
         self.controller = Controller(cfg, self.robot, self.trajectory)
         self.action = Action.nominal(self.robot.tau_max)
+        self.safety = CollisionSupervisor(SafetyConfig.from_config(cfg.safety), self.robot.tau_min,
+                                          self.robot.tau_max, cfg.control.rate_hz)
         self.torque = np.zeros(len(self.robot.l_ref))
         self.state = "configured"
         self.missing_measurements = 0
@@ -65,6 +69,10 @@ class Supervisor:
             return None
         out = self.controller.step(t, meas.q, self.action)
         self.torque = out.torque
+        rob = self.robot
+        self.action = self.safety.step(SafetyInputs(
+            t, meas.tau, out.tau_d, out.geometry.u, out.geometry.w, out.geometry.anchors - out.desired.position,
+            rob.l_ref - rob.drum_radius * meas.q, rob.stiffness, rob.drum_radius, out.tension_floor))
         return out
 
     def write(self, now: float, tick: int) -> None:

@@ -88,3 +88,28 @@ class TensionDistributor:
                 return TensionResult(True, False, res.info.status, tau, tau_p, basis)
             return TensionResult(False, False, "solved out of bounds", None, tau_p, basis)
         return TensionResult(False, status in _INFEASIBLE, res.info.status, None, tau_p, basis)
+
+
+def min_feasible_tension(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
+                         cable: int) -> float | None:
+    """The smallest tension of `cable` that the other cables' bounds allow (BRIEF, point 4):
+    min tau_c over {tau_min <= tau <= tau_max, cable's upper bound lifted}, an LP in the
+    2-D null space solved exactly by its vertices (vectorised; about 105 candidates).
+    None when even an unbounded cable cannot make the pose feasible."""
+    hi = tau_max.copy()
+    hi[cable] = np.inf
+    normals = np.vstack((basis, -basis))
+    offsets = np.concatenate((hi - tau_p, -(tau_min - tau_p)))
+    keep = np.isfinite(offsets)
+    normals, offsets = normals[keep], offsets[keep]
+    i, j = np.triu_indices(len(offsets), 1)
+    a, b = normals[i], normals[j]
+    det = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    ok = np.abs(det) > 1e-12
+    a, b, det, oi, oj = a[ok], b[ok], det[ok], offsets[i[ok]], offsets[j[ok]]
+    lam = np.stack(((oi * b[:, 1] - oj * a[:, 1]) / det, (a[:, 0] * oj - b[:, 0] * oi) / det), axis=1)
+    feasible = np.all(lam @ normals.T <= offsets + 1e-9, axis=1)
+    if not feasible.any():
+        return None
+    values = tau_p[cable] + lam[feasible] @ basis[cable]
+    return float(values.min())

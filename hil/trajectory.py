@@ -56,7 +56,11 @@ class QuinticTrajectory:
         delta = self.poses[k + 1] - self.poses[k]
         return self.poses[k] + s * delta, (ds / span) * delta, (dds / span**2) * delta
 
-    def __call__(self, t: float) -> Desired:
+    def __call__(self, t: float, rate: float = 1.0, rate_dot: float = 0.0) -> Desired:
+        """The desired motion at trajectory time t, travelled at d(t)/d(wall) = rate (time scaling:
+        dx/dt = x' rate, d2x/dt2 = x'' rate^2 + x' rate_dot)."""
         x, dx, ddx = self.coordinates(t)
+        if rate != 1.0 or rate_dot != 0.0:
+            dx, ddx = dx * rate, ddx * rate * rate + dx * rate_dot
         omega, omega_dot = angular_velocity_acceleration(x[3:], dx[3:], ddx[3:])
         return Desired(x[:3], x[3:], rotation(x[3:]), dx[:3], omega, ddx[:3], omega_dot)

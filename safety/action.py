@@ -13,8 +13,8 @@ class Action:
     gamma_c_scale: np.ndarray                             # per-cable factor on Gamma_c (0..1)
     q_offset: np.ndarray = field(default_factory=lambda: np.zeros(8))      # added to q_d (rad), release
     q_offset_rate: np.ndarray = field(default_factory=lambda: np.zeros(8))  # its time derivative
+    time_scale: float = 1.0                               # target rate of the trajectory's time (0: hold)
     stop: bool = False                                    # protective stop requested
-    tau_max_floor_cable: int | None = None                # cable whose bound may be lifted when infeasible
 
     @classmethod
     def nominal(cls, tau_max: np.ndarray) -> Action:

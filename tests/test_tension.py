@@ -91,3 +91,26 @@ def test_strategy_1_workspace_covers_the_papers_collision_times(check):
         return bool(check.held_feasible[np.argmin(np.abs(check.times - t)), cable - 1])
 
     assert held(8, 10.0) and held(4, 30.0) and held(7, 50.0) and held(8, 31.9) and held(8, 32.6)
+
+
+def test_min_feasible_tension_against_the_exact_solver(robot):
+    """The least tension of one cable that the others allow: lifting its bound to that value
+    (plus a hair) makes the QP feasible, and a little under it stays infeasible."""
+    from hil.tension import min_feasible_tension
+
+    rng = np.random.default_rng(5)
+    checked = 0
+    for _ in range(300):
+        geo, w_ext, _ = random_problem(rng, robot)
+        res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
+        c = int(rng.integers(8))
+        least = min_feasible_tension(res.particular, res.null_basis, robot.tau_min, robot.tau_max, c)
+        if least is None or least < robot.tau_min[c] + 0.1:
+            continue
+        for bound, feasible in ((least + 1e-3, True), (least - 1e-2, False)):
+            tau_max = robot.tau_max.copy()
+            tau_max[c] = bound
+            lam = exact_min_norm(res.null_basis, robot.tau_min - res.particular, tau_max - res.particular, tol=1e-7)
+            assert (lam is not None) == feasible
+        checked += 1
+    assert checked > 50

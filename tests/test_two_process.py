@@ -23,7 +23,7 @@ def _vcan_available() -> str | None:
     if not hasattr(socket, "AF_CAN"):
         return "this Python has no AF_CAN sockets"
     if not (Path("/sys/class/net/vcan0").exists() and Path("/sys/class/net/vcan1").exists()):
-        return "no vcan0/vcan1 interfaces (this kernel has no SocketCAN: modprobe vcan; ip link add dev vcan0 type vcan)"
+        return "no vcan0/vcan1 (this kernel has no SocketCAN: modprobe vcan; ip link add dev vcan0 type vcan)"
     try:
         s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
         s.close()

@@ -18,9 +18,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from hil.config import load_config  # noqa: E402
-from hil.run import run  # noqa: E402
-from hil.scenario import Scenario  # noqa: E402
+from hil.config import load_config
+from hil.run import run
+from hil.scenario import Scenario
 
 
 def report(summary: dict) -> str:

@@ -53,7 +53,7 @@ def two_process_run(duration: float, config: Path, out: Path) -> dict:
         sup = subprocess.run([*HIL, "run", "--config", str(config), "--no-plant", "--clock", "realtime",
                               "--duration", str(duration), "--rerun", "off", "--out", str(out)],
                              cwd=ROOT, capture_output=True, text=True, timeout=duration + 120)
-        plant_out, plant_err = plant.communicate(timeout=duration + 60)
+        plant_out, _plant_err = plant.communicate(timeout=duration + 60)
     finally:
         hub.terminate()
         hub.wait(timeout=10)

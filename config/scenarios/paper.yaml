@@ -1,0 +1,36 @@
+# The paper's experiments on the emulated CRAFT (docs/paper-reproduction.md).
+# A minor press: a light hand (it gives way at 3 N); a severe one: 15 cm, up to 60 N.
+- name: fig4-cable8
+  seed: 11
+  duration: 42.0
+  note: "Fig. 4: a push on cable 8 from 31.873 s; detection 0.255 s later in the paper"
+  collisions:
+    - {cable: 8, start: 31.873, position: 0.5, depth: 0.15, ramp: 0.5, hold: 5.5, release: 0.5}
+- name: fig5-sequence-8-4-7
+  seed: 12
+  duration: 60.0
+  note: "Fig. 5 / Table I: cable 8 near 10 s, cable 4 near 30 s, cable 7 near 50 s"
+  collisions:
+    - {cable: 8, start: 9.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
+    - {cable: 4, start: 29.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
+    - {cable: 7, start: 49.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
+- name: fig8-minor-strategy1
+  seed: 13
+  duration: 45.0
+  note: "Fig. 8: a minor collision on cable 8 at 32.6 s, Strategy 1"
+  collisions:
+    - {cable: 8, start: 32.6, position: 0.5, depth: 0.08, ramp: 0.5, hold: 6.0, release: 0.5, max_force: 3.0}
+- name: fig9-severe-strategy1
+  seed: 14
+  duration: 45.0
+  strategy: "1"
+  note: "Fig. 9: a severe collision on cable 8, Strategy 1 forced: the tension is not relieved after 5 s"
+  collisions:
+    - {cable: 8, start: 32.6, position: 0.5, depth: 0.15, ramp: 0.5, hold: 7.0, release: 0.5}
+- name: fig11-severe-strategy2
+  seed: 14
+  duration: 45.0
+  strategy: "2"
+  note: "Fig. 11 / Fig. 12: the same severe collision, Strategy 2: the tension is relieved"
+  collisions:
+    - {cable: 8, start: 32.6, position: 0.5, depth: 0.15, ramp: 0.5, hold: 7.0, release: 0.5}

@@ -1,0 +1,94 @@
+"""Which cable collided (Section III). Each identifier returns (cable index, margin):
+the 0-based cable and how clearly it won (same unit as its criterion).
+
+- largest:   the cable with the largest dtau (the paper's first heuristic; the baseline).
+- gx:        the smallest |g(x)|, eq. (16): g(x) = ||sum_{i != x} u_id dtau_i|| - |dtau_x|.
+- composite: the paper's criterion: the two largest dtau intersected with the two smallest
+             |g|. Rule for what the paper leaves open (BRIEF, point 2): one cable in the
+             intersection: it. Two (the same pair both ways): the smaller |g|, since g is
+             the criterion the paper adds for what dtau gets wrong (diagonal pairs). None:
+             of the two largest dtau, the one with the smaller |g| (a collision raises the
+             collided cable's tension, so it stays among the largest rises; g picks which).
+             The margin is the |g| gap between the pick and the other candidate.
+- wrench:    ours. The paper balances forces only (U, 3x8). Platform equilibrium in all six
+             rows of W: with cable c collided, its force f = u_cr tau_m,c is unknown in
+             direction but acts at its known anchor, and the others keep their directions:
+                 sum_{i != c} w_i dtau_i - w_c tau_d,c + [f; b_c x f] = 0,   |f| = tau_m,c.
+             For each candidate c, f is the least-squares solution; the score is the
+             residual of the six equations plus the mismatch of |f| with tau_m,c. The
+             smallest score wins; the margin is the gap to the second.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+IDENTIFIERS = ("largest", "gx", "composite", "wrench")
+
+
+def g_values(u: np.ndarray, dtau: np.ndarray) -> np.ndarray:
+    """g(x) of eq. (16) for every x; u (8, 3) the desired unit vectors."""
+    total = u.T @ dtau                                  # sum_i u_i dtau_i
+    others = total[None, :] - u * dtau[:, None]         # sum_{i != x}, one row per x
+    return np.linalg.norm(others, axis=1) - np.abs(dtau)
+
+
+def largest(dtau: np.ndarray) -> tuple[int, float]:
+    order = np.argsort(dtau)[::-1]
+    return int(order[0]), float(dtau[order[0]] - dtau[order[1]])
+
+
+def gx(u: np.ndarray, dtau: np.ndarray) -> tuple[int, float]:
+    g = np.abs(g_values(u, dtau))
+    order = np.argsort(g)
+    return int(order[0]), float(g[order[1]] - g[order[0]])
+
+
+def composite(u: np.ndarray, dtau: np.ndarray) -> tuple[int, float]:
+    g = np.abs(g_values(u, dtau))
+    top_dtau = [int(i) for i in np.argsort(dtau)[::-1][:2]]
+    low_g = [int(i) for i in np.argsort(g)[:2]]
+    both = [i for i in top_dtau if i in low_g]
+    if len(both) == 1:
+        pick = both[0]
+        other = next(i for i in top_dtau + low_g if i != pick)
+    else:                                   # two or none: the smaller |g| of the two largest dtau
+        a, b = top_dtau
+        pick, other = (a, b) if g[a] <= g[b] else (b, a)
+    return pick, float(g[other] - g[pick])
+
+
+def wrench_scores(w: np.ndarray, lever: np.ndarray, dtau: np.ndarray, tau_m: np.ndarray,
+                  tau_d: np.ndarray) -> np.ndarray:
+    """The score of every candidate cable (smaller is more consistent)."""
+    n = w.shape[1]
+    scores = np.empty(n)
+    base = w @ dtau
+    for c in range(n):
+        rhs = -(base - w[:, c] * dtau[c] - w[:, c] * tau_d[c])       # [f; b_c x f] must equal this
+        bx, by, bz = lever[c]
+        a = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [0, -bz, by], [bz, 0, -bx], [-by, bx, 0]], float)
+        f, *_ = np.linalg.lstsq(a, rhs, rcond=None)
+        residual = a @ f - rhs
+        scores[c] = residual @ residual + (np.linalg.norm(f) - tau_m[c]) ** 2
+    return scores
+
+
+def wrench(w: np.ndarray, lever: np.ndarray, dtau: np.ndarray, tau_m: np.ndarray,
+           tau_d: np.ndarray) -> tuple[int, float]:
+    s = wrench_scores(w, lever, dtau, tau_m, tau_d)
+    order = np.argsort(s)
+    return int(order[0]), float(np.sqrt(s[order[1]]) - np.sqrt(s[order[0]]))
+
+
+def identify(name: str, u: np.ndarray, w: np.ndarray, lever: np.ndarray, dtau: np.ndarray, tau_m: np.ndarray,
+             tau_d: np.ndarray) -> tuple[int, float]:
+    if name == "largest":
+        return largest(dtau)
+    if name == "gx":
+        return gx(u, dtau)
+    if name == "composite":
+        return composite(u, dtau)
+    if name == "wrench":
+        return wrench(w, lever, dtau, tau_m, tau_d)
+    raise ValueError(f"unknown identifier {name!r}; choose one of {IDENTIFIERS}")

@@ -1,0 +1,301 @@
+"""The collision state machine: one per supervisor, stepped once a tick.
+
+    monitoring --detect--> managing --end detected--> recovering --done--> monitoring
+                             |  ^                         |
+                             escalate (minor -> severe)   detect: a new collision
+
+monitoring: dtau against T_h (eq. 10). On detection the trajectory is held at once.
+identifying: identify_delay later (0 for CRAFT: at once, the paper's "at that moment"),
+    identify on dtau averaged over the last identify_window, classify (eq. 17), start the
+    strategy. A delay lets a light press grow out of the noise, but lets a strong one load
+    its diagonal partner more: measured both ways in docs/safety.md; 0 did best overall.
+managing: the strategy's action; |f_eq| (eq. 17, without the collided cable, averaged
+    over the same window) is watched: above severe_force a minor collision becomes
+    severe, and with strategy `auto` Strategy 2's release starts then (the tension
+    reduction goes on from where it is). The end: |f_eq| < end_force held for end_hold,
+    counted once the management ramp is over: before that, |f_eq| mixes the collision with
+    the ramp itself, and a light press can sit under 5 N from the start (the collision-free
+    |f_eq| is about 3 N here: model error). The paper's Fig. 12 fits this reading: 5 s of
+    management after 32.6 s, then 1 s quiet, detected at 39.5 s.
+recovering: back to nominal over recovery_duration (release first, then the bounds).
+While managing and recovering, the trajectory is brought to rest (`pause`, on for CRAFT)
+and resumed once recovered. The paper does not say; we do it because with one drum
+frozen (Strategy 1, a non-backdrivable winch) the platform cannot follow a moving
+trajectory: the frozen cable would be stretched or slackened by the motion itself
+(tens of newtons within a second: measured in docs/safety.md), and a cable that
+moves keeps sweeping into the person's hand.
+A new collision while managing or recovering is not detected as a new one: the desired
+tensions are not the collision-free ones then, and the recovery's own transients would
+raise false alarms. On the managed cable, a collision prolongs the management (|f_eq|
+stays high, so its end waits), and during recovery the recovering cable's dtau over T_h
+sends it back to managing (the hand is still, or again, on it). A collision on another
+cable is detected once the recovery is over, at most recovery_duration later: the price
+of not acting on dtau that the pipeline itself has made meaningless.
+
+Every transition is a time-stamped event; the action computed at tick k is applied at
+tick k + 1 (BRIEF, point 5).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .action import Action
+from .classification import equivalent_force, severity
+from .detection import detect
+from .identification import g_values, identify
+from .management import CableAction, next_release, recovery_action, release_length, strategy1_action
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    threshold: float
+    severe_force: float
+    end_force: float
+    end_hold: float
+    management_duration: float
+    release_alpha: float
+    release_speed: float
+    release_max: float
+    recovery_duration: float
+    strategy: str
+    identifier: str
+    identify_window: float
+    identify_delay: float
+    pause: bool
+
+    @classmethod
+    def from_config(cls, s) -> SafetyConfig:
+        return cls(**{k: getattr(s, k) for k in cls.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
+class SafetyInputs:
+    """One tick's view: measured and desired tensions, the desired geometry, and the
+    collided cable's unstretched length (from its encoder) for eq. (19)."""
+
+    t: float
+    tau_m: np.ndarray
+    tau_d: np.ndarray
+    u: np.ndarray            # U_d^T (8, 3)
+    w: np.ndarray            # W_d (6, 8)
+    lever: np.ndarray        # anchors relative to the platform origin (8, 3)
+    l_u: np.ndarray          # unstretched lengths (8,)
+    stiffness: np.ndarray    # ES (8,)
+    drum_radius: np.ndarray  # (8,)
+    tension_floor: tuple[int, float] | None = None
+
+
+@dataclass
+class Collision:
+    """The collision being handled (0-based cable inside; events say 1..8)."""
+
+    cable: int
+    t_detected: float
+    v_col: float
+    severity: str
+    strategy: str
+    t_strategy: float
+    t_release: float | None = None
+    release_m: float = 0.0           # the release target l_c (ratchet)
+    offset: float = 0.0              # the drum offset applied (rad, <= 0), following -l_c / r_d
+
+    quiet_since: float | None = None
+    f_eq_max: float = 0.0
+    floor_reported: bool = False
+
+
+@dataclass
+class TickSignals:
+    """What the tick computed, for telemetry: dtau, |g|, |f_eq| (without the collided cable)."""
+
+    dtau: np.ndarray = field(default_factory=lambda: np.zeros(8))
+    g: np.ndarray = field(default_factory=lambda: np.zeros(8))
+    f_eq: float = 0.0
+    state: str = "monitoring"
+
+
+class CollisionSupervisor:
+    def __init__(self, cfg: SafetyConfig, tau_min: np.ndarray, tau_max: np.ndarray, rate_hz: float):
+        self.cfg = cfg
+        self.dt = 1.0 / rate_hz
+        self.tau_min, self.tau_max = tau_min.copy(), tau_max.copy()
+        self.window: deque[np.ndarray] = deque(maxlen=max(1, round(cfg.identify_window * rate_hz)))
+        self.state = "monitoring"
+        self.t_detected = 0.0
+        self.collision: Collision | None = None
+        self.recovery_start: tuple[float, CableAction] | None = None
+        self.events: list[dict] = []
+        self.signals = TickSignals()
+        self.action = Action.nominal(tau_max)
+
+    # -- events -----------------------------------------------------------------------
+
+    def _event(self, t: float, kind: str, cable: int | None = None, **data: object) -> None:
+        ev = {"t": round(t, 4), "kind": kind}
+        if cable is not None:
+            ev["cable"] = cable + 1
+        ev.update({k: (round(v, 4) if isinstance(v, float) else v) for k, v in data.items()})
+        self.events.append(ev)
+
+    # -- the tick ---------------------------------------------------------------------
+
+    def step(self, inp: SafetyInputs) -> Action:
+        dtau = inp.tau_m - inp.tau_d
+        self.window.append(dtau)
+        mean = np.mean(self.window, axis=0)
+        sig = self.signals
+        sig.dtau, sig.g = dtau, np.abs(g_values(inp.u, dtau))
+        c = self.collision
+        sig.f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, None if c is None else c.cable)))
+        if self.state == "monitoring" and detect(dtau, self.cfg.threshold):
+            self._detected(inp)
+        elif self.state == "identifying" and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
+            self._start(inp, mean)
+        elif self.state == "managing":
+            self._manage(inp, mean)
+        elif self.state == "recovering":
+            if dtau[self.collision.cable] > self.cfg.threshold:
+                self._resume(inp, mean)
+            else:
+                self._recover(inp)
+        sig.state = self.state
+        return self.action
+
+    def _detected(self, inp: SafetyInputs) -> None:
+        """Eq. (10) fired: hold the trajectory at once; identify identify_delay later."""
+        dtau = inp.tau_m - inp.tau_d
+        self._event(inp.t, "detected", int(np.argmax(dtau)), dtau_max=float(np.max(dtau)), during="monitoring")
+        self.state, self.t_detected = "identifying", inp.t
+        self.action = replace(self.action, time_scale=0.0 if self.cfg.pause else 1.0)
+        if self.cfg.identify_delay <= 0.0:
+            self._start(inp, np.mean(self.window, axis=0))
+
+    def _start(self, inp: SafetyInputs, mean: np.ndarray) -> None:
+        t, cfg = inp.t, self.cfg
+        cable, margin = identify(cfg.identifier, inp.u, inp.w, inp.lever, mean, inp.tau_m, inp.tau_d)
+        self._event(t, "identified", cable, identifier=cfg.identifier, margin=margin)
+        f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, cable)))
+        sev = severity(f_eq, cfg.severe_force)
+        self._event(t, "classified", cable, severity=sev, f_eq=f_eq)
+        strategy = cfg.strategy if cfg.strategy != "auto" else ("2" if sev == "severe" else "1")
+        current = self._cable_action(cable)
+        # v_col: the desired tension at detection, or the bound as it stands if lower (recovery).
+        v_col = float(min(inp.tau_d[cable], current.tau_max))
+        self.collision = Collision(cable, t, v_col, sev, strategy, t, f_eq_max=f_eq)
+        if strategy == "2":
+            self._begin_release(inp, self.collision)
+        self._event(t, "strategy_started", cable, strategy=strategy, v_col=v_col)
+        self.state = "managing"
+        self.recovery_start = None
+        self._apply(inp, mean)
+
+    def _resume(self, inp: SafetyInputs, mean: np.ndarray) -> None:
+        """The recovering cable is loaded over its desired tension again: the hand is still (or
+        again) on it. Back to managing that cable, from the action as it stands."""
+        c = self.collision
+        self._event(inp.t, "detected", c.cable, dtau_max=float(inp.tau_m[c.cable] - inp.tau_d[c.cable]),
+                    during="recovery")
+        self._event(inp.t, "identified", c.cable, identifier="recovering cable", margin=0.0)
+        now = self._cable_action(c.cable)
+        c.quiet_since, c.t_strategy = None, inp.t
+        c.v_col = float(min(inp.tau_d[c.cable], now.tau_max))
+        if c.strategy == "2":
+            c.offset = now.q_offset
+            c.release_m = -now.q_offset * float(inp.drum_radius[c.cable])
+        self._event(inp.t, "strategy_started", c.cable, strategy=c.strategy, v_col=c.v_col)
+        self.state, self.recovery_start = "managing", None
+        self._apply(inp, mean)
+
+    def _begin_release(self, inp: SafetyInputs, c: Collision) -> None:
+        i = c.cable
+        c.release_m = release_length(self.cfg.release_alpha, float(inp.tau_m[i]), float(inp.l_u[i]),
+                                     float(inp.stiffness[i]))
+        c.t_release = inp.t
+        self._event(inp.t, "release_started", i, length_m=c.release_m, tau_m=float(inp.tau_m[i]))
+
+    def _follow_release(self, inp: SafetyInputs, mean: np.ndarray) -> tuple[float, float]:
+        """Strategy 2's drum offset and rate: toward -l_c / r_d (see management.next_release, on the
+        windowed tension), no faster than release_speed."""
+        c, cfg = self.collision, self.cfg
+        i = c.cable
+        r_d = float(inp.drum_radius[i])
+        tau_c = float(inp.tau_d[i] + mean[i])
+        before = c.release_m
+        c.release_m = next_release(c.release_m, -c.offset * r_d, tau_c, float(self.tau_min[i]) + cfg.threshold,
+                                   cfg.release_alpha, float(inp.l_u[i]), float(inp.stiffness[i]), cfg.release_max)
+        if c.release_m > before:
+            self._event(inp.t, "release_extended", i, length_m=c.release_m, tau_m=tau_c)
+        target = -c.release_m / r_d
+        speed = cfg.release_speed / float(inp.drum_radius[i])
+        step = float(np.clip(target - c.offset, -speed * self.dt, speed * self.dt))
+        c.offset += step
+        return c.offset, step / self.dt
+
+    def _manage(self, inp: SafetyInputs, mean: np.ndarray) -> None:
+        c, cfg, t = self.collision, self.cfg, inp.t
+        f_eq = self.signals.f_eq
+        c.f_eq_max = max(c.f_eq_max, f_eq)
+        if c.severity == "minor" and f_eq > cfg.severe_force:
+            c.severity = "severe"
+            self._event(t, "escalated", c.cable, severity="severe", f_eq=f_eq)
+            if cfg.strategy == "auto" and c.strategy == "1":
+                c.strategy = "2"
+                self._begin_release(inp, c)
+                self._event(t, "strategy_started", c.cable, strategy="2", v_col=c.v_col)
+        if inp.tension_floor is not None and not c.floor_reported:
+            c.floor_reported = True
+            self._event(t, "infeasible", inp.tension_floor[0], tau_max_floor=inp.tension_floor[1],
+                        detail="pose cannot be held with the cable at tau_min: its bound is kept at the least "
+                               "tension the other cables allow")
+        armed = t - c.t_strategy >= cfg.management_duration
+        if armed and f_eq < cfg.end_force:
+            c.quiet_since = t if c.quiet_since is None else c.quiet_since
+            if t - c.quiet_since >= cfg.end_hold:
+                self._event(t, "end_detected", c.cable, quiet_since=c.quiet_since)
+                self.state = "recovering"
+                self.recovery_start = (t, self._cable_action(c.cable))
+        else:
+            c.quiet_since = None
+        self._apply(inp, mean)
+
+    def _recover(self, inp: SafetyInputs) -> None:
+        t0, start = self.recovery_start
+        c = self.collision
+        elapsed = inp.t - t0
+        act = recovery_action(elapsed, start, float(self.tau_max[c.cable]), self.cfg.recovery_duration)
+        self._set(c.cable, act)
+        if elapsed >= self.cfg.recovery_duration:
+            self._event(inp.t, "recovered", c.cable)
+            self.state, self.collision, self.recovery_start = "monitoring", None, None
+            self.action = Action.nominal(self.tau_max)
+
+    # -- the action -------------------------------------------------------------------
+
+    def _cable_action(self, cable: int) -> CableAction:
+        a = self.action
+        return CableAction(float(a.tau_max[cable]), float(a.gamma_c_scale[cable]), float(a.q_offset[cable]),
+                           float(a.q_offset_rate[cable]))
+
+    def _apply(self, inp: SafetyInputs, mean: np.ndarray) -> None:
+        c, cfg = self.collision, self.cfg
+        if c.strategy == "none":
+            return
+        act = strategy1_action(inp.t - c.t_strategy, c.v_col, float(self.tau_min[c.cable]), cfg.management_duration)
+        if c.t_release is not None:
+            # Strategy 2 keeps the joint loop at full scale and adds the release to the tension ramp.
+            offset, rate = self._follow_release(inp, mean)
+            act = CableAction(act.tau_max, 1.0, offset, rate)
+        self._set(c.cable, act)
+
+    def _set(self, cable: int, act: CableAction) -> None:
+        tau_max = self.tau_max.copy()
+        scale = np.ones_like(tau_max)
+        offset, rate = np.zeros_like(tau_max), np.zeros_like(tau_max)
+        tau_max[cable] = min(act.tau_max, self.tau_max[cable])
+        scale[cable], offset[cable], rate[cable] = act.gamma_scale, act.q_offset, act.q_offset_rate
+        self.action = Action(tau_max=tau_max, gamma_c_scale=scale, q_offset=offset, q_offset_rate=rate,
+                             time_scale=0.0 if self.cfg.pause else 1.0)

@@ -1,0 +1,79 @@
+"""Collision management (Section V) as functions of time since the strategy started.
+
+s(t): a smooth (quintic) fall from 1 to 0 over a duration, zero slope at both ends.
+
+Strategy 1: tau_max of the collided cable falls from its desired tension at detection
+(v_col: the bound bites at once, instead of after the 100 N -> 20 N part of the way)
+to tau_min, tau_max_c = tau_min + (v_col - tau_min) s(t) over the management duration,
+and its Gamma_c is scaled by s(t) to zero.
+
+Strategy 2: Strategy 1's tension reduction, plus the release of eq. (19),
+l_c = alpha tau_m,c l_u / ES, as a drum offset -l_c / r_d ramped in over the release
+duration, the cable's joint loop kept at full scale to follow it (BRIEF, point 3).
+The paper computes l_c once, at detection. A hand that goes on pressing after that
+(or a platform whose trajectory carries the cable into the hand) takes up the released
+length and the tension rises again. So once a release has been applied, if the
+collided cable still carries more than tau_min + T_h, eq. (19) is applied again on top
+of it, with the tension measured then (`next_release`), up to release_max in all.
+
+Recovery (Section VI), from wherever the action is, in two halves with the same s(t):
+first the released length is wound back (the cable taut again on its own geometry),
+then tau_max and the Gamma_c scale return to nominal. Raising the bound while the cable
+is still slack would hand it load it cannot take, and jolt the others.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hil.trajectory import quintic
+
+
+def s_curve(t: float, duration: float) -> tuple[float, float]:
+    """s(t) from 1 to 0 over [0, duration] and its time derivative."""
+    if t <= 0.0:
+        return 1.0, 0.0
+    if t >= duration:
+        return 0.0, 0.0
+    q, dq, _ = quintic(t / duration)
+    return 1.0 - q, -dq / duration
+
+
+def release_length(alpha: float, tau_m_c: float, l_u: float, es: float) -> float:
+    """Eq. (19)."""
+    return alpha * max(tau_m_c, 0.0) * l_u / es
+
+
+@dataclass(frozen=True)
+class CableAction:
+    """What management asks for one cable: its tau_max, Gamma_c scale and drum offset (with rate)."""
+
+    tau_max: float
+    gamma_scale: float
+    q_offset: float
+    q_offset_rate: float
+
+
+def strategy1_action(t: float, v_col: float, tau_min: float, management_s: float) -> CableAction:
+    """Strategy 1 on the collided cable, t seconds after it started."""
+    s, _ = s_curve(t, management_s)
+    return CableAction(tau_min + (max(v_col, tau_min) - tau_min) * s, s, 0.0, 0.0)
+
+
+def next_release(current: float, applied: float, tau_c: float, loaded: float, alpha: float, l_u: float,
+                 es: float, release_max: float) -> float:
+    """Strategy 2's release target (m). While a release is still being applied, it stands; once
+    applied, a cable still loaded above `loaded` gets eq. (19) again on top; never over release_max."""
+    if applied < current - 1e-6 or tau_c <= loaded:
+        return current
+    return min(current + release_length(alpha, tau_c, l_u, es), release_max)
+
+
+def recovery_action(t: float, start: CableAction, nominal_tau_max: float, recovery_s: float) -> CableAction:
+    """From the action at the end of the collision back to nominal: the release wound back
+    over the first half, then tau_max and the Gamma_c scale over the second."""
+    half = 0.5 * recovery_s
+    r, dr = s_curve(t, half)
+    s, _ = s_curve(t - half, half)
+    tau_max = nominal_tau_max + (min(start.tau_max, nominal_tau_max) - nominal_tau_max) * s
+    return CableAction(tau_max, 1.0 + (start.gamma_scale - 1.0) * s, start.q_offset * r, start.q_offset * dr)

@@ -1,0 +1,227 @@
+"""The safety functions on inputs built from the model (U and W at real poses) where the
+right answer is known by construction."""
+
+import numpy as np
+import pytest
+
+from hil.model import igem
+from hil.pose import rotation
+from safety.classification import equivalent_force, severity
+from safety.detection import detect, tension_error
+from safety.identification import composite, g_values, gx, identify, largest, wrench, wrench_scores
+from safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
+from safety.management import (
+    CableAction,
+    next_release,
+    recovery_action,
+    release_length,
+    s_curve,
+    strategy1_action,
+)
+
+
+def pose_geometry(robot, seed=0):
+    rng = np.random.default_rng(seed)
+    p = np.array([rng.uniform(1.3, 2.3), rng.uniform(1.6, 2.8), rng.uniform(0.8, 1.3)])
+    return igem(robot, p, rotation(np.radians(rng.uniform(-4, 4, 3)))), p
+
+
+def bent(u, rng, angle_deg=20.0):
+    """A unit vector `angle_deg` away from u (the collided cable's new direction)."""
+    perp = np.cross(u, rng.normal(size=3))
+    perp /= np.linalg.norm(perp)
+    a = np.radians(angle_deg)
+    return np.cos(a) * u + np.sin(a) * perp
+
+
+def consistent_dtau(u, c, u_cr, dtau_c):
+    """dtau with U_r dtau = 0 (eq. 13): the others balance the collided cable's change (min norm)."""
+    others = [i for i in range(8) if i != c]
+    sol, *_ = np.linalg.lstsq(u[others].T, -u_cr * dtau_c, rcond=None)
+    dtau = np.zeros(8)
+    dtau[others], dtau[c] = sol, dtau_c
+    return dtau
+
+
+def test_detection_threshold():
+    dtau = tension_error(np.array([10.0, 20, 30, 40, 5, 6, 7, 8]), np.array([9.0, 20, 30, 40, 5, 6, 7, 2.9]))
+    assert detect(dtau, 5.0) and not detect(dtau, 5.2)
+    assert not detect(np.full(8, 5.0), 5.0)          # strictly above (eq. 10)
+
+
+def test_g_against_its_definition(robot):
+    geo, _ = pose_geometry(robot)
+    dtau = np.random.default_rng(1).normal(0, 5, 8)
+    g = g_values(geo.u, dtau)
+    for x in range(8):
+        s = sum(geo.u[i] * dtau[i] for i in range(8) if i != x)
+        assert np.isclose(g[x], np.linalg.norm(s) - abs(dtau[x]))
+
+
+@pytest.mark.parametrize("c", range(8))
+def test_g_vanishes_on_the_collided_cable(robot, c):
+    rng = np.random.default_rng(c)
+    geo, _ = pose_geometry(robot, c)
+    dtau = consistent_dtau(geo.u, c, bent(geo.u[c], rng), 12.0)
+    g = np.abs(g_values(geo.u, dtau))
+    assert g[c] < 1e-9 and np.delete(g, c).min() > 0.05
+    assert gx(geo.u, dtau)[0] == c
+
+
+def test_largest_and_its_margin():
+    dtau = np.array([1.0, 9.0, 2.0, 7.5, 0, 0, 0, 0])
+    assert largest(dtau) == (1, 1.5)
+
+
+def test_composite_rules(robot):
+    geo, _ = pose_geometry(robot, 3)
+    u = geo.u
+    rng = np.random.default_rng(3)
+    # One cable in the intersection: a consistent collision where that cable also rises most.
+    dtau = consistent_dtau(u, 5, bent(u[5], rng, 30), 15.0)
+    top = set(np.argsort(dtau)[::-1][:2])
+    low = set(np.argsort(np.abs(g_values(u, dtau)))[:2])
+    pick, margin = composite(u, dtau)
+    if len(top & low) == 1:
+        assert pick == next(iter(top & low))
+    else:
+        assert pick in top
+    assert margin >= 0
+    # Empty intersection: the pick is the one of the two largest dtau with the smaller |g|.
+    for seed in range(40):
+        d = np.random.default_rng(seed).normal(0, 6, 8)
+        g = np.abs(g_values(u, d))
+        a, b = np.argsort(d)[::-1][:2]
+        low2 = set(np.argsort(g)[:2])
+        got = composite(u, d)[0]
+        if not ({a, b} & low2) or {a, b} == low2:
+            assert got == (a if g[a] <= g[b] else b)
+        else:
+            assert got == next(iter({a, b} & low2))
+
+
+@pytest.mark.parametrize("c", range(8))
+def test_wrench_identifier_on_a_consistent_six_dof_case(robot, c):
+    """All six equilibrium rows hold with cable c's force turned: the wrench criterion is 0 on c."""
+    rng = np.random.default_rng(10 + c)
+    geo, p = pose_geometry(robot, c)
+    lever = geo.anchors - p
+    w = geo.w
+    tau_d = np.full(8, 20.0)
+    tau_mc = 32.0
+    u_cr = bent(geo.u[c], rng, 25)
+    w_cr = np.concatenate((u_cr, np.cross(lever[c], u_cr)))
+    others = [i for i in range(8) if i != c]
+    rhs = -(w_cr * tau_mc - w[:, c] * tau_d[c])
+    sol, *_ = np.linalg.lstsq(w[:, others], rhs, rcond=None)
+    dtau = np.zeros(8)
+    dtau[others], dtau[c] = sol, tau_mc - tau_d[c]
+    scores = wrench_scores(w, lever, dtau, tau_d + dtau, tau_d)
+    assert scores[c] < 1e-12 and np.delete(scores, c).min() > 1e-3
+    assert wrench(w, lever, dtau, tau_d + dtau, tau_d)[0] == c
+    assert identify("wrench", geo.u, w, lever, dtau, tau_d + dtau, tau_d)[0] == c
+    with pytest.raises(ValueError, match="unknown identifier"):
+        identify("nope", geo.u, w, lever, dtau, tau_d, tau_d)
+
+
+def test_equivalent_force_and_severity(robot):
+    geo, _ = pose_geometry(robot)
+    dtau = np.arange(8.0)
+    assert np.allclose(equivalent_force(geo.u, dtau), geo.u.T @ dtau)
+    assert np.allclose(equivalent_force(geo.u, dtau, 3), geo.u.T @ dtau - geo.u[3] * 3.0)
+    assert severity(10.5, 10.0) == "severe" and severity(9.9, 10.0) == "minor"
+
+
+def test_s_curve():
+    assert s_curve(-1.0, 5.0) == (1.0, 0.0) and s_curve(6.0, 5.0) == (0.0, 0.0)
+    ts = np.linspace(0, 5, 501)
+    s = np.array([s_curve(t, 5.0)[0] for t in ts])
+    ds = np.array([s_curve(t, 5.0)[1] for t in ts])
+    assert np.all(np.diff(s) <= 1e-15) and abs(ds[0]) < 1e-12 and abs(ds[-1]) < 1e-12
+    assert np.allclose(np.gradient(s, ts)[1:-1], ds[1:-1], atol=2e-3)
+
+
+def test_strategy_1_endpoints():
+    a0, a5 = strategy1_action(0.0, 21.0, 1.0, 5.0), strategy1_action(5.0, 21.0, 1.0, 5.0)
+    assert (a0.tau_max, a0.gamma_scale) == (21.0, 1.0)
+    assert (a5.tau_max, a5.gamma_scale) == (1.0, 0.0)
+
+
+def test_release_of_eq_19_and_its_ratchet():
+    assert np.isclose(release_length(1.5, 30.0, 5.0, 20000.0), 1.5 * 30.0 * 5.0 / 20000.0)
+    first = release_length(1.5, 30.0, 5.0, 20000.0)
+    # Not applied yet: the target stands. Applied, still loaded: eq. (19) again on top. Relieved: stands.
+    assert next_release(first, 0.5 * first, 20.0, 6.0, 1.5, 5.0, 20000.0, 0.15) == first
+    assert np.isclose(next_release(first, first, 20.0, 6.0, 1.5, 5.0, 20000.0, 0.15),
+                      first + release_length(1.5, 20.0, 5.0, 20000.0))
+    assert next_release(first, first, 4.0, 6.0, 1.5, 5.0, 20000.0, 0.15) == first
+    assert next_release(0.149, 0.149, 90.0, 6.0, 1.5, 5.0, 20000.0, 0.15) == 0.15
+
+
+def test_recovery_winds_the_release_back_before_the_bounds_return():
+    start = CableAction(1.0, 0.0, -0.5, 0.0)
+    mid = recovery_action(1.5, start, 100.0, 3.0)
+    assert abs(mid.q_offset) < 1e-12 and mid.tau_max == 1.0 and mid.gamma_scale == 0.0
+    end = recovery_action(3.0, start, 100.0, 3.0)
+    assert (end.tau_max, end.gamma_scale, end.q_offset) == (100.0, 1.0, 0.0)
+
+
+def machine_config(**changes):
+    base = dict(threshold=5.0, severe_force=10.0, end_force=5.0, end_hold=1.0, management_duration=5.0,
+                release_alpha=1.5, release_speed=0.05, release_max=0.15, recovery_duration=3.0, strategy="auto",
+                identifier="composite", identify_window=0.02, identify_delay=0.1, pause=True)
+    base.update(changes)
+    return SafetyConfig(**base)
+
+
+def test_the_state_machine_sequence(robot):
+    """A synthetic minor collision on cable 6 from t = 1 s to 3 s: detected, identified, classified
+    minor, Strategy 1, end detected after 1 s of quiet, recovered after the recovery time."""
+    rng = np.random.default_rng(4)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
+    sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
+    tau_d = np.full(8, 20.0)
+    actions = []
+    for k in range(9000):
+        t = k * 1e-3
+        dtau = hit if 1.0 <= t < 3.0 else np.zeros(8)
+        inp = SafetyInputs(t, tau_d + dtau, tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
+                           robot.drum_radius)
+        actions.append(sup.step(inp))
+    kinds = [e["kind"] for e in sup.events]
+    assert kinds == ["detected", "identified", "classified", "strategy_started", "end_detected", "recovered"]
+    ev = {e["kind"]: e for e in sup.events}
+    assert ev["detected"]["t"] == 1.0 and ev["identified"]["cable"] == 6
+    assert ev["classified"]["severity"] == "minor" and ev["strategy_started"]["strategy"] == "1"
+    # Quiet from 3.0 s (plus at most the 20 ms averaging window), held 1 s; then 3 s of recovery.
+    assert 4.0 <= ev["end_detected"]["t"] <= 4.021
+    assert ev["recovered"]["t"] == pytest.approx(ev["end_detected"]["t"] + 3.0, abs=2e-3)
+    # The action: bound and corrector of cable 6 only, the trajectory held, all back at the end.
+    during = actions[2500]
+    assert during.tau_max[5] < 20.0 and during.gamma_c_scale[5] < 1.0 and during.time_scale == 0.0
+    assert np.all(np.delete(during.tau_max, 5) == robot.tau_max[0])
+    final = actions[-1]
+    assert np.all(final.tau_max == robot.tau_max) and np.all(final.gamma_c_scale == 1.0) and final.time_scale == 1.0
+
+
+def test_a_severe_collision_escalates_to_strategy_2(robot):
+    rng = np.random.default_rng(6)
+    geo, p = pose_geometry(robot, 6)
+    lever = geo.anchors - p
+    weak = consistent_dtau(geo.u, 2, bent(geo.u[2], rng, 10), 6.0)
+    sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
+    tau_d = np.full(8, 20.0)
+    for k in range(2000):
+        t = k * 1e-3
+        # Detected minor (|f_eq| about 6 N), then the push grows threefold: |f_eq| 18 N, severe.
+        dtau = weak * (1.0 + 2.0 * min(1.0, (t - 0.1) / 0.5)) if t >= 0.1 else np.zeros(8)
+        tau_m = tau_d + dtau
+        inp = SafetyInputs(t, tau_m, tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
+                           robot.drum_radius)
+        act = sup.step(inp)
+    kinds = [e["kind"] for e in sup.events]
+    assert "escalated" in kinds and "release_started" in kinds
+    strategies = [e["strategy"] for e in sup.events if e["kind"] == "strategy_started"]
+    assert strategies[-1] == "2" and act.q_offset[2] < 0 and act.gamma_c_scale[2] == 1.0
