@@ -41,7 +41,7 @@ class Recorder:
         "p_des": (3,), "angles_des": (3,), "p_true": (3,), "angles_true": (3,), "tension_true": (8,),
         "contact_force": (), "contact_cable": (), "qp_ok": (), "stage_s": (len(STAGES),), "jitter_s": (),
         "tau_max": (8,), "gamma_scale": (8,), "meas_age": (),
-        "g": (8,), "f_eq": (), "safety_state": (), "q_offset": (8,),
+        "g": (8,), "f_eq": (), "safety_state": (), "q_offset": (8,), "traj_t": (),
     }
 
     def __post_init__(self) -> None:
@@ -72,6 +72,7 @@ def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPla
     # The action as computed this tick (it acts on the next one).
     a["tau_max"][k], a["gamma_scale"][k], a["q_offset"][k] = (
         sup.action.tau_max, sup.action.gamma_c_scale, sup.action.q_offset)
+    a["traj_t"][k] = sup.controller.traj_time - sup.controller.rate * sup.cfg.period   # this tick's
     sig = sup.safety.signals
     a["g"][k], a["f_eq"][k], a["safety_state"][k] = sig.g, sig.f_eq, SAFETY_STATES.index(sig.state)
     a["stage_s"][k], a["jitter_s"][k] = stages, jitter

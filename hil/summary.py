@@ -75,7 +75,9 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
         t_end_true = float(t[touching].max()) if touching.any() else c.end
         det = next((k for k, e in enumerate(detections) if k not in matched
                     and c.start <= e["t"] <= t_end_true + MATCH_GRACE_S), None)
-        record = {"cable_true": c.cable, "t_onset": _f(c.start), "t_detected": None, "cable_identified": None,
+        k0 = min(int(np.searchsorted(t, c.start)), rec.count - 1)
+        record = {"cable_true": c.cable, "t_onset": _f(c.start), "trajectory_time_at_onset": _f(rec["traj_t"][k0]),
+                  "t_detected": None, "cable_identified": None,
                   "identification_margin": None, "severity": None, "strategy": None, "t_end_true": _f(t_end_true),
                   "t_end_detected": None, "detection_latency_s": None, "end_detection_delay_s": None}
         t_det = None
@@ -93,6 +95,7 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
                 "t_detected": _f(t_det), "detection_latency_s": _f(t_det - c.start),
                 "cable_identified": ident["cable"] if ident else None,
                 "identification_margin": ident.get("margin") if ident else None,
+                "identified_by": ident.get("all") if ident else None,
                 "severity": sev[-1] if sev else None, "strategy": strat[-1] if strat else None,
                 "t_end_detected": end["t"] if end else None,
                 "end_detection_delay_s": _f(end["t"] - t_end_true) if end else None,

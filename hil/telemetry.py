@@ -46,6 +46,11 @@ def send_run(stream: rr.RecordingStream, rec: Recorder, threshold: float, events
         _scalars(stream, f"signals/corrector/{c}", t, rec["gamma_c"][:, i])
         _scalars(stream, f"signals/motor_torque/{c}", t, rec["torque"][:, i])
     _scalars(stream, "signals/dtau/threshold", t, np.full_like(t, threshold))
+    for i in range(8):
+        _scalars(stream, f"signals/g/cable_{i + 1}", t, rec["g"][:, i])
+        _scalars(stream, f"signals/tau_max/cable_{i + 1}", t, rec["tau_max"][:, i])
+    _scalars(stream, "signals/f_eq", t, rec["f_eq"])
+    _scalars(stream, "safety/state", t, rec["safety_state"])
     _scalars(stream, "timing/tick_us", t, rec["stage_s"][:, :3].sum(axis=1) * 1e6)
     err = np.linalg.norm(rec["p_true"] - rec["p_des"], axis=1) * 1e3
     _scalars(stream, "tracking/position_error_mm", t, err)

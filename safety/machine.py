@@ -46,7 +46,7 @@ import numpy as np
 from .action import Action
 from .classification import equivalent_force, severity
 from .detection import detect
-from .identification import g_values, identify
+from .identification import IDENTIFIERS, g_values, identify
 from .management import CableAction, next_release, recovery_action, release_length, strategy1_action
 
 
@@ -176,8 +176,11 @@ class CollisionSupervisor:
 
     def _start(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         t, cfg = inp.t, self.cfg
-        cable, margin = identify(cfg.identifier, inp.u, inp.w, inp.lever, mean, inp.tau_m, inp.tau_d)
-        self._event(t, "identified", cable, identifier=cfg.identifier, margin=margin)
+        # Every identifier on the same signal (for the reports); the configured one decides.
+        picks = {name: identify(name, inp.u, inp.w, inp.lever, mean, inp.tau_m, inp.tau_d) for name in IDENTIFIERS}
+        cable, margin = picks[cfg.identifier]
+        self._event(t, "identified", cable, identifier=cfg.identifier, margin=margin,
+                    all={name: c + 1 for name, (c, _) in picks.items()})
         f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, cable)))
         sev = severity(f_eq, cfg.severe_force)
         self._event(t, "classified", cable, severity=sev, f_eq=f_eq)

@@ -15,8 +15,3 @@ def minor_case(cable: int, start: float, seed: int = 0) -> Scenario:
     """A 10 cm press held 4 s, then let go; the run lasts until well after the recovery."""
     col = Collision(cable=cable, start=start, position=0.5, depth=0.10, ramp=0.5, hold=4.0, release=0.5)
     return Scenario(name=f"minor-c{cable}-t{start:g}", seed=seed, duration=start + 12.0, collisions=[col])
-
-
-def severe_case(strategy: str, seed: int = 21) -> Scenario:
-    col = Collision(cable=8, start=20.0, position=0.5, depth=0.15, ramp=0.5, hold=7.0, release=0.5)
-    return Scenario(name=f"severe-s{strategy}", seed=seed, duration=34.0, collisions=[col], strategy=strategy)

@@ -176,7 +176,8 @@ def machine_config(**changes):
 
 def test_the_state_machine_sequence(robot):
     """A synthetic minor collision on cable 6 from t = 1 s to 3 s: detected, identified, classified
-    minor, Strategy 1, end detected after 1 s of quiet, recovered after the recovery time."""
+    minor, Strategy 1, end detected after 1 s of quiet once the 5 s ramp is over, recovered after
+    the recovery time."""
     rng = np.random.default_rng(4)
     geo, p = pose_geometry(robot, 4)
     lever = geo.anchors - p
@@ -184,7 +185,7 @@ def test_the_state_machine_sequence(robot):
     sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
     tau_d = np.full(8, 20.0)
     actions = []
-    for k in range(9000):
+    for k in range(12000):
         t = k * 1e-3
         dtau = hit if 1.0 <= t < 3.0 else np.zeros(8)
         inp = SafetyInputs(t, tau_d + dtau, tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
@@ -194,9 +195,10 @@ def test_the_state_machine_sequence(robot):
     assert kinds == ["detected", "identified", "classified", "strategy_started", "end_detected", "recovered"]
     ev = {e["kind"]: e for e in sup.events}
     assert ev["detected"]["t"] == 1.0 and ev["identified"]["cable"] == 6
+    assert ev["identified"]["t"] == pytest.approx(1.1, abs=1e-9)      # identify_delay after detection
     assert ev["classified"]["severity"] == "minor" and ev["strategy_started"]["strategy"] == "1"
-    # Quiet from 3.0 s (plus at most the 20 ms averaging window), held 1 s; then 3 s of recovery.
-    assert 4.0 <= ev["end_detected"]["t"] <= 4.021
+    # Quiet from 3.0 s, but counted from the end of the 5 s ramp (6.0 s), held 1 s; then 3 s of recovery.
+    assert ev["end_detected"]["t"] == pytest.approx(ev["strategy_started"]["t"] + 6.0, abs=2e-3)
     assert ev["recovered"]["t"] == pytest.approx(ev["end_detected"]["t"] + 3.0, abs=2e-3)
     # The action: bound and corrector of cable 6 only, the trajectory held, all back at the end.
     during = actions[2500]

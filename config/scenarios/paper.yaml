@@ -8,12 +8,16 @@
     - {cable: 8, start: 31.873, position: 0.5, depth: 0.15, ramp: 0.5, hold: 5.5, release: 0.5}
 - name: fig5-sequence-8-4-7
   seed: 12
-  duration: 60.0
-  note: "Fig. 5 / Table I: cable 8 near 10 s, cable 4 near 30 s, cable 7 near 50 s"
+  duration: 82.0
+  note: >-
+    Fig. 5 / Table I: cable 8 near 10 s, cable 4 near 30 s, cable 7 near 50 s of the trajectory.
+    The trajectory is held while each collision is handled (about 9 s), so the presses come at
+    9.5, 38.5 and 67.5 s of the run: trajectory times 9.5, 29.5 and 49.5 s (summary.json:
+    trajectory_time_at_onset).
   collisions:
     - {cable: 8, start: 9.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
-    - {cable: 4, start: 29.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
-    - {cable: 7, start: 49.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
+    - {cable: 4, start: 38.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
+    - {cable: 7, start: 67.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
 - name: fig8-minor-strategy1
   seed: 13
   duration: 45.0

@@ -1,0 +1,94 @@
+"""End to end in lock-step against the emulated plant: the safety pipeline on the
+collisions of the paper (issue: safety pipeline, 'must show')."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hil.run import run
+from hil.scenario import Scenario, load_scenarios
+
+from .collision_cases import MINOR_TIMES, minor_case
+
+# Measured misidentifications by `composite` (docs/safety.md): the diagonal pairs the paper
+# warns about. Strict: if one of them starts to pass, the doc and this list must change.
+KNOWN_MISIDENTIFIED = {(3, 33.0): 7, (4, 28.0): 8, (8, 5.0): 4}
+
+CASES = [(c, t) for c, times in MINOR_TIMES.items() for t in times]
+
+
+def run_case(cfg, tmp_path, scenario, **kw):
+    out = run(cfg, scenario, tmp_path, rerun_mode="off", **kw)
+    return out, json.loads((tmp_path / "summary.json").read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("cable", "start"), CASES, ids=[f"cable{c}-t{t:g}" for c, t in CASES])
+def test_minor_collision(cfg, tmp_path, cable, start):
+    out, s = run_case(cfg, tmp_path, minor_case(cable, start))
+    rec = out.recorder
+    (col,) = s["collisions"]
+    kinds = [e["kind"] for e in s["events"]]
+    assert col["t_detected"] is not None and 0.0 < col["detection_latency_s"] < 0.8
+    if (cable, start) in KNOWN_MISIDENTIFIED:
+        # The measured failure, kept as it is: the wrong cable of the diagonal pair is managed.
+        assert col["cable_identified"] == KNOWN_MISIDENTIFIED[cable, start]
+        return
+    assert col["cable_identified"] == cable
+    assert col["severity"] == "minor" and col["strategy"] == "1"
+    # The collided cable's measured tension is brought under 10 N while it is managed.
+    managed = rec["safety_state"] == 1
+    tau_c = np.convolve(rec["tau_m"][managed, cable - 1], np.ones(20) / 20, "valid")
+    assert tau_c.min() < 10.0
+    assert col["t_end_detected"] is not None and "recovered" in kinds
+    assert s["false_alarms"] == 0
+    # Still tracking after the recovery: the last second within 2 mm, bounds nominal again.
+    last = rec["t"] > rec["t"][-1] - 1.0
+    err = np.linalg.norm(rec["p_true"][last] - rec["p_des"][last], axis=1)
+    assert err.max() < 2e-3 and np.all(rec["tau_max"][-1] == cfg.tension.max)
+
+
+@pytest.mark.slow
+def test_severe_collision_strategy_1_against_strategy_2(cfg, tmp_path):
+    """Fig. 9 against Fig. 11: with Strategy 1 the tension stays high after 5 s (the winch
+    cannot be back-driven); with Strategy 2 it is relieved."""
+    rows = {}
+    paper = {s.name: s for s in load_scenarios(cfg.resolve("scenarios/paper.yaml"))}
+    for strategy, name in (("1", "fig9-severe-strategy1"), ("2", "fig11-severe-strategy2")):
+        d = tmp_path / strategy
+        _, s = run_case(cfg, d, paper[name])
+        (col,) = s["collisions"]
+        assert col["cable_identified"] == 8 and col["severity"] == "severe" and col["strategy"] == strategy
+        rows[strategy] = col
+    print("\nstrategy  peak contact force (N)  time to relief (s)  tension 5 s after detection (N)  peak tension (N)")
+    for k, c in rows.items():
+        print(f"   {k}      {c['peak_contact_force_n']:>8}              {c['time_to_relief_s']!s:>6}"
+              f"              {c['tension_after_5s_n']:>6}                      {c['peak_tension_n']}")
+    assert rows["1"]["tension_after_5s_n"] > 15.0
+    assert rows["2"]["tension_after_5s_n"] < 10.0
+    assert rows["2"]["tension_after_5s_n"] < 0.5 * rows["1"]["tension_after_5s_n"]
+
+
+@pytest.mark.slow
+def test_fig5_largest_against_composite(cfg, tmp_path):
+    """The paper's Fig. 5 / Table I: pushes on cable 8, then 4, then 7. The largest-dtau
+    heuristic misidentifies the diagonal pair; the composite criterion gets all three."""
+    sc = next(s for s in load_scenarios(cfg.resolve("scenarios/paper.yaml")) if s.name == "fig5-sequence-8-4-7")
+    got = {}
+    for ident in ("largest", "composite"):
+        _, s = run_case(cfg, tmp_path / ident, sc, identifier=ident)
+        got[ident] = [c["cable_identified"] for c in s["collisions"]]
+    print("\ncollided  largest  composite")
+    for true, a, b in zip((8, 4, 7), got["largest"], got["composite"], strict=True):
+        print(f"   {true}        {a}        {b}")
+    assert got["composite"] == [8, 4, 7]
+    assert got["largest"] != [8, 4, 7]
+    assert got["largest"][0] == 4 or got["largest"][1] == 8          # the diagonal pair 4-8
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(10))
+def test_no_false_alarm_along_the_whole_trajectory(cfg, tmp_path, seed):
+    _, s = run_case(cfg, tmp_path, Scenario(name=f"quiet-{seed}", seed=seed, duration=60.0))
+    assert s["false_alarms"] == 0 and s["events"] == []

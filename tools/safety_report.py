@@ -1,0 +1,79 @@
+"""Detection latency and identification accuracy of every identifier, on the collisions
+of the safety tests: a minor collision on each cable at two trajectory times
+(tests/collision_cases.py), the paper's Fig. 5 sequence and its severe collisions
+(config/scenarios/paper.yaml).
+
+    .venv/bin/python tools/safety_report.py [--jobs 2] [--json OUT]
+
+Each run is managed with the configured identifier (composite); at every identification
+the pipeline also evaluates the other three on the same signal (event `identified`, key
+`all`), so that all four are compared on the same runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from multiprocessing import Pool
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from collision_cases import MINOR_TIMES, minor_case  # noqa: E402
+
+from hil.config import load_config  # noqa: E402
+from hil.run import run  # noqa: E402
+from hil.scenario import load_scenarios  # noqa: E402
+from safety.identification import IDENTIFIERS  # noqa: E402
+
+
+def scenarios():
+    cases = [minor_case(c, t) for c, times in MINOR_TIMES.items() for t in times]
+    paper = {s.name: s for s in load_scenarios(ROOT / "config" / "scenarios" / "paper.yaml")}
+    return cases + [paper[n] for n in ("fig4-cable8", "fig5-sequence-8-4-7", "fig8-minor-strategy1",
+                                       "fig9-severe-strategy1", "fig11-severe-strategy2")]
+
+
+def one(scenario) -> list[dict]:
+    with tempfile.TemporaryDirectory() as d:
+        out = run(load_config(), scenario, Path(d), rerun_mode="off")
+    return [{"scenario": scenario.name, **c, "false_alarms": out.summary["false_alarms"]}
+            for c in out.summary["collisions"]]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    with Pool(args.jobs) as pool:
+        rows = [r for rs in pool.map(one, scenarios()) for r in rs]
+    detected = [r for r in rows if r["t_detected"] is not None]
+    lat = np.array([r["detection_latency_s"] for r in detected])
+    print(f"{len(rows)} collisions, {len(detected)} detected; false alarms {sum(r['false_alarms'] for r in rows)}")
+    print(f"detection latency (s): p50 {np.percentile(lat, 50):.3f}, p90 {np.percentile(lat, 90):.3f}, "
+          f"max {lat.max():.3f}")
+    print("identification accuracy on the same runs:")
+    for name in IDENTIFIERS:
+        ok = sum(r["identified_by"][name] == r["cable_true"] for r in detected)
+        wrong = [(r["scenario"], r["cable_true"], r["identified_by"][name]) for r in detected
+                 if r["identified_by"][name] != r["cable_true"]]
+        print(f"  {name:<10} {ok}/{len(detected)}  wrong: {wrong}")
+    print("per collision:")
+    for r in rows:
+        print(f"  {r['scenario']:<24} cable {r['cable_true']} at traj {r['trajectory_time_at_onset']} s: "
+              f"latency {r['detection_latency_s']} s, identified {r['identified_by']}, {r['severity']}, "
+              f"strategy {r['strategy']}, tension 5 s after {r['tension_after_5s_n']} N, end delay "
+              f"{r['end_detection_delay_s']} s")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
