@@ -75,7 +75,9 @@ def pid_step(
 def motor_command(
     drum_radius: np.ndarray, tau_d: np.ndarray, gamma_c: np.ndarray, scale: np.ndarray, torque_max: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Gamma_mg = sat(r_d tau_d + scale Gamma_c) of eq. (7), and which cables saturated."""
+    """Gamma_mg = sat(r_d tau_d + scale Gamma_c) of eq. (7), and which cables saturated.
+    A command that is not a number (a NaN or an infinity that reached the arithmetic) becomes 0:
+    a non-backdrivable winch holds its drum at zero torque, the safest command there is."""
     raw = drum_radius * tau_d + scale * gamma_c
-    out = np.clip(raw, -torque_max, torque_max)
+    out = np.clip(np.where(np.isnan(raw), 0.0, raw), -torque_max, torque_max)
     return out, out != raw

@@ -66,3 +66,9 @@ def test_joint_reference_derivatives_are_consistent(cfg, robot, trajectory):
     t = (np.arange(4005, 9000) * 1e-3)[1:-1]
     away = np.min(np.abs(t[:, None] - trajectory.starts[None]), axis=1) > 3e-3
     assert np.abs(fdd - qdds[1:-1])[away].max() < 0.02 * np.abs(qdds).max()
+
+
+def test_a_command_that_is_not_a_number_becomes_zero():
+    out, _ = motor_command(np.full(8, 0.03), np.array([np.nan, 1, 1, 1, 1, 1, 1, np.inf]), np.zeros(8),
+                           np.ones(8), np.full(8, 8.0))
+    assert out[0] == 0.0 and out[-1] == 8.0 and np.all(np.isfinite(out))
