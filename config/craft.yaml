@@ -122,4 +122,5 @@ can:
       channel: craft1
       bitrate: 1000000
       messages: [TORQUE_CMD_5_8, ENCODER_5_6, ENCODER_7_8, TENSION_5_8]
-  sensor_grace_ticks: 5       # assumption: a sensor older than this many ticks is stale
+  sensor_grace_ticks: 5       # assumption: a sensor older than this many ticks is stale: protective stop
+  fault_after_ticks: 50       # assumption: still stale this many ticks after the stop: fault (drums held at zero torque)

@@ -222,6 +222,7 @@ class Can(Strict):
     dbc: str
     channels: Annotated[list[Channel], Field(min_length=1)]
     sensor_grace_ticks: Annotated[int, Field(ge=1)]
+    fault_after_ticks: Annotated[int, Field(ge=1)] = 50
 
     @field_validator("channels")
     @classmethod

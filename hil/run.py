@@ -103,7 +103,8 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
             b.shutdown()
         summary = build_summary(rec, result, clock, scenario, {
             "period": cfg.period, "qp_failures": sup.controller.qp_failures,
-            "missing_measurement_ticks": sup.missing_measurements, "events": sup.safety.events,
+            "missing_measurement_ticks": sup.missing_measurements,
+            "events": sorted(sup.safety.events + sup.events, key=lambda e: e["t"]), "mode": sup.mode,
             "can": {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
                     "log": "can.log"},
         })

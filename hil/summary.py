@@ -150,6 +150,7 @@ def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scena
         "collisions": collisions,
         "can": extra.get("can", {}),
         "stopped_by": result.stopped_by,
+        "supervisor_mode": extra.get("mode", "running"),
         "missing_measurement_ticks": extra.get("missing_measurement_ticks", 0),
     }
 

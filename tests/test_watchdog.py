@@ -1,0 +1,53 @@
+"""The sensor watchdog: a plant that falls silent brings the supervisor to a protective
+stop within the grace, then to a fault; leaving needs an explicit reset."""
+
+import numpy as np
+
+from drivers.bus import open_buses
+from drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+from hil.emulated import EmulatedPlant
+from hil.loop import Recorder, run_loop
+from hil.plant import Plant
+from hil.run import layout_of
+from hil.scenario import Scenario
+from hil.supervisor import Supervisor
+
+
+class SilentAfter(EmulatedPlant):
+    """The plant goes on moving but stops publishing between t0 and t1."""
+
+    def __init__(self, plant, endpoint, t0, t1):
+        super().__init__(plant, endpoint)
+        self.t0, self.t1 = t0, t1
+
+    def publish(self, now):
+        if not self.t0 < now <= self.t1:
+            super().publish(now)
+
+
+def test_silent_plant_protective_stop_then_fault_then_reset(cfg):
+    layout = layout_of(cfg)
+    sup_buses, plant_buses = open_buses(cfg.can.channels), open_buses(cfg.can.channels)
+    try:
+        sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses))
+        plant = SilentAfter(Plant(cfg, Scenario(name="w", seed=1, duration=3)), PlantEndpoint(layout, plant_buses),
+                            1.0, 1.2)
+        rec = Recorder(2000)
+        run_loop(sup, plant, 2000, "lockstep", rec)
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()
+    ev = {e["kind"]: e for e in sup.events}
+    grace, dt = cfg.can.sensor_grace_ticks * cfg.period, cfg.period
+    # The last frames are stamped 1.0 s; stale once older than the grace.
+    assert 1.0 + grace < ev["protective_stop"]["t"] <= 1.0 + grace + 2 * dt
+    assert "stale encoder of cables [1, 2, 3, 4, 5, 6, 7, 8] and dynamometer" in ev["protective_stop"]["reason"]
+    assert ev["fault"]["t"] == np.round(ev["protective_stop"]["t"] + cfg.can.fault_after_ticks * dt, 4)
+    torque = rec["torque"]
+    t = rec["t"]
+    assert np.all(np.isfinite(torque))
+    assert np.all(torque[t > ev["fault"]["t"] + dt] == 0.0)        # fault: drums held at zero torque
+    # The sensors came back at 1.2 s, but a fault is left only by an explicit reset.
+    assert sup.mode == "fault"
+    sup.reset(2.0)
+    assert sup.mode == "running" and sup.events[-1]["reason"] == "reset from fault"
