@@ -88,7 +88,7 @@ class Controller:
         self.last_tau: np.ndarray | None = None
         self.qp_failures = 0
         # Trajectory time and its rate: the safety pipeline can bring the motion to rest and resume it.
-        self.traj_time, self.rate = 0.0, 1.0
+        self.traj_time, self.rate, self.tick_traj_time = 0.0, 1.0, 0.0
         self.pause_duration = cfg.safety.pause_duration
 
     def desired_tension(self, geo: Geometry, w_ext: np.ndarray,
@@ -121,6 +121,7 @@ class Controller:
         slope = 1.0 / self.pause_duration
         rate_dot = float(np.clip((target_rate - self.rate) / self.dt, -slope, slope))
         t, rate = self.traj_time, self.rate
+        self.tick_traj_time = t
         self.rate = rate + rate_dot * self.dt
         self.traj_time = t + rate * self.dt
         return t, rate, rate_dot if abs(target_rate - rate) > 1e-12 else 0.0

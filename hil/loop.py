@@ -72,7 +72,7 @@ def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPla
     # The action as computed this tick (it acts on the next one).
     a["tau_max"][k], a["gamma_scale"][k], a["q_offset"][k] = (
         sup.action.tau_max, sup.action.gamma_c_scale, sup.action.q_offset)
-    a["traj_t"][k] = sup.controller.traj_time - sup.controller.rate * sup.cfg.period   # this tick's
+    a["traj_t"][k] = sup.controller.tick_traj_time
     sig = sup.safety.signals
     a["g"][k], a["f_eq"][k], a["safety_state"][k] = sig.g, sig.f_eq, SAFETY_STATES.index(sig.state)
     a["stage_s"][k], a["jitter_s"][k] = stages, jitter
