@@ -62,7 +62,7 @@ def pid_step(
     hold_integral: np.ndarray | None = None,
 ) -> tuple[np.ndarray, JointState]:
     """Gamma_c of eq. (3) and the next state. `hold_integral` (bool per cable) freezes the
-    integral (anti-windup while the command saturates or the loop is scaled down)."""
+    integral; the controller sets it where the safety pipeline scales the loop down."""
     velocity = estimate_velocity(state, q, dt, alpha)
     e = q_d - q
     step = e * dt if hold_integral is None else np.where(hold_integral, 0.0, e * dt)

@@ -94,7 +94,6 @@ class Collision:
     """The collision being handled (0-based cable inside; events say 1..8)."""
 
     cable: int
-    t_detected: float
     v_col: float
     severity: str
     strategy: str
@@ -104,7 +103,6 @@ class Collision:
     offset: float = 0.0              # the drum offset applied (rad, <= 0), following -l_c / r_d
 
     quiet_since: float | None = None
-    f_eq_max: float = 0.0
     floor_reported: bool = False
 
 
@@ -188,7 +186,7 @@ class CollisionSupervisor:
         current = self._cable_action(cable)
         # v_col: the desired tension at detection, or the bound as it stands if lower (recovery).
         v_col = float(min(inp.tau_d[cable], current.tau_max))
-        self.collision = Collision(cable, t, v_col, sev, strategy, t, f_eq_max=f_eq)
+        self.collision = Collision(cable, v_col, sev, strategy, t)
         if strategy == "2":
             self._begin_release(inp, self.collision)
         self._event(t, "strategy_started", cable, strategy=strategy, v_col=v_col)
@@ -241,7 +239,6 @@ class CollisionSupervisor:
     def _manage(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         c, cfg, t = self.collision, self.cfg, inp.t
         f_eq = self.signals.f_eq
-        c.f_eq_max = max(c.f_eq_max, f_eq)
         if c.severity == "minor" and f_eq > cfg.severe_force:
             c.severity = "severe"
             self._event(t, "escalated", c.cable, severity="severe", f_eq=f_eq)

@@ -8,8 +8,8 @@ to tau_min, tau_max_c = tau_min + (v_col - tau_min) s(t) over the management dur
 and its Gamma_c is scaled by s(t) to zero.
 
 Strategy 2: Strategy 1's tension reduction, plus the release of eq. (19),
-l_c = alpha tau_m,c l_u / ES, as a drum offset -l_c / r_d ramped in over the release
-duration, the cable's joint loop kept at full scale to follow it (BRIEF, point 3).
+l_c = alpha tau_m,c l_u / ES, as a drum offset -l_c / r_d paid out no faster than
+release_speed, the cable's joint loop kept at full scale to follow it (BRIEF, point 3).
 The paper computes l_c once, at detection. A hand that goes on pressing after that
 (or a platform whose trajectory carries the cable into the hand) takes up the released
 length and the tension rises again. So once a release has been applied, if the

@@ -174,6 +174,18 @@ def machine_config(**changes):
     return SafetyConfig(**base)
 
 
+def drive(sup, robot, geo, lever, dtau_of_t, ticks):
+    """Step the machine at 1 kHz with tau_d = 20 N and tau_m = tau_d + dtau_of_t(t); the actions."""
+    tau_d = np.full(8, 20.0)
+    actions = []
+    for k in range(ticks):
+        t = k * 1e-3
+        inp = SafetyInputs(t, tau_d + dtau_of_t(t), tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
+                           robot.drum_radius)
+        actions.append(sup.step(inp))
+    return actions
+
+
 def test_the_state_machine_sequence(robot):
     """A synthetic minor collision on cable 6 from t = 1 s to 3 s: detected, identified, classified
     minor, Strategy 1, end detected after 1 s of quiet once the 5 s ramp is over, recovered after
@@ -183,14 +195,7 @@ def test_the_state_machine_sequence(robot):
     lever = geo.anchors - p
     hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
     sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
-    tau_d = np.full(8, 20.0)
-    actions = []
-    for k in range(12000):
-        t = k * 1e-3
-        dtau = hit if 1.0 <= t < 3.0 else np.zeros(8)
-        inp = SafetyInputs(t, tau_d + dtau, tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
-                           robot.drum_radius)
-        actions.append(sup.step(inp))
+    actions = drive(sup, robot, geo, lever, lambda t: hit if 1.0 <= t < 3.0 else np.zeros(8), 12000)
     kinds = [e["kind"] for e in sup.events]
     assert kinds == ["detected", "identified", "classified", "strategy_started", "end_detected", "recovered"]
     ev = {e["kind"]: e for e in sup.events}
@@ -214,15 +219,9 @@ def test_a_severe_collision_escalates_to_strategy_2(robot):
     lever = geo.anchors - p
     weak = consistent_dtau(geo.u, 2, bent(geo.u[2], rng, 10), 6.0)
     sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
-    tau_d = np.full(8, 20.0)
-    for k in range(2000):
-        t = k * 1e-3
-        # Detected minor (|f_eq| about 6 N), then the push grows threefold: |f_eq| 18 N, severe.
-        dtau = weak * (1.0 + 2.0 * min(1.0, (t - 0.1) / 0.5)) if t >= 0.1 else np.zeros(8)
-        tau_m = tau_d + dtau
-        inp = SafetyInputs(t, tau_m, tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
-                           robot.drum_radius)
-        act = sup.step(inp)
+    # Detected minor (|f_eq| about 6 N), then the push grows threefold: |f_eq| 18 N, severe.
+    act = drive(sup, robot, geo, lever,
+                lambda t: weak * (1.0 + 2.0 * min(1.0, (t - 0.1) / 0.5)) if t >= 0.1 else np.zeros(8), 2000)[-1]
     kinds = [e["kind"] for e in sup.events]
     assert "escalated" in kinds and "release_started" in kinds
     strategies = [e["strategy"] for e in sup.events if e["kind"] == "strategy_started"]
