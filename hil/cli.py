@@ -1,4 +1,4 @@
-"""The `hil` command (BRIEF, contracts): run, emulate, hub, bus-load, check-trajectory.
+"""The `hil` command (BRIEF, contracts): run, evaluate, emulate, hub, bus-load, check-trajectory.
 
 A bad config or scenario prints one line (file: key: reason) and exits 2."""
 
@@ -58,6 +58,34 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"  false alarms: {s['false_alarms']}")
     print(f"  wrote {out}/summary.json, {out}/can.log" + (f", {out}/recording.rrd" if args.rerun == "save" else ""))
     return 0
+
+
+def _floats(text: str) -> list[float]:
+    """"3,4,5" or "2:10:0.5" (start:stop:step, stop included)."""
+    try:
+        if ":" in text:
+            a, b, step = (float(x) for x in text.split(":"))
+            if step <= 0 or b < a:
+                raise ValueError
+            return [round(x, 6) for x in np.arange(a, b + step / 2, step)]
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a list of thresholds: {text!r} (say 3,4,5 or 2:10:0.5)") from None
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluate import evaluate, format_report, write_json
+
+    rep = evaluate(args.config, args.scenarios, identifier=args.identifier, jobs=args.jobs,
+                   plots=Path(args.plots) if args.plots else None, thresholds=args.thresholds or (),
+                   keep=Path(args.keep_runs) if args.keep_runs else None, progress=not args.no_progress)
+    print(format_report(rep))
+    if args.json:
+        write_json(Path(args.json), rep)
+        print(f"wrote {args.json}")
+    if args.plots:
+        print(f"wrote {len(rep['plots'])} plots in {args.plots}")
+    return 1 if rep["errors"] else 0
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
@@ -174,6 +202,19 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="run directory (default: runs/<scenario>-<time>)")
     r.add_argument("--no-plant", action="store_true", help="the plant is elsewhere (hil emulate, the rig)")
     r.set_defaults(func=cmd_run)
+    v = sub.add_parser("evaluate", help="every scenario of a file in lock-step, in parallel: metrics and plots")
+    v.add_argument("--config", default=str(DEFAULT_CONFIG), help="YAML config (default: CRAFT)")
+    v.add_argument("--scenarios", required=True, help="scenario file (YAML)")
+    v.add_argument("--identifier", default="all",
+                   help="manage with this identifier, or `all`: manage with the configured one and score every "
+                        "identifier on the same runs (default)")
+    v.add_argument("--json", help="write the whole report here")
+    v.add_argument("--plots", help="directory for the PNG plots")
+    v.add_argument("--jobs", type=int, help="worker processes (default: the cores)")
+    v.add_argument("--thresholds", type=_floats, help="threshold sweep: 3,4,5 or 2:10:0.5 (N); one more run each")
+    v.add_argument("--keep-runs", help="keep every run's directory (summary.json, can.log) here")
+    v.add_argument("--no-progress", action="store_true", help="no progress bar")
+    v.set_defaults(func=cmd_evaluate)
     e = sub.add_parser("emulate", help="the emulated plant alone on the configured buses, in real time")
     common(e)
     e.set_defaults(func=cmd_emulate)

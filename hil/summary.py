@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .loop import STAGES, LoopResult, Recorder
+from .loop import SAFETY_STATES, STAGES, LoopResult, Recorder
 from .scenario import Scenario
 
 
@@ -77,7 +77,7 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
                     and c.start <= e["t"] <= t_end_true + MATCH_GRACE_S), None)
         k0 = min(int(np.searchsorted(t, c.start)), rec.count - 1)
         record = {"cable_true": c.cable, "t_onset": _f(c.start), "trajectory_time_at_onset": _f(rec["traj_t"][k0]),
-                  "t_detected": None, "cable_identified": None,
+                  "t_detected": None, "cable_identified": None, "t_identified": None,
                   "identification_margin": None, "severity": None, "strategy": None, "t_end_true": _f(t_end_true),
                   "t_end_detected": None, "detection_latency_s": None, "end_detection_delay_s": None}
         t_det = None
@@ -94,12 +94,14 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
             record.update({
                 "t_detected": _f(t_det), "detection_latency_s": _f(t_det - c.start),
                 "cable_identified": ident["cable"] if ident else None,
+                "t_identified": ident["t"] if ident else None,
                 "identification_margin": ident.get("margin") if ident else None,
                 "identified_by": ident.get("all") if ident else None,
                 "severity": sev[-1] if sev else None, "strategy": strat[-1] if strat else None,
                 "t_end_detected": end["t"] if end else None,
                 "end_detection_delay_s": _f(end["t"] - t_end_true) if end else None,
                 "infeasible": any(e["kind"] == "infeasible" and t_det <= e["t"] <= until for e in events),
+                "tracking_max_mm_managing": _managing_error_mm(rec, t_det, until),
             })
         window = (t >= c.start) & (t <= t_end_true + 1.0)
         force = rec["contact_force"][window]
@@ -121,6 +123,15 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
                zip(sorted(scenario.collisions, key=lambda c: c.start), out, strict=True)]
     false = [e for e in detections if not any(a <= e["t"] <= b for a, b in windows)]
     return out, len(false)
+
+
+def _managing_error_mm(rec: Recorder, t0: float, t1: float) -> float | None:
+    """The platform's largest position error while this collision was managed."""
+    t = rec["t"]
+    managed = (t >= t0) & (t <= t1) & (rec["safety_state"] == SAFETY_STATES.index("managing"))
+    if not managed.any():
+        return None
+    return _f(1e3 * np.nanmax(np.linalg.norm(rec["p_true"][managed] - rec["p_des"][managed], axis=1)), 3)
 
 
 def _tension_after(rec: Recorder, cable: int, t_det: float | None, delay: float) -> float | None:

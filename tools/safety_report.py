@@ -40,9 +40,10 @@ def scenarios():
                                        "fig9-severe-strategy1", "fig11-severe-strategy2")]
 
 
-def one(scenario) -> list[dict]:
+def one(job) -> list[dict]:
+    scenario, safety = job
     with tempfile.TemporaryDirectory() as d:
-        out = run(load_config(), scenario, Path(d), rerun_mode="off")
+        out = run(load_config(overrides={"safety": safety}), scenario, Path(d), rerun_mode="off")
     return [{"scenario": scenario.name, **c, "false_alarms": out.summary["false_alarms"]}
             for c in out.summary["collisions"]]
 
@@ -51,9 +52,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--safety", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="override safety settings, e.g. identify_margin=1.0")
     args = ap.parse_args()
+    safety = {k: float(v) for k, v in (kv.split("=", 1) for kv in args.safety)}
     with Pool(args.jobs) as pool:
-        rows = [r for rs in pool.map(one, scenarios()) for r in rs]
+        rows = [r for rs in pool.map(one, [(s, safety) for s in scenarios()]) for r in rs]
     detected = [r for r in rows if r["t_detected"] is not None]
     lat = np.array([r["detection_latency_s"] for r in detected])
     print(f"{len(rows)} collisions, {len(detected)} detected; false alarms {sum(r['false_alarms'] for r in rows)}")
@@ -68,7 +72,8 @@ def main() -> None:
     print("per collision:")
     for r in rows:
         print(f"  {r['scenario']:<24} cable {r['cable_true']} at traj {r['trajectory_time_at_onset']} s: "
-              f"latency {r['detection_latency_s']} s, identified {r['identified_by']}, {r['severity']}, "
+              f"latency {r['detection_latency_s']} s, identified {r['identified_by']} "
+              f"at margin {r['identification_margin']} (t {r['t_identified']}), {r['severity']}, "
               f"strategy {r['strategy']}, tension 5 s after {r['tension_after_5s_n']} N, end delay "
               f"{r['end_detection_delay_s']} s")
     if args.json:

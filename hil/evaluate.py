@@ -1,0 +1,234 @@
+"""`hil evaluate`: every scenario of a file in lock-step, in parallel over the machine's
+cores, reduced to the metrics of hil/metrics.py (per scenario and in aggregate), with
+the paper-style plots and an optional threshold sweep.
+
+Each scenario is one job in a worker process: a run against the emulated plant (its CAN
+log and summary in a temporary directory, or under --keep-runs), its plot if asked,
+and, for the threshold sweep, a second run of the same scenario with the pipeline
+watching but never firing (T_h out of reach), so that the unmanaged dtau can be cut at
+any threshold afterwards (metrics.threshold_sweep). A scenario that fails is reported
+with its error; the others go on.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import tempfile
+import time
+import traceback
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from . import metrics
+from .config import ConfigError, load_config
+from .scenario import Scenario, load_scenarios
+from .summary import MATCH_GRACE_S
+
+UNREACHABLE_THRESHOLD_N = 1e9
+RECORD_KEYS = ("scenario", "seed", "duration_s", "false_alarms", "collisions", "events", "tracking",
+               "supervisor_mode", "stopped_by", "tension")
+
+
+@dataclass(frozen=True)
+class Job:
+    config: str
+    scenario: dict
+    identifier: str | None = None        # manage with this one (None: the scenario's or the config's)
+    plots: str | None = None             # directory for the run's PNG
+    thresholds: tuple[float, ...] = ()   # the sweep's thresholds (empty: no sweep run)
+    keep: str | None = None              # keep the run's directory here
+
+
+def run_job(job: Job) -> dict:
+    """One scenario, in a worker: its summary's records (and sweep rows), or its error."""
+    from .plots import run_figure
+    from .run import run
+
+    name = job.scenario.get("name", "?")
+    try:
+        cfg = load_config(job.config)
+        sc = Scenario(**job.scenario)
+        with tempfile.TemporaryDirectory() as tmp:
+            out_dir = Path(job.keep) / sc.name if job.keep else Path(tmp) / "run"
+            out = run(cfg, sc, out_dir, rerun_mode="off", identifier=job.identifier)
+            record = {k: out.summary[k] for k in RECORD_KEYS}
+            s = cfg.safety
+            if job.plots:
+                arrays = {k: out.recorder[k] for k in ("t", "tau_m", "tau_d", "tau_max", "g", "f_eq", "gamma_c",
+                                                     "contact_force")}
+                record["plot"] = str(run_figure(Path(job.plots) / f"{sc.name}.png", arrays, out.summary,
+                                                s.threshold, s.severe_force, s.end_force))
+            if job.thresholds:
+                record["sweep"] = _sweep_run(cfg, sc, Path(tmp) / "sweep", job.thresholds)
+        return record
+    except Exception as exc:        # reported with the scenario's name; the other jobs go on
+        return {"scenario": name, "error": f"{type(exc).__name__}: {exc}",
+                "traceback": traceback.format_exc(limit=4)}
+
+
+def _sweep_run(cfg, sc: Scenario, out_dir: Path, thresholds: Sequence[float]) -> dict:
+    from .run import run
+
+    s = cfg.safety
+    quiet = cfg.model_copy(update={"safety": s.model_copy(update={"threshold": UNREACHABLE_THRESHOLD_N})})
+    out = run(quiet, sc, out_dir, rerun_mode="off")
+    t = out.recorder["t"]
+    dtau_max = np.max(out.recorder["tau_m"] - out.recorder["tau_d"], axis=1)
+    cols = out.summary["collisions"]
+    windows = [(c["t_onset"], c["t_end_true"] + MATCH_GRACE_S) for c in cols]
+    refractory = s.management_duration + s.end_hold + s.recovery_duration
+    return {"collision_free_s": metrics.collision_free_s(out.summary["duration_s"], cols),
+            "rows": metrics.threshold_sweep(t, dtau_max, windows, thresholds, refractory)}
+
+
+def default_jobs() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "all", jobs: int | None = None,
+             plots: Path | None = None, thresholds: Sequence[float] = (), keep: Path | None = None,
+             progress: bool = True) -> dict:
+    from safety.identification import IDENTIFIERS
+
+    cfg = load_config(config)
+    scenarios = load_scenarios(scenarios_path)
+    if not scenarios:
+        raise ConfigError(scenarios_path, "(top level)", "no scenario in the file")
+    names = [s.name for s in scenarios]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ConfigError(scenarios_path, "name", f"scenario names must be unique: {', '.join(dupes)}")
+    if identifier != "all" and identifier not in IDENTIFIERS:
+        raise ConfigError(scenarios_path, "--identifier", f"unknown identifier {identifier!r}; choose one of "
+                          f"{', '.join(IDENTIFIERS)} or all")
+    for d in (plots, keep):
+        if d is not None:
+            d.mkdir(parents=True, exist_ok=True)
+    # Longest first: the pool's last jobs are then short ones.
+    order = sorted(scenarios, key=lambda s: -s.duration)
+    work = [Job(str(Path(config).resolve()), s.model_dump(), None if identifier == "all" else identifier,
+                str(plots) if plots else None, tuple(thresholds), str(keep) if keep else None) for s in order]
+    jobs = jobs or default_jobs()
+    t0 = time.perf_counter()
+    results: list[dict] = []
+    bar = tqdm(total=len(work), desc="scenarios", unit="run", disable=not progress)
+    if jobs == 1:
+        for j in work:
+            results.append(run_job(j))
+            bar.update()
+    else:
+        # spawn: no fork of a parent holding numba's and osqp's state, the same on every OS.
+        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+            for r in pool.imap_unordered(run_job, work):
+                results.append(r)
+                bar.update()
+    bar.close()
+    wall = time.perf_counter() - t0
+    by_name = {r["scenario"]: r for r in results}
+    results = [by_name[n] for n in names]
+    ok = [r for r in results if "error" not in r]
+    identifiers = list(IDENTIFIERS) if identifier == "all" else [identifier]
+    report = {
+        "scenarios_file": str(scenarios_path), "config": cfg.source, "identifier": identifier,
+        "jobs": jobs, "wall_s": round(wall, 1),
+        "errors": [{"scenario": r["scenario"], "error": r["error"]} for r in results if "error" in r],
+        "aggregate": metrics.aggregate(ok, identifiers),
+        "scenarios": [scenario_row(r, identifiers) for r in results],
+    }
+    if thresholds:
+        report["threshold_sweep"] = metrics.sweep_table([(r["sweep"]["collision_free_s"], r["sweep"]["rows"])
+                                                         for r in ok])
+    if plots:
+        from .plots import confusion_figure, threshold_figure
+
+        report["plots"] = [r["plot"] for r in ok if "plot" in r]
+        matrices = {k: v["confusion"] for k, v in report["aggregate"]["identification"].items()}
+        report["plots"].append(str(confusion_figure(plots / "confusion.png", matrices)))
+        if thresholds:
+            report["plots"].append(str(threshold_figure(plots / "threshold-sweep.png", report["threshold_sweep"],
+                                                        cfg.safety.threshold)))
+    return report
+
+
+def scenario_row(r: dict, identifiers: Sequence[str]) -> dict:
+    if "error" in r:
+        return {"scenario": r["scenario"], "error": r["error"]}
+    cols = r["collisions"]
+    return {
+        "scenario": r["scenario"], "seed": r["seed"], "duration_s": r["duration_s"],
+        "collisions": len(cols), "detected": sum(c["t_detected"] is not None for c in cols),
+        "false_alarms": r["false_alarms"],
+        "identified": {name: sum(metrics.identified_by(c, name) == c["cable_true"] for c in cols)
+                       for name in identifiers},
+        "latency_s": metrics.stats(c["detection_latency_s"] for c in cols)["max"],
+        "mode": r["supervisor_mode"],
+        "cases": [{k: c.get(k) for k in ("cable_true", "t_onset", "cable_identified", "severity", "strategy",
+                                         "detection_latency_s", "peak_contact_force_n", "time_to_relief_s",
+                                         "end_detection_delay_s")} for c in cols],
+    }
+
+
+# -- the printed report -------------------------------------------------------------------
+
+def _s(st: dict, unit: str = "s") -> str:
+    if not st or st["n"] == 0:
+        return "-"
+    return f"p50 {st['p50']} / p90 {st['p90']} / max {st['max']} {unit} (n {st['n']})"
+
+
+def format_report(rep: dict) -> str:
+    lines = []
+    ids = list(rep["aggregate"]["identification"])
+    head = f"{'scenario':<28} {'cols':>4} {'det':>4} {'false':>5}  " + " ".join(f"{n[:9]:>9}" for n in ids)
+    lines += [head, "-" * len(head)]
+    for row in rep["scenarios"]:
+        if "error" in row:
+            lines.append(f"{row['scenario']:<28} ERROR {row['error']}")
+            continue
+        lines.append(f"{row['scenario']:<28} {row['collisions']:>4} {row['detected']:>4} {row['false_alarms']:>5}  "
+                     + " ".join(f"{row['identified'][n]:>9}" for n in ids))
+    a = rep["aggregate"]
+    d = a["detection"]
+    lines += ["", f"{a['runs']} runs, {a['simulated_s']} s simulated, {rep['wall_s']} s wall on {rep['jobs']} jobs"
+              + (f", {len(rep['errors'])} failed" if rep["errors"] else ""),
+              f"detection: {d['detected']}/{d['collisions']} (rate {d['detection_rate']}), false alarms "
+              f"{d['false_alarms']} in {d['collision_free_hours']} collision-free h "
+              f"({d['false_alarms_per_hour']} per h)",
+              f"detection latency from contact onset: {_s(d['latency_s'])}",
+              "identification (all on the same runs):"]
+    for name, m in a["identification"].items():
+        lines.append(f"  {name:<10} {m['right']}/{m['of']} ({m['accuracy']})  wrong: {', '.join(m['wrong']) or '-'}")
+    sv = a["severity"]
+    lines.append(f"severity against the truth (severe: peak contact >= {sv['truth_threshold_n']} N): "
+                 f"{sv['right']}/{sv['of']} ({sv['accuracy']}); rows truth minor/severe, columns {sv['columns']}: "
+                 f"{sv['counts']}")
+    for name, m in a["strategies"].items():
+        lines += [f"strategy {name}: {m['collisions']} collisions",
+                  f"  peak contact force  {_s(m['peak_contact_force_n'], 'N')}",
+                  f"  peak tension        {_s(m['peak_tension_n'], 'N')}",
+                  f"  tension 5 s after detection {_s(m['tension_after_5s_n'], 'N')}",
+                  f"  time to relief      {_s(m['time_to_relief_s'])}, not relieved {m['not_relieved']}",
+                  f"  end-detection delay {_s(m['end_detection_delay_s'])}, end not detected "
+                  f"{m['end_not_detected']}",
+                  f"  tracking error while managed {_s(m['tracking_max_mm_managing'], 'mm')}"]
+    if "threshold_sweep" in rep:
+        lines += ["threshold sweep (pipeline not acting; the first crossing in each collision window):",
+                  f"  {'T_h (N)':>8} {'detected':>9} {'latency p50':>12} {'p90':>7} {'max':>7} {'false/h':>8}"]
+        for r in rep["threshold_sweep"]:
+            la = r["latency_s"]
+            lines.append(f"  {r['threshold_n']:>8g} {r['detected']:>4}/{r['collisions']:<4} {la['p50']!s:>12} "
+                         f"{la['p90']!s:>7} {la['max']!s:>7} {r['false_alarms_per_hour']!s:>8}")
+    for e in rep["errors"]:
+        lines.append(f"FAILED {e['scenario']}: {e['error']}")
+    return "\n".join(lines)
+
+
+def write_json(path: Path, rep: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(rep, indent=1))

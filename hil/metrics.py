@@ -1,0 +1,181 @@
+"""Evaluation metrics over many runs (`hil evaluate`): pure functions of the runs'
+summaries (their `collisions` records, `false_alarms` and durations), so that they can
+be checked on hand-made records whose metrics are known.
+
+Definitions (docs/paper-reproduction.md repeats them beside the figures):
+- a collision is detected when a detection falls in its window (onset .. true end +
+  summary.MATCH_GRACE_S); any other detection is a false alarm;
+- collision-free time: a run's duration minus its collision windows; false alarms per
+  collision-free hour are counted on it;
+- identification: right when the identified cable is the collided one; undetected or
+  unidentified collisions count as wrong, in the confusion matrix's column "none";
+- true severity, from the plant's ground truth: severe when the hand's true peak contact
+  force reaches TRUE_SEVERE_CONTACT_N. 5 N is the force the relief time is measured
+  against (a push that is no longer relieved), and it separates the paper's minor
+  experiment (Fig. 8, a light touch) from its severe ones (Figs. 9 and 11, a firm press)
+  as we reproduce them (3.0 N against 6.4 to 7.6 N);
+- time to relief: from detection until the contact force is back under 5 N (summary).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from .summary import MATCH_GRACE_S
+
+TRUE_SEVERE_CONTACT_N = 5.0
+CABLES = tuple(range(1, 9))
+NONE = "none"
+
+
+def stats(values: Iterable[float | None]) -> dict:
+    """n, p50, p90 and max of the values that exist (None when there are none)."""
+    v = np.array([x for x in values if x is not None], float)
+    if v.size == 0:
+        return {"n": 0, "p50": None, "p90": None, "max": None}
+    return {"n": int(v.size), "p50": round(float(np.percentile(v, 50)), 4),
+            "p90": round(float(np.percentile(v, 90)), 4), "max": round(float(v.max()), 4)}
+
+
+def collision_free_s(duration_s: float, collisions: Sequence[dict]) -> float:
+    """The run's time outside its collision windows (which never overlap: one hand at a time)."""
+    inside = sum(max(0.0, min(c["t_end_true"] + MATCH_GRACE_S, duration_s) - c["t_onset"]) for c in collisions)
+    return max(0.0, duration_s - inside)
+
+
+def detection_metrics(runs: Sequence[dict]) -> dict:
+    cols = [c for r in runs for c in r["collisions"]]
+    detected = [c for c in cols if c["t_detected"] is not None]
+    free_h = sum(collision_free_s(r["duration_s"], r["collisions"]) for r in runs) / 3600.0
+    false = sum(r["false_alarms"] for r in runs)
+    return {
+        "collisions": len(cols), "detected": len(detected),
+        "detection_rate": round(len(detected) / len(cols), 4) if cols else None,
+        "false_alarms": false, "collision_free_hours": round(free_h, 4),
+        "false_alarms_per_hour": round(false / free_h, 3) if free_h > 0 else None,
+        "latency_s": stats(c["detection_latency_s"] for c in detected),
+    }
+
+
+def confusion(pairs: Iterable[tuple[int, int | None]]) -> dict:
+    """Rows: the collided cable 1..8; columns: the identified one 1..8 and "none"."""
+    columns = [*CABLES, NONE]
+    m = np.zeros((len(CABLES), len(columns)), int)
+    for true, picked in pairs:
+        m[true - 1, columns.index(NONE if picked is None else picked)] += 1
+    return {"rows": list(CABLES), "columns": columns, "counts": m.tolist()}
+
+
+def identified_by(c: dict, identifier: str) -> int | None:
+    """What `identifier` picked for this collision: the managing one is `cable_identified`; the
+    others were evaluated on the same signal at the same tick (`identified_by`)."""
+    if c.get("identified_by") and identifier in c["identified_by"]:
+        return c["identified_by"][identifier]
+    return None
+
+
+def identification_metrics(runs: Sequence[dict], identifiers: Sequence[str]) -> dict:
+    cols = [c for r in runs for c in r["collisions"]]
+    out = {}
+    for name in identifiers:
+        pairs = [(c["cable_true"], identified_by(c, name)) for c in cols]
+        right = sum(t == p for t, p in pairs)
+        out[name] = {"right": right, "of": len(pairs), "accuracy": round(right / len(pairs), 4) if pairs else None,
+                     "wrong": sorted({f"{t}->{NONE if p is None else p}" for t, p in pairs if t != p}),
+                     "confusion": confusion(pairs)}
+    return out
+
+
+def true_severity(peak_contact_force_n: float, threshold: float = TRUE_SEVERE_CONTACT_N) -> str:
+    return "severe" if peak_contact_force_n >= threshold else "minor"
+
+
+def severity_metrics(runs: Sequence[dict], threshold: float = TRUE_SEVERE_CONTACT_N) -> dict:
+    """Classified severity (the last one of the collision: escalation counts) against the truth."""
+    labels = ("minor", "severe", NONE)
+    m = np.zeros((2, 3), int)
+    for c in (c for r in runs for c in r["collisions"]):
+        truth = true_severity(c["peak_contact_force_n"], threshold)
+        m[labels.index(truth), labels.index(c["severity"] or NONE)] += 1
+    n = int(m.sum())
+    right = int(m[0, 0] + m[1, 1])
+    return {"truth_threshold_n": threshold, "right": right, "of": n, "accuracy": round(right / n, 4) if n else None,
+            "rows": list(labels[:2]), "columns": list(labels), "counts": m.tolist()}
+
+
+def strategy_metrics(runs: Sequence[dict]) -> dict:
+    """Per strategy the collision ended with (Strategy 1 escalated to 2 counts as 2)."""
+    groups: dict[str, list[dict]] = {}
+    for c in (c for r in runs for c in r["collisions"] if c["strategy"] is not None):
+        groups.setdefault(c["strategy"], []).append(c)
+    out = {}
+    for name, cs in sorted(groups.items()):
+        pressed = [c for c in cs if c["peak_contact_force_n"] >= 5.0]
+        out[name] = {
+            "collisions": len(cs),
+            "peak_contact_force_n": stats(c["peak_contact_force_n"] for c in cs),
+            "peak_tension_n": stats(c["peak_tension_n"] for c in cs),
+            "tension_after_5s_n": stats(c.get("tension_after_5s_n") for c in cs),
+            "time_to_relief_s": stats(c["time_to_relief_s"] for c in pressed),
+            "not_relieved": sum(c["time_to_relief_s"] is None for c in pressed),
+            "end_detection_delay_s": stats(c["end_detection_delay_s"] for c in cs),
+            "end_not_detected": sum(c["t_end_detected"] is None for c in cs),
+            "tracking_max_mm_managing": stats(c.get("tracking_max_mm_managing") for c in cs),
+        }
+    return out
+
+
+def aggregate(runs: Sequence[dict], identifiers: Sequence[str], truth_threshold: float = TRUE_SEVERE_CONTACT_N) -> dict:
+    return {"runs": len(runs), "simulated_s": round(sum(r["duration_s"] for r in runs), 3),
+            "detection": detection_metrics(runs),
+            "identification": identification_metrics(runs, identifiers),
+            "severity": severity_metrics(runs, truth_threshold),
+            "strategies": strategy_metrics(runs)}
+
+
+# -- the threshold sweep ----------------------------------------------------------------
+
+def alarm_onsets(t: np.ndarray, over: np.ndarray, refractory_s: float) -> np.ndarray:
+    """The times a detector would fire on the boolean series `over`: the first tick over, and
+    again only once `refractory_s` has passed since the last firing (the pipeline is busy
+    managing that long after every detection, false or not)."""
+    onsets: list[float] = []
+    for k in np.flatnonzero(over):
+        if not onsets or t[k] - onsets[-1] >= refractory_s:
+            onsets.append(float(t[k]))
+    return np.array(onsets)
+
+
+def threshold_sweep(t: np.ndarray, dtau_max: np.ndarray, windows: Sequence[tuple[float, float]],
+                    thresholds: Sequence[float], refractory_s: float) -> list[dict]:
+    """Detection against each threshold on one run whose pipeline did not act (so the signal
+    after the first crossing is still the unmanaged one): per threshold, the latency of every
+    collision window (None: missed) and the false alarms outside the windows."""
+    rows = []
+    for th in thresholds:
+        fired = alarm_onsets(t, dtau_max > th, refractory_s)
+        latencies = []
+        for a, b in windows:
+            first = np.flatnonzero((t >= a) & (t <= b) & (dtau_max > th))
+            latencies.append(round(float(t[first[0]]) - a, 4) if first.size else None)
+        false = sum(not any(a <= f <= b for a, b in windows) for f in fired)
+        rows.append({"threshold_n": th, "latencies_s": latencies, "false_alarms": int(false)})
+    return rows
+
+
+def sweep_table(per_run: Sequence[tuple[float, list[dict]]]) -> list[dict]:
+    """Combine the per-run sweeps ((collision-free seconds, rows) each) threshold by threshold."""
+    if not per_run:
+        return []
+    out = []
+    for k, row in enumerate(per_run[0][1]):
+        lat = [x for _, rows in per_run for x in rows[k]["latencies_s"]]
+        false = sum(rows[k]["false_alarms"] for _, rows in per_run)
+        free_h = sum(free for free, _ in per_run) / 3600.0
+        found = [x for x in lat if x is not None]
+        out.append({"threshold_n": row["threshold_n"], "collisions": len(lat), "detected": len(found),
+                    "latency_s": stats(found), "false_alarms": false,
+                    "false_alarms_per_hour": round(false / free_h, 3) if free_h > 0 else None})
+    return out

@@ -1,0 +1,92 @@
+"""`hil evaluate` end to end on a small file: parallel workers, the report, the JSON,
+the plots, the threshold sweep, and a failing scenario that does not stop the others."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from hil import evaluate as ev
+from hil.cli import main
+from hil.config import DEFAULT_CONFIG
+
+SCENARIOS = [
+    {"name": "press-c8", "seed": 1, "duration": 15.0,
+     "collisions": [{"cable": 8, "start": 5.0, "position": 0.5, "depth": 0.10, "ramp": 0.5, "hold": 2.0,
+                     "release": 0.5}]},
+    {"name": "quiet", "seed": 2, "duration": 6.0},
+]
+
+
+@pytest.fixture
+def scenario_file(tmp_path):
+    p = tmp_path / "small.yaml"
+    p.write_text(yaml.safe_dump(SCENARIOS))
+    return p
+
+
+@pytest.mark.slow
+def test_evaluate_cli_report_json_plots_and_sweep(scenario_file, tmp_path, capsys):
+    out, plots = tmp_path / "eval.json", tmp_path / "plots"
+    rc = main(["evaluate", "--scenarios", str(scenario_file), "--json", str(out), "--plots", str(plots),
+               "--jobs", "2", "--thresholds", "4,5,8", "--no-progress"])
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    rep = json.loads(out.read_text())
+    assert [s["scenario"] for s in rep["scenarios"]] == ["press-c8", "quiet"]
+    d = rep["aggregate"]["detection"]
+    assert (d["collisions"], d["detected"], d["false_alarms"]) == (1, 1, 0)
+    assert 0.0 < d["latency_s"]["max"] < 0.8
+    ident = rep["aggregate"]["identification"]
+    assert set(ident) == {"largest", "gx", "composite", "wrench"}
+    assert ident["composite"]["right"] == 1
+    assert rep["aggregate"]["strategies"]["1"]["collisions"] == 1
+    # The sweep: a lower threshold never detects later, a higher one never earlier.
+    sweep = rep["threshold_sweep"]
+    assert [r["threshold_n"] for r in sweep] == [4.0, 5.0, 8.0]
+    lat = [r["latency_s"]["p50"] for r in sweep]
+    assert lat[0] <= lat[1] <= lat[2]
+    # The sweep at the configured 5 N sees the crossing at the same tick as the pipeline did.
+    assert lat[1] == pytest.approx(d["latency_s"]["p50"], abs=1.5e-3)
+    names = sorted(p.name for p in plots.iterdir())
+    assert names == ["confusion.png", "press-c8.png", "quiet.png", "threshold-sweep.png"]
+    assert all((plots / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
+    assert "detection: 1/1" in printed and "composite" in printed
+
+
+def test_a_failing_scenario_is_reported_and_the_others_go_on(scenario_file, monkeypatch):
+    import hil.run
+
+    real = hil.run.run
+
+    def flaky(cfg, scenario, out_dir, **kw):
+        if scenario.name == "quiet":
+            raise RuntimeError("plant crashed")
+        return real(cfg, scenario, out_dir, **kw)
+
+    monkeypatch.setattr(hil.run, "run", flaky)
+    short = [dict(SCENARIOS[0], duration=2.0, collisions=[]), SCENARIOS[1]]
+    scenario_file.write_text(yaml.safe_dump(short))
+    rep = ev.evaluate(DEFAULT_CONFIG, scenario_file, jobs=1, progress=False)
+    assert rep["errors"] == [{"scenario": "quiet", "error": "RuntimeError: plant crashed"}]
+    assert rep["aggregate"]["runs"] == 1 and rep["scenarios"][0]["scenario"] == "press-c8"
+    assert "FAILED quiet: RuntimeError: plant crashed" in ev.format_report(rep)
+
+
+def test_bad_inputs_are_one_line_errors(scenario_file, tmp_path, capsys):
+    dup = tmp_path / "dup.yaml"
+    dup.write_text(yaml.safe_dump([SCENARIOS[1], SCENARIOS[1]]))
+    assert main(["evaluate", "--scenarios", str(dup)]) == 2
+    assert "scenario names must be unique: quiet" in capsys.readouterr().err
+    assert main(["evaluate", "--scenarios", str(scenario_file), "--identifier", "psychic"]) == 2
+    assert "unknown identifier 'psychic'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--scenarios", str(scenario_file), "--thresholds", "5:2:1"])
+
+
+def test_threshold_lists_parse():
+    from hil.cli import _floats
+
+    assert _floats("3,4.5") == [3.0, 4.5]
+    np.testing.assert_allclose(_floats("2:4:0.5"), [2.0, 2.5, 3.0, 3.5, 4.0])

@@ -1,0 +1,99 @@
+"""The evaluation metrics on hand-made records whose metrics are known by hand."""
+
+import numpy as np
+import pytest
+
+from hil import metrics
+from hil.summary import MATCH_GRACE_S
+
+
+def col(cable, onset, end, detected=None, picked=None, others=None, severity=None, strategy=None, force=0.0,
+        relief=None, end_det=None, tension=10.0, tracking=None):
+    return {"cable_true": cable, "t_onset": onset, "t_end_true": end, "t_detected": detected,
+            "detection_latency_s": None if detected is None else detected - onset, "cable_identified": picked,
+            "identified_by": others, "severity": severity, "strategy": strategy, "peak_contact_force_n": force,
+            "time_to_relief_s": relief, "t_end_detected": end_det,
+            "end_detection_delay_s": None if end_det is None else end_det - end, "peak_tension_n": tension,
+            "tension_after_5s_n": tension / 2, "tracking_max_mm_managing": tracking}
+
+
+RUNS = [
+    {"duration_s": 100.0, "false_alarms": 1, "collisions": [
+        col(8, 10.0, 15.0, 10.25, 8, {"largest": 4, "composite": 8}, "minor", "1", 3.0, None, 17.5, tracking=1.0),
+        col(4, 30.0, 35.0, 30.5, 4, {"largest": 8, "composite": 4}, "severe", "2", 8.0, 1.5, 36.0, tracking=3.0),
+    ]},
+    {"duration_s": 50.0, "false_alarms": 0, "collisions": [col(7, 20.0, 24.0)]},         # missed
+    {"duration_s": 60.0, "false_alarms": 2, "collisions": []},
+]
+
+
+def test_detection_rate_latency_and_false_alarms_per_hour():
+    d = metrics.detection_metrics(RUNS)
+    assert (d["collisions"], d["detected"], d["false_alarms"]) == (3, 2, 3)
+    assert d["detection_rate"] == pytest.approx(2 / 3, abs=1e-4)
+    # Collision-free: 100 - 2 windows of (5 + grace), 50 - (4 + grace), 60.
+    free_s = 100 - 2 * (5 + MATCH_GRACE_S) + 50 - (4 + MATCH_GRACE_S) + 60
+    assert d["collision_free_hours"] == pytest.approx(free_s / 3600, abs=1e-4)
+    assert d["false_alarms_per_hour"] == pytest.approx(3 / (free_s / 3600), rel=1e-3)
+    assert d["latency_s"] == {"n": 2, "p50": 0.375, "p90": pytest.approx(0.475), "max": 0.5}
+
+
+def test_identification_accuracy_and_confusion_on_the_same_runs():
+    ident = metrics.identification_metrics(RUNS, ["largest", "composite"])
+    assert ident["composite"]["right"] == 2 and ident["composite"]["of"] == 3
+    assert ident["largest"]["right"] == 0
+    assert ident["largest"]["wrong"] == ["4->8", "7->none", "8->4"]
+    m = np.array(ident["largest"]["confusion"]["counts"])
+    assert m.shape == (8, 9) and m.sum() == 3
+    assert m[7, 3] == 1 and m[3, 7] == 1 and m[6, 8] == 1          # 8->4, 4->8, 7->none
+    c = np.array(ident["composite"]["confusion"]["counts"])
+    assert np.trace(c[:, :8]) == 2
+
+
+def test_severity_against_the_contact_force_truth():
+    sv = metrics.severity_metrics(RUNS, threshold=5.0)
+    # 3 N classified minor (right), 8 N severe (right), the missed one (0 N, truth minor) unclassified.
+    assert sv["counts"] == [[1, 0, 1], [0, 1, 0]]
+    assert (sv["right"], sv["of"]) == (2, 3)
+    assert metrics.true_severity(5.0) == "severe" and metrics.true_severity(4.99) == "minor"
+
+
+def test_strategy_metrics_group_by_the_final_strategy():
+    st = metrics.strategy_metrics(RUNS)
+    assert set(st) == {"1", "2"}
+    assert st["1"]["collisions"] == 1 and st["1"]["time_to_relief_s"]["n"] == 0    # 3 N: never over 5 N
+    assert st["2"]["time_to_relief_s"]["max"] == 1.5 and st["2"]["not_relieved"] == 0
+    assert st["1"]["end_detection_delay_s"]["max"] == 2.5
+    assert st["2"]["tracking_max_mm_managing"]["max"] == 3.0
+
+
+def test_stats_ignore_missing_values():
+    assert metrics.stats([None, None]) == {"n": 0, "p50": None, "p90": None, "max": None}
+    s = metrics.stats([1.0, None, 3.0, 2.0])
+    assert s["n"] == 3 and s["p50"] == 2.0 and s["max"] == 3.0
+
+
+def test_alarm_onsets_respect_the_refractory_time():
+    t = np.arange(0, 20, 0.5)
+    over = np.zeros_like(t, bool)
+    over[[2, 3, 4, 10, 30]] = True           # 1.0, 1.5, 2.0 (one episode), 5.0, 15.0
+    np.testing.assert_array_equal(metrics.alarm_onsets(t, over, refractory_s=9.0), [1.0, 15.0])
+    np.testing.assert_array_equal(metrics.alarm_onsets(t, over, refractory_s=0.5), [1.0, 1.5, 2.0, 5.0, 15.0])
+
+
+def test_threshold_sweep_on_a_known_signal():
+    """A ramp of 10 N/s from 10 s (the collision window 10..20 s) over noise-free 1 N, and
+    one 4 N spike at 50 s: the latency is (T_h - 1) / 10 s; the spike is a false alarm
+    only for thresholds under 4 N."""
+    t = np.arange(0, 60, 0.001)
+    sig = np.full_like(t, 1.0)
+    ramp = (t >= 10) & (t <= 15)
+    sig[ramp] = 1.0 + 10.0 * (t[ramp] - 10.0)
+    sig[(t >= 50) & (t < 50.01)] = 4.0
+    rows = metrics.threshold_sweep(t, sig, [(10.0, 20.0)], [3.0, 5.0, 100.0], refractory_s=9.0)
+    assert rows[0]["latencies_s"][0] == pytest.approx(0.2, abs=2e-3) and rows[0]["false_alarms"] == 1
+    assert rows[1]["latencies_s"][0] == pytest.approx(0.4, abs=2e-3) and rows[1]["false_alarms"] == 0
+    assert rows[2]["latencies_s"] == [None]
+    table = metrics.sweep_table([(50.0, rows), (50.0, rows)])
+    assert table[0]["false_alarms"] == 2 and table[0]["false_alarms_per_hour"] == pytest.approx(2 / (100 / 3600))
+    assert table[2]["detected"] == 0 and table[2]["collisions"] == 2
