@@ -42,6 +42,7 @@ class Recorder:
         "contact_force": (), "contact_cable": (), "qp_ok": (), "stage_s": (len(STAGES),), "jitter_s": (),
         "tau_max": (8,), "gamma_scale": (8,), "meas_age": (),
         "g": (8,), "f_eq": (), "safety_state": (), "q_offset": (8,), "traj_t": (),
+        "collided": (), "late": (), "stamp": (), "contact_point": (3,), "contact_dir": (3,),
     }
 
     def __post_init__(self) -> None:
@@ -60,9 +61,9 @@ class LoopResult:
 
 
 def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPlant | None,
-            stages: list[float], jitter: float, meas, out) -> None:
+            stages: list[float], jitter: float, meas, out, stamp: float, late: bool) -> None:
     a = rec.arrays
-    a["t"][k] = t
+    a["t"][k], a["stamp"][k], a["late"][k] = t, stamp, late
     meas_q, meas_tau = sup.endpoint.encoder.value, sup.endpoint.tension.value
     a["q"][k], a["tau_m"][k] = meas_q, meas_tau
     if out is not None:
@@ -75,6 +76,8 @@ def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPla
     a["traj_t"][k] = sup.controller.tick_traj_time
     sig = sup.safety.signals
     a["g"][k], a["f_eq"][k], a["safety_state"][k] = sig.g, sig.f_eq, SAFETY_STATES.index(sig.state)
+    col = sup.safety.collision
+    a["collided"][k] = 0 if col is None else col.cable + 1
     a["stage_s"][k], a["jitter_s"][k] = stages, jitter
     a["meas_age"][k] = meas.age
     if plant is not None:
@@ -83,6 +86,8 @@ def _record(rec: Recorder, k: int, t: float, sup: Supervisor, plant: EmulatedPla
         a["p_true"][k], a["angles_true"][k] = st.position, angles_of(st.rot)
         a["tension_true"][k], a["contact_force"][k], a["contact_cable"][k] = (
             truth.tension, truth.contact_force, truth.contact_cable)
+        if truth.contact_point is not None:
+            a["contact_point"][k], a["contact_dir"][k] = truth.contact_point, truth.contact_dir
     rec.count = k + 1
 
 
@@ -133,12 +138,9 @@ def _ticks(sup: Supervisor, plant: EmulatedPlant | None, n_ticks: int, clock: st
         if plant is not None:
             plant.step(stamp)
         c4 = perf()
-        if clock == "realtime":
-            if c4 - wall0 > t + dt:
-                misses += 1
-        elif c3 - c0 > dt:
-            misses += 1
-        _record(rec, k, t, sup, plant, [c1 - c0, c2 - c1, c3 - c2, c4 - c3], jitter, meas, out)
+        late = c4 - wall0 > t + dt if clock == "realtime" else c3 - c0 > dt
+        misses += late
+        _record(rec, k, t, sup, plant, [c1 - c0, c2 - c1, c3 - c2, c4 - c3], jitter, meas, out, stamp, late)
         if sup.endpoint.log is not None:
             sup.endpoint.log.write_pending()      # the idle part of the period
         if (stopped := should_stop()) is not None:

@@ -82,6 +82,7 @@ class Truth:
     contact_force: float = 0.0
     contact_cable: int = 0           # 1..8, 0 for none
     contact_point: np.ndarray | None = None
+    contact_dir: np.ndarray | None = None   # the hand's push direction (unit)
 
 
 def auto_direction(u: np.ndarray) -> np.ndarray:
@@ -191,9 +192,10 @@ class Plant:
             contact.x, contact.force = x, force
         if touching:
             self.truth.contact_force, self.truth.contact_cable = force, contact.collision.cable
-            self.truth.contact_point = np.array([bx, by, bz])
+            self.truth.contact_point, self.truth.contact_dir = np.array([bx, by, bz]), contact.direction
         else:
-            self.truth.contact_force, self.truth.contact_cable, self.truth.contact_point = 0.0, 0, None
+            self.truth.contact_force, self.truth.contact_cable = 0.0, 0
+            self.truth.contact_point = self.truth.contact_dir = None
 
     def _substep(self, s: PlantState) -> None:
         rob = self.robot

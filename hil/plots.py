@@ -17,7 +17,8 @@ import numpy as np
 
 EVENT_STYLE = {"detected": ("tab:red", "-"), "identified": ("tab:purple", "--"),
                "end_detected": ("tab:green", "-"), "recovered": ("tab:gray", ":")}
-CABLE_COLOURS = plt.get_cmap("tab10").colors
+# Eight colours that stay apart (tab10 without its grey and olive).
+CABLE_COLOURS = [c for k, c in enumerate(plt.get_cmap("tab10").colors) if k not in (7, 8)]
 
 
 def _events(ax, events: Sequence[dict]) -> None:
@@ -25,6 +26,10 @@ def _events(ax, events: Sequence[dict]) -> None:
         style = EVENT_STYLE.get(ev["kind"])
         if style:
             ax.axvline(ev["t"], color=style[0], ls=style[1], lw=0.8, alpha=0.8)
+
+
+def _smooth(x: np.ndarray, n: int) -> np.ndarray:
+    return np.convolve(np.nan_to_num(x), np.ones(n) / n, mode="same")
 
 
 def run_figure(path: Path, arrays: dict[str, np.ndarray], summary: dict, threshold: float, severe_force: float,
@@ -44,15 +49,15 @@ def run_figure(path: Path, arrays: dict[str, np.ndarray], summary: dict, thresho
     ax.set_title(f"{summary['scenario']}: tension errors (Figs. 4, 5)")
     ax = axes[1]
     for i in range(8):
-        ax.plot(t, arrays["g"][:, i], lw=0.6, color=CABLE_COLOURS[i])
+        ax.plot(t, _smooth(arrays["g"][:, i], 20), lw=0.7, color=CABLE_COLOURS[i])
     ax.set_ylabel("|g(x)| (N)")
-    ax.set_title("|g(x)| of eq. (16) (Fig. 7)")
+    ax.set_title("|g(x)| of eq. (16), 20-tick moving mean (Fig. 7)")
     ax = axes[2]
     for c in sorted(set(focus)):
         i = c - 1
-        ax.plot(t, arrays["tau_d"][:, i], lw=0.9, color=CABLE_COLOURS[i], ls="--", label=f"tau_d cable {c}")
         ax.plot(t, arrays["tau_m"][:, i], lw=0.6, color=CABLE_COLOURS[i], label=f"tau_m cable {c}")
-        ax.plot(t, arrays["tau_max"][:, i], lw=0.9, color="k", ls=":", label=f"tau_max cable {c}")
+        ax.plot(t, arrays["tau_d"][:, i], lw=1.0, color="k", ls="--", label=f"tau_d cable {c}")
+        ax.plot(t, arrays["tau_max"][:, i], lw=1.0, color="tab:red", ls=":", label=f"tau_max cable {c}")
     if np.nanmax(arrays["contact_force"], initial=0.0) > 0:
         ax.plot(t, arrays["contact_force"], lw=0.8, color="tab:orange", label="contact force (plant truth)")
     ax.set_ylabel("tension (N)")
@@ -78,6 +83,11 @@ def run_figure(path: Path, arrays: dict[str, np.ndarray], summary: dict, thresho
         _events(ax, events)
         for c in cols:
             ax.axvspan(c["t_onset"], c["t_end_true"], color="tab:orange", alpha=0.07)
+    if cols:
+        # Around the collisions, as the paper's figures are: from 3 s before the first onset to 2 s after the
+        # last event.
+        last = max([e["t"] for e in events] + [c["t_end_true"] for c in cols])
+        axes[-1].set_xlim(max(t[0], cols[0]["t_onset"] - 3.0), min(t[-1], last + 2.0))
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path

@@ -73,3 +73,16 @@ def rotate_by(r: np.ndarray, omega_dt: np.ndarray) -> np.ndarray:
 def angles_of(r: np.ndarray) -> np.ndarray:
     """Inverse of `rotation` (away from pitch = +-90 deg)."""
     return np.array([np.arctan2(r[2, 1], r[2, 2]), -np.arcsin(np.clip(r[2, 0], -1, 1)), np.arctan2(r[1, 0], r[0, 0])])
+
+
+def quaternions_xyzw(angles: np.ndarray) -> np.ndarray:
+    """Unit quaternions (x, y, z, w) of R = Rz(c) Ry(b) Rx(a), for rows of angles (n, 3)."""
+    h = 0.5 * np.asarray(angles, float)
+    ca, sa = np.cos(h[:, 0]), np.sin(h[:, 0])
+    cb, sb = np.cos(h[:, 1]), np.sin(h[:, 1])
+    cc, sc = np.cos(h[:, 2]), np.sin(h[:, 2])
+    # q = qz(c) * qy(b) * qx(a)
+    return np.stack([cc * cb * sa - sc * sb * ca,
+                     cc * sb * ca + sc * cb * sa,
+                     sc * cb * ca - cc * sb * sa,
+                     cc * cb * ca + sc * sb * sa], axis=1)

@@ -24,7 +24,7 @@ from .plant import Plant
 from .scenario import Scenario
 from .summary import build_summary, write_summary
 from .supervisor import Supervisor
-from .telemetry import open_stream, send_run
+from .telemetry import Telemetry, open_stream, stop_server
 from .trajectory import QuinticTrajectory
 
 
@@ -90,6 +90,11 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, rate), trajectory_of(cfg, scenario))
     plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate)) if emulate else None
     result = LoopResult(0, 0.0, 0, None)
+    stream, server = open_stream(rerun_mode, out_dir, scenario.name)
+    telemetry = None
+    if stream is not None:
+        telemetry = Telemetry(stream, rec, sup.robot, cfg, [sup.safety.events, sup.events],
+                              realtime=clock == "realtime").start()
     try:
         with _Signals() as sigs:
             result = run_loop(sup, plant, n_ticks, clock, rec, should_stop=lambda: sigs.received)
@@ -101,15 +106,19 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
         log.close()
         for b in (*sup_buses.values(), *plant_buses.values()):
             b.shutdown()
+        if telemetry is not None:
+            telemetry.close()            # the last batch: the recording is complete up to the stop
         summary = build_summary(rec, result, clock, scenario, {
             "period": cfg.period, "qp_failures": sup.controller.qp_failures,
             "missing_measurement_ticks": sup.missing_measurements,
             "events": sorted(sup.safety.events + sup.events, key=lambda e: e["t"]), "mode": sup.mode,
             "can": {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
                     "log": "can.log"},
+            "telemetry": {"mode": rerun_mode, "batches": telemetry.batches if telemetry else 0},
         })
         write_summary(out_dir / "summary.json", summary)
-        stream, _ = open_stream(rerun_mode, out_dir, scenario.name)
-        if stream is not None and rec.count:
-            send_run(stream, rec, cfg.safety.threshold, summary["events"])
+        if stream is not None:
+            stream.disconnect()
+        if server is not None:
+            stop_server(server)
     return RunOutput(summary, rec, out_dir, warnings)

@@ -160,6 +160,7 @@ def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scena
         "false_alarms": false_alarms,
         "collisions": collisions,
         "can": extra.get("can", {}),
+        "telemetry": extra.get("telemetry", {}),
         "stopped_by": result.stopped_by,
         "supervisor_mode": extra.get("mode", "running"),
         "missing_measurement_ticks": extra.get("missing_measurement_ticks", 0),

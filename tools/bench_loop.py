@@ -1,10 +1,12 @@
 """Benchmark of the loop against the emulated plant, in one process.
 
-    .venv/bin/python tools/bench_loop.py [--duration 60] [--skip-realtime]
+    .venv/bin/python tools/bench_loop.py [--duration 60] [--skip-realtime] [--telemetry]
 
 Lock-step: the CRAFT trajectory as fast as it runs; prints the speed as a multiple
 of real time and the tick compute p50 / p99 of every stage. Real time: the same
 trajectory against the wall clock; prints missed deadlines and wake-up jitter.
+--telemetry: the lock-step run twice more, with the Rerun recording off and on
+(`save`: the background flusher streaming to an .rrd), tick p50 / p99 side by side.
 Every figure comes from the run's summary.json.
 """
 
@@ -43,8 +45,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--skip-realtime", action="store_true")
+    ap.add_argument("--telemetry", action="store_true")
     args = ap.parse_args()
     cfg = load_config()
+    if args.telemetry:
+        telemetry_cost(cfg, args.duration)
+        return
     clocks = ["lockstep"] if args.skip_realtime else ["lockstep", "realtime"]
     for clock in clocks:
         with tempfile.TemporaryDirectory() as d:
@@ -54,6 +60,26 @@ def main() -> None:
         print(report(out.summary))
         print("  " + json.dumps({"clock": clock, "realtime_factor": out.summary["realtime_factor"],
                                  "timing": out.summary["timing"]}))
+
+
+def telemetry_cost(cfg, duration: float) -> None:
+    rows = {}
+    for mode in ("off", "save", "off", "save"):         # interleaved: drift of the machine shows as a spread
+        with tempfile.TemporaryDirectory() as d:
+            out = run(cfg, Scenario(name=f"bench-rerun-{mode}", seed=1, duration=duration), Path(d),
+                      rerun_mode=mode)
+            size = (Path(d) / "recording.rrd").stat().st_size if mode == "save" else 0
+        t = out.summary["timing"]
+        rows.setdefault(mode, []).append((t["tick_p50_us"], t["tick_p99_us"], t["deadline_misses"],
+                                          out.summary["realtime_factor"], size))
+    print(f"lock-step, {duration:g} s, telemetry off against on (rerun save), two runs each:")
+    for mode, rs in rows.items():
+        for p50, p99, miss, rtf, size in rs:
+            print(f"  {mode:<4} tick p50 {p50:7.1f} us  p99 {p99:7.1f} us  ticks over 1 ms {miss:5d}  "
+                  f"{rtf}x real time" + (f"  rrd {size / 1e6:.1f} MB" if size else ""))
+    p99_off = min(r[1] for r in rows["off"])
+    p99_on = min(r[1] for r in rows["save"])
+    print(f"  cost: tick p99 {p99_on - p99_off:+.1f} us (ratio on/off {p99_on / p99_off:.2f}, best of two each)")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ STAMP="$VENV/.cdpr-hil-installed"
 HASH="$(sha256sum "$ROOT/pyproject.toml" | cut -d' ' -f1)"
 if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$HASH" ]; then
   "$VENV/bin/python" -m pip install --quiet -e "$ROOT[dev]"
+  "$VENV/bin/rerun" analytics disable >/dev/null 2>&1 || true   # no usage data leaves this machine
   echo "$HASH" > "$STAMP"
 fi
 export PATH="$VENV/bin:$PATH"
