@@ -124,3 +124,11 @@ can:
       messages: [TORQUE_CMD_5_8, ENCODER_5_6, ENCODER_7_8, TENSION_5_8]
   sensor_grace_ticks: 5       # assumption: a sensor older than this many ticks is stale: protective stop
   fault_after_ticks: 50       # assumption: still stale this many ticks after the stop: fault (drums held at zero torque)
+  checks:                     # a value that fails one is rejected and counted per sensor
+    tension_min: -10.0        # assumption: N, below this a dynamometer reading is not a tension (offset drift allowed)
+    tension_max: 500.0        # assumption: N, the dynamometer's full scale (plant.tension_range)
+    frozen_ticks: 50          # assumption: one tension value 50 frames in a row: stuck (noise 0.6 N, 0.01 N steps)
+    drum_speed_max: 60.0      # assumption: rad/s, an encoder step faster than this is not the drum turning
+    rejects_to_stop: 3        # assumption: this many rejected values in a row from one sensor: protective stop
+    joint_error_max: 1.0      # assumption: rad, a drum this far from its reference: fault (measured normal max 0.17)
+    saturated_ticks_max: 100  # assumption: a torque command saturated this many ticks in a row: fault (measured normal max 26)

@@ -4,7 +4,13 @@ Supervisor side: the encoder and dynamometer readers (latest value and the time
 of the latest frame per cable, so every sensor's age is known) and the
 motor-torque writer. Plant side: their counterparts (torque reader, encoder and
 dynamometer writers). Frames that cannot be used are counted, never fatal:
-unknown ids, wrong lengths, values that are not finite, error frames.
+unknown ids, wrong lengths, values that are not finite, error frames. On the
+supervisor side every decoded value is also checked against what its sensor can
+give (`SensorChecks`): a tension outside the dynamometer's range, a tension frozen
+on one value for longer than noise allows, an encoder step faster than the drum can
+turn. A rejected value is not used (its sensor ages), and is counted per sensor and
+cable, with the length of the current run of rejections, which the supervisor
+turns into a protective stop.
 """
 
 from __future__ import annotations
@@ -44,10 +50,75 @@ class Latest:
     def age(self, now: float) -> np.ndarray:
         return now - self.stamp
 
-    def update(self, codec: MessageCodec, values: np.ndarray, now: float) -> None:
-        idx = list(codec.cables)
+    def update(self, codec: MessageCodec, values: np.ndarray, now: float, ok: np.ndarray | None = None) -> None:
+        idx = np.array(codec.cables)
+        if ok is not None:
+            idx, values = idx[ok], values[ok]
         self.value[idx] = values
         self.stamp[idx] = now
+
+
+@dataclass(frozen=True)
+class SensorChecks:
+    tension_min: float = -10.0        # N: below this a dynamometer reading is not a tension
+    tension_max: float = 500.0        # N: the dynamometer's full scale
+    frozen_ticks: int = 50            # the same tension this many frames in a row: the sensor is stuck
+    drum_speed_max: float = 60.0      # rad/s: an encoder step faster than this is not the drum
+    encoder_step_slack: float = 1e-4  # rad: quantisation and timing slack on that bound
+
+
+@dataclass
+class Rejections:
+    """Rejected values per sensor kind and cable; `run` is the current run of rejections in a row."""
+
+    count: dict[str, np.ndarray] = field(default_factory=lambda: {k: np.zeros(N, int) for k in SENSORS})
+    run: dict[str, np.ndarray] = field(default_factory=lambda: {k: np.zeros(N, int) for k in SENSORS})
+    reason: dict[str, list[str]] = field(default_factory=lambda: {k: [""] * N for k in SENSORS})
+
+    def mark(self, kind: str, cables: np.ndarray, bad: np.ndarray, why: list[str]) -> None:
+        for j, i in enumerate(cables):
+            if bad[j]:
+                self.count[kind][i] += 1
+                self.run[kind][i] += 1
+                self.reason[kind][i] = why[j]
+            else:
+                self.run[kind][i] = 0
+
+    def longest_run(self) -> tuple[str, int, int]:
+        """(sensor kind, cable index, run length) of the longest current run."""
+        kind = max(SENSORS, key=lambda k: self.run[k].max())
+        i = int(np.argmax(self.run[kind]))
+        return kind, i, int(self.run[kind][i])
+
+    def as_dict(self) -> dict[str, list[int]]:
+        return {k: v.tolist() for k, v in self.count.items()}
+
+
+SENSORS = ("encoder", "dynamometer")
+
+
+def check_tension(values: np.ndarray, previous: np.ndarray, same: np.ndarray, checks: SensorChecks
+                  ) -> tuple[np.ndarray, list[str]]:
+    """Which tensions to reject, and why; `same` (frames in a row with an unchanged value) is
+    updated in place."""
+    same[:] = np.where(values == previous, same + 1, 0)
+    bad, why = np.zeros(len(values), bool), [""] * len(values)
+    for j, v in enumerate(values):
+        if not checks.tension_min <= v <= checks.tension_max:
+            bad[j], why[j] = True, f"out of range: {v:.2f} N"
+        elif same[j] >= checks.frozen_ticks:
+            bad[j], why[j] = True, f"frozen at {v:.2f} N for {int(same[j])} frames"
+    return bad, why
+
+
+def check_encoder(values: np.ndarray, previous: np.ndarray, since: np.ndarray, checks: SensorChecks
+                  ) -> tuple[np.ndarray, list[str]]:
+    """Which encoder angles to reject: a step from the last accepted one faster than the drum."""
+    step = np.abs(values - previous)
+    limit = checks.drum_speed_max * since + checks.encoder_step_slack
+    bad = np.isfinite(previous) & (step > limit)
+    why = [f"jump of {step[j]:.4f} rad in {1e3 * since[j]:.1f} ms" if bad[j] else "" for j in range(len(values))]
+    return bad, why
 
 
 class Endpoint:
@@ -109,19 +180,31 @@ class SupervisorEndpoint(Endpoint):
     """Reads encoders and dynamometers, writes motor torques and the heartbeat."""
 
     def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None,
-                 rate_hz: float = 1000.0):
+                 rate_hz: float = 1000.0, checks: SensorChecks | None = None):
         super().__init__(layout, buses, log, rate_hz)
         self.encoder, self.tension = Latest(), Latest()
+        self.checks = checks or SensorChecks()
+        self.rejections = Rejections()
+        self._same = np.zeros(N, int)
+        self._last_tension = np.full(N, np.nan)
         self.plant_tick = -1
         self._torque = layout.of_kind("TORQUE")
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
 
     def read(self, now: float) -> None:
         for codec, values in self._drain(now):
+            idx = np.array(codec.cables)
             if codec.kind == "ENCODER":
-                self.encoder.update(codec, values, now)
+                since = np.maximum(now - self.encoder.stamp[idx], 1.0 / self.rate_hz)
+                bad, why = check_encoder(values, self.encoder.value[idx], since, self.checks)
+                self.rejections.mark("encoder", idx, bad, why)
+                self.encoder.update(codec, values, now, ~bad)
             elif codec.kind == "TENSION":
-                self.tension.update(codec, values, now)
+                same = self._same[idx]
+                bad, why = check_tension(values, self._last_tension[idx], same, self.checks)
+                self._same[idx], self._last_tension[idx] = same, values
+                self.rejections.mark("dynamometer", idx, bad, why)
+                self.tension.update(codec, values, now, ~bad)
             elif codec.name == "PLANT_STATUS":
                 self.plant_tick = int(values[0])
 
@@ -149,10 +232,11 @@ class PlantEndpoint(Endpoint):
                 self.torque.update(codec, values, now)
 
     def write(self, q: np.ndarray, tau: np.ndarray, now: float, tick: int, flags: int = 0) -> None:
-        for codec in self._encoder:
-            self._send(codec, q[list(codec.cables)], now)
-        for codec in self._tension:
-            self._send(codec, tau[list(codec.cables)], now)
+        """A frame is sent when every value it carries exists (NaN: a dropped sensor, hil.faults)."""
+        for codec in (*self._encoder, *self._tension):
+            values = (q if codec.kind == "ENCODER" else tau)[list(codec.cables)]
+            if not np.isnan(values).any():
+                self._send(codec, values, now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, flags], float), now)
 

@@ -218,11 +218,30 @@ class Channel(Strict):
         return self
 
 
+class Checks(Strict):
+    """What a measured value must be to be used (drivers.endpoints.SensorChecks)."""
+
+    tension_min: float = -10.0
+    tension_max: PositiveFloat = 500.0
+    frozen_ticks: Annotated[int, Field(ge=2)] = 50
+    drum_speed_max: PositiveFloat = 60.0
+    rejects_to_stop: Annotated[int, Field(ge=1)] = 3
+    joint_error_max: PositiveFloat = 1.0
+    saturated_ticks_max: Annotated[int, Field(ge=1)] = 100
+
+    @model_validator(mode="after")
+    def _range(self) -> Checks:
+        if self.tension_min >= self.tension_max:
+            raise ValueError("tension_min must be below tension_max")
+        return self
+
+
 class Can(Strict):
     dbc: str
     channels: Annotated[list[Channel], Field(min_length=1)]
     sensor_grace_ticks: Annotated[int, Field(ge=1)]
     fault_after_ticks: Annotated[int, Field(ge=1)] = 50
+    checks: Checks = Field(default_factory=Checks)
 
     @field_validator("channels")
     @classmethod

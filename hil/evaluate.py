@@ -64,12 +64,42 @@ def run_job(job: Job) -> dict:
                                                      "contact_force")}
                 record["plot"] = str(run_figure(Path(job.plots) / f"{sc.name}.png", arrays, out.summary,
                                                 s.threshold, s.severe_force, s.end_force))
+            if sc.faults or sc.expect:
+                record["fault_check"] = fault_check(sc, out.summary, out_dir, cfg.control.rate_hz)
             if job.thresholds:
                 record["sweep"] = _sweep_run(cfg, sc, Path(tmp) / "sweep", job.thresholds)
         return record
     except Exception as exc:        # reported with the scenario's name; the other jobs go on
         return {"scenario": name, "error": f"{type(exc).__name__}: {exc}",
                 "traceback": traceback.format_exc(limit=4)}
+
+
+def fault_check(sc: Scenario, summary: dict, out_dir: Path, rate_hz: float) -> dict:
+    """Did the run end as the scenario expects (mode, event, reason), and is nothing lost: the
+    summary covers every tick, and the CAN log reads back with python-can, frame for frame."""
+    import can
+
+    exp = sc.expect
+    events = summary["events"]
+    why = []
+    if exp is not None:
+        if summary["supervisor_mode"] != exp.mode:
+            why.append(f"ended in {summary['supervisor_mode']}, expected {exp.mode}")
+        if exp.event and not any(e["kind"] == exp.event and (exp.reason or "") in e.get("reason", "")
+                                 for e in events):
+            why.append(f"no {exp.event} event" + (f" with reason '{exp.reason}'" if exp.reason else ""))
+    with can.LogReader(str(out_dir / "can.log")) as reader:
+        frames = sum(1 for _ in reader)
+    ticks_expected = round(sc.duration * rate_hz)
+    lost = []
+    if frames != summary["can"]["frames_logged"]:
+        lost.append(f"can.log has {frames} frames, {summary['can']['frames_logged']} were logged")
+    if summary["ticks"] != ticks_expected and summary["stopped_by"] is None:
+        lost.append(f"{summary['ticks']} ticks recorded of {ticks_expected}")
+    return {"expected": exp.model_dump() if exp else None, "mode": summary["supervisor_mode"],
+            "as_expected": not why, "why": why, "nothing_lost": not lost, "lost": lost, "can_frames": frames,
+            "events": [f"{e['t']} {e['kind']}: {e.get('reason', '')}" for e in events
+                       if e["kind"] in ("protective_stop", "fault", "running", "detected")][:6]}
 
 
 def _sweep_run(cfg, sc: Scenario, out_dir: Path, thresholds: Sequence[float]) -> dict:
@@ -141,6 +171,15 @@ def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "
         "aggregate": metrics.aggregate(ok, identifiers),
         "scenarios": [scenario_row(r, identifiers) for r in results],
     }
+    checked = [r for r in ok if "fault_check" in r]
+    if checked:
+        report["faults"] = {
+            "scenarios": len(checked),
+            "as_expected": sum(r["fault_check"]["as_expected"] for r in checked),
+            "nothing_lost": sum(r["fault_check"]["nothing_lost"] for r in checked),
+            "survived": sum(r["fault_check"]["as_expected"] and r["fault_check"]["nothing_lost"] for r in checked),
+            "runs": {r["scenario"]: r["fault_check"] for r in checked},
+        }
     if thresholds:
         report["threshold_sweep"] = metrics.sweep_table([(r["sweep"]["collision_free_s"], r["sweep"]["rows"])
                                                          for r in ok])
@@ -224,6 +263,14 @@ def format_report(rep: dict) -> str:
             la = r["latency_s"]
             lines.append(f"  {r['threshold_n']:>8g} {r['detected']:>4}/{r['collisions']:<4} {la['p50']!s:>12} "
                          f"{la['p90']!s:>7} {la['max']!s:>7} {r['false_alarms_per_hour']!s:>8}")
+    if "faults" in rep:
+        f = rep["faults"]
+        lines += [f"faults: {f['survived']}/{f['scenarios']} survived (ended as expected, with its event and "
+                  f"reason, and nothing lost); as expected {f['as_expected']}, nothing lost {f['nothing_lost']}"]
+        for name, c in f["runs"].items():
+            verdict = "ok" if c["as_expected"] and c["nothing_lost"] else "NOT AS EXPECTED"
+            lines.append(f"  {name:<32} {c['mode']:<16} {verdict:<15} {'; '.join(c['why'] + c['lost'])}")
+            lines += [f"      {e}" for e in c["events"][:3]]
     for e in rep["errors"]:
         lines.append(f"FAILED {e['scenario']}: {e['error']}")
     return "\n".join(lines)

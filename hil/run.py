@@ -19,6 +19,7 @@ from drivers.endpoints import PlantEndpoint, SupervisorEndpoint
 
 from .config import Config
 from .emulated import EmulatedPlant
+from .faults import FaultInjector
 from .loop import LoopResult, Recorder, run_loop
 from .plant import Plant
 from .scenario import Scenario
@@ -88,7 +89,9 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     plant_buses = open_buses(cfg.can.channels) if emulate else {}
     rate = cfg.control.rate_hz
     sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, rate), trajectory_of(cfg, scenario))
-    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate)) if emulate else None
+    faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
+    plant = (EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate), faults)
+             if emulate else None)
     result = LoopResult(0, 0.0, 0, None)
     stream, server = open_stream(rerun_mode, out_dir, scenario.name)
     telemetry = None
@@ -113,6 +116,7 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
             "missing_measurement_ticks": sup.missing_measurements,
             "events": sorted(sup.safety.events + sup.events, key=lambda e: e["t"]), "mode": sup.mode,
             "can": {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
+                    "rejected": sup.endpoint.rejections.as_dict(),
                     "log": "can.log"},
             "telemetry": {"mode": rerun_mode, "batches": telemetry.batches if telemetry else 0},
         })

@@ -42,12 +42,37 @@ class Collision(Strict):
         return self
 
 
+class Fault(Strict):
+    """A fault the emulated plant injects (issue: fail safe). sensor: what is faulty; for
+    `crash` (the plant stops publishing and listening, for good) sensor and cable are moot."""
+
+    kind: Literal["drop", "delay", "stuck", "noise", "crash"]
+    sensor: Literal["encoder", "dynamometer", "motor"] = "dynamometer"
+    cable: Annotated[int, Field(ge=1, le=8)] = 1
+    start: NonNegFloat
+    duration: PositiveFloat | None = None        # s; none: to the end of the run
+    magnitude: PositiveFloat | None = None       # delay: s (0.02); noise: std, N / rad / N m (20 / 0.01 / 1)
+
+    def active(self, t: float) -> bool:
+        return t >= self.start and (self.duration is None or t < self.start + self.duration)
+
+
+class Expect(Strict):
+    """How a fault scenario must end: the supervisor's mode, and an event (kind, reason text)."""
+
+    mode: Literal["running", "protective_stop", "fault"]
+    event: str | None = None
+    reason: str | None = None                    # a part of that event's reason
+
+
 class Scenario(Strict):
     name: str
     seed: Annotated[int, Field(ge=0)]
     duration: PositiveFloat
     trajectory: Trajectory | None = None
     collisions: list[Collision] = Field(default_factory=list)
+    faults: list[Fault] = Field(default_factory=list)
+    expect: Expect | None = None
     note: str = ""
     strategy: Literal["auto", "1", "2", "none"] | None = None     # overrides the config's safety.strategy
     identifier: Literal["largest", "gx", "composite", "wrench"] | None = None

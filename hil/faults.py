@@ -1,0 +1,75 @@
+"""Fault injection on the plant's side of the bus (scenario `faults:`): what the
+supervisor receives, and what the winches apply, made wrong on purpose.
+
+- drop:  the frames carrying that sensor's value are not sent (motor: the plant gets no
+         new torque for that winch and applies the last one);
+- delay: the value sent is the one of `magnitude` s earlier (default 20 ms);
+- stuck: the value sent stays the one at the fault's start;
+- noise: Gaussian noise of std `magnitude` is added (20 N, 0.01 rad, 1 N m by default);
+- crash: the plant stops publishing and listening for good (its process died); its
+         physics go on with the last torques, as a rig's would with a dead link.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from .scenario import Fault
+
+DEFAULT_MAGNITUDE = {"delay": 0.02, "noise": {"dynamometer": 20.0, "encoder": 0.01, "motor": 1.0}}
+
+
+def magnitude(f: Fault) -> float:
+    if f.magnitude is not None:
+        return f.magnitude
+    d = DEFAULT_MAGNITUDE.get(f.kind)
+    return d[f.sensor] if isinstance(d, dict) else (d or 0.0)
+
+
+class FaultInjector:
+    def __init__(self, faults: list[Fault], dt: float, seed: int):
+        self.faults, self.dt = list(faults), dt
+        self.rng = np.random.default_rng(seed + 7919)
+        longest = max([magnitude(f) for f in faults if f.kind == "delay"], default=0.0)
+        keep = round(longest / dt) + 1
+        self.history: dict[str, deque[np.ndarray]] = {k: deque(maxlen=keep) for k in ("encoder", "dynamometer",
+                                                                                      "motor")}
+        self.frozen: dict[int, float] = {}          # fault index -> the value it is stuck at
+
+    def crashed(self, t: float) -> bool:
+        return any(f.kind == "crash" and t >= f.start for f in self.faults)
+
+    def _apply(self, t: float, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The faulted copy of {sensor: values}; dropped cables come back as NaN."""
+        for k, v in values.items():
+            self.history[k].append(v.copy())
+        out = {k: v.copy() for k, v in values.items()}
+        for n, f in enumerate(self.faults):
+            if f.sensor not in out or f.kind == "crash":
+                continue
+            i = f.cable - 1
+            if not f.active(t):
+                self.frozen.pop(n, None)
+                continue
+            if f.kind == "drop":
+                out[f.sensor][i] = np.nan
+            elif f.kind == "stuck":
+                out[f.sensor][i] = self.frozen.setdefault(n, float(values[f.sensor][i]))
+            elif f.kind == "delay":
+                past = self.history[f.sensor]
+                out[f.sensor][i] = past[max(0, len(past) - 1 - round(magnitude(f) / self.dt))][i]
+            elif f.kind == "noise":
+                out[f.sensor][i] += magnitude(f) * self.rng.standard_normal()
+        return out
+
+    def sensors(self, t: float, q: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out = self._apply(t, {"encoder": q, "dynamometer": tau})
+        return out["encoder"], out["dynamometer"]
+
+    def torque(self, t: float, received: np.ndarray, applied: np.ndarray) -> np.ndarray:
+        """The torque the winches apply: the received one, faulted (a dropped command keeps the
+        last applied torque)."""
+        out = self._apply(t, {"motor": received})["motor"]
+        return np.where(np.isnan(out), applied, out)
