@@ -8,8 +8,11 @@ from __future__ import annotations
 import contextlib
 import signal
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from drivers.bus import open_buses
 from drivers.busload import bus_loads, check_loads
@@ -46,20 +49,25 @@ def trajectory_of(cfg: Config, scenario: Scenario) -> QuinticTrajectory:
 
 
 class _Signals:
-    """SIGTERM (and SIGINT) end the loop at the next tick, so that the run writes everything."""
+    """SIGTERM (and SIGINT) end the loop at the next tick, so that the run writes everything;
+    SIGUSR1 is the operator's reset out of a protective stop or a fault."""
 
-    def __init__(self) -> None:
+    def __init__(self, on_reset=lambda: None) -> None:
         self.received: str | None = None
+        self.on_reset = on_reset
         self._old: dict[int, object] = {}
 
     def __enter__(self) -> _Signals:
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
             with contextlib.suppress(ValueError):   # not the main thread: leave the handlers alone
                 self._old[sig] = signal.signal(sig, self._handle)
         return self
 
     def _handle(self, signum: int, _frame: object) -> None:
-        self.received = signal.Signals(signum).name
+        if signum == signal.SIGUSR1:
+            self.on_reset()
+        else:
+            self.received = signal.Signals(signum).name
 
     def __exit__(self, *exc: object) -> None:
         for sig, old in self._old.items():
@@ -98,11 +106,13 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     if stream is not None:
         telemetry = Telemetry(stream, rec, sup.robot, cfg, [sup.safety.events, sup.events],
                               realtime=clock == "realtime").start()
+    started = time.perf_counter()
     try:
-        with _Signals() as sigs:
+        with _Signals(on_reset=sup.request_reset) as sigs:
             result = run_loop(sup, plant, n_ticks, clock, rec, should_stop=lambda: sigs.received)
     except BaseException as exc:       # written below, then re-raised
-        result = LoopResult(rec.count, 0.0, 0, f"exception: {type(exc).__name__}: {exc}")
+        result = LoopResult(rec.count, time.perf_counter() - started, int(np.nansum(rec["late"])),
+                            f"exception: {type(exc).__name__}: {exc}")
         raise
     finally:
         sup.finalize()

@@ -149,7 +149,8 @@ def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scena
     return {
         "scenario": scenario.name, "seed": scenario.seed,
         "duration_s": _f(rec.count * extra["period"]), "clock": clock, "ticks": result.ticks,
-        "wall_s": _f(result.wall_s), "realtime_factor": _f(rec.count * extra["period"] / result.wall_s, 2),
+        "wall_s": _f(result.wall_s), "realtime_factor": _f(rec.count * extra["period"] / result.wall_s, 2)
+        if result.wall_s > 0 else None,
         "tracking": tracking(rec),
         "tension": {"desired_min_n": _f(tau_d[finite].min() if finite.any() else None),
                     "desired_max_n": _f(tau_d[finite].max() if finite.any() else None),

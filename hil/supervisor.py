@@ -16,8 +16,8 @@ collision pipeline suspended, since dtau on stale tensions means nothing); fault
 stale or rejected on fault_after_ticks ticks after the stop: the measurements are not
 trustworthy; or a drum further than joint_error_max from its reference, which a stuck
 encoder causes: every drum gets zero torque, which a non-backdrivable winch holds where it
-is). Leaving either needs an explicit
-`reset()`; every entry is an event with its reason.
+is). Leaving either needs an explicit `reset()` (in a run: SIGUSR1, the operator's
+reset, taken at the next tick); every entry is an event with its reason.
 """
 
 from __future__ import annotations
@@ -73,6 +73,7 @@ class Supervisor:
         self.events: list[dict] = []
         self.missing_measurements = 0
         self._untrusted_ticks = 0          # ticks with a stale or rejected sensor since the stop
+        self._reset_requested = False
         self._saturated = np.zeros(len(self.robot.l_ref), int)   # ticks in a row each command saturated
         # Half a tick of slack: ages are differences of tick times, not exact multiples.
         self.grace = (cfg.can.sensor_grace_ticks + 0.5) * cfg.period
@@ -81,6 +82,10 @@ class Supervisor:
     def _enter(self, t: float, mode: str, reason: str) -> None:
         self.mode = mode
         self.events.append({"t": round(t, 4), "kind": mode, "reason": reason})
+
+    def request_reset(self) -> None:
+        """The operator's reset (SIGUSR1 to `hil run`): taken at the next tick."""
+        self._reset_requested = True
 
     def reset(self, t: float) -> None:
         """The explicit reset out of a protective stop or a fault (the trajectory resumes)."""
@@ -135,6 +140,9 @@ class Supervisor:
             # Nothing to control on yet (no frame from some sensor): keep the last command.
             self.missing_measurements += 1
             return None
+        if self._reset_requested:
+            self._reset_requested = False
+            self.reset(t)
         self._watchdog(t, meas)
         if self.mode == "fault":
             self.torque = np.zeros_like(self.torque)

@@ -56,6 +56,10 @@ CASES = [
     ("message on two channels", variant(can__channels__1__messages=["TORQUE_CMD_1_4"]), "can.channels",
      "two channels"),
     ("loop too slow for the PID", variant(control__rate_hz=50.0), "control", "decade"),
+    ("sensor range upside down", variant(can__checks__tension_min=600.0), "can.checks", "below tension_max"),
+    ("zero rejects to stop", variant(can__checks__rejects_to_stop=0), "can.checks.rejects_to_stop",
+     "greater than or equal to 1"),
+    ("unknown check", variant(can__checks__sixth_sense=True), "can.checks.sixth_sense", "Extra inputs"),
 ]
 
 
@@ -111,6 +115,14 @@ def test_scenario_errors(tmp_path):
     p = write(tmp_path, [{"name": "x", "seed": 1, "duration": 5, "collisions": [{**c, "start": 1}, {**c, "start": 2}]}])
     with pytest.raises(ConfigError, match="overlap"):
         load_scenarios(p)
+    p = write(tmp_path, [{"name": "x", "seed": 1, "duration": 5, "faults": [{"kind": "meltdown", "start": 1}]}])
+    with pytest.raises(ConfigError) as err:
+        load_scenarios(p)
+    assert err.value.key == "0.faults.0.kind" and "drop" in str(err.value)
+    p = write(tmp_path, [{"name": "x", "seed": 1, "duration": 5, "expect": {"mode": "asleep"}}])
+    with pytest.raises(ConfigError) as err:
+        load_scenarios(p)
+    assert err.value.key == "0.expect.mode"
 
 
 def test_cli_prints_one_line_and_exits_2(tmp_path):

@@ -51,3 +51,22 @@ def test_silent_plant_protective_stop_then_fault_then_reset(cfg):
     assert sup.mode == "fault"
     sup.reset(2.0)
     assert sup.mode == "running" and sup.events[-1]["reason"] == "reset from fault"
+
+
+def test_the_operator_reset_is_taken_at_the_next_tick(cfg):
+    layout = layout_of(cfg)
+    sup_buses, plant_buses = open_buses(cfg.can.channels), open_buses(cfg.can.channels)
+    try:
+        sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses))
+        plant = SilentAfter(Plant(cfg, Scenario(name="w", seed=1, duration=3)), PlantEndpoint(layout, plant_buses),
+                            0.5, 0.6)
+        rec = Recorder(1000)
+        run_loop(sup, plant, 800, "lockstep", rec)
+        assert sup.mode == "fault"
+        sup.request_reset()
+        assert sup.mode == "fault"                      # not before the next tick
+        run_loop(sup, plant, 1, "lockstep", Recorder(1))
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()
+    assert sup.mode == "running" and sup.events[-1]["reason"] == "reset from fault"

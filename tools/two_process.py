@@ -37,7 +37,9 @@ def wait_for_ports(ports: list[int], timeout: float = 10.0) -> None:
                 time.sleep(0.05)
 
 
-def two_process_run(duration: float, config: Path, out: Path) -> dict:
+def two_process_run(duration: float, config: Path, out: Path, kill_plant_after: float | None = None) -> dict:
+    """Hub, plant and supervisor as three processes; with `kill_plant_after`, the plant is
+    killed (SIGKILL) that many seconds after the supervisor started."""
     out.mkdir(parents=True, exist_ok=True)
     hub = subprocess.Popen([*HIL, "hub", "--config", str(config)], cwd=ROOT, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
@@ -50,16 +52,22 @@ def two_process_run(duration: float, config: Path, out: Path) -> dict:
         plant = subprocess.Popen([*HIL, "emulate", "--config", str(config), "--duration", str(duration + 1.0)],
                                  cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(0.5)
-        sup = subprocess.run([*HIL, "run", "--config", str(config), "--no-plant", "--clock", "realtime",
-                              "--duration", str(duration), "--rerun", "off", "--out", str(out)],
-                             cwd=ROOT, capture_output=True, text=True, timeout=duration + 120)
+        sup = subprocess.Popen([*HIL, "run", "--config", str(config), "--no-plant", "--clock", "realtime",
+                                "--duration", str(duration), "--rerun", "off", "--out", str(out)],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if kill_plant_after is not None:
+            time.sleep(kill_plant_after)
+            plant.kill()
+        _, sup_err = sup.communicate(timeout=duration + 120)
         plant_out, _plant_err = plant.communicate(timeout=duration + 60)
     finally:
         hub.terminate()
         hub.wait(timeout=10)
     if sup.returncode != 0:
-        raise RuntimeError(f"supervisor failed: {sup.stderr[-2000:]}")
+        raise RuntimeError(f"supervisor failed: {sup_err[-2000:]}")
     summary = json.loads((out / "summary.json").read_text())
+    if kill_plant_after is not None:
+        return {"summary": summary, "plant_returncode": plant.returncode}
     plant_report = json.loads(plant_out.strip().splitlines()[-1])
     received = summary["can"]["supervisor"]["received"]
     wall = summary["wall_s"]
@@ -76,14 +84,19 @@ def two_process_run(duration: float, config: Path, out: Path) -> dict:
         "plant_ticks": plant_report["ticks"],
         "missing_measurement_ticks": summary.get("missing_measurement_ticks"),
         "torque_frames_received_by_plant": plant_report["frames"]["received"],
+        "supervisor_mode": summary["supervisor_mode"],
     }
 
 
-def config_at_rate(base: Path, rate_hz: float, out: Path) -> Path:
-    """A variant of the config at another loop rate (file written next to the run)."""
+def config_at_rate(base: Path, rate_hz: float, out: Path, grace_ticks: int | None = None) -> Path:
+    """A variant of the config at another loop rate (file written next to the run), and
+    optionally another sensor grace."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"config-{rate_hz:g}hz.yaml"
-    path.write_text(f"extends: {base.resolve()}\ncontrol:\n  rate_hz: {rate_hz}\n")
+    text = f"extends: {base.resolve()}\ncontrol:\n  rate_hz: {rate_hz}\n"
+    if grace_ticks is not None:
+        text += f"can:\n  sensor_grace_ticks: {grace_ticks}\n"
+    path.write_text(text)
     return path
 
 

@@ -1,0 +1,165 @@
+"""Fail safe: the value checks, the fault injector, the fault scenarios end to end, and
+nothing lost when a run is stopped by a signal or an exception."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from drivers.endpoints import Rejections, SensorChecks, check_encoder, check_tension
+from hil.evaluate import evaluate
+from hil.faults import FaultInjector
+from hil.run import run
+from hil.scenario import Fault, Scenario
+from hil.telemetry import read_recording
+
+ROOT = Path(__file__).resolve().parent.parent
+CHECKS = SensorChecks(tension_min=-10.0, tension_max=500.0, frozen_ticks=3, drum_speed_max=60.0)
+
+
+def test_tension_checks_range_and_frozen():
+    same = np.zeros(3, int)
+    prev = np.array([np.nan, 20.0, 20.0])
+    bad, why = check_tension(np.array([600.0, 20.0, 21.0]), prev, same, CHECKS)
+    assert bad.tolist() == [True, False, False] and "out of range: 600.00 N" in why[0]
+    assert same.tolist() == [0, 1, 0]
+    for _ in range(2):
+        bad, why = check_tension(np.array([10.0, 20.0, 21.5]), np.array([10.0, 20.0, 21.0]), same, CHECKS)
+    assert bad.tolist() == [False, True, False] and why[1] == "frozen at 20.00 N for 3 frames"
+    bad, _ = check_tension(np.array([-10.5, -9.5, 0.0]), np.full(3, np.nan), np.zeros(3, int), CHECKS)
+    assert bad.tolist() == [True, False, False]
+
+
+def test_encoder_check_is_the_drum_speed_bound():
+    since = np.full(3, 1e-3)
+    limit = 60.0 * 1e-3 + CHECKS.encoder_step_slack
+    bad, why = check_encoder(np.array([limit * 0.99, limit * 1.01, 5.0]), np.array([0.0, 0.0, np.nan]), since, CHECKS)
+    assert bad.tolist() == [False, True, False]               # the first value of a sensor is not a step
+    assert why[1].startswith("jump of 0.0607 rad in 1.0 ms")
+    # A longer gap since the last accepted value allows a longer step.
+    bad, _ = check_encoder(np.array([0.5]), np.array([0.0]), np.array([0.01]), CHECKS)
+    assert not bad[0]
+
+
+def test_rejections_count_runs_per_sensor():
+    r = Rejections()
+    idx = np.array([0, 1, 2, 3])
+    for k in range(3):
+        r.mark("dynamometer", idx, np.array([k < 2, True, False, False]), ["a", "b", "", ""])
+    assert r.count["dynamometer"][:4].tolist() == [2, 3, 0, 0]
+    assert r.run["dynamometer"][:4].tolist() == [0, 3, 0, 0]
+    assert r.longest_run() == ("dynamometer", 1, 3) and r.reason["dynamometer"][1] == "b"
+
+
+def test_fault_injector_kinds():
+    dt = 1e-3
+    faults = [Fault(kind="drop", sensor="encoder", cable=1, start=0.01, duration=0.005),
+              Fault(kind="stuck", sensor="dynamometer", cable=2, start=0.01),
+              Fault(kind="delay", sensor="dynamometer", cable=3, start=0.0, magnitude=0.004),
+              Fault(kind="noise", sensor="dynamometer", cable=4, start=0.0, magnitude=2.0),
+              Fault(kind="drop", sensor="motor", cable=5, start=0.01)]
+    inj = FaultInjector(faults, dt, seed=1)
+    noise = []
+    for k in range(400):
+        t = k * dt
+        q = np.full(8, float(k))
+        tau = np.full(8, 10.0 + k)
+        q_out, tau_out = inj.sensors(t, q, tau)
+        assert np.isnan(q_out[0]) == (0.01 <= t < 0.015)
+        assert tau_out[1] == (10.0 + k if t < 0.01 else 20.0)                 # stuck at its value at 10 ms
+        assert tau_out[2] == 10.0 + max(0, k - 4)                            # 4 ticks late
+        noise.append(tau_out[3] - tau[3])
+        torque = inj.torque(t, np.full(8, float(k)), np.full(8, -1.0))
+        assert torque[4] == (float(k) if t < 0.01 else -1.0)                # a lost command: the last applied
+        assert np.all(q_out[1:] == q[1:]) and torque[0] == float(k)
+    assert abs(np.std(noise) - 2.0) < 0.2
+    assert not inj.crashed(100.0)
+    assert FaultInjector([Fault(kind="crash", start=1.0)], dt, 1).crashed(1.0)
+
+
+@pytest.mark.slow
+def test_every_fault_scenario_ends_as_expected_with_nothing_lost():
+    rep = evaluate(ROOT / "config" / "craft.yaml", ROOT / "config" / "scenarios" / "faults.yaml", jobs=2,
+                   progress=False)
+    f = rep["faults"]
+    kinds = {(x["kind"], x["sensor"]) for s in _fault_scenarios() for x in s["faults"]}
+    assert {k for k, _ in kinds} == {"drop", "delay", "stuck", "noise", "crash"}
+    assert {s for _, s in kinds} == {"encoder", "dynamometer", "motor"}
+    bad = {n: c["why"] + c["lost"] for n, c in f["runs"].items() if not (c["as_expected"] and c["nothing_lost"])}
+    assert not bad, bad
+    assert f["survived"] == f["scenarios"] == 13 and not rep["errors"]
+
+
+def _fault_scenarios():
+    import yaml
+
+    return yaml.safe_load((ROOT / "config" / "scenarios" / "faults.yaml").read_text())
+
+
+def test_a_fault_holds_the_drums_at_zero_torque(cfg, tmp_path):
+    """Dynamometers 1-4 silent from 1 s: stop, fault; the zero torques reach the winches, whose
+    self-locking gears hold the platform."""
+    sc = Scenario(name="silent", seed=1, duration=1.5, faults=[Fault(kind="drop", sensor="dynamometer", cable=1,
+                                                                       start=1.0)])
+    out = run(cfg, sc, tmp_path, rerun_mode="off")
+    rec, s = out.recorder, out.summary
+    assert s["supervisor_mode"] == "fault"
+    fault_t = next(e["t"] for e in s["events"] if e["kind"] == "fault")
+    assert np.all(np.isfinite(rec["torque"]))
+    assert np.all(rec["torque"][rec["t"] > fault_t + cfg.period] == 0.0)
+    # The non-backdrivable winches hold the platform: it stays within 2 mm of where it was.
+    at_fault = rec["p_true"][np.searchsorted(rec["t"], fault_t)]
+    assert np.linalg.norm(rec["p_true"][-1] - at_fault) < 2e-3
+
+
+def _outputs_complete(out: Path, summary: dict) -> None:
+    with can.LogReader(str(out / "can.log")) as reader:
+        frames = sum(1 for _ in reader)
+    assert frames == summary["can"]["frames_logged"] > 0
+    tab = read_recording(out / "recording.rrd", ["/signals/dtau/cable_1"])
+    assert tab.num_rows == summary["ticks"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_the_run_and_everything_is_written(tmp_path, sig):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "run", "--duration", "60", "--rerun", "save",
+                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out / "can.log").exists() or (out / "can.log").stat().st_size < 2_000_000:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    os.kill(proc.pid, sig)
+    proc.wait(timeout=60)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stopped_by"] == signal.Signals(sig).name
+    assert 0 < summary["ticks"] < 60000
+    _outputs_complete(out, summary)
+
+
+def test_an_exception_in_the_plant_still_writes_everything(cfg, tmp_path, monkeypatch):
+    from hil.emulated import EmulatedPlant
+
+    real = EmulatedPlant.step
+
+    def crash_at_half_a_second(self, now):
+        if now >= 0.5:
+            raise RuntimeError("plant crashed")
+        real(self, now)
+
+    monkeypatch.setattr(EmulatedPlant, "step", crash_at_half_a_second)
+    with pytest.raises(RuntimeError, match="plant crashed"):
+        run(cfg, Scenario(name="boom", seed=1, duration=2.0), tmp_path, rerun_mode="save")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["stopped_by"] == "exception: RuntimeError: plant crashed"
+    assert summary["ticks"] == 500
+    _outputs_complete(tmp_path, summary)
