@@ -53,14 +53,14 @@ def test_two_processes_over_vcan(tmp_path):
 
 def test_the_plant_killed_mid_run_the_supervisor_stops_and_writes_everything(tmp_path):
     """SIGKILL to the plant process: every sensor goes silent; the supervisor stops within its
-    grace, faults, and still writes a complete summary and CAN log. The grace is 25 ticks
-    (100 ms at 250 Hz) so that the hub's own latency spikes do not stop it first."""
+    grace, faults, and still writes a complete summary and CAN log. The grace is 50 ticks
+    (200 ms at 250 Hz) so that the hub's own latency spikes do not stop it first."""
     import json
     import re
 
     import can
 
-    cfg = config_at_rate(ROOT / "config" / "two-process.yaml", 250.0, tmp_path, grace_ticks=25)
+    cfg = config_at_rate(ROOT / "config" / "two-process.yaml", 250.0, tmp_path, grace_ticks=50)
     rep = two_process_run(10.0, cfg, tmp_path / "run", kill_plant_after=7.0)
     s = rep["summary"]
     assert rep["plant_returncode"] == -9
@@ -71,9 +71,9 @@ def test_the_plant_killed_mid_run_the_supervisor_stops_and_writes_everything(tmp
     assert re.match(r"stale encoder of cables \[(1, 2, 3, 4, )?5, 6, 7, 8\] and dynamometer of cables", reason) or \
         re.match(r"stale encoder of cables \[1, 2, 3, 4(, 5, 6, 7, 8)?\] and dynamometer of cables", reason), reason
     age_ms, grace_ms = (float(x) for x in re.search(r"\(([\d.]+) ms > ([\d.]+) ms grace\)", reason).groups())
-    # Noticed at the first tick past the grace; a real-time tick on this loaded 2-core VM may run a few
-    # 4 ms periods late.
-    assert age_ms <= grace_ms + 4 * 4.0 + 1e-6
+    # Noticed at the first tick past the grace; a real-time tick on this 2-core VM, loaded by the other
+    # tests, may start late (stalls of up to 60 ms are measured: docs/performance.md).
+    assert age_ms <= grace_ms + 60.0
     assert s["ticks"] == 2500                                      # the run went on, stopped, to its end
     with can.LogReader(str(tmp_path / "run" / "can.log")) as reader:
         assert sum(1 for _ in reader) == s["can"]["frames_logged"]

@@ -9,8 +9,9 @@ next (about 10 s), from a random first onset, so that they fall at many trajecto
 times; contact positions uniform in 0.2..0.8 of the free cable, depths from a barely
 felt 4 cm (under the threshold at some poses) to a firm 18 cm, press 0.3..1 s, held
 1..4 s; each run its own seed (sensor noise); plus `quiet` collision-free runs of the
-whole trajectory with other seeds. threshold.yaml: a quarter of each, for the threshold
-sweep (which runs every scenario twice).
+whole trajectory with other seeds. threshold.yaml: an eighth of the collision runs and a
+sixth of the quiet ones, other seeds, for the threshold sweep (which runs every scenario
+twice).
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def main() -> None:
     d = ROOT / "config" / "scenarios"
     write(d / "sweep.yaml", sweep(args.seed, args.runs, args.quiet, "sweep"),
           f"tools/make_sweep.py --seed {args.seed} --runs {args.runs} --quiet {args.quiet}")
-    write(d / "threshold.yaml", sweep(args.seed + 7, args.runs // 4, args.quiet // 4, "threshold"),
+    write(d / "threshold.yaml", sweep(args.seed + 7, max(1, args.runs // 8), max(1, args.quiet // 6), "threshold"),
           f"tools/make_sweep.py --seed {args.seed} (threshold.yaml: seed {args.seed + 7})")
 
 

@@ -55,7 +55,8 @@ def main() -> None:
     ap.add_argument("--safety", nargs="*", default=[], metavar="KEY=VALUE",
                     help="override safety settings, e.g. identify_margin=1.0")
     args = ap.parse_args()
-    safety = {k: float(v) for k, v in (kv.split("=", 1) for kv in args.safety)}
+    safety = {k: [float(x) for x in v.split(",")] if "," in v else float(v)
+              for k, v in (kv.split("=", 1) for kv in args.safety)}
     with Pool(args.jobs) as pool:
         rows = [r for rs in pool.map(one, [(s, safety) for s in scenarios()]) for r in rs]
     detected = [r for r in rows if r["t_detected"] is not None]
