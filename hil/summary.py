@@ -69,9 +69,12 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
     detections = [e for e in events if e["kind"] == "detected"]
     matched: set[int] = set()
     out = []
-    for c in sorted(scenario.collisions, key=lambda c: c.start):
+    ordered = sorted(scenario.collisions, key=lambda c: c.start)
+    for n, c in enumerate(ordered):
         i = c.cable - 1
-        touching = (rec["contact_cable"] == c.cable) & (t >= c.start)
+        # This collision's contact only: the same cable may be pressed again later in the run.
+        until = ordered[n + 1].start if n + 1 < len(ordered) else np.inf
+        touching = (rec["contact_cable"] == c.cable) & (t >= c.start) & (t < until)
         t_end_true = float(t[touching].max()) if touching.any() else c.end
         det = next((k for k, e in enumerate(detections) if k not in matched
                     and c.start <= e["t"] <= t_end_true + MATCH_GRACE_S), None)

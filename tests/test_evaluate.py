@@ -90,3 +90,23 @@ def test_threshold_lists_parse():
 
     assert _floats("3,4.5") == [3.0, 4.5]
     np.testing.assert_allclose(_floats("2:4:0.5"), [2.0, 2.5, 3.0, 3.5, 4.0])
+
+
+def test_sweep_file_covers_what_it_says_and_is_what_the_generator_writes(tmp_path):
+    from hil.scenario import load_scenarios
+    from tools.make_sweep import sweep, write
+
+    root = DEFAULT_CONFIG.parent / "scenarios"
+    scenarios = load_scenarios(root / "sweep.yaml")
+    cols = [c for s in scenarios for c in s.collisions]
+    assert len(cols) >= 200
+    assert sorted({c.cable for c in cols}) == list(range(1, 9))
+    assert min(sum(c.cable == k for c in cols) for k in range(1, 9)) >= 25
+    assert all(0.2 <= c.position <= 0.8 for c in cols)
+    assert min(c.depth for c in cols) < 0.05 and max(c.depth for c in cols) > 0.17
+    assert sum(not s.collisions for s in scenarios) >= 10                     # collision-free runs
+    assert len({s.seed for s in scenarios}) == len(scenarios)
+    # Generated, not edited by hand: the generator's output is the file.
+    again = tmp_path / "sweep.yaml"
+    write(again, sweep(2026, 50, 12, "sweep"), "tools/make_sweep.py --seed 2026 --runs 50 --quiet 12")
+    assert again.read_text() == (root / "sweep.yaml").read_text()

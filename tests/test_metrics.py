@@ -97,3 +97,37 @@ def test_threshold_sweep_on_a_known_signal():
     table = metrics.sweep_table([(50.0, rows), (50.0, rows)])
     assert table[0]["false_alarms"] == 2 and table[0]["false_alarms_per_hour"] == pytest.approx(2 / (100 / 3600))
     assert table[2]["detected"] == 0 and table[2]["collisions"] == 2
+
+
+def test_a_cable_pressed_twice_keeps_each_collision_to_its_own_window():
+    """Cable 8 pressed at 1 s (too lightly to be detected) and again at 10 s (detected at
+    10.3 s): the second detection belongs to the second collision only."""
+    from hil.loop import Recorder
+    from hil.scenario import Collision, Scenario
+    from hil.summary import collision_records
+
+    n = 20000
+    rec = Recorder(n)
+    t = np.arange(n) * 1e-3
+    a = rec.arrays
+    a["t"][:] = t
+    a["traj_t"][:] = t
+    a["contact_cable"][:] = 0
+    a["contact_force"][:] = 0.0
+    for t0, t1 in ((1.0, 3.0), (10.0, 12.0)):
+        on = (t >= t0) & (t < t1)
+        a["contact_cable"][on] = 8
+        a["contact_force"][on] = 6.0
+    a["tension_true"][:] = 20.0
+    a["safety_state"][:] = 0
+    a["p_true"][:] = 0.0
+    a["p_des"][:] = 0.0
+    rec.count = n
+    press = {"cable": 8, "position": 0.5, "depth": 0.1, "ramp": 0.5, "hold": 1.0, "release": 0.5}
+    sc = Scenario(name="twice", seed=1, duration=20.0,
+                  collisions=[Collision(start=1.0, **press), Collision(start=10.0, **press)])
+    events = [{"t": 10.3, "kind": "detected", "cable": 8}, {"t": 10.3, "kind": "identified", "cable": 8}]
+    (first, second), false = collision_records(rec, sc, events)
+    assert first["t_detected"] is None and first["t_end_true"] == pytest.approx(2.999)
+    assert second["t_detected"] == 10.3 and second["detection_latency_s"] == pytest.approx(0.3)
+    assert false == 0
