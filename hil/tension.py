@@ -29,7 +29,7 @@ class TensionResult:
     status: str               # osqp's status text ("solved", "primal infeasible", ...)
     tau: np.ndarray | None    # (n,) tensions when ok, None otherwise: never a clipped guess
     particular: np.ndarray    # tau_p = -W^+ w_ext
-    null_basis: np.ndarray    # N (n, n - 6)
+    null_basis: np.ndarray | None   # N (n, n - 6); None when the model was not finite
 
 
 def null_space_split(w: np.ndarray, w_ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -75,6 +75,11 @@ class TensionDistributor:
     def solve(
         self, w: np.ndarray, w_ext: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray, force_qp: bool = False
     ) -> TensionResult:
+        # A bound ramped down to tau_min can land a rounding error under it: osqp refuses l > u
+        # (and keeps its old bounds), so hold such a cable at tau_min exactly.
+        tau_max = np.maximum(tau_max, tau_min)
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(w_ext))):
+            return TensionResult(False, False, "non-finite model", None, np.full(w.shape[1], np.nan), None)
         tau_p, basis = null_space_split(w, w_ext)
         basis = self._aligned(basis)
         if not force_qp and np.all(tau_p >= tau_min) and np.all(tau_p <= tau_max):

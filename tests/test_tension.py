@@ -114,3 +114,24 @@ def test_min_feasible_tension_against_the_exact_solver(robot):
             assert (lam is not None) == feasible
         checked += 1
     assert checked > 50
+
+
+def test_a_bound_a_rounding_error_under_tau_min_holds_the_cable_at_tau_min(robot, capfd):
+    """The ramp of Strategy 1 ends at tau_min up to rounding; osqp rejects l > u and would keep
+    its previous bounds. The cable is held at tau_min instead, and osqp says nothing."""
+    geo = igem(robot, np.array([1.5, 2.0, 0.9]), np.eye(3))
+    w_ext = inverse_dynamics(robot, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    qp = TensionDistributor()
+    solved = 0
+    for c in range(8):
+        tau_max = robot.tau_max.copy()
+        tau_max[c] = robot.tau_min[c] * (1.0 - 1e-15) - 1e-14
+        res = qp.solve(geo.w, w_ext, robot.tau_min, tau_max, force_qp=True)
+        if res.ok:
+            solved += 1
+            assert res.tau[c] == pytest.approx(robot.tau_min[c], abs=1e-4)
+            assert np.abs(geo.w @ res.tau + w_ext).max() < 1e-5
+    assert solved >= 1
+    assert "Problem data validation" not in capfd.readouterr().out
+    res = qp.solve(np.full((6, 8), np.nan), w_ext, robot.tau_min, robot.tau_max)
+    assert not res.ok and res.status == "non-finite model"
