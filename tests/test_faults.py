@@ -89,9 +89,9 @@ def test_every_fault_scenario_ends_as_expected_with_nothing_lost():
     rep = evaluate(ROOT / "config" / "craft.yaml", ROOT / "config" / "scenarios" / "faults.yaml", jobs=2,
                    progress=False)
     f = rep["faults"]
-    kinds = {(x["kind"], x["sensor"]) for s in _fault_scenarios() for x in s["faults"]}
+    kinds = {(x["kind"], x.get("sensor")) for s in _fault_scenarios() for x in s["faults"]}
     assert {k for k, _ in kinds} == {"drop", "delay", "stuck", "noise", "crash"}
-    assert {s for _, s in kinds} == {"encoder", "dynamometer", "motor"}
+    assert {s for _, s in kinds} - {None} == {"encoder", "dynamometer", "motor"}
     bad = {n: c["why"] + c["lost"] for n, c in f["runs"].items() if not (c["as_expected"] and c["nothing_lost"])}
     assert not bad, bad
     assert f["survived"] == f["scenarios"] == 13 and not rep["errors"]
