@@ -119,12 +119,20 @@ def start_server(grpc_port: int, web_port: int, *files: str) -> subprocess.Popen
 
 
 def stop_server(proc: subprocess.Popen) -> None:
-    """The server and its children (the `rerun` entry point runs the real binary as a child)."""
+    """The server and its children (the `rerun` entry point runs the real binary as a child, in
+    the same process group): SIGTERM, then SIGKILL for whatever is left after 5 s."""
     with contextlib.suppress(ProcessLookupError):
         os.killpg(proc.pid, signal.SIGTERM)
-    try:
+    with contextlib.suppress(subprocess.TimeoutExpired):
         proc.wait(timeout=5.0)
-    except subprocess.TimeoutExpired:
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)            # anyone left in the group?
+        except ProcessLookupError:
+            return
+        time.sleep(0.05)
+    with contextlib.suppress(ProcessLookupError):
         os.killpg(proc.pid, signal.SIGKILL)
 
 
