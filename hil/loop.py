@@ -32,9 +32,14 @@ SAFETY_STATES = ("monitoring", "managing", "recovering", "identifying")
 
 @dataclass
 class Recorder:
+    """Preallocated arrays of every tick's record. With `shared`, they live in one block of
+    shared memory (the row count first), so that the telemetry process reads them as they
+    are written, without the loop's process doing anything for it."""
+
     n: int
+    shared: bool = False
+    attach_to: str | None = None
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
-    count: int = 0
 
     SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {
         "t": (), "q": (8,), "tau_m": (8,), "tau_d": (8,), "q_d": (8,), "gamma_c": (8,), "torque": (8,),
@@ -46,7 +51,47 @@ class Recorder:
     }
 
     def __post_init__(self) -> None:
-        self.arrays = {k: np.full((self.n, *s), np.nan) for k, s in self.SHAPES.items()}
+        sizes = {k: self.n * int(np.prod(s, dtype=int)) for k, s in self.SHAPES.items()}
+        total = 1 + sum(sizes.values())
+        self._shm = None
+        if self.shared or self.attach_to:
+            from multiprocessing import shared_memory
+
+            if self.attach_to:
+                self._shm = shared_memory.SharedMemory(name=self.attach_to)
+            else:
+                self._shm = shared_memory.SharedMemory(create=True, size=8 * total)
+            flat = np.ndarray((total,), np.float64, buffer=self._shm.buf)
+        else:
+            flat = np.empty(total)
+        if not self.attach_to:
+            flat[0] = 0.0
+            flat[1:] = np.nan
+        self._count = flat[:1]
+        self.arrays, pos = {}, 1
+        for k, s in self.SHAPES.items():
+            self.arrays[k] = flat[pos:pos + sizes[k]].reshape((self.n, *s))
+            pos += sizes[k]
+
+    @property
+    def count(self) -> int:
+        return int(self._count[0])
+
+    @count.setter
+    def count(self, value: int) -> None:
+        self._count[0] = value
+
+    @property
+    def shared_name(self) -> str | None:
+        return None if self._shm is None else self._shm.name
+
+    def release(self) -> None:
+        """Give the shared block's name back (the arrays stay valid in this process)."""
+        if self._shm is not None and not self.attach_to:
+            import contextlib
+
+            with contextlib.suppress(FileNotFoundError):
+                self._shm.unlink()
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.arrays[key][: self.count]

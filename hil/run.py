@@ -11,6 +11,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 
@@ -28,7 +29,7 @@ from .plant import Plant
 from .scenario import Scenario
 from .summary import build_summary, write_summary
 from .supervisor import Supervisor
-from .telemetry import Telemetry, open_stream, stop_server
+from .telemetry import SERVE_GRPC_PORT, SERVE_WEB_PORT, TelemetryProcess, start_server, stop_server
 from .trajectory import QuinticTrajectory
 
 
@@ -91,7 +92,7 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
         print(f"warning: {w}", file=sys.stderr)
     duration = scenario.duration if duration is None else duration
     n_ticks = round(duration * cfg.control.rate_hz)
-    rec = Recorder(n_ticks)
+    rec = Recorder(n_ticks, shared=rerun_mode != "off")
     log = CanLog(out_dir / "can.log")
     sup_buses = open_buses(cfg.can.channels)
     plant_buses = open_buses(cfg.can.channels) if emulate else {}
@@ -101,11 +102,16 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     plant = (EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate), faults)
              if emulate else None)
     result = LoopResult(0, 0.0, 0, None)
-    stream, server = open_stream(rerun_mode, out_dir, scenario.name)
+    server, server_url = None, None
+    if rerun_mode == "serve":
+        server = start_server(SERVE_GRPC_PORT, SERVE_WEB_PORT)
+        server_url = f"rerun+http://127.0.0.1:{SERVE_GRPC_PORT}/proxy"
+        print(f"rerun: web viewer at http://127.0.0.1:{SERVE_WEB_PORT}/?url=" + quote(server_url, safe=""))
     telemetry = None
-    if stream is not None:
-        telemetry = Telemetry(stream, rec, sup.robot, cfg, [sup.safety.events, sup.events],
-                              realtime=clock == "realtime").start()
+    if rerun_mode != "off":
+        telemetry = TelemetryProcess(rec, cfg, rerun_mode, out_dir, scenario.name, [sup.safety.events, sup.events],
+                                     realtime=clock == "realtime", server_url=server_url).start()
+    batches = 0
     started = time.perf_counter()
     try:
         with _Signals(on_reset=sup.request_reset) as sigs:
@@ -120,7 +126,8 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
         for b in (*sup_buses.values(), *plant_buses.values()):
             b.shutdown()
         if telemetry is not None:
-            telemetry.close()            # the last batch: the recording is complete up to the stop
+            batches = telemetry.close()  # the last batch: the recording is complete up to the stop
+        rec.release()
         summary = build_summary(rec, result, clock, scenario, {
             "period": cfg.period, "qp_failures": sup.controller.qp_failures,
             "missing_measurement_ticks": sup.missing_measurements,
@@ -128,11 +135,9 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
             "can": {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
                     "rejected": sup.endpoint.rejections.as_dict(),
                     "log": "can.log"},
-            "telemetry": {"mode": rerun_mode, "batches": telemetry.batches if telemetry else 0},
+            "telemetry": {"mode": rerun_mode, "batches": batches},
         })
         write_summary(out_dir / "summary.json", summary)
-        if stream is not None:
-            stream.disconnect()
         if server is not None:
             stop_server(server)
     return RunOutput(summary, rec, out_dir, warnings)

@@ -1,11 +1,14 @@
 """Rerun telemetry, off the 1 kHz path.
 
-The tick only writes its row into the Recorder's preallocated arrays (hil/loop.py). A
-background flusher (`Telemetry`) wakes every `period_s` of wall time, takes the rows
-written since its last batch and sends them with `rr.send_columns` (one call per
-entity per batch); the 3D scene is sent decimated (every `decimate_3d` ticks). The
-state machine's events go out as a text log at their own time. When the run ends, a
-last flush sends what is left, so a recording is complete up to the stop.
+The tick only writes its row into the Recorder's preallocated arrays (hil/loop.py), which
+live in shared memory when telemetry is on. A flusher in its own process
+(`TelemetryProcess`, running `Telemetry`) wakes every `period_s` of wall time, takes the
+rows written since its last batch and sends them with `rr.send_columns` (one call per
+entity per batch); the 3D scene is sent decimated (every `decimate_3d` ticks). In its own
+process, its Python work and Rerun's encoding never hold the loop's GIL (a thread did:
+measured in docs/performance.md). The state machine's events reach it through a queue
+and go out as a text log at their own time. When the run ends, a last flush sends what
+is left, so a recording is complete up to the stop.
 
 Entity paths, cables numbered 1..8:
   world/frame, world/pulleys, world/cables/cable_i (coloured by state), world/platform
@@ -74,26 +77,21 @@ def blueprint() -> rrb.Blueprint:
         rrb.TimePanel(state="collapsed"), collapse_panels=False)
 
 
-def open_stream(mode: str, out_dir: Path, name: str) -> tuple[rr.RecordingStream | None, subprocess.Popen | None]:
+def open_stream(mode: str, out_dir: Path, name: str, server_url: str | None = None) -> rr.RecordingStream | None:
     """The recording stream of a run: save (out_dir/recording.rrd), spawn (a local viewer),
-    serve (a Rerun server on 127.0.0.1 only, with its web viewer), off."""
+    serve (to the Rerun server of `start_server`, on 127.0.0.1 only), off."""
     if mode == "off":
-        return None, None
+        return None
     stream = rr.RecordingStream("cdpr-hil", recording_id=name)
-    server = None
     if mode == "save":
         stream.save(str(out_dir / "recording.rrd"), default_blueprint=blueprint())
     elif mode == "spawn":
         stream.spawn(default_blueprint=blueprint())
     elif mode == "serve":
-        # The SDK's own serve_grpc() listens on every interface; the rerun CLI can bind.
-        server = start_server(SERVE_GRPC_PORT, SERVE_WEB_PORT)
-        stream.connect_grpc(f"rerun+http://127.0.0.1:{SERVE_GRPC_PORT}/proxy", default_blueprint=blueprint())
-        print(f"rerun: web viewer at http://127.0.0.1:{SERVE_WEB_PORT}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A"
-              f"{SERVE_GRPC_PORT}%2Fproxy")
+        stream.connect_grpc(server_url, default_blueprint=blueprint())
     else:
         raise ValueError(f"unknown rerun mode {mode!r}")
-    return stream, server
+    return stream
 
 
 def start_server(grpc_port: int, web_port: int, *files: str) -> subprocess.Popen:
@@ -322,3 +320,82 @@ def read_recording(path: str | Path, contents: list[str], index: str = "sim_time
     with rr.server.Server(host="127.0.0.1", datasets={"run": [str(path)]}) as server:
         ds = server.client().get_dataset("run")
         return ds.filter_contents(contents).reader(index=index).to_arrow_table()
+
+
+def _flusher_main(shm_name: str, n: int, cfg, mode: str, out_dir: str, name: str, server_url: str | None,
+                  realtime: bool, events, stop, batches) -> None:
+    """The telemetry process: attach to the run's shared record, stream it until told to stop."""
+    import queue
+
+    from .model import build_robot
+
+    # Ctrl-C reaches the whole process group: the run decides when the flusher stops (it sends
+    # the rest first); if the run's process dies, the flusher flushes and ends by itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    parent = os.getppid()
+    rec = Recorder(n, attach_to=shm_name)
+    stream = open_stream(mode, Path(out_dir), name, server_url)
+    received: list[dict] = []
+    tel = Telemetry(stream, rec, build_robot(cfg), cfg, [received], realtime)
+    tel._static()
+
+    def drain() -> None:
+        while True:
+            try:
+                received.append(events.get_nowait())
+            except queue.Empty:
+                return
+
+    while not stop.wait(tel.period_s) and os.getppid() == parent:
+        drain()
+        tel.flush()
+    drain()
+    tel.flush()
+    stream.flush()
+    stream.disconnect()
+    batches.value = tel.batches
+
+
+class TelemetryProcess:
+    """The run's side of the telemetry process: starts it, hands it the events (a light thread
+    that looks at the event lists every 0.2 s), stops it and waits for its last batch."""
+
+    def __init__(self, rec: Recorder, cfg, mode: str, out_dir: Path, name: str, event_lists: list[list[dict]],
+                 realtime: bool, server_url: str | None = None):
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self.events, self.stop, self.batches = ctx.Queue(), ctx.Event(), ctx.Value("i", 0)
+        self.event_lists, self.sent = event_lists, [0] * len(event_lists)
+        self.proc = ctx.Process(target=_flusher_main, name="telemetry", daemon=True,
+                                args=(rec.shared_name, rec.n, cfg, mode, str(out_dir), name, server_url, realtime,
+                                      self.events, self.stop, self.batches))
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._forward_loop, name="telemetry-events", daemon=True)
+
+    def start(self) -> TelemetryProcess:
+        self.proc.start()
+        self._thread.start()
+        return self
+
+    def _forward(self) -> None:
+        for j, lst in enumerate(self.event_lists):
+            for ev in lst[self.sent[j]:]:
+                self.events.put(ev)
+                self.sent[j] += 1
+
+    def _forward_loop(self) -> None:
+        while not self._done.wait(0.2):
+            self._forward()
+
+    def close(self, timeout: float = 120.0) -> int:
+        """Last events, then stop and wait for the last batch; the number of batches sent."""
+        self._done.set()
+        self._thread.join()
+        self._forward()
+        self.stop.set()
+        self.proc.join(timeout)
+        if self.proc.is_alive():
+            self.proc.terminate()
+        return self.batches.value
