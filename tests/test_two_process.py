@@ -67,9 +67,10 @@ def test_the_plant_killed_mid_run_the_supervisor_stops_and_writes_everything(tmp
     stops = [e for e in s["events"] if e["kind"] == "protective_stop"]
     assert stops and s["supervisor_mode"] == "fault"
     reason = stops[-1]["reason"]
-    # Both channels go silent with the plant; whichever is seen first names its cables.
-    assert re.match(r"stale encoder of cables \[(1, 2, 3, 4, )?5, 6, 7, 8\] and dynamometer of cables", reason) or \
-        re.match(r"stale encoder of cables \[1, 2, 3, 4(, 5, 6, 7, 8)?\] and dynamometer of cables", reason), reason
+    # Every frame stops with the plant; the frames of different sensors were last received at slightly
+    # different times, so the first stale set is any part of them.
+    assert re.fullmatch(r"stale (encoder|dynamometer) of cables \[[\d, ]+\]( and dynamometer of cables \[[\d, ]+\])? "
+                        r"\([\d.]+ ms > [\d.]+ ms grace\)", reason), reason
     age_ms, grace_ms = (float(x) for x in re.search(r"\(([\d.]+) ms > ([\d.]+) ms grace\)", reason).groups())
     # Noticed at the first tick past the grace; a real-time tick on this 2-core VM, loaded by the other
     # tests, may start late (stalls of up to 60 ms are measured: docs/performance.md).
