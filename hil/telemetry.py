@@ -147,7 +147,7 @@ def cable_states(rec_slice: dict[str, np.ndarray]) -> np.ndarray:
 
 
 class Telemetry:
-    """The background flusher of one run."""
+    """What the flusher sends, batch by batch, from a run's record (in the telemetry process)."""
 
     def __init__(self, stream: rr.RecordingStream, rec: Recorder, robot: CableRobot, cfg, events: list[list[dict]],
                  realtime: bool, period_s: float = 0.2, decimate_3d: int = 40):
@@ -163,29 +163,10 @@ class Telemetry:
         self.events_sent = [0] * len(events)
         self.wall0 = time.time()
         self.batches = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
-
-    def start(self) -> Telemetry:
-        self._static()
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        """Stop the flusher and send the rest (safe to call twice)."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()
-        self.flush()
-        self.stream.flush()
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.period_s):
-            self.flush()
 
     # -- static scene -------------------------------------------------------------------
 
-    def _static(self) -> None:
+    def log_static(self) -> None:
         s, lo, hi = self.stream, *self.frame
         s.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         wire = rr.components.FillMode.MajorWireframe
@@ -338,7 +319,7 @@ def _flusher_main(shm_name: str, n: int, cfg, mode: str, out_dir: str, name: str
     stream = open_stream(mode, Path(out_dir), name, server_url)
     received: list[dict] = []
     tel = Telemetry(stream, rec, build_robot(cfg), cfg, [received], realtime)
-    tel._static()
+    tel.log_static()
 
     def drain() -> None:
         while True:

@@ -1,6 +1,8 @@
 """The sensor watchdog: a plant that falls silent brings the supervisor to a protective
 stop within the grace, then to a fault; leaving needs an explicit reset."""
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from drivers.bus import open_buses
@@ -25,18 +27,26 @@ class SilentAfter(EmulatedPlant):
             super().publish(now)
 
 
-def test_silent_plant_protective_stop_then_fault_then_reset(cfg):
+@contextmanager
+def silent_run(cfg, t0, t1, ticks):
+    """A supervisor against a plant silent between t0 and t1, run for `ticks`."""
     layout = layout_of(cfg)
     sup_buses, plant_buses = open_buses(cfg.can.channels), open_buses(cfg.can.channels)
     try:
         sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses))
         plant = SilentAfter(Plant(cfg, Scenario(name="w", seed=1, duration=3)), PlantEndpoint(layout, plant_buses),
-                            1.0, 1.2)
-        rec = Recorder(2000)
-        run_loop(sup, plant, 2000, "lockstep", rec)
+                            t0, t1)
+        rec = Recorder(ticks)
+        run_loop(sup, plant, ticks, "lockstep", rec)
+        yield sup, plant, rec
     finally:
         for b in (*sup_buses.values(), *plant_buses.values()):
             b.shutdown()
+
+
+def test_silent_plant_protective_stop_then_fault_then_reset(cfg):
+    with silent_run(cfg, 1.0, 1.2, 2000) as (sup, _, rec):
+        pass
     ev = {e["kind"]: e for e in sup.events}
     grace, dt = cfg.can.sensor_grace_ticks * cfg.period, cfg.period
     # The last frames are stamped 1.0 s; stale once older than the grace.
@@ -54,19 +64,9 @@ def test_silent_plant_protective_stop_then_fault_then_reset(cfg):
 
 
 def test_the_operator_reset_is_taken_at_the_next_tick(cfg):
-    layout = layout_of(cfg)
-    sup_buses, plant_buses = open_buses(cfg.can.channels), open_buses(cfg.can.channels)
-    try:
-        sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses))
-        plant = SilentAfter(Plant(cfg, Scenario(name="w", seed=1, duration=3)), PlantEndpoint(layout, plant_buses),
-                            0.5, 0.6)
-        rec = Recorder(1000)
-        run_loop(sup, plant, 800, "lockstep", rec)
+    with silent_run(cfg, 0.5, 0.6, 800) as (sup, plant, _):
         assert sup.mode == "fault"
         sup.request_reset()
         assert sup.mode == "fault"                      # not before the next tick
         run_loop(sup, plant, 1, "lockstep", Recorder(1))
-    finally:
-        for b in (*sup_buses.values(), *plant_buses.values()):
-            b.shutdown()
     assert sup.mode == "running" and sup.events[-1]["reason"] == "reset from fault"
