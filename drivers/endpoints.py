@@ -76,6 +76,9 @@ class Rejections:
     reason: dict[str, list[str]] = field(default_factory=lambda: {k: [""] * N for k in SENSORS})
 
     def mark(self, kind: str, cables: np.ndarray, bad: np.ndarray, why: list[str]) -> None:
+        if not bad.any():                 # the 1 kHz case: no Python loop, no strings
+            self.run[kind][cables] = 0
+            return
         for j, i in enumerate(cables):
             if bad[j]:
                 self.count[kind][i] += 1
@@ -102,12 +105,12 @@ def check_tension(values: np.ndarray, previous: np.ndarray, same: np.ndarray, ch
     """Which tensions to reject, and why; `same` (frames in a row with an unchanged value) is
     updated in place."""
     same[:] = np.where(values == previous, same + 1, 0)
-    bad, why = np.zeros(len(values), bool), [""] * len(values)
-    for j, v in enumerate(values):
-        if not checks.tension_min <= v <= checks.tension_max:
-            bad[j], why[j] = True, f"out of range: {v:.2f} N"
-        elif same[j] >= checks.frozen_ticks:
-            bad[j], why[j] = True, f"frozen at {v:.2f} N for {int(same[j])} frames"
+    out_of_range = (values < checks.tension_min) | (values > checks.tension_max)
+    bad = out_of_range | (same >= checks.frozen_ticks)
+    if not bad.any():
+        return bad, []
+    why = [(f"out of range: {v:.2f} N" if r else f"frozen at {v:.2f} N for {int(n)} frames") if b else ""
+           for v, r, n, b in zip(values, out_of_range, same, bad, strict=True)]
     return bad, why
 
 
@@ -117,6 +120,8 @@ def check_encoder(values: np.ndarray, previous: np.ndarray, since: np.ndarray, c
     step = np.abs(values - previous)
     limit = checks.drum_speed_max * since + checks.encoder_step_slack
     bad = np.isfinite(previous) & (step > limit)
+    if not bad.any():
+        return bad, []
     why = [f"jump of {step[j]:.4f} rad in {1e3 * since[j]:.1f} ms" if bad[j] else "" for j in range(len(values))]
     return bad, why
 

@@ -10,8 +10,7 @@ Each is timed separately by the loop. The supervisor never sees the plant.
 
 Modes (the watchdog): running; protective_stop (a sensor's values rejected rejects_to_stop
 times in a row (drivers.endpoints: out of range, frozen, an impossible encoder step), or a
-sensor older than its grace: the
-trajectory is brought to rest and the pose held on the last good measurements, the
+sensor older than its grace: the trajectory is brought to rest and the pose held on the last good measurements, the
 collision pipeline suspended, since dtau on stale tensions means nothing); fault (still
 stale or rejected on fault_after_ticks ticks after the stop: the measurements are not
 trustworthy; or a drum further than joint_error_max from its reference, which a stuck
