@@ -1,5 +1,6 @@
 """Collision classification, eq. (17): the equivalent force on the platform without the
-collided cable's terms; severe above a level (10 N), minor below."""
+collided cable's terms; severe above a level (10 N), minor below. And the force the end of a
+collision is judged on (Section VI)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,15 @@ def equivalent_force(u: np.ndarray, dtau: np.ndarray, cable: int | None = None) 
     """f_eq = U_d dtau, or sum_{j != c} u_jd dtau_j when cable c collided; u (8, 3)."""
     f = u.T @ dtau
     return f if cable is None else f - u[cable] * dtau[cable]
+
+
+def end_force(u: np.ndarray, dtau: np.ndarray, cable: int) -> np.ndarray:
+    """The force the end of a collision is judged on: eq. (17), plus the collided cable's own
+    shortfall under its desired tension. A hand can only add tension to the cable it bends;
+    a cable carrying less than desired has been released (Strategy 2) or slackened, and
+    eq. (17) alone would read that missing tension as a force on the platform: at a pose
+    that needs the cable (a floor of 8.5 N, say), |f_eq| would never fall under 5 N."""
+    return equivalent_force(u, dtau, cable) + u[cable] * min(float(dtau[cable]), 0.0)
 
 
 def severity(f_eq_norm: float, severe_force: float) -> str:

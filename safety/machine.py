@@ -16,7 +16,14 @@ managing: the strategy's action; |f_eq| (eq. 17, without the collided cable, ave
     counted once the management ramp is over: before that, |f_eq| mixes the collision with
     the ramp itself, and a light press can sit under 5 N from the start (the collision-free
     |f_eq| is about 3 N here: model error). The paper's Fig. 12 fits this reading: 5 s of
-    management after 32.6 s, then 1 s quiet, detected at 39.5 s.
+    management after 32.6 s, then 1 s quiet, detected at 39.5 s. While a collision is
+    handled, a collided cable carrying less than its desired tension has its shortfall
+    counted back into f_eq (classification.end_force): a hand only adds tension, and a cable
+    that Strategy 2 has released goes slack once the hand is gone; eq. (17) alone would read
+    its missing tension as a force on the platform and, at a pose that needs that cable,
+    never see the end (37 of 52 Strategy 2 cases of the sweep, before this). With a slack
+    cable the end means "the hand no longer loads it", not "the hand is gone": the recovery
+    winds the cable back, and a hand still there loads it again (see recovering).
 recovering: back to nominal over recovery_duration (release first, then the bounds).
 While managing and recovering, the trajectory is brought to rest (`pause`, on for CRAFT)
 and resumed once recovered. The paper does not say; we do it because with one drum
@@ -44,7 +51,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .action import Action
-from .classification import equivalent_force, severity
+from .classification import end_force, equivalent_force, severity
 from .detection import detect
 from .identification import IDENTIFIERS, g_values, identify
 from .management import CableAction, next_release, recovery_action, release_length, strategy1_action
@@ -108,7 +115,8 @@ class Collision:
 
 @dataclass
 class TickSignals:
-    """What the tick computed, for telemetry: dtau, |g|, |f_eq| (without the collided cable)."""
+    """What the tick computed, for telemetry: dtau, |g|, |f_eq| (without the collided cable, its
+    shortfall under its desired tension counted back: classification.end_force)."""
 
     dtau: np.ndarray = field(default_factory=lambda: np.zeros(8))
     g: np.ndarray = field(default_factory=lambda: np.zeros(8))
@@ -148,7 +156,8 @@ class CollisionSupervisor:
         sig = self.signals
         sig.dtau, sig.g = dtau, np.abs(g_values(inp.u, dtau))
         c = self.collision
-        sig.f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, None if c is None else c.cable)))
+        force = equivalent_force(inp.u, mean) if c is None else end_force(inp.u, mean, c.cable)
+        sig.f_eq = float(np.linalg.norm(force))
         if self.state == "monitoring" and detect(dtau, self.cfg.threshold):
             self._detected(inp)
         elif self.state == "identifying" and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
@@ -226,7 +235,7 @@ class CollisionSupervisor:
         r_d = float(inp.drum_radius[i])
         tau_c = float(inp.tau_d[i] + mean[i])
         before = c.release_m
-        c.release_m = next_release(c.release_m, -c.offset * r_d, tau_c, float(self.tau_min[i]) + cfg.threshold,
+        c.release_m = next_release(c.release_m, -c.offset * r_d, tau_c, float(inp.tau_d[i]) + cfg.threshold,
                                    cfg.release_alpha, float(inp.l_u[i]), float(inp.stiffness[i]), cfg.release_max)
         if c.release_m > before:
             self._event(inp.t, "release_extended", i, length_m=c.release_m, tau_m=tau_c)

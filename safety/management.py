@@ -13,8 +13,12 @@ release_speed, the cable's joint loop kept at full scale to follow it (BRIEF, po
 The paper computes l_c once, at detection. A hand that goes on pressing after that
 (or a platform whose trajectory carries the cable into the hand) takes up the released
 length and the tension rises again. So once a release has been applied, if the
-collided cable still carries more than tau_min + T_h, eq. (19) is applied again on top
-of it, with the tension measured then (`next_release`), up to release_max in all.
+collided cable still carries more than its desired tension + T_h (the detection test:
+the hand still loads it), eq. (19) is applied again on top of it, with the tension
+measured then (`next_release`), up to release_max in all. Not against tau_min + T_h: at a
+pose that needs the cable (the floor of BRIEF point 4, 8.5 N say), a released cable is
+pulled taut again by the platform sagging onto it, each further release sags it more,
+and the ratchet ran to 5 cm and 30 mm of sag (sweep-006, measured before the change).
 
 Recovery (Section VI), from wherever the action is, in two halves with the same s(t):
 first the released length is wound back (the cable taut again on its own geometry),

@@ -59,8 +59,13 @@ def test_severe_collision_strategy_1_against_strategy_2(cfg, tmp_path):
         d = tmp_path / strategy
         _, s = run_case(cfg, d, paper[name])
         (col,) = s["collisions"]
-        assert col["cable_identified"] == 8 and col["severity"] == "severe" and col["strategy"] == strategy
+        assert col["cable_identified"] == 8 and col["strategy"] == strategy
         rows[strategy] = col
+    # Strategy 1 lets the press grow into a severe one (escalated); Strategy 2, forced from the
+    # detection, releases the cable before |f_eq| reaches 10 N: it stays classified minor,
+    # though the press is as deep (the truth: peak contact over 5 N in both).
+    assert rows["1"]["severity"] == "severe" and rows["2"]["severity"] == "minor"
+    assert min(rows[k]["peak_contact_force_n"] for k in rows) >= 5.0
     print("\nstrategy  peak contact force (N)  time to relief (s)  tension 5 s after detection (N)  peak tension (N)")
     for k, c in rows.items():
         print(f"   {k}      {c['peak_contact_force_n']:>8}              {c['time_to_relief_s']!s:>6}"

@@ -6,7 +6,7 @@ import pytest
 
 from hil.model import igem
 from hil.pose import rotation
-from safety.classification import equivalent_force, severity
+from safety.classification import end_force, equivalent_force, severity
 from safety.detection import detect, tension_error
 from safety.identification import composite, g_values, gx, identify, largest, wrench, wrench_scores
 from safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
@@ -132,6 +132,31 @@ def test_equivalent_force_and_severity(robot):
     assert severity(10.5, 10.0) == "severe" and severity(9.9, 10.0) == "minor"
 
 
+def slack_dtau(u, c, tau_d_c):
+    """Cable c slack (tension 0, dtau_c = -tau_d_c), the platform held by the others: statics
+    give U_{-c} dtau_{-c} = u_c tau_d_c (min norm)."""
+    others = [i for i in range(8) if i != c]
+    sol, *_ = np.linalg.lstsq(u[others].T, u[c] * tau_d_c, rcond=None)
+    dtau = np.zeros(8)
+    dtau[others], dtau[c] = sol, -tau_d_c
+    return dtau
+
+
+@pytest.mark.parametrize("c", [0, 3, 7])
+def test_end_force_counts_a_released_cable_s_shortfall_back(robot, c):
+    """A slack collided cable at a pose that needs 8.5 N of it: eq. (17) reads the missing
+    tension as an 8.5 N force on the platform, the end force as none. A loaded (bent) cable:
+    both are eq. (17)."""
+    rng = np.random.default_rng(20 + c)
+    geo, _ = pose_geometry(robot, c)
+    slack = slack_dtau(geo.u, c, 8.5)
+    assert np.linalg.norm(equivalent_force(geo.u, slack, c)) == pytest.approx(8.5, rel=1e-9)
+    assert np.linalg.norm(end_force(geo.u, slack, c)) < 1e-9
+    loaded = consistent_dtau(geo.u, c, bent(geo.u[c], rng, 15), 12.0)
+    assert np.allclose(end_force(geo.u, loaded, c), equivalent_force(geo.u, loaded, c))
+    assert np.linalg.norm(end_force(geo.u, loaded, c)) > 1.0
+
+
 def test_s_curve():
     assert s_curve(-1.0, 5.0) == (1.0, 0.0) and s_curve(6.0, 5.0) == (0.0, 0.0)
     ts = np.linspace(0, 5, 501)
@@ -226,3 +251,28 @@ def test_a_severe_collision_escalates_to_strategy_2(robot):
     assert "escalated" in kinds and "release_started" in kinds
     strategies = [e["strategy"] for e in sup.events if e["kind"] == "strategy_started"]
     assert strategies[-1] == "2" and act.q_offset[2] < 0 and act.gamma_c_scale[2] == 1.0
+
+
+def test_strategy_2_releases_only_above_the_desired_tension_and_ends_on_a_slack_cable(robot):
+    """Strategy 2 on cable 6 (a synthetic rig whose tensions do not answer the release):
+    pressed 15 N over its desired 20 N until 2 s, then the cable 8 N under its desired tension
+    (above tau_min + T_h, but below what the pose needs: no further release), then slack from
+    3 s, the others holding the platform. The end is detected 1 s after the ramp, though
+    eq. (17) alone would read 20 N for ever."""
+    c = 5
+    rng = np.random.default_rng(4)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    pressed = consistent_dtau(geo.u, c, bent(geo.u[c], rng, 10), 15.0)
+    under = slack_dtau(geo.u, c, 8.0)
+    slack = slack_dtau(geo.u, c, 20.0)
+    sup = CollisionSupervisor(machine_config(strategy="2", identify_delay=0.0), robot.tau_min, robot.tau_max, 1000.0)
+    drive(sup, robot, geo, lever,
+          lambda t: np.zeros(8) if t < 0.1 else pressed if t < 2.0 else under if t < 3.0 else slack, 9500)
+    ev = {e["kind"]: e for e in reversed(sup.events)}       # the first of each kind
+    assert ev["identified"]["cable"] == c + 1 and ev["strategy_started"]["strategy"] == "2"
+    extended = [e["t"] for e in sup.events if e["kind"] == "release_extended"]
+    assert extended and max(extended) < 2.0 + 0.03          # none once the cable is under its desired + T_h
+    assert np.linalg.norm(equivalent_force(geo.u, slack, c)) > 19.0
+    assert ev["end_detected"]["t"] == pytest.approx(ev["strategy_started"]["t"] + 6.0, abs=2e-3)
+    assert ev["recovered"]["t"] == pytest.approx(ev["end_detected"]["t"] + 3.0, abs=2e-3)
