@@ -66,6 +66,8 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
     """One record per injected collision (the plant's truth beside the pipeline's events),
     and the number of detections that match no collision (false alarms)."""
     t = rec["t"]
+    # Row k holds the plant's truth after tick k: at t[k] + dt, which is when it touched.
+    t_truth = t + (t[1] - t[0] if t.size > 1 else 0.0)
     detections = [e for e in events if e["kind"] == "detected"]
     matched: set[int] = set()
     out = []
@@ -74,8 +76,8 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
         i = c.cable - 1
         # This collision's contact only: the same cable may be pressed again later in the run.
         until = ordered[n + 1].start if n + 1 < len(ordered) else np.inf
-        touching = (rec["contact_cable"] == c.cable) & (t >= c.start) & (t < until)
-        t_end_true = float(t[touching].max()) if touching.any() else c.end
+        touching = (rec["contact_cable"] == c.cable) & (t_truth >= c.start) & (t_truth < until)
+        t_end_true = float(t_truth[touching].max()) if touching.any() else c.end
         det = next((k for k, e in enumerate(detections) if k not in matched
                     and c.start <= e["t"] <= t_end_true + MATCH_GRACE_S), None)
         k0 = min(int(np.searchsorted(t, c.start)), rec.count - 1)

@@ -266,7 +266,7 @@ class CollisionSupervisor:
             if t - c.quiet_since >= cfg.end_hold:
                 self._event(t, "end_detected", c.cable, quiet_since=c.quiet_since)
                 self.state = "recovering"
-                self.recovery_start = (t, self._cable_action(c.cable))
+                self.recovery_start = (t, self._effective_action(inp, c.cable))
         else:
             c.quiet_since = None
         self._apply(inp, mean)
@@ -288,6 +288,17 @@ class CollisionSupervisor:
         a = self.action
         return CableAction(float(a.tau_max[cable]), float(a.gamma_c_scale[cable]), float(a.q_offset[cable]),
                            float(a.q_offset_rate[cable]))
+
+    def _effective_action(self, inp: SafetyInputs, cable: int) -> CableAction:
+        """The action as the controller applied it: a bound under the pose's floor (BRIEF point 4)
+        acted as the floor. The recovery raises it from there: from the nominal value, its ramp
+        would do nothing until it reached the floor and then lift the desired tension in a
+        fraction of its time (a 5 N jolt on the recovering cable in sweep-005, read as a press)."""
+        act = self._cable_action(cable)
+        floor = inp.tension_floor
+        if floor is not None and floor[0] == cable and floor[1] > act.tau_max:
+            act = replace(act, tau_max=floor[1])
+        return act
 
     def _apply(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         c, cfg = self.collision, self.cfg

@@ -101,7 +101,8 @@ def test_threshold_sweep_on_a_known_signal():
 
 def test_a_cable_pressed_twice_keeps_each_collision_to_its_own_window():
     """Cable 8 pressed at 1 s (too lightly to be detected) and again at 10 s (detected at
-    10.3 s): the second detection belongs to the second collision only."""
+    10.3 s): the second detection belongs to the second collision only, though the row of
+    tick 9.999 s already holds the second contact (sweep-049 matched it to the first)."""
     from hil.loop import Recorder
     from hil.scenario import Collision, Scenario
     from hil.summary import collision_records
@@ -115,7 +116,7 @@ def test_a_cable_pressed_twice_keeps_each_collision_to_its_own_window():
     a["contact_cable"][:] = 0
     a["contact_force"][:] = 0.0
     for t0, t1 in ((1.0, 3.0), (10.0, 12.0)):
-        on = (t >= t0) & (t < t1)
+        on = (t + 1e-3 >= t0) & (t + 1e-3 < t1)      # row k holds the plant's truth after tick k
         a["contact_cable"][on] = 8
         a["contact_force"][on] = 6.0
     a["tension_true"][:] = 20.0

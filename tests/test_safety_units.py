@@ -276,3 +276,31 @@ def test_strategy_2_releases_only_above_the_desired_tension_and_ends_on_a_slack_
     assert np.linalg.norm(equivalent_force(geo.u, slack, c)) > 19.0
     assert ev["end_detected"]["t"] == pytest.approx(ev["strategy_started"]["t"] + 6.0, abs=2e-3)
     assert ev["recovered"]["t"] == pytest.approx(ev["end_detected"]["t"] + 3.0, abs=2e-3)
+
+
+def test_recovery_raises_a_floored_bound_from_the_floor(robot):
+    """At a pose that cannot be held with cable 6 under 12 N (the controller lifts its bound to
+    that floor and says so), the recovery ramps the bound from 12 N, not from the 1 N it asked
+    for: from 1 N the first half of its rise would do nothing and the rest would jolt."""
+    rng = np.random.default_rng(4)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
+    sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
+    tau_d = np.full(8, 20.0)
+    bounds = []
+    for k in range(11000):
+        t = k * 1e-3
+        floor = (5, 12.0) if sup.action.tau_max[5] < 12.0 else None
+        inp = SafetyInputs(t, tau_d + (hit if 1.0 <= t < 3.0 else 0.0), tau_d, geo.u, geo.w, lever, np.full(8, 5.0),
+                           robot.stiffness, robot.drum_radius, floor)
+        act = sup.step(inp)
+        bounds.append((t, sup.state, float(act.tau_max[5])))
+    ev = {e["kind"]: e for e in sup.events}
+    assert "infeasible" in ev and "recovered" in ev
+    t0 = ev["end_detected"]["t"]
+    recovering = [(t, b) for t, state, b in bounds if state == "recovering" and t > t0 + 5e-4]   # from the next tick
+    assert min(b for _, b in recovering) >= 12.0 - 1e-9
+    # Half-way through the second half, the bound is half-way from the floor to nominal.
+    mid = next(b for t, b in recovering if t >= t0 + 2.25 - 1e-9)
+    assert mid == pytest.approx(12.0 + 0.5 * (robot.tau_max[5] - 12.0), rel=1e-2)

@@ -3,7 +3,7 @@ of the safety tests: a minor collision on each cable at two trajectory times
 (tests/collision_cases.py), the paper's Fig. 5 sequence and its severe collisions
 (config/scenarios/paper.yaml).
 
-    .venv/bin/python tools/safety_report.py [--jobs 2] [--json OUT]
+    .venv/bin/python tools/safety_report.py [--jobs 2] [--json OUT] [--records DIR]
 
 Each run is managed with the configured identifier (composite); at every identification
 the pipeline also evaluates the other three on the same signal (event `identified`, key
@@ -40,10 +40,15 @@ def scenarios():
                                        "fig9-severe-strategy1", "fig11-severe-strategy2")]
 
 
+RECORDED = ("t", "tau_m", "tau_d", "p_des", "angles_des", "q", "safety_state", "contact_force", "contact_cable")
+
+
 def one(job) -> list[dict]:
-    scenario, safety = job
+    scenario, safety, records = job
     with tempfile.TemporaryDirectory() as d:
         out = run(load_config(overrides={"safety": safety}), scenario, Path(d), rerun_mode="off")
+    if records is not None:       # for studying identifiers offline on the same signals
+        np.savez_compressed(records / f"{scenario.name}.npz", **{k: out.recorder[k] for k in RECORDED})
     return [{"scenario": scenario.name, **c, "false_alarms": out.summary["false_alarms"]}
             for c in out.summary["collisions"]]
 
@@ -52,13 +57,16 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--records", type=Path, help="save each run's tensions and desired pose here (.npz)")
     ap.add_argument("--safety", nargs="*", default=[], metavar="KEY=VALUE",
                     help="override safety settings, e.g. identify_margin=1.0")
     args = ap.parse_args()
     safety = {k: [float(x) for x in v.split(",")] if "," in v else float(v)
               for k, v in (kv.split("=", 1) for kv in args.safety)}
+    if args.records:
+        args.records.mkdir(parents=True, exist_ok=True)
     with Pool(args.jobs) as pool:
-        rows = [r for rs in pool.map(one, [(s, safety) for s in scenarios()]) for r in rs]
+        rows = [r for rs in pool.map(one, [(s, safety, args.records) for s in scenarios()]) for r in rs]
     detected = [r for r in rows if r["t_detected"] is not None]
     lat = np.array([r["detection_latency_s"] for r in detected])
     print(f"{len(rows)} collisions, {len(detected)} detected; false alarms {sum(r['false_alarms'] for r in rows)}")
