@@ -110,3 +110,7 @@ def test_sweep_file_covers_what_it_says_and_is_what_the_generator_writes(tmp_pat
     again = tmp_path / "sweep.yaml"
     write(again, sweep(2026, 50, 12, "sweep"), "tools/make_sweep.py --seed 2026 --runs 50 --quiet 12")
     assert again.read_text() == (root / "sweep.yaml").read_text()
+    # The recheck file holds some of its runs, unchanged.
+    recheck = load_scenarios(root / "sweep-recheck.yaml")
+    by_name = {s.name: s for s in scenarios}
+    assert recheck and all(s == by_name[s.name] for s in recheck)
