@@ -124,6 +124,7 @@ can:
       messages: [TORQUE_CMD_5_8, ENCODER_5_6, ENCODER_7_8, TENSION_5_8]
   sensor_grace_ticks: 5       # assumption: a sensor older than this many ticks is stale: protective stop
   fault_after_ticks: 50       # assumption: still stale this many ticks after the stop: fault (drums held at zero torque)
+  startup_timeout_s: 2.0      # assumption: s, a sensor never heard this long after the start: fault (nothing to control on)
   checks:                     # a value that fails one is rejected and counted per sensor
     tension_min: -10.0        # assumption: N, below this a dynamometer reading is not a tension (offset drift allowed)
     tension_max: 500.0        # assumption: N, the dynamometer's full scale (plant.tension_range)

@@ -36,8 +36,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     scenario = _scenario(args, cfg)
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    # The line on stderr says the loop starts now (a harness waits for it, tools/two_process.py).
     result = run(cfg, scenario, out, clock=args.clock, duration=args.duration, rerun_mode=args.rerun,
-                 emulate=not args.no_plant)
+                 emulate=not args.no_plant,
+                 on_start=lambda: print(f"started: {scenario.name}, {args.clock}", file=sys.stderr, flush=True))
     s = result.summary
     tr, tm, te = s["tracking"], s["timing"], s["tension"]
     print(f"{s['scenario']}: {s['ticks']} ticks ({s['duration_s']} s simulated) in {s['wall_s']} s wall, "

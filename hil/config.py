@@ -241,6 +241,7 @@ class Can(Strict):
     channels: Annotated[list[Channel], Field(min_length=1)]
     sensor_grace_ticks: Annotated[int, Field(ge=1)]
     fault_after_ticks: Annotated[int, Field(ge=1)] = 50
+    startup_timeout_s: Annotated[float, Field(gt=0)] = 2.0
     checks: Checks = Field(default_factory=Checks)
 
     @field_validator("channels")

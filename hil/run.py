@@ -9,6 +9,7 @@ import contextlib
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
@@ -83,7 +84,9 @@ def with_scenario_safety(cfg: Config, scenario: Scenario, identifier: str | None
 
 
 def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep", duration: float | None = None,
-        rerun_mode: str = "save", emulate: bool = True, identifier: str | None = None) -> RunOutput:
+        rerun_mode: str = "save", emulate: bool = True, identifier: str | None = None,
+        on_start: Callable[[], None] = lambda: None) -> RunOutput:
+    """`on_start` is called once everything is built, just before the first tick."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = with_scenario_safety(cfg, scenario, identifier)
     layout = layout_of(cfg)
@@ -115,6 +118,7 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     started = time.perf_counter()
     try:
         with _Signals(on_reset=sup.request_reset) as sigs:
+            on_start()
             result = run_loop(sup, plant, n_ticks, clock, rec, should_stop=lambda: sigs.received)
     except BaseException as exc:       # written below, then re-raised
         result = LoopResult(rec.count, time.perf_counter() - started, int(np.nansum(rec["late"])),

@@ -77,6 +77,7 @@ class Supervisor:
         # Half a tick of slack: ages are differences of tick times, not exact multiples.
         self.grace = (cfg.can.sensor_grace_ticks + 0.5) * cfg.period
         self.fault_after_ticks = cfg.can.fault_after_ticks
+        self.startup_timeout = cfg.can.startup_timeout_s
 
     def _enter(self, t: float, mode: str, reason: str) -> None:
         self.mode = mode
@@ -115,6 +116,16 @@ class Supervisor:
                 self._enter(t, "fault", f"sensors stale or rejected for {self._untrusted_ticks} ticks since the "
                                         "stop: not trustworthy")
 
+    def _silence_check(self, t: float, meas: Measurement) -> None:
+        """A sensor never heard since the start: after the startup timeout, fault. Without it a
+        supervisor whose plant never came up would sit in `running`, commanding nothing, unsaid."""
+        if self.mode == "fault" or t < self.startup_timeout:
+            return
+        parts = [f"{name} of cables {[int(k) + 1 for k in np.flatnonzero(~np.isfinite(v))]}"
+                 for name, v in (("encoder", meas.q), ("dynamometer", meas.tau)) if not np.all(np.isfinite(v))]
+        self._enter(t, "fault", f"no frame from {' and '.join(parts)} within {self.startup_timeout:g} s of the "
+                                "start: nothing to control on")
+
     def _joint_check(self, t: float, out: ControlOutput, q: np.ndarray) -> None:
         """A drum far from its reference, or its command saturated for long: its encoder (stuck,
         wrong) or its winch is not what the model says, and the joint loop would wind it on: fault."""
@@ -135,13 +146,14 @@ class Supervisor:
 
     def update(self, t: float, meas: Measurement) -> ControlOutput | None:
         self.state = "active"
-        if not meas.complete:
-            # Nothing to control on yet (no frame from some sensor): keep the last command.
-            self.missing_measurements += 1
-            return None
         if self._reset_requested:
             self._reset_requested = False
             self.reset(t)
+        if not meas.complete:
+            # Nothing to control on yet (no frame from some sensor): keep the last command (zero).
+            self.missing_measurements += 1
+            self._silence_check(t, meas)
+            return None
         self._watchdog(t, meas)
         if self.mode == "fault":
             self.torque = np.zeros_like(self.torque)

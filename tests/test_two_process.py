@@ -8,6 +8,10 @@ import pytest
 
 from tools.two_process import ROOT, config_at_rate, two_process_run
 
+# Three real-time processes on a 2-core machine: a test worker beside them starves the loop
+# (at 250 Hz over the hub, CPU-bound neighbours bring deadline misses and false detections).
+pytestmark = pytest.mark.realtime
+
 
 def test_two_processes_over_python_can_remote(tmp_path):
     # 250 Hz: the rate this 2-core machine sustains over the websocket hub (docs/performance.md).
@@ -54,19 +58,36 @@ def test_two_processes_over_vcan(tmp_path):
 def test_the_plant_killed_mid_run_the_supervisor_stops_and_writes_everything(tmp_path):
     """SIGKILL to the plant process: every sensor goes silent; the supervisor stops within its
     grace, faults, and still writes a complete summary and CAN log. The grace is 50 ticks
-    (200 ms at 250 Hz) so that the hub's own latency spikes do not stop it first."""
+    (200 ms at 250 Hz) so that the hub's own latency spikes do not stop it first, and the
+    collision strategy none: over this link |dtau| crosses T_h now and then (stale tensions,
+    docs/performance.md), and a release begun on such a false alarm can end in a fault before
+    the kill. The watchdog is what this test is about."""
     import json
     import re
 
     import can
 
-    cfg = config_at_rate(ROOT / "config" / "two-process.yaml", 250.0, tmp_path, grace_ticks=50)
-    rep = two_process_run(10.0, cfg, tmp_path / "run", kill_plant_after=7.0)
-    s = rep["summary"]
+    cfg = config_at_rate(ROOT / "config" / "two-process.yaml", 250.0, tmp_path, grace_ticks=50,
+                         strategy="none")
+    # A stall of this VM can stop or fault the supervisor before the kill (a 150 ms one faulted
+    # it at 0.5 s: a drum 1.3 rad behind). That is the supervisor failing safe on a bad link, and
+    # says nothing of the kill: such a run is reported and run again, at most three times.
+    for attempt in range(3):
+        out = tmp_path / f"run{attempt}"
+        rep = two_process_run(10.0, cfg, out, kill_plant_after=7.0)
+        s = rep["summary"]
+        modes = [e for e in s["events"] if e["kind"] in ("protective_stop", "fault", "running")]
+        if not (modes and modes[0]["t"] < 6.5):
+            break
+        print(f"attempt {attempt}: the link stopped the supervisor before the kill: {modes[0]}")
     assert rep["plant_returncode"] == -9
-    stops = [e for e in s["events"] if e["kind"] == "protective_stop"]
-    assert stops and s["supervisor_mode"] == "fault"
-    reason = stops[-1]["reason"]
+    assert [e["kind"] for e in modes] == ["protective_stop", "fault"], modes
+    stop = modes[0]
+    # The plant was killed 7 s (wall) after the loop was announced: stale 200 ms later; the loop's
+    # own clock may trail the wall by a stall it is catching up on.
+    assert 6.5 < stop["t"] < 8.5, stop
+    assert s["supervisor_mode"] == "fault"
+    reason = stop["reason"]
     # Every frame stops with the plant; the frames of different sensors were last received at slightly
     # different times, so the first stale set is any part of them.
     assert re.fullmatch(r"stale (encoder|dynamometer) of cables \[[\d, ]+\]( and dynamometer of cables \[[\d, ]+\])? "
@@ -76,6 +97,6 @@ def test_the_plant_killed_mid_run_the_supervisor_stops_and_writes_everything(tmp
     # tests, may start late (stalls of up to 60 ms are measured: docs/performance.md).
     assert age_ms <= grace_ms + 60.0
     assert s["ticks"] == 2500                                      # the run went on, stopped, to its end
-    with can.LogReader(str(tmp_path / "run" / "can.log")) as reader:
+    with can.LogReader(str(out / "can.log")) as reader:
         assert sum(1 for _ in reader) == s["can"]["frames_logged"]
-    assert json.loads((tmp_path / "run" / "summary.json").read_text())["supervisor_mode"] == "fault"
+    assert json.loads((out / "summary.json").read_text())["supervisor_mode"] == "fault"

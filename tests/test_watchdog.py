@@ -70,3 +70,26 @@ def test_the_operator_reset_is_taken_at_the_next_tick(cfg):
         assert sup.mode == "fault"                      # not before the next tick
         run_loop(sup, plant, 1, "lockstep", Recorder(1))
     assert sup.mode == "running" and sup.events[-1]["reason"] == "reset from fault"
+
+
+def test_a_plant_never_heard_faults_after_the_startup_timeout(cfg):
+    """No frame at all: the supervisor says so, at the timeout, and commands nothing."""
+    timeout = cfg.can.startup_timeout_s
+    ticks = round((timeout + 0.5) * cfg.control.rate_hz)
+    with silent_run(cfg, -1.0, 1e9, ticks) as (sup, _, _):
+        pass
+    assert [e["kind"] for e in sup.events] == ["fault"]
+    fault = sup.events[0]
+    assert timeout <= fault["t"] <= timeout + 2 * cfg.period
+    assert fault["reason"].startswith("no frame from encoder of cables [1, 2, 3, 4, 5, 6, 7, 8] and dynamometer of "
+                                      "cables [1, 2, 3, 4, 5, 6, 7, 8] within")
+    assert sup.missing_measurements == ticks
+    assert np.all(sup.torque == 0.0)
+
+
+def test_a_plant_that_comes_up_within_the_startup_timeout_is_not_a_fault(cfg):
+    timeout = cfg.can.startup_timeout_s
+    with silent_run(cfg, -1.0, 0.5 * timeout, round(1.5 * timeout * cfg.control.rate_hz)) as (sup, _, _):
+        pass
+    assert sup.events == [] and sup.mode == "running"
+    assert 0 < sup.missing_measurements <= 0.5 * timeout * cfg.control.rate_hz + 1

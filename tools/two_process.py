@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -37,9 +39,42 @@ def wait_for_ports(ports: list[int], timeout: float = 10.0) -> None:
                 time.sleep(0.05)
 
 
-def two_process_run(duration: float, config: Path, out: Path, kill_plant_after: float | None = None) -> dict:
-    """Hub, plant and supervisor as three processes; with `kill_plant_after`, the plant is
-    killed (SIGKILL) that many seconds after the supervisor started."""
+class LineReader:
+    """Every line of a process's stream, read by a thread (so that the harness can wait for
+    one line without blocking on, or losing, the others)."""
+
+    def __init__(self, stream) -> None:
+        self.lines: list[str] = []
+        self._seen = threading.Condition()
+        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream) -> None:
+        for line in stream:
+            with self._seen:
+                self.lines.append(line)
+                self._seen.notify_all()
+        with self._seen:
+            self.lines.append("")        # EOF
+            self._seen.notify_all()
+
+    def wait_for(self, prefix: str, timeout: float) -> None:
+        with self._seen:
+            ok = self._seen.wait_for(lambda: any(x.startswith(prefix) or x == "" for x in self.lines), timeout)
+        if not ok or not any(x.startswith(prefix) for x in self.lines):
+            raise RuntimeError(f"no line {prefix!r} within {timeout} s: {''.join(self.lines)[-2000:]}")
+
+    def text(self) -> str:
+        self._thread.join(timeout=10)
+        return "".join(self.lines)
+
+
+def two_process_run(duration: float, config: Path, out: Path, kill_plant_after: float | None = None,
+                    startup_timeout: float = 120.0) -> dict:
+    """Hub, plant and supervisor as three processes. The supervisor is started once the plant
+    ticks, and the plant stopped (SIGINT) once the supervisor is done: builds and numba
+    compiles, slow on a loaded machine, never eat into the run. With `kill_plant_after`, the
+    plant is killed (SIGKILL) that many seconds after the supervisor's loop started."""
     out.mkdir(parents=True, exist_ok=True)
     hub = subprocess.Popen([*HIL, "hub", "--config", str(config)], cwd=ROOT, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
@@ -49,20 +84,30 @@ def two_process_run(duration: float, config: Path, out: Path, kill_plant_after: 
         except RuntimeError:
             hub.terminate()
             raise RuntimeError(f"hub did not start: {hub.communicate(timeout=10)[0][-2000:]}") from None
-        plant = subprocess.Popen([*HIL, "emulate", "--config", str(config), "--duration", str(duration + 1.0)],
+        plant = subprocess.Popen([*HIL, "emulate", "--config", str(config), "--duration", str(duration + 600.0)],
                                  cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(0.5)
-        sup = subprocess.Popen([*HIL, "run", "--config", str(config), "--no-plant", "--clock", "realtime",
-                                "--duration", str(duration), "--rerun", "off", "--out", str(out)],
-                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        if kill_plant_after is not None:
-            time.sleep(kill_plant_after)
-            plant.kill()
-        _, sup_err = sup.communicate(timeout=duration + 120)
-        plant_out, _plant_err = plant.communicate(timeout=duration + 60)
+        plant_out, _plant_err = LineReader(plant.stdout), LineReader(plant.stderr)   # drained: a full pipe blocks
+        try:
+            plant_out.wait_for("emulating", startup_timeout)
+            sup = subprocess.Popen([*HIL, "run", "--config", str(config), "--no-plant", "--clock", "realtime",
+                                    "--duration", str(duration), "--rerun", "off", "--out", str(out)],
+                                   cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            sup_out, sup_err = LineReader(sup.stdout), LineReader(sup.stderr)
+            sup_err.wait_for("started:", startup_timeout)
+            if kill_plant_after is not None:
+                time.sleep(kill_plant_after)
+                plant.kill()
+            sup.wait(timeout=duration + 120)
+            sup_out.text()
+        finally:
+            if plant.poll() is None:
+                plant.send_signal(signal.SIGINT)       # hil emulate prints its report and exits
+            plant.wait(timeout=60)
     finally:
         hub.terminate()
         hub.wait(timeout=10)
+    sup_err = sup_err.text()
+    plant_out = plant_out.text()
     if sup.returncode != 0:
         raise RuntimeError(f"supervisor failed: {sup_err[-2000:]}")
     summary = json.loads((out / "summary.json").read_text())
@@ -88,14 +133,17 @@ def two_process_run(duration: float, config: Path, out: Path, kill_plant_after: 
     }
 
 
-def config_at_rate(base: Path, rate_hz: float, out: Path, grace_ticks: int | None = None) -> Path:
+def config_at_rate(base: Path, rate_hz: float, out: Path, grace_ticks: int | None = None,
+                   strategy: str | None = None) -> Path:
     """A variant of the config at another loop rate (file written next to the run), and
-    optionally another sensor grace."""
+    optionally another sensor grace and collision strategy."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"config-{rate_hz:g}hz.yaml"
     text = f"extends: {base.resolve()}\ncontrol:\n  rate_hz: {rate_hz}\n"
     if grace_ticks is not None:
         text += f"can:\n  sensor_grace_ticks: {grace_ticks}\n"
+    if strategy is not None:
+        text += f"safety:\n  strategy: '{strategy}'\n"
     path.write_text(text)
     return path
 
