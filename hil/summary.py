@@ -71,12 +71,14 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
     detections = [e for e in events if e["kind"] == "detected"]
     matched: set[int] = set()
     out = []
-    ordered = sorted(scenario.collisions, key=lambda c: c.start)
+    # A collision scheduled after the run's end (a run cut short by --duration) did not happen.
+    run_end = float(t_truth[-1]) if t.size else 0.0
+    ordered = sorted((c for c in scenario.collisions if c.start < run_end), key=lambda c: c.start)
     for n, c in enumerate(ordered):
         i = c.cable - 1
         # This collision's contact only: the same cable may be pressed again later in the run.
-        until = ordered[n + 1].start if n + 1 < len(ordered) else np.inf
-        touching = (rec["contact_cable"] == c.cable) & (t_truth >= c.start) & (t_truth < until)
+        until_next = ordered[n + 1].start if n + 1 < len(ordered) else np.inf
+        touching = (rec["contact_cable"] == c.cable) & (t_truth >= c.start) & (t_truth < until_next)
         t_end_true = float(t_truth[touching].max()) if touching.any() else c.end
         det = next((k for k, e in enumerate(detections) if k not in matched
                     and c.start <= e["t"] <= t_end_true + MATCH_GRACE_S), None)
@@ -108,12 +110,13 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
                 "infeasible": any(e["kind"] == "infeasible" and t_det <= e["t"] <= until for e in events),
                 "tracking_max_mm_managing": _managing_error_mm(rec, t_det, until),
             })
-        window = (t >= c.start) & (t <= t_end_true + 1.0)
+        # Its contact and what follows for 1 s, on the truth's time, up to the next collision.
+        window = (t_truth >= c.start) & (t_truth <= t_end_true + 1.0) & (t_truth < until_next)
         force = rec["contact_force"][window]
         relief = None
         if t_det is not None and force.size and np.nanmax(force) >= RELIEF_FORCE_N:
             # From detection until the contact force, past its first crossing of 5 N, is back under it.
-            t_win = t[window]
+            t_win = t_truth[window]
             above = np.flatnonzero(force >= RELIEF_FORCE_N)
             later = np.flatnonzero((force < RELIEF_FORCE_N) & (np.arange(force.size) > above[0]))
             relief = _f(max(float(t_win[later[0]]) - t_det, 0.0)) if later.size else None
@@ -124,8 +127,7 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
             "tension_after_5s_n": _tension_after(rec, i, t_det, 5.0),
         })
         out.append(record)
-    windows = [(c.start, r["t_end_true"] + MATCH_GRACE_S) for c, r in
-               zip(sorted(scenario.collisions, key=lambda c: c.start), out, strict=True)]
+    windows = [(c.start, r["t_end_true"] + MATCH_GRACE_S) for c, r in zip(ordered, out, strict=True)]
     false = [e for e in detections if not any(a <= e["t"] <= b for a, b in windows)]
     return out, len(false)
 

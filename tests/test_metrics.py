@@ -99,15 +99,10 @@ def test_threshold_sweep_on_a_known_signal():
     assert table[2]["detected"] == 0 and table[2]["collisions"] == 2
 
 
-def test_a_cable_pressed_twice_keeps_each_collision_to_its_own_window():
-    """Cable 8 pressed at 1 s (too lightly to be detected) and again at 10 s (detected at
-    10.3 s): the second detection belongs to the second collision only, though the row of
-    tick 9.999 s already holds the second contact (sweep-049 matched it to the first)."""
+def pressed_record(presses, n=20000, force=6.0):
+    """A hand-made record: cable 8 touched over each (t0, t1, force) of `presses`."""
     from hil.loop import Recorder
-    from hil.scenario import Collision, Scenario
-    from hil.summary import collision_records
 
-    n = 20000
     rec = Recorder(n)
     t = np.arange(n) * 1e-3
     a = rec.arrays
@@ -115,20 +110,58 @@ def test_a_cable_pressed_twice_keeps_each_collision_to_its_own_window():
     a["traj_t"][:] = t
     a["contact_cable"][:] = 0
     a["contact_force"][:] = 0.0
-    for t0, t1 in ((1.0, 3.0), (10.0, 12.0)):
+    for t0, t1, f in presses:
         on = (t + 1e-3 >= t0) & (t + 1e-3 < t1)      # row k holds the plant's truth after tick k
         a["contact_cable"][on] = 8
-        a["contact_force"][on] = 6.0
+        a["contact_force"][on] = f
     a["tension_true"][:] = 20.0
     a["safety_state"][:] = 0
     a["p_true"][:] = 0.0
     a["p_des"][:] = 0.0
     rec.count = n
-    press = {"cable": 8, "position": 0.5, "depth": 0.1, "ramp": 0.5, "hold": 1.0, "release": 0.5}
+    return rec
+
+
+PRESS = {"cable": 8, "position": 0.5, "depth": 0.1, "ramp": 0.5, "hold": 1.0, "release": 0.5}
+
+
+def test_a_cable_pressed_twice_keeps_each_collision_to_its_own_window():
+    """Cable 8 pressed at 1 s (too lightly to be detected) and again at 10 s (detected at
+    10.3 s): the second detection belongs to the second collision only, though the row of
+    tick 9.999 s already holds the second contact (sweep-049 matched it to the first)."""
+    from hil.scenario import Collision, Scenario
+    from hil.summary import collision_records
+
+    rec = pressed_record(((1.0, 3.0, 6.0), (10.0, 12.0, 6.0)))
     sc = Scenario(name="twice", seed=1, duration=20.0,
-                  collisions=[Collision(start=1.0, **press), Collision(start=10.0, **press)])
+                  collisions=[Collision(start=1.0, **PRESS), Collision(start=10.0, **PRESS)])
     events = [{"t": 10.3, "kind": "detected", "cable": 8}, {"t": 10.3, "kind": "identified", "cable": 8}]
     (first, second), false = collision_records(rec, sc, events)
     assert first["t_detected"] is None and first["t_end_true"] == pytest.approx(2.999)
     assert second["t_detected"] == 10.3 and second["detection_latency_s"] == pytest.approx(0.3)
     assert false == 0
+
+
+def test_a_press_soon_after_another_does_not_lend_it_its_peak():
+    """A 3 N press ending at 3 s, a 9 N one from 3.5 s (within the first's 1 s after-window):
+    the first's peak contact is its own 3 N, and it needed no relief."""
+    from hil.scenario import Collision, Scenario
+    from hil.summary import collision_records
+
+    rec = pressed_record(((1.0, 3.0, 3.0), (3.5, 5.0, 9.0)))
+    sc = Scenario(name="close", seed=1, duration=20.0,
+                  collisions=[Collision(start=1.0, **PRESS), Collision(start=3.5, **PRESS)])
+    (first, second), _ = collision_records(rec, sc, [])
+    assert first["peak_contact_force_n"] == 3.0 and second["peak_contact_force_n"] == 9.0
+
+
+def test_a_collision_scheduled_after_the_run_is_not_reported():
+    """A run cut short (hil run --duration 8) of a scenario with presses at 1 and 10 s: one record."""
+    from hil.scenario import Collision, Scenario
+    from hil.summary import collision_records
+
+    rec = pressed_record(((1.0, 3.0, 6.0),), n=8000)
+    sc = Scenario(name="cut", seed=1, duration=20.0,
+                  collisions=[Collision(start=1.0, **PRESS), Collision(start=10.0, **PRESS)])
+    records, false = collision_records(rec, sc, [])
+    assert [r["t_onset"] for r in records] == [1.0] and false == 0
