@@ -39,6 +39,8 @@ class ControlOutput:
     torque: np.ndarray        # Gamma_mg, saturated
     saturated: np.ndarray     # bool per cable
     tension_floor: tuple[int, float] | None = None   # (cable, N): a lowered bound lifted to stay feasible
+    least_tension: tuple[int, float] | None = None   # (cable, N): the least tension the pose allows the
+    #                                                  one lowered cable (the floor it would be held at)
 
 
 def joint_reference(
@@ -91,29 +93,33 @@ class Controller:
         self.traj_time, self.rate, self.tick_traj_time = 0.0, 1.0, 0.0
         self.pause_duration = cfg.safety.pause_duration
 
-    def desired_tension(self, geo: Geometry, w_ext: np.ndarray,
-                        action: Action) -> tuple[TensionResult, np.ndarray, tuple[int, float] | None]:
+    def desired_tension(self, geo: Geometry, w_ext: np.ndarray, action: Action
+                        ) -> tuple[TensionResult, np.ndarray, tuple[int, float] | None, tuple[int, float] | None]:
         """The QP; if it is infeasible because the safety pipeline lowered a bound, that bound is
         lifted to the smallest tension the other cables allow (plus FLOOR_MARGIN) and the QP
-        solved again (BRIEF, point 4). A failure that remains is counted and the last tensions held."""
+        solved again (BRIEF, point 4). A failure that remains is counted and the last tensions held.
+        With one bound lowered, that smallest tension is also returned, feasible or not: Strategy 2
+        stops releasing at it (safety.management)."""
         robot = self.robot
         result = self.qp.solve(geo.w, w_ext, robot.tau_min, action.tau_max)
-        floor = None
+        floor, least = None, None
         lowered = np.flatnonzero(action.tau_max < robot.tau_max - 1e-9)
-        if result.infeasible and len(lowered) == 1:
+        if len(lowered) == 1 and result.null_basis is not None:
             c = int(lowered[0])
-            least = min_feasible_tension(result.particular, result.null_basis, robot.tau_min, robot.tau_max, c)
-            if least is not None:
-                floor = (c, least + FLOOR_MARGIN)
+            value = min_feasible_tension(result.particular, result.null_basis, robot.tau_min, robot.tau_max, c)
+            if value is not None:
+                least = (c, max(value + FLOOR_MARGIN, float(robot.tau_min[c])))
+            if result.infeasible and least is not None:
+                floor = least
                 tau_max = action.tau_max.copy()
                 tau_max[c] = max(tau_max[c], floor[1])
                 result = self.qp.solve(geo.w, w_ext, robot.tau_min, tau_max)
         if result.ok:
             self.last_tau = result.tau
-            return result, result.tau, floor
+            return result, result.tau, floor, least
         self.qp_failures += 1
         held = self.last_tau if self.last_tau is not None else robot.tau_min.copy()
-        return result, held, floor
+        return result, held, floor, least
 
     def advance_time(self, target_rate: float) -> tuple[float, float, float]:
         """Trajectory time, rate and rate derivative this tick: the rate moves toward the target
@@ -134,7 +140,7 @@ class Controller:
         des = self.trajectory(traj_t, rate, rate_dot)
         geo = igem(robot, des.position, des.rot)
         w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
-        qp, tau_d, floor = self.desired_tension(geo, w_ext, action)
+        qp, tau_d, floor, least = self.desired_tension(geo, w_ext, action)
         ref, self._history = joint_reference(
             robot, geo, np.concatenate((des.velocity, des.omega)), tau_d, self._history, self.dt
         )
@@ -145,4 +151,4 @@ class Controller:
             hold_integral=action.gamma_c_scale < 1.0,
         )
         torque, saturated = motor_command(robot.drum_radius, tau_d, gamma_c, action.gamma_c_scale, robot.torque_max)
-        return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor)
+        return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor, least)

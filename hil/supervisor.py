@@ -172,7 +172,8 @@ class Supervisor:
         rob = self.robot
         self.action = self.safety.step(SafetyInputs(
             t, meas.tau, out.tau_d, out.geometry.u, out.geometry.w, out.geometry.anchors - out.desired.position,
-            rob.l_ref - rob.drum_radius * meas.q, rob.stiffness, rob.drum_radius, out.tension_floor))
+            rob.l_ref - rob.drum_radius * meas.q, rob.stiffness, rob.drum_radius, out.tension_floor,
+            out.least_tension))
         return out
 
     def write(self, now: float, tick: int) -> None:

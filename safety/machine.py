@@ -54,7 +54,7 @@ from .action import Action
 from .classification import end_force, equivalent_force, severity
 from .detection import detect
 from .identification import IDENTIFIERS, g_values, identify
-from .management import CableAction, next_release, recovery_action, release_length, strategy1_action
+from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
 
 
 @dataclass(frozen=True)
@@ -94,6 +94,7 @@ class SafetyInputs:
     stiffness: np.ndarray    # ES (8,)
     drum_radius: np.ndarray  # (8,)
     tension_floor: tuple[int, float] | None = None
+    least_tension: tuple[int, float] | None = None   # (cable, N) the least the pose allows the lowered cable
 
 
 @dataclass
@@ -235,7 +236,8 @@ class CollisionSupervisor:
         r_d = float(inp.drum_radius[i])
         tau_c = float(inp.tau_d[i] + mean[i])
         before = c.release_m
-        c.release_m = next_release(c.release_m, -c.offset * r_d, tau_c, float(inp.tau_d[i]) + cfg.threshold,
+        floor = release_floor(inp.least_tension, i, float(inp.tau_d[i]))
+        c.release_m = next_release(c.release_m, -c.offset * r_d, tau_c, floor + cfg.threshold,
                                    cfg.release_alpha, float(inp.l_u[i]), float(inp.stiffness[i]), cfg.release_max)
         if c.release_m > before:
             self._event(inp.t, "release_extended", i, length_m=c.release_m, tau_m=tau_c)

@@ -15,10 +15,14 @@ The paper computes l_c once, at detection. A hand that goes on pressing after th
 length and the tension rises again. So once a release has been applied, if the
 collided cable still carries more than its desired tension + T_h (the detection test:
 the hand still loads it), eq. (19) is applied again on top of it, with the tension
-measured then (`next_release`), up to release_max in all. Not against tau_min + T_h: at a
-pose that needs the cable (the floor of BRIEF point 4, 8.5 N say), a released cable is
-pulled taut again by the platform sagging onto it, each further release sags it more,
-and the ratchet ran to 5 cm and 30 mm of sag (sweep-006, measured before the change).
+measured then (`next_release`), up to release_max in all. "Desired" is the least tension
+the pose allows the cable (`release_floor`: the controller's floor of BRIEF point 4, from
+the moment its bound is lowered), not tau_min: at a pose that needs the cable (8.5 N
+say), a released cable is pulled taut again by the platform sagging onto it, each
+further release sags it more, and against tau_min + T_h the ratchet ran to 5 cm and 30 mm
+of sag (sweep-006). Nor the desired tension of the tick, which falls with the 5 s ramp:
+against it the release waited for the ramp and relieved the hand later (sweep p50 time
+to relief 1.27 s against 0.76 s; docs/safety.md).
 
 Recovery (Section VI), from wherever the action is, in two halves with the same s(t):
 first the released length is wound back (the cable taut again on its own geometry),
@@ -62,6 +66,12 @@ def strategy1_action(t: float, v_col: float, tau_min: float, management_s: float
     """Strategy 1 on the collided cable, t seconds after it started."""
     s, _ = s_curve(t, management_s)
     return CableAction(tau_min + (max(v_col, tau_min) - tau_min) * s, s, 0.0, 0.0)
+
+
+def release_floor(least: tuple[int, float] | None, cable: int, tau_d_c: float) -> float:
+    """The tension under which the collided cable is not released further: the least the pose
+    allows it once the controller reports it, the desired tension before (the first tick)."""
+    return least[1] if least is not None and least[0] == cable else tau_d_c
 
 
 def next_release(current: float, applied: float, tau_c: float, loaded: float, alpha: float, l_u: float,

@@ -72,3 +72,40 @@ def test_a_command_that_is_not_a_number_becomes_zero():
     out, _ = motor_command(np.full(8, 0.03), np.array([np.nan, 1, 1, 1, 1, 1, 1, np.inf]), np.zeros(8),
                            np.ones(8), np.full(8, 8.0))
     assert out[0] == 0.0 and out[-1] == 8.0 and np.all(np.isfinite(out))
+
+
+def test_the_least_tension_of_the_one_lowered_cable_is_reported(cfg, robot, trajectory):
+    """Each cable in turn held at tau_min along the trajectory (feasible at some poses, not at
+    others: hil check-trajectory): the controller reports the least tension the pose allows it,
+    which is its floor whenever the QP had to lift the bound, and a bound a little under it is
+    infeasible (osqp, independently). Nominal bounds: nothing reported."""
+    from dataclasses import replace
+
+    from hil.control import FLOOR_MARGIN
+    from hil.tension import TensionDistributor
+
+    ctl = Controller(cfg, robot, trajectory)
+    assert ctl.step(0.0, np.zeros(8), Action.nominal(robot.tau_max)).least_tension is None
+    floored = free = 0
+    for c in range(8):
+        tau_max = robot.tau_max.copy()
+        tau_max[c] = robot.tau_min[c]
+        act = replace(Action.nominal(robot.tau_max), tau_max=tau_max)
+        for t in np.arange(0.0, 60.0, 1.5):
+            ctl = Controller(cfg, robot, trajectory)
+            ctl.traj_time = float(t)
+            out = ctl.step(float(t), np.zeros(8), act)
+            cable, least = out.least_tension
+            assert cable == c and least >= robot.tau_min[c]
+            if out.tension_floor is not None:
+                floored += 1
+                assert out.tension_floor == out.least_tension and abs(out.tau_d[c] - least) < 1e-3
+                under = tau_max.copy()
+                under[c] = least - FLOOR_MARGIN - 0.05
+                res = TensionDistributor().solve(out.geometry.w, out.w_ext, robot.tau_min, under, force_qp=True)
+                assert res.infeasible
+            else:                                   # held at tau_min: the least is at most that + the margin
+                free += 1
+                assert abs(out.tau_d[c] - robot.tau_min[c]) < 1e-3
+                assert least <= robot.tau_min[c] + FLOOR_MARGIN + 1e-9
+    assert floored > 20 and free > 20

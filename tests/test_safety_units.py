@@ -14,6 +14,7 @@ from safety.management import (
     CableAction,
     next_release,
     recovery_action,
+    release_floor,
     release_length,
     s_curve,
     strategy1_action,
@@ -276,6 +277,41 @@ def test_strategy_2_releases_only_above_the_desired_tension_and_ends_on_a_slack_
     assert np.linalg.norm(equivalent_force(geo.u, slack, c)) > 19.0
     assert ev["end_detected"]["t"] == pytest.approx(ev["strategy_started"]["t"] + 6.0, abs=2e-3)
     assert ev["recovered"]["t"] == pytest.approx(ev["end_detected"]["t"] + 3.0, abs=2e-3)
+
+
+def test_release_floor_is_the_least_tension_of_the_pose_once_known():
+    assert release_floor((5, 8.5), 5, 20.0) == 8.5
+    assert release_floor((2, 8.5), 5, 20.0) == 20.0        # another cable's: not this one's
+    assert release_floor(None, 5, 20.0) == 20.0             # not reported yet: the desired tension
+
+
+def released_extensions(robot, least):
+    """Strategy 2 on cable 6, pressed 15 N over its desired 20 N until 0.5 s, then at 16 N
+    until 2 s, then at 12 N until 3 s; `least` the controller's report. Extension times."""
+    c = 5
+    rng = np.random.default_rng(4)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    pressed = consistent_dtau(geo.u, c, bent(geo.u[c], rng, 10), 15.0)
+    sup = CollisionSupervisor(machine_config(strategy="2", identify_delay=0.0), robot.tau_min, robot.tau_max, 1000.0)
+    tau_d = np.full(8, 20.0)
+    for k in range(3000):
+        t = k * 1e-3
+        dtau = (np.zeros(8) if t < 0.1 else pressed if t < 0.5 else slack_dtau(geo.u, c, 4.0) if t < 2.0
+                else slack_dtau(geo.u, c, 8.0))
+        sup.step(SafetyInputs(t, tau_d + dtau, tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
+                              robot.drum_radius, None, least))
+    assert [e["strategy"] for e in sup.events if e["kind"] == "strategy_started"] == ["2"]
+    return [e["t"] for e in sup.events if e["kind"] == "release_extended"]
+
+
+def test_strategy_2_releases_down_to_the_least_tension_of_the_pose_plus_t_h(robot):
+    """At 16 N, under its desired 20 N + T_h but over the pose's least 8.5 N + T_h, the cable is
+    released further: the hand is relieved without waiting for the 5 s ramp. At 12 N, not."""
+    ext = released_extensions(robot, (5, 8.5))
+    assert any(0.5 < t < 2.0 for t in ext) and max(ext) < 2.0 + 0.03
+    # The desired-tension gate (the least not known) waits: nothing past the press.
+    assert all(t < 0.5 + 0.03 for t in released_extensions(robot, None))
 
 
 def test_recovery_raises_a_floored_bound_from_the_floor(robot):
