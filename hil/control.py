@@ -89,6 +89,7 @@ class Controller:
         self._history: tuple[np.ndarray, np.ndarray] | None = None
         self.last_tau: np.ndarray | None = None
         self.qp_failures = 0
+        self._least_key: tuple[int, np.ndarray, np.ndarray, float | None] | None = None
         # Trajectory time and its rate: the safety pipeline can bring the motion to rest and resume it.
         self.traj_time, self.rate, self.tick_traj_time = 0.0, 1.0, 0.0
         self.pause_duration = cfg.safety.pause_duration
@@ -106,7 +107,7 @@ class Controller:
         lowered = np.flatnonzero(action.tau_max < robot.tau_max - 1e-9)
         if len(lowered) == 1 and result.null_basis is not None:
             c = int(lowered[0])
-            value = min_feasible_tension(result.particular, result.null_basis, robot.tau_min, robot.tau_max, c)
+            value = self._least_of(c, geo.w, w_ext, result)
             if value is not None:
                 least = (c, max(value + FLOOR_MARGIN, float(robot.tau_min[c])))
             if result.infeasible and least is not None:
@@ -120,6 +121,17 @@ class Controller:
         self.qp_failures += 1
         held = self.last_tau if self.last_tau is not None else robot.tau_min.copy()
         return result, held, floor, least
+
+    def _least_of(self, c: int, w: np.ndarray, w_ext: np.ndarray, result: TensionResult) -> float | None:
+        """min_feasible_tension, kept while the pose stands (the trajectory is held during
+        management): about 130 us a call, a tenth of a 1 kHz tick."""
+        key = self._least_key
+        if key is not None and key[0] == c and np.array_equal(key[1], w) and np.array_equal(key[2], w_ext):
+            return key[3]
+        robot = self.robot
+        value = min_feasible_tension(result.particular, result.null_basis, robot.tau_min, robot.tau_max, c)
+        self._least_key = (c, w.copy(), w_ext.copy(), value)
+        return value
 
     def advance_time(self, target_rate: float) -> tuple[float, float, float]:
         """Trajectory time, rate and rate derivative this tick: the rate moves toward the target

@@ -109,3 +109,23 @@ def test_the_least_tension_of_the_one_lowered_cable_is_reported(cfg, robot, traj
                 assert abs(out.tau_d[c] - robot.tau_min[c]) < 1e-3
                 assert least <= robot.tau_min[c] + FLOOR_MARGIN + 1e-9
     assert floored > 20 and free > 20
+
+
+def test_the_least_tension_kept_for_a_standing_pose_is_recomputed_when_it_moves(cfg, robot, trajectory):
+    """One controller along the trajectory, cable 4 lowered: its report at every tick equals
+    that of a fresh controller at the same time (the cache never serves a stale pose)."""
+    from dataclasses import replace
+
+    tau_max = robot.tau_max.copy()
+    tau_max[3] = robot.tau_min[3]
+    act = replace(Action.nominal(robot.tau_max), tau_max=tau_max)
+    ctl = Controller(cfg, robot, trajectory)
+    values = set()
+    for k in range(20000, 20400):
+        out = ctl.step(k * 1e-3, np.zeros(8), act)
+        fresh = Controller(cfg, robot, trajectory)
+        fresh.traj_time = ctl.tick_traj_time
+        other = fresh.step(k * 1e-3, np.zeros(8), act).least_tension
+        assert out.least_tension[0] == other[0] and abs(out.least_tension[1] - other[1]) < 1e-9
+        values.add(out.least_tension[1])
+    assert len(values) > 100                          # the pose moved: the value with it
