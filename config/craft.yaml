@@ -82,6 +82,9 @@ safety:
   release_alpha: 1.5          # alpha of eq. (19) (paper)
   release_speed: 0.05         # assumption: m/s, top speed of Strategy 2's release (13 mm in about 0.3 s)
   release_max: 0.15           # assumption: m, most cable Strategy 2 pays out for one collision
+  release_until: pose_floor   # ours: release while the cable carries more than T_h over the least tension
+                              # its pose allows (faster relief), or over its desired tension ("desired":
+                              # less platform motion); docs/safety.md
   recovery_duration: 3.0      # assumption: s, tau_max, Gamma_c scale and release restored over this
   strategy: auto              # auto | 1 | 2 | none
   identifier: composite       # largest | gx | composite | wrench

@@ -161,6 +161,7 @@ class Safety(Strict):
     release_alpha: PositiveFloat
     release_speed: PositiveFloat
     release_max: PositiveFloat
+    release_until: Literal["pose_floor", "desired"] = "pose_floor"
     recovery_duration: PositiveFloat
     strategy: Literal["auto", "1", "2", "none"]
     identifier: Literal["largest", "gx", "composite", "wrench"]

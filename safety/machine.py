@@ -73,6 +73,7 @@ class SafetyConfig:
     identify_window: float
     identify_delay: float
     pause: bool
+    release_until: str = "pose_floor"    # or "desired" (safety.management.release_floor)
 
     @classmethod
     def from_config(cls, s) -> SafetyConfig:
@@ -236,7 +237,8 @@ class CollisionSupervisor:
         r_d = float(inp.drum_radius[i])
         tau_c = float(inp.tau_d[i] + mean[i])
         before = c.release_m
-        floor = release_floor(inp.least_tension, i, float(inp.tau_d[i]))
+        least = inp.least_tension if cfg.release_until == "pose_floor" else None
+        floor = release_floor(least, i, float(inp.tau_d[i]))
         c.release_m = next_release(c.release_m, -c.offset * r_d, tau_c, floor + cfg.threshold,
                                    cfg.release_alpha, float(inp.l_u[i]), float(inp.stiffness[i]), cfg.release_max)
         if c.release_m > before:

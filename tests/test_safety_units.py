@@ -285,7 +285,7 @@ def test_release_floor_is_the_least_tension_of_the_pose_once_known():
     assert release_floor(None, 5, 20.0) == 20.0             # not reported yet: the desired tension
 
 
-def released_extensions(robot, least):
+def released_extensions(robot, least, **config):
     """Strategy 2 on cable 6, pressed 15 N over its desired 20 N until 0.5 s, then at 16 N
     until 2 s, then at 12 N until 3 s; `least` the controller's report. Extension times."""
     c = 5
@@ -293,7 +293,8 @@ def released_extensions(robot, least):
     geo, p = pose_geometry(robot, 4)
     lever = geo.anchors - p
     pressed = consistent_dtau(geo.u, c, bent(geo.u[c], rng, 10), 15.0)
-    sup = CollisionSupervisor(machine_config(strategy="2", identify_delay=0.0), robot.tau_min, robot.tau_max, 1000.0)
+    sup = CollisionSupervisor(machine_config(strategy="2", identify_delay=0.0, **config), robot.tau_min,
+                              robot.tau_max, 1000.0)
     tau_d = np.full(8, 20.0)
     for k in range(3000):
         t = k * 1e-3
@@ -310,8 +311,9 @@ def test_strategy_2_releases_down_to_the_least_tension_of_the_pose_plus_t_h(robo
     released further: the hand is relieved without waiting for the 5 s ramp. At 12 N, not."""
     ext = released_extensions(robot, (5, 8.5))
     assert any(0.5 < t < 2.0 for t in ext) and max(ext) < 2.0 + 0.03
-    # The desired-tension gate (the least not known) waits: nothing past the press.
+    # The desired-tension gate (the least not known, or the config's choice) waits: nothing past the press.
     assert all(t < 0.5 + 0.03 for t in released_extensions(robot, None))
+    assert all(t < 0.5 + 0.03 for t in released_extensions(robot, (5, 8.5), release_until="desired"))
 
 
 def test_recovery_raises_a_floored_bound_from_the_floor(robot):
