@@ -87,6 +87,7 @@ def two_process_run(duration: float, config: Path, out: Path, kill_plant_after: 
         plant = subprocess.Popen([*HIL, "emulate", "--config", str(config), "--duration", str(duration + 600.0)],
                                  cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         plant_out, _plant_err = LineReader(plant.stdout), LineReader(plant.stderr)   # drained: a full pipe blocks
+        sup = None
         try:
             plant_out.wait_for("emulating", startup_timeout)
             sup = subprocess.Popen([*HIL, "run", "--config", str(config), "--no-plant", "--clock", "realtime",
@@ -100,20 +101,22 @@ def two_process_run(duration: float, config: Path, out: Path, kill_plant_after: 
             sup.wait(timeout=duration + 120)
             sup_out.text()
         finally:
+            if sup is not None and sup.poll() is None:  # a harness error or a hung supervisor: no orphan
+                sup.kill()
+                sup.wait(timeout=10)
             if plant.poll() is None:
                 plant.send_signal(signal.SIGINT)       # hil emulate prints its report and exits
             plant.wait(timeout=60)
     finally:
         hub.terminate()
         hub.wait(timeout=10)
-    sup_err = sup_err.text()
-    plant_out = plant_out.text()
+    sup_text, plant_text = sup_err.text(), plant_out.text()
     if sup.returncode != 0:
-        raise RuntimeError(f"supervisor failed: {sup_err[-2000:]}")
+        raise RuntimeError(f"supervisor failed: {sup_text[-2000:]}")
     summary = json.loads((out / "summary.json").read_text())
     if kill_plant_after is not None:
         return {"summary": summary, "plant_returncode": plant.returncode}
-    plant_report = json.loads(plant_out.strip().splitlines()[-1])
+    plant_report = json.loads(plant_text.strip().splitlines()[-1])
     received = summary["can"]["supervisor"]["received"]
     wall = summary["wall_s"]
     return {
