@@ -124,7 +124,7 @@ class Controller:
 
     def _least_of(self, c: int, w: np.ndarray, w_ext: np.ndarray, result: TensionResult) -> float | None:
         """min_feasible_tension, kept while the pose stands (the trajectory is held during
-        management): about 130 us a call, a tenth of a 1 kHz tick."""
+        management): 72-95 us p50 a call, tools/bench_control.py (docs/performance.md)."""
         key = self._least_key
         if key is not None and key[0] == c and np.array_equal(key[1], w) and np.array_equal(key[2], w_ext):
             return key[3]

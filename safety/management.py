@@ -22,7 +22,8 @@ say), a released cable is pulled taut again by the platform sagging onto it, eac
 further release sags it more, and against tau_min + T_h the ratchet ran to 5 cm and 30 mm
 of sag (sweep-006). Nor the desired tension of the tick, which falls with the 5 s ramp:
 against it the release waited for the ramp and relieved the hand later (sweep p50 time
-to relief 1.27 s against 0.76 s; docs/safety.md).
+to relief 1.27 s, against 0.65 s now; docs/safety.md). That gate stays selectable
+(safety.release_until: desired) for a rig that prefers less platform motion.
 
 Recovery (Section VI), from wherever the action is, in two halves with the same s(t):
 first the released length is wound back (the cable taut again on its own geometry),

@@ -6,7 +6,9 @@ Prints p50 / p99 (us) of IGEM, IDM, tension distribution and joint control, and 
 tension distribution three ways in the same run: osqp on every tick (forced), the
 exact polygon solver of tools/exact_tension.py, and the production path (osqp only
 when a bound is active). Runs once with nominal bounds and once with cable 8 held at
-tau_min (the safety pipeline's Strategy 1), where osqp has active constraints.
+tau_min (the safety pipeline's Strategy 1), where osqp has active constraints; and the
+least tension the pose allows cable 8 (hil.tension.min_feasible_tension), which the
+controller computes for a lowered bound whenever the pose moves.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from hil.config import load_config
 from hil.control import joint_reference
 from hil.joint import JointState, PidGains, pid_step
 from hil.model import build_robot, igem, inverse_dynamics
-from hil.tension import TensionDistributor
+from hil.tension import TensionDistributor, min_feasible_tension
 from hil.trajectory import QuinticTrajectory
 from tools.exact_tension import exact_min_norm
 
@@ -55,7 +57,8 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
         tau_max[held_cable - 1] = robot.tau_min[0]
     qp_forced, qp_prod = TensionDistributor(), TensionDistributor()
     state, history = JointState.zeros(), None
-    times = {k: np.zeros(ticks) for k in ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint")}
+    stages = ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint", "least_tension")
+    times = {k: np.zeros(ticks) for k in stages}
     perf = time.perf_counter
     dt = cfg.period
     step = traj.duration / ticks
@@ -79,8 +82,10 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
         _, state = pid_step(state, gains, robot.winch_inertia, robot.friction_coulomb, robot.friction_viscous,
                             ref.q, ref.qd, ref.qdd, ref.q, dt, 0.3, 0.05)
         t6 = perf()
+        min_feasible_tension(forced.particular, forced.null_basis, robot.tau_min, robot.tau_max, 7)
+        t7 = perf()
         for key, a, b in (("igem", t0, t1), ("idm", t1, t2), ("osqp_forced", t2, t3), ("exact", t3, t4),
-                          ("tension_production", t4, t5), ("joint", t5, t6)):
+                          ("tension_production", t4, t5), ("joint", t5, t6), ("least_tension", t6, t7)):
             times[key][k] = b - a
         if lam is not None and forced.ok:
             worst = max(worst, float(np.abs(forced.tau - (forced.particular + forced.null_basis @ lam)).max()))
@@ -99,7 +104,7 @@ def main() -> None:
     print(f"control stages per tick, {args.ticks} ticks along the CRAFT trajectory (us, p50 / p99)")
     for label, tm in results.items():
         print(f"\n{label}:")
-        for key in ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint"):
+        for key in ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint", "least_tension"):
             us = tm[key] * 1e6
             print(f"  {key:<20} {np.percentile(us, 50):8.1f} / {np.percentile(us, 99):8.1f}")
         ratio = np.median(tm["osqp_forced"]) / np.median(tm["exact"])
