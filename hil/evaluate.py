@@ -31,6 +31,10 @@ from .scenario import Scenario, load_scenarios
 from .summary import MATCH_GRACE_S
 
 UNREACHABLE_THRESHOLD_N = 1e9
+# Off its track, for the threshold sweep's unmanaged pass: tracking is within 1 mm and a
+# fraction of a degree without contact (docs/performance.md); these are 20x that.
+OFF_TRACK_M = 0.02
+OFF_TRACK_RAD = np.radians(5.0)
 RECORD_KEYS = ("scenario", "seed", "duration_s", "false_alarms", "collisions", "events", "tracking",
                "supervisor_mode", "stopped_by", "tension")
 
@@ -108,13 +112,30 @@ def _sweep_run(cfg, sc: Scenario, out_dir: Path, thresholds: Sequence[float]) ->
     s = cfg.safety
     quiet = cfg.model_copy(update={"safety": s.model_copy(update={"threshold": UNREACHABLE_THRESHOLD_N})})
     out = run(quiet, sc, out_dir, rerun_mode="off")
-    t = out.recorder["t"]
-    dtau_max = np.max(out.recorder["tau_m"] - out.recorder["tau_d"], axis=1)
+    rec = out.recorder
+    t = rec["t"]
+    dtau_max = np.max(rec["tau_m"] - rec["tau_d"], axis=1)
     cols = out.summary["collisions"]
     windows = [(c["t_onset"], c["t_end_true"] + MATCH_GRACE_S) for c in cols]
+    off = off_track(rec["p_true"], rec["p_des"], rec["angles_true"], rec["angles_des"])
+    lost = metrics.lost_track_at(t, off, windows)
+    duration = out.summary["duration_s"]
+    if lost is not None:            # the run is cut where the unmanaged platform was lost
+        keep = t < lost
+        t, dtau_max, duration = t[keep], dtau_max[keep], lost
+        cols = [c for c in cols if c["t_onset"] < lost]
+        windows = windows[:len(cols)]
     refractory = s.management_duration + s.end_hold + s.recovery_duration
-    return {"collision_free_s": metrics.collision_free_s(out.summary["duration_s"], cols),
+    return {"collision_free_s": metrics.collision_free_s(duration, cols), "lost_track_at_s": lost,
+            "collisions_cut": len(out.summary["collisions"]) - len(cols),
             "rows": metrics.threshold_sweep(t, dtau_max, windows, thresholds, refractory)}
+
+
+def off_track(p_true: np.ndarray, p_des: np.ndarray, angles_true: np.ndarray, angles_des: np.ndarray) -> np.ndarray:
+    """Ticks where the platform is further from the desired pose than OFF_TRACK_M or
+    OFF_TRACK_RAD (in any Euler angle, wrapped)."""
+    dang = np.angle(np.exp(1j * (angles_true - angles_des)))
+    return (np.linalg.norm(p_true - p_des, axis=1) > OFF_TRACK_M) | (np.abs(dang).max(axis=1) > OFF_TRACK_RAD)
 
 
 def default_jobs() -> int:
@@ -183,6 +204,9 @@ def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "
     if thresholds:
         report["threshold_sweep"] = metrics.sweep_table([(r["sweep"]["collision_free_s"], r["sweep"]["rows"])
                                                          for r in ok])
+        report["threshold_sweep_lost_track"] = [
+            {"scenario": r["scenario"], "at_s": r["sweep"]["lost_track_at_s"],
+             "collisions_cut": r["sweep"]["collisions_cut"]} for r in ok if r["sweep"]["lost_track_at_s"] is not None]
     if plots:
         from .plots import confusion_figure, threshold_figure
 
@@ -263,6 +287,9 @@ def format_report(rep: dict) -> str:
             la = r["latency_s"]
             lines.append(f"  {r['threshold_n']:>8g} {r['detected']:>4}/{r['collisions']:<4} {la['p50']!s:>12} "
                          f"{la['p90']!s:>7} {la['max']!s:>7} {r['false_alarms_per_hour']!s:>8}")
+        for r in rep.get("threshold_sweep_lost_track", []):
+            lines.append(f"  {r['scenario']}: the unmanaged platform was off its track at {r['at_s']} s, outside "
+                         f"the collision windows; cut there ({r['collisions_cut']} later collisions not counted)")
     if "faults" in rep:
         f = rep["faults"]
         lines += [f"faults: {f['survived']}/{f['scenarios']} survived (ended as expected, with its event and "

@@ -148,6 +148,18 @@ def alarm_onsets(t: np.ndarray, over: np.ndarray, refractory_s: float) -> np.nda
     return np.array(onsets)
 
 
+def lost_track_at(t: np.ndarray, off_track: np.ndarray, windows: Sequence[tuple[float, float]]) -> float | None:
+    """The first time outside every collision window at which the platform is off its track,
+    or None. An unmanaged press can leave the platform in another equilibrium (slack cables,
+    a tumbled platform) that it never leaves: from then on, a tension error is the wreck's,
+    not the detector's noise, and the time is not collision-free in any useful sense."""
+    outside = np.ones(len(t), bool)
+    for a, b in windows:
+        outside &= (t < a) | (t > b)
+    k = np.flatnonzero(off_track & outside)
+    return float(t[k[0]]) if k.size else None
+
+
 def threshold_sweep(t: np.ndarray, dtau_max: np.ndarray, windows: Sequence[tuple[float, float]],
                     thresholds: Sequence[float], refractory_s: float) -> list[dict]:
     """Detection against each threshold on one run whose pipeline did not act (so the signal

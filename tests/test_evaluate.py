@@ -114,3 +114,30 @@ def test_sweep_file_covers_what_it_says_and_is_what_the_generator_writes(tmp_pat
     recheck = load_scenarios(root / "sweep-recheck.yaml")
     by_name = {s.name: s for s in scenarios}
     assert recheck and all(s == by_name[s.name] for s in recheck)
+
+
+# threshold-003's first press: 15.6 cm, near the platform (0.8 of the way), on cable 4.
+DEEP_NEAR_PLATFORM = {"name": "deep-near-platform", "seed": 2036, "duration": 20.0,
+                      "collisions": [{"cable": 4, "start": 9.869, "position": 0.798, "depth": 0.1557,
+                                      "ramp": 0.964, "hold": 3.563, "release": 0.5}]}
+
+
+@pytest.mark.slow
+def test_an_unmanaged_deep_press_loses_the_platform_and_the_sweep_cuts_the_run_there(cfg, tmp_path):
+    """Unmanaged, the press slackens three cables and tumbles the platform into a pose it
+    never leaves: the sweep's unmanaged pass is cut at the first off-track tick after the
+    collision window. Managed (the same press), the platform is back on track by then."""
+    from hil.run import run
+    from hil.scenario import Scenario
+    from hil.summary import MATCH_GRACE_S
+
+    sc = Scenario(**DEEP_NEAR_PLATFORM)
+    c = sc.collisions[0]
+    window_end = c.start + c.ramp + c.hold + c.release + MATCH_GRACE_S   # the hand leaves during the release
+    sweep = ev._sweep_run(cfg, sc, tmp_path / "unmanaged", [5.0])
+    assert window_end - c.release < sweep["lost_track_at_s"] <= window_end
+    assert sweep["rows"][0]["latencies_s"][0] is not None and sweep["rows"][0]["false_alarms"] == 0
+    rec = run(cfg, sc, tmp_path / "managed", rerun_mode="off").recorder
+    off = ev.off_track(rec["p_true"], rec["p_des"], rec["angles_true"], rec["angles_des"])
+    assert off[rec["t"] < window_end].any()              # the press itself moves it off track
+    assert not off[rec["t"] > window_end].any()

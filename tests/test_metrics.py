@@ -165,3 +165,26 @@ def test_a_collision_scheduled_after_the_run_is_not_reported():
                   collisions=[Collision(start=1.0, **PRESS), Collision(start=10.0, **PRESS)])
     records, false = collision_records(rec, sc, [])
     assert [r["t_onset"] for r in records] == [1.0] and false == 0
+
+
+def test_lost_track_is_the_first_off_track_tick_outside_the_windows():
+    """Off track inside a window (the press itself moves the platform) does not count; the
+    first off-track tick after the window's end does; a run that stays on track has none."""
+    t = np.arange(0, 30, 0.001)
+    windows = [(10.0, 15.0)]
+    off = (t >= 12.0) & (t < 13.0)                      # inside the window only
+    assert metrics.lost_track_at(t, off, windows) is None
+    off |= t >= 14.0                                    # and never back on track
+    assert metrics.lost_track_at(t, off, windows) == pytest.approx(15.001, abs=1e-6)
+    assert metrics.lost_track_at(t, np.zeros_like(t, bool), windows) is None
+
+
+def test_off_track_by_position_or_wrapped_angle():
+    from hil.evaluate import OFF_TRACK_M, OFF_TRACK_RAD, off_track
+
+    p_des, a_des = np.zeros((4, 3)), np.zeros((4, 3))
+    p_true, a_true = p_des.copy(), a_des.copy()
+    p_true[1, 2] = 1.5 * OFF_TRACK_M
+    a_true[2, 0] = 1.5 * OFF_TRACK_RAD
+    a_true[3, 1], a_des[3, 1] = np.pi - 0.01, -np.pi + 0.01     # 0.02 rad apart across the wrap
+    assert off_track(p_true, p_des, a_true, a_des).tolist() == [False, True, True, False]
