@@ -116,23 +116,28 @@ def confusion_figure(path: Path, matrices: dict[str, dict]) -> Path:
 
 
 def threshold_figure(path: Path, rows: Sequence[dict], chosen: float) -> Path:
-    """Detection latency (p50, p90) and missed collisions against false alarms per hour."""
-    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    fa = [r["false_alarms_per_hour"] or 0.0 for r in rows]
+    """Against the threshold: detection latency (p50, p90) with the missed collisions, and
+    false alarms per collision-free hour (two panels: a rate of 0 has no place on a log axis
+    of rates, and a trade-off plot piles every zero-rate threshold on one point)."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True, constrained_layout=True)
+    th = [r["threshold_n"] for r in rows]
     for key, style in (("p50", "o-"), ("p90", "s--")):
-        ax.plot(fa, [r["latency_s"][key] if r["latency_s"][key] is not None else np.nan for r in rows], style,
-                label=f"latency {key}")
-    for r, x in zip(rows, fa, strict=True):
-        lat = r["latency_s"]["p50"]
+        top.plot(th, [r["latency_s"][key] if r["latency_s"][key] is not None else np.nan for r in rows], style,
+                 label=f"latency {key}")
+    for r in rows:
         miss = r["collisions"] - r["detected"]
-        ax.annotate(f"{r['threshold_n']:g} N" + (f" ({miss} missed)" if miss else ""),
-                    (x, lat if lat is not None else 0.0), fontsize=7, xytext=(4, 4), textcoords="offset points",
-                    color="tab:red" if r["threshold_n"] == chosen else "black")
-    ax.set_xscale("symlog", linthresh=1.0)
-    ax.set_xlabel("false alarms per collision-free hour")
-    ax.set_ylabel("detection latency from contact onset (s)")
-    ax.set_title("threshold sweep: latency against false alarms")
-    ax.legend()
+        if miss and r["latency_s"]["p90"] is not None:
+            top.annotate(f"{miss} missed", (r["threshold_n"], r["latency_s"]["p90"]), fontsize=7,
+                         xytext=(0, 6), textcoords="offset points", ha="center")
+    top.set_ylabel("latency from contact onset (s)")
+    top.set_title("threshold sweep (pipeline not acting)")
+    top.legend()
+    bottom.plot(th, [r["false_alarms_per_hour"] or 0.0 for r in rows], "o-", color="tab:red")
+    bottom.set_yscale("symlog", linthresh=1.0)
+    bottom.set_ylabel("false alarms per hour")
+    bottom.set_xlabel("threshold T_h (N)")
+    for ax in (top, bottom):
+        ax.axvline(chosen, color="gray", lw=0.8, ls=":")
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
