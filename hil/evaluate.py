@@ -116,19 +116,22 @@ def _sweep_run(cfg, sc: Scenario, out_dir: Path, thresholds: Sequence[float]) ->
     t = rec["t"]
     dtau_max = np.max(rec["tau_m"] - rec["tau_d"], axis=1)
     cols = out.summary["collisions"]
-    windows = [(c["t_onset"], c["t_end_true"] + MATCH_GRACE_S) for c in cols]
     off = off_track(rec["p_true"], rec["p_des"], rec["angles_true"], rec["angles_des"])
-    lost = metrics.lost_track_at(t, off, windows)
+    lost = metrics.lost_track_at(t, off, _windows(cols))
     duration = out.summary["duration_s"]
     if lost is not None:            # the run is cut where the unmanaged platform was lost
         keep = t < lost
         t, dtau_max, duration = t[keep], dtau_max[keep], lost
-        cols = [c for c in cols if c["t_onset"] < lost]
-        windows = windows[:len(cols)]
+        cols = [c for c in cols if c["t_onset"] < lost]      # their windows end before `lost`
+    windows = _windows(cols)
     refractory = s.management_duration + s.end_hold + s.recovery_duration
     return {"collision_free_s": metrics.collision_free_s(duration, cols), "lost_track_at_s": lost,
             "collisions_cut": len(out.summary["collisions"]) - len(cols),
             "rows": metrics.threshold_sweep(t, dtau_max, windows, thresholds, refractory)}
+
+
+def _windows(cols: Sequence[dict]) -> list[tuple[float, float]]:
+    return [(c["t_onset"], c["t_end_true"] + MATCH_GRACE_S) for c in cols]
 
 
 def off_track(p_true: np.ndarray, p_des: np.ndarray, angles_true: np.ndarray, angles_des: np.ndarray) -> np.ndarray:

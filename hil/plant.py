@@ -20,9 +20,9 @@ in `substeps` semi-implicit Euler steps).
   along the push direction d, C = origin + x d balances k (delta - x) + c (delta' - x')
   (the hand) against tau(x) (e1 + e2).d (the two segments pulling C back); both sides
   are monotone in x, so a bracketed secant (Illinois) search on [x_free, delta] finds it.
-Not modelled: cables touching each other or the platform's body. A press that tumbles
-the platform (an unmanaged 15 cm press near it can, docs/paper-reproduction.md) lets
-cables pass through the platform here, where on the rig they would wrap around it.
+Not modelled: cables touching each other or the platform's body. Nothing here stops a
+cable from passing through the platform, as it may once the platform has tumbled (an
+unmanaged 15 cm press near the platform can tumble it, docs/paper-reproduction.md).
 The inner loop is compiled (hil.plant_kernel).
 """
 

@@ -14,8 +14,8 @@ s N^T e_c there (s > 0, the extra path). The cable whose signature N^T e_c point
 the residual, with s > 0, is the kinematic pick. Printed: each cable's signature angle
 in the parity plane at the first detection of each run, the pick, and the truth.
 
-The forces give one more view, the only physical difference between the two cables of a
-pair: the bent cable pulls its anchor towards the hand, not along its straight line, so
+The forces give one more view, and the one difference they hold between the two cables
+of a pair: the bent cable pulls its anchor towards the hand, not along its straight line, so
 the platform's six-row balance W dtau changes by a wrench [F; b_c x F] with F
 perpendicular to u_c, applied at cable c's own anchor b_c. Against W dtau 1 s earlier
 (which holds what the model gets wrong: mass, hanging cable, bias), the cable of the pair
