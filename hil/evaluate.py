@@ -31,8 +31,10 @@ from .scenario import Scenario, load_scenarios
 from .summary import MATCH_GRACE_S
 
 UNREACHABLE_THRESHOLD_N = 1e9
-# Off its track, for the threshold sweep's unmanaged pass: tracking is within 1 mm and a
-# fraction of a degree without contact (docs/performance.md); these are 20x that.
+# Off its track, for the threshold sweep's unmanaged pass. Without contact, tracking is
+# within 0.58 mm (60 s, docs/performance.md) and 0.03 degrees (threshold-003's unmanaged
+# pass before its first press, 1 to 9.8 s: 0.024 degrees, 0.51 mm); these bounds are far
+# outside both, and far inside a tumbled platform (0.1 m and more, docs/paper-reproduction.md).
 OFF_TRACK_M = 0.02
 OFF_TRACK_RAD = np.radians(5.0)
 RECORD_KEYS = ("scenario", "seed", "duration_s", "false_alarms", "collisions", "events", "tracking",
