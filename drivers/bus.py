@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import can
 
-from hil.config import Channel
+from .config import Channel
 
 
 def open_bus(ch: Channel, receive_own_messages: bool = False) -> can.BusABC:

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import DEFAULT_CONFIG, ConfigError, load_config
-from .scenario import Scenario, default_scenario, load_scenarios
+from hil.config import DEFAULT_CONFIG, ConfigError, load_config
+from hil.scenario import Scenario, default_scenario, load_scenarios
 
 
 def _scenario(args: argparse.Namespace, cfg) -> Scenario:
@@ -31,7 +31,7 @@ def _scenario(args: argparse.Namespace, cfg) -> Scenario:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .run import run
+    from hil.run import run
 
     cfg = load_config(args.config)
     scenario = _scenario(args, cfg)
@@ -76,7 +76,7 @@ def _floats(text: str) -> list[float]:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .evaluate import evaluate, format_report, write_json
+    from hil.evaluation.sweep import evaluate, format_report, write_json
 
     rep = evaluate(args.config, args.scenarios, identifier=args.identifier, jobs=args.jobs,
                    plots=Path(args.plots) if args.plots else None, thresholds=args.thresholds or (),
@@ -92,12 +92,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_emulate(args: argparse.Namespace) -> int:
     """The emulated plant alone, in real time on the configured buses."""
-    from drivers.bus import open_buses
-    from drivers.endpoints import PlantEndpoint
-
-    from .emulated import EmulatedPlant
-    from .plant import Plant
-    from .run import layout_of
+    from hil.drivers.bus import open_buses
+    from hil.drivers.endpoints import PlantEndpoint
+    from hil.plant.emulated import EmulatedPlant
+    from hil.plant.physics import Plant
+    from hil.run import layout_of
 
     cfg = load_config(args.config)
     scenario = _scenario(args, cfg)
@@ -158,9 +157,8 @@ def cmd_hub(args: argparse.Namespace) -> int:
 
 
 def cmd_bus_load(args: argparse.Namespace) -> int:
-    from drivers.busload import bus_loads, check_loads, format_loads
-
-    from .run import layout_of
+    from hil.drivers.busload import bus_loads, check_loads, format_loads
+    from hil.run import layout_of
 
     cfg = load_config(args.config)
     loads = bus_loads(layout_of(cfg), cfg.can.channels, cfg.control.rate_hz)
@@ -176,9 +174,9 @@ def cmd_bus_load(args: argparse.Namespace) -> int:
 
 
 def cmd_check_trajectory(args: argparse.Namespace) -> int:
-    from .feasibility import check_trajectory, format_check
-    from .model import build_robot
-    from .trajectory import QuinticTrajectory
+    from hil.runtime.feasibility import check_trajectory, format_check
+    from hil.runtime.model import build_robot
+    from hil.runtime.trajectory import QuinticTrajectory
 
     cfg = load_config(args.config)
     chk = check_trajectory(cfg, build_robot(cfg), QuinticTrajectory.from_config(cfg.trajectory), args.step)

@@ -7,12 +7,15 @@ prints that one line and exits non-zero.
 
 from __future__ import annotations
 
+from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from hil.drivers.config import Channel, Checks
 
 N_CABLES = 8
 
@@ -202,41 +205,6 @@ class Plant(Strict):
     hand: Hand
 
 
-class Channel(Strict):
-    name: str
-    interface: str
-    channel: str | int
-    fd: bool = False
-    bitrate: Annotated[int, Field(gt=0)] = 1_000_000
-    data_bitrate: Annotated[int, Field(gt=0)] | None = None
-    options: dict[str, object] = Field(default_factory=dict)   # passed to can.Bus as keyword arguments
-    messages: Annotated[list[str], Field(min_length=1)]          # DBC messages carried on this channel
-
-    @model_validator(mode="after")
-    def _fd(self) -> Channel:
-        if self.data_bitrate is not None and not self.fd:
-            raise ValueError("data_bitrate is only meaningful with fd: true")
-        return self
-
-
-class Checks(Strict):
-    """What a measured value must be to be used (drivers.endpoints.SensorChecks)."""
-
-    tension_min: float = -10.0
-    tension_max: PositiveFloat = 500.0
-    frozen_ticks: Annotated[int, Field(ge=2)] = 50
-    drum_speed_max: PositiveFloat = 60.0
-    rejects_to_stop: Annotated[int, Field(ge=1)] = 3
-    joint_error_max: PositiveFloat = 1.0
-    saturated_ticks_max: Annotated[int, Field(ge=1)] = 100
-
-    @model_validator(mode="after")
-    def _range(self) -> Checks:
-        if self.tension_min >= self.tension_max:
-            raise ValueError("tension_min must be below tension_max")
-        return self
-
-
 class Can(Strict):
     dbc: str
     channels: Annotated[list[Channel], Field(min_length=1)]
@@ -287,7 +255,8 @@ class Config(Strict):
         return (Path(self.source).parent / relative).resolve()
 
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "craft.yaml"
+DATA = Path(str(resources.files("hil.data")))     # the packaged configs, DBC and scenarios (config/ in a checkout)
+DEFAULT_CONFIG = DATA / "craft.yaml"
 
 
 def _key(loc: tuple) -> str:

@@ -16,22 +16,21 @@ from urllib.parse import quote
 
 import numpy as np
 
-from drivers.bus import open_buses
-from drivers.busload import bus_loads, check_loads
-from drivers.canlog import CanLog
-from drivers.codec import load_layout
-from drivers.endpoints import PlantEndpoint, SupervisorEndpoint
-
-from .config import Config
-from .emulated import EmulatedPlant
-from .faults import FaultInjector
-from .loop import LoopResult, Recorder, run_loop
-from .plant import Plant
-from .scenario import Scenario
-from .summary import build_summary, write_summary
-from .supervisor import Supervisor
-from .telemetry import SERVE_GRPC_PORT, SERVE_WEB_PORT, TelemetryProcess, start_server, stop_server
-from .trajectory import QuinticTrajectory
+from hil.config import Config
+from hil.drivers.bus import open_buses
+from hil.drivers.busload import bus_loads, check_loads
+from hil.drivers.canlog import CanLog
+from hil.drivers.codec import load_layout
+from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+from hil.evaluation.summary import build_summary, write_summary
+from hil.plant.emulated import EmulatedPlant
+from hil.plant.faults import FaultInjector
+from hil.plant.physics import Plant
+from hil.runtime.loop import LoopResult, Recorder, run_loop
+from hil.runtime.supervisor import Supervisor
+from hil.runtime.trajectory import QuinticTrajectory
+from hil.scenario import Scenario
+from hil.telemetry.stream import SERVE_GRPC_PORT, SERVE_WEB_PORT, TelemetryProcess, start_server, stop_server
 
 
 @dataclass

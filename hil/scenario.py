@@ -9,7 +9,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, TypeAdapter, ValidationError, field_validator, model_validator
 
-from .config import (
+from hil.config import (
     NonNegFloat,
     PositiveFloat,
     Strict,

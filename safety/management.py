@@ -35,7 +35,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hil.trajectory import quintic
+
+def quintic(s: float) -> tuple[float, float, float]:
+    """10s^3 - 15s^4 + 6s^5 and its first two derivatives in s, for s in [0, 1] (the ramps' shape)."""
+    s2 = s * s
+    return s2 * s * (10 - 15 * s + 6 * s2), 30 * s2 * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s)
+
 
 
 def s_curve(t: float, duration: float) -> tuple[float, float]:

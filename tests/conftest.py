@@ -7,8 +7,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))   # tools/ (the exact tension solver, benchmarks)
 
 from hil.config import DEFAULT_CONFIG, load_config  # noqa: E402
-from hil.model import build_robot  # noqa: E402
-from hil.trajectory import QuinticTrajectory  # noqa: E402
+from hil.runtime.model import build_robot  # noqa: E402
+from hil.runtime.trajectory import QuinticTrajectory  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers.busload import bus_loads, check_loads, classic_frame_bits
-from drivers.codec import FrameError, load_layout
-from drivers.endpoints import PlantEndpoint, SupervisorEndpoint
 from hil.config import DEFAULT_CONFIG, load_config
+from hil.drivers.busload import bus_loads, check_loads, classic_frame_bits
+from hil.drivers.codec import FrameError, load_layout
+from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
 from hil.run import layout_of
 
 

@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from hil.control import Controller
-from hil.joint import JointState, PidGains, motor_command, pid_step
-from safety.action import Action
+from hil.runtime.control import Controller
+from hil.runtime.joint import JointState, PidGains, motor_command, pid_step
+from hil.safety.action import Action
 
 
 def test_triple_pole_gains_make_eq1_stable():
@@ -81,8 +81,8 @@ def test_the_least_tension_of_the_one_lowered_cable_is_reported(cfg, robot, traj
     infeasible (osqp, independently). Nominal bounds: nothing reported."""
     from dataclasses import replace
 
-    from hil.control import FLOOR_MARGIN
-    from hil.tension import TensionDistributor
+    from hil.runtime.control import FLOOR_MARGIN
+    from hil.runtime.tension import TensionDistributor
 
     ctl = Controller(cfg, robot, trajectory)
     assert ctl.step(0.0, np.zeros(8), Action.nominal(robot.tau_max)).least_tension is None

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import yaml
 
-from hil import evaluate as ev
 from hil.cli import main
 from hil.config import DEFAULT_CONFIG
+from hil.evaluation import sweep as ev
 
 SCENARIOS = [
     {"name": "press-c8", "seed": 1, "duration": 15.0,
@@ -127,9 +127,9 @@ def test_an_unmanaged_deep_press_loses_the_platform_and_the_sweep_cuts_the_run_t
     """Unmanaged, the press slackens three cables and tumbles the platform into a pose it
     never leaves: the sweep's unmanaged pass is cut at the first off-track tick after the
     collision window. Managed (the same press), the platform is back on track by then."""
+    from hil.evaluation.summary import MATCH_GRACE_S
     from hil.run import run
     from hil.scenario import Scenario
-    from hil.summary import MATCH_GRACE_S
 
     sc = Scenario(**DEEP_NEAR_PLATFORM)
     c = sc.collisions[0]

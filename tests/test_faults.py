@@ -13,12 +13,12 @@ import can
 import numpy as np
 import pytest
 
-from drivers.endpoints import Rejections, SensorChecks, check_encoder, check_tension
-from hil.evaluate import evaluate
-from hil.faults import FaultInjector
+from hil.drivers.endpoints import Rejections, SensorChecks, check_encoder, check_tension
+from hil.evaluation.sweep import evaluate
+from hil.plant.faults import FaultInjector
 from hil.run import run
 from hil.scenario import Fault, Scenario
-from hil.telemetry import read_recording
+from hil.telemetry.stream import read_recording
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECKS = SensorChecks(tension_min=-10.0, tension_max=500.0, frozen_ticks=3, drum_speed_max=60.0)
@@ -147,7 +147,7 @@ def test_a_signal_stops_the_run_and_everything_is_written(tmp_path, sig):
 
 
 def test_an_exception_in_the_plant_still_writes_everything(cfg, tmp_path, monkeypatch):
-    from hil.emulated import EmulatedPlant
+    from hil.plant.emulated import EmulatedPlant
 
     real = EmulatedPlant.step
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from hil import metrics
-from hil.summary import MATCH_GRACE_S
+from hil.evaluation import metrics
+from hil.evaluation.summary import MATCH_GRACE_S
 
 
 def col(cable, onset, end, detected=None, picked=None, others=None, severity=None, strategy=None, force=0.0,
@@ -101,7 +101,7 @@ def test_threshold_sweep_on_a_known_signal():
 
 def pressed_record(presses, n=20000, force=6.0):
     """A hand-made record: cable 8 touched over each (t0, t1, force) of `presses`."""
-    from hil.loop import Recorder
+    from hil.runtime.loop import Recorder
 
     rec = Recorder(n)
     t = np.arange(n) * 1e-3
@@ -129,8 +129,8 @@ def test_a_cable_pressed_twice_keeps_each_collision_to_its_own_window():
     """Cable 8 pressed at 1 s (too lightly to be detected) and again at 10 s (detected at
     10.3 s): the second detection belongs to the second collision only, though the row of
     tick 9.999 s already holds the second contact (sweep-049 matched it to the first)."""
+    from hil.evaluation.summary import collision_records
     from hil.scenario import Collision, Scenario
-    from hil.summary import collision_records
 
     rec = pressed_record(((1.0, 3.0, 6.0), (10.0, 12.0, 6.0)))
     sc = Scenario(name="twice", seed=1, duration=20.0,
@@ -145,8 +145,8 @@ def test_a_cable_pressed_twice_keeps_each_collision_to_its_own_window():
 def test_a_press_soon_after_another_does_not_lend_it_its_peak():
     """A 3 N press ending at 3 s, a 9 N one from 3.5 s (within the first's 1 s after-window):
     the first's peak contact is its own 3 N, and it needed no relief."""
+    from hil.evaluation.summary import collision_records
     from hil.scenario import Collision, Scenario
-    from hil.summary import collision_records
 
     rec = pressed_record(((1.0, 3.0, 3.0), (3.5, 5.0, 9.0)))
     sc = Scenario(name="close", seed=1, duration=20.0,
@@ -157,8 +157,8 @@ def test_a_press_soon_after_another_does_not_lend_it_its_peak():
 
 def test_a_collision_scheduled_after_the_run_is_not_reported():
     """A run cut short (hil run --duration 8) of a scenario with presses at 1 and 10 s: one record."""
+    from hil.evaluation.summary import collision_records
     from hil.scenario import Collision, Scenario
-    from hil.summary import collision_records
 
     rec = pressed_record(((1.0, 3.0, 6.0),), n=8000)
     sc = Scenario(name="cut", seed=1, duration=20.0,
@@ -180,7 +180,7 @@ def test_lost_track_is_the_first_off_track_tick_outside_the_windows():
 
 
 def test_off_track_by_position_or_wrapped_angle():
-    from hil.evaluate import OFF_TRACK_M, OFF_TRACK_RAD, off_track
+    from hil.evaluation.sweep import OFF_TRACK_M, OFF_TRACK_RAD, off_track
 
     p_des, a_des = np.zeros((4, 3)), np.zeros((4, 3))
     p_true, a_true = p_des.copy(), a_des.copy()

@@ -4,8 +4,15 @@ limit, the paper's W tau = -w_ext, and Newton-Euler by finite differences."""
 import numpy as np
 import pytest
 
-from hil.model import build_robot, drum_angle, igem, inverse_dynamics, unstretched_from_angle, unstretched_length
-from hil.pose import angles_of, angular_velocity_acceleration, rate_matrix, rotate_by, rotation, skew
+from hil.runtime.model import (
+    build_robot,
+    drum_angle,
+    igem,
+    inverse_dynamics,
+    unstretched_from_angle,
+    unstretched_length,
+)
+from hil.runtime.pose import angles_of, angular_velocity_acceleration, rate_matrix, rotate_by, rotation, skew
 
 
 def random_pose(rng):
@@ -113,7 +120,7 @@ def test_elastic_and_drum_inverses(robot):
 
 @pytest.mark.parametrize("t", np.linspace(0.0, 60.0, 61))
 def test_desired_tensions_balance_the_wrench(robot, trajectory, t):
-    from hil.tension import TensionDistributor
+    from hil.runtime.tension import TensionDistributor
 
     des = trajectory(float(t))
     geo = igem(robot, des.position, des.rot)
@@ -124,7 +131,7 @@ def test_desired_tensions_balance_the_wrench(robot, trajectory, t):
 
 
 def test_compiled_igem_equals_the_numpy_reference(robot):
-    from hil.model import igem_reference
+    from hil.runtime.model import igem_reference
 
     rng = np.random.default_rng(7)
     for _ in range(50):

@@ -6,7 +6,7 @@ import pytest
 from scipy.optimize import brentq
 
 from hil.config import DEFAULT_CONFIG, load_config
-from hil.plant import Plant, auto_direction
+from hil.plant.physics import Plant, auto_direction
 from hil.scenario import Collision, Scenario
 
 CONSERVATIVE = {

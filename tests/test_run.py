@@ -7,9 +7,9 @@ import cantools
 import numpy as np
 import pytest
 
+from hil.evaluation.summary import TIMING_KEYS
 from hil.run import run
 from hil.scenario import Scenario
-from hil.summary import TIMING_KEYS
 
 
 def strip_timing(summary: dict) -> dict:

@@ -4,13 +4,13 @@ right answer is known by construction."""
 import numpy as np
 import pytest
 
-from hil.model import igem
-from hil.pose import rotation
-from safety.classification import end_force, equivalent_force, severity
-from safety.detection import detect, tension_error
-from safety.identification import composite, g_values, gx, identify, largest, wrench, wrench_scores
-from safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
-from safety.management import (
+from hil.runtime.model import igem
+from hil.runtime.pose import rotation
+from hil.safety.classification import end_force, equivalent_force, severity
+from hil.safety.detection import detect, tension_error
+from hil.safety.identification import composite, g_values, gx, identify, largest, wrench, wrench_scores
+from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
+from hil.safety.management import (
     CableAction,
     next_release,
     recovery_action,

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from hil.feasibility import check_trajectory
-from hil.model import igem, inverse_dynamics
-from hil.pose import rotation
-from hil.tension import TensionDistributor
-from tools.exact_tension import exact_min_norm
+from hil.runtime.exact_tension import exact_min_norm
+from hil.runtime.feasibility import check_trajectory
+from hil.runtime.model import igem, inverse_dynamics
+from hil.runtime.pose import rotation
+from hil.runtime.tension import TensionDistributor
 
 
 def random_problem(rng, robot):
@@ -96,7 +96,7 @@ def test_strategy_1_workspace_covers_the_papers_collision_times(check):
 def test_min_feasible_tension_against_the_exact_solver(robot):
     """The least tension of one cable that the others allow: lifting its bound to that value
     (plus a hair) makes the QP feasible, and a little under it stays infeasible."""
-    from hil.tension import min_feasible_tension
+    from hil.runtime.tension import min_feasible_tension
 
     rng = np.random.default_rng(5)
     checked = 0

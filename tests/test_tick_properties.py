@@ -6,9 +6,9 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.endpoints import SupervisorEndpoint
+from hil.drivers.endpoints import SupervisorEndpoint
 from hil.run import layout_of
-from hil.supervisor import Measurement, Supervisor
+from hil.runtime.supervisor import Measurement, Supervisor
 
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=64)
 PLAUSIBLE = st.floats(-50.0, 50.0)

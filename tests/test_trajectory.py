@@ -1,6 +1,6 @@
 import numpy as np
 
-from hil.trajectory import quintic
+from hil.runtime.trajectory import quintic
 
 
 def test_quintic_boundary_values():

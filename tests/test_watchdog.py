@@ -5,14 +5,14 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from drivers.bus import open_buses
-from drivers.endpoints import PlantEndpoint, SupervisorEndpoint
-from hil.emulated import EmulatedPlant
-from hil.loop import Recorder, run_loop
-from hil.plant import Plant
+from hil.drivers.bus import open_buses
+from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+from hil.plant.emulated import EmulatedPlant
+from hil.plant.physics import Plant
 from hil.run import layout_of
+from hil.runtime.loop import Recorder, run_loop
+from hil.runtime.supervisor import Supervisor
 from hil.scenario import Scenario
-from hil.supervisor import Supervisor
 
 
 class SilentAfter(EmulatedPlant):

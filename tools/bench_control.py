@@ -25,12 +25,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from hil.config import load_config
-from hil.control import joint_reference
-from hil.joint import JointState, PidGains, pid_step
-from hil.model import build_robot, igem, inverse_dynamics
-from hil.tension import TensionDistributor, min_feasible_tension
-from hil.trajectory import QuinticTrajectory
-from tools.exact_tension import exact_min_norm
+from hil.runtime.control import joint_reference
+from hil.runtime.exact_tension import exact_min_norm
+from hil.runtime.joint import JointState, PidGains, pid_step
+from hil.runtime.model import build_robot, igem, inverse_dynamics
+from hil.runtime.tension import TensionDistributor, min_feasible_tension
+from hil.runtime.trajectory import QuinticTrajectory
 
 
 @contextlib.contextmanager

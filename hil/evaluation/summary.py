@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .loop import SAFETY_STATES, STAGES, LoopResult, Recorder
-from .scenario import Scenario
+from hil.runtime.loop import SAFETY_STATES, STAGES, LoopResult, Recorder
+from hil.scenario import Scenario
 
 
 def _f(x: float | np.floating | None, nd: int = 3) -> float | None:

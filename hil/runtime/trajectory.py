@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Trajectory as TrajectoryConfig
-from .pose import angular_velocity_acceleration, rotation
+from hil.config import Trajectory as TrajectoryConfig
+from hil.runtime.pose import angular_velocity_acceleration, rotation
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from .summary import MATCH_GRACE_S
+from hil.evaluation.summary import MATCH_GRACE_S
 
 TRUE_SEVERE_CONTACT_N = 5.0
 CABLES = tuple(range(1, 9))

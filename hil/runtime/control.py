@@ -11,13 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safety.action import Action
-
-from .config import Config
-from .joint import JointState, PidGains, motor_command, pid_step
-from .model import CableRobot, Geometry, drum_angle, igem, inverse_dynamics, unstretched_length
-from .tension import TensionDistributor, TensionResult, min_feasible_tension
-from .trajectory import Desired, QuinticTrajectory
+from hil.config import Config
+from hil.runtime.joint import JointState, PidGains, motor_command, pid_step
+from hil.runtime.model import CableRobot, Geometry, drum_angle, igem, inverse_dynamics, unstretched_length
+from hil.runtime.tension import TensionDistributor, TensionResult, min_feasible_tension
+from hil.runtime.trajectory import Desired, QuinticTrajectory
+from hil.safety.action import Action
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ in `substeps` semi-implicit Euler steps).
 Not modelled: cables touching each other or the platform's body. Nothing here stops a
 cable from passing through the platform, as it may once the platform has tumbled (an
 unmanaged 15 cm press near the platform can tumble it, docs/paper-reproduction.md).
-The inner loop is compiled (hil.plant_kernel).
+The inner loop is compiled (hil.plant.kernel).
 """
 
 from __future__ import annotations
@@ -33,12 +33,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import plant_kernel as kernel
-from .config import Config
-from .model import CableRobot, build_robot, igem, pulley_exit, unstretched_length
-from .pose import rotation
-from .scenario import Collision, Scenario
-from .trajectory import quintic
+from hil.config import Config
+from hil.plant import kernel as kernel
+from hil.runtime.model import CableRobot, build_robot, igem, pulley_exit, unstretched_length
+from hil.runtime.pose import rotation
+from hil.runtime.trajectory import quintic
+from hil.scenario import Collision, Scenario
 
 
 @dataclass

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Config
-from .model import CableRobot, igem, inverse_dynamics
-from .tension import TensionDistributor
-from .trajectory import QuinticTrajectory
+from hil.config import Config
+from hil.runtime.model import CableRobot, igem, inverse_dynamics
+from hil.runtime.tension import TensionDistributor
+from hil.runtime.trajectory import QuinticTrajectory
 
 
 @dataclass(frozen=True)

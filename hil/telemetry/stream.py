@@ -39,9 +39,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .loop import Recorder
-from .model import CableRobot, igem_reference
-from .pose import quaternions_xyzw, rotation
+from hil.runtime.loop import Recorder
+from hil.runtime.model import CableRobot, igem_reference
+from hil.runtime.pose import quaternions_xyzw, rotation
 
 CABLE_COLOURS = {"normal": (170, 170, 170), "collided": (230, 40, 40), "released": (255, 150, 0),
                  "slack": (60, 120, 255)}
@@ -308,7 +308,7 @@ def _flusher_main(shm_name: str, n: int, cfg, mode: str, out_dir: str, name: str
     """The telemetry process: attach to the run's shared record, stream it until told to stop."""
     import queue
 
-    from .model import build_robot
+    from hil.runtime.model import build_robot
 
     # Ctrl-C reaches the whole process group: the run decides when the flusher stops (it sends
     # the rest first); if the run's process dies, the flusher flushes and ends by itself.

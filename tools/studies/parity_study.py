@@ -35,8 +35,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from hil.config import load_config  # noqa: E402
-from hil.model import build_robot, igem, unstretched_from_angle  # noqa: E402
-from hil.pose import rotation  # noqa: E402
+from hil.runtime.model import build_robot, igem, unstretched_from_angle  # noqa: E402
+from hil.runtime.pose import rotation  # noqa: E402
 
 
 def detections(state: np.ndarray) -> np.ndarray:

@@ -21,8 +21,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .config import N_CABLES, Config
-from .pose import cross, rotation
+from hil.config import N_CABLES, Config
+from hil.runtime.pose import cross, rotation
 
 HOMING_TENSION = 20.0  # N: cable tension at which the encoders are zeroed (a convention)
 
@@ -86,7 +86,7 @@ def wrench_matrix(u: np.ndarray, lever: np.ndarray) -> np.ndarray:
 
 def igem(robot: CableRobot, position: np.ndarray, rot: np.ndarray) -> Geometry:
     """The IGEM at a pose (compiled: the same formulas as `igem_reference`, checked by the tests)."""
-    from .plant_kernel import igem_into
+    from hil.runtime.igem_kernel import igem_into
 
     n = len(robot.l_ref)
     anchors, exits, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))

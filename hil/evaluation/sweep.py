@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import metrics
-from .config import ConfigError, load_config
-from .scenario import Scenario, load_scenarios
-from .summary import MATCH_GRACE_S
+from hil.config import ConfigError, load_config
+from hil.evaluation import metrics
+from hil.evaluation.summary import MATCH_GRACE_S
+from hil.scenario import Scenario, load_scenarios
 
 UNREACHABLE_THRESHOLD_N = 1e9
 # Off its track, for the threshold sweep's unmanaged pass. Without contact, tracking is
@@ -53,8 +53,8 @@ class Job:
 
 def run_job(job: Job) -> dict:
     """One scenario, in a worker: its summary's records (and sweep rows), or its error."""
-    from .plots import run_figure
-    from .run import run
+    from hil.evaluation.plots import run_figure
+    from hil.run import run
 
     name = job.scenario.get("name", "?")
     try:
@@ -109,7 +109,7 @@ def fault_check(sc: Scenario, summary: dict, out_dir: Path, rate_hz: float) -> d
 
 
 def _sweep_run(cfg, sc: Scenario, out_dir: Path, thresholds: Sequence[float]) -> dict:
-    from .run import run
+    from hil.run import run
 
     s = cfg.safety
     quiet = cfg.model_copy(update={"safety": s.model_copy(update={"threshold": UNREACHABLE_THRESHOLD_N})})
@@ -150,7 +150,7 @@ def default_jobs() -> int:
 def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "all", jobs: int | None = None,
              plots: Path | None = None, thresholds: Sequence[float] = (), keep: Path | None = None,
              progress: bool = True) -> dict:
-    from safety.identification import IDENTIFIERS
+    from hil.safety.identification import IDENTIFIERS
 
     cfg = load_config(config)
     scenarios = load_scenarios(scenarios_path)
@@ -213,7 +213,7 @@ def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "
             {"scenario": r["scenario"], "at_s": r["sweep"]["lost_track_at_s"],
              "collisions_cut": r["sweep"]["collisions_cut"]} for r in ok if r["sweep"]["lost_track_at_s"] is not None]
     if plots:
-        from .plots import confusion_figure, threshold_figure
+        from hil.evaluation.plots import confusion_figure, threshold_figure
 
         report["plots"] = [r["plot"] for r in ok if "plot" in r]
         matrices = {k: v["confusion"] for k, v in report["aggregate"]["identification"].items()}

@@ -16,7 +16,7 @@ from collections import deque
 
 import numpy as np
 
-from .scenario import Fault
+from hil.scenario import Fault
 
 DEFAULT_MAGNITUDE = {"delay": 0.02, "noise": {"dynamometer": 20.0, "encoder": 0.01, "motor": 1.0}}
 

@@ -25,14 +25,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from drivers.endpoints import SensorChecks, SupervisorEndpoint
-from safety.action import Action
-from safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
-
-from .config import Config
-from .control import Controller, ControlOutput
-from .model import build_robot
-from .trajectory import QuinticTrajectory
+from hil.config import Config
+from hil.drivers.endpoints import SensorChecks, SupervisorEndpoint
+from hil.runtime.control import Controller, ControlOutput
+from hil.runtime.model import build_robot
+from hil.runtime.trajectory import QuinticTrajectory
+from hil.safety.action import Action
+from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
 
 
 @dataclass(frozen=True)

@@ -7,10 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from drivers.endpoints import PlantEndpoint
-
-from .faults import FaultInjector
-from .plant import Plant
+from hil.drivers.endpoints import PlantEndpoint
+from hil.plant.faults import FaultInjector
+from hil.plant.physics import Plant
 
 
 class EmulatedPlant:

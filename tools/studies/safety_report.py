@@ -29,8 +29,8 @@ from collision_cases import MINOR_TIMES, minor_case  # noqa: E402
 
 from hil.config import load_config  # noqa: E402
 from hil.run import run  # noqa: E402
+from hil.safety.identification import IDENTIFIERS  # noqa: E402
 from hil.scenario import load_scenarios  # noqa: E402
-from safety.identification import IDENTIFIERS  # noqa: E402
 
 
 def scenarios():

@@ -21,9 +21,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from .emulated import EmulatedPlant
-from .pose import angles_of
-from .supervisor import Supervisor
+from hil.plant.emulated import EmulatedPlant
+from hil.runtime.pose import angles_of
+from hil.runtime.supervisor import Supervisor
 
 STAGES = ("read", "update", "write", "plant")
 GIL_SLICE_S = 1e-4
