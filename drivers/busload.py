@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .codec import Layout
+from .errors import BusLoadError
 
 WARN_LOAD = 0.70
 MAX_LOAD = 1.00
@@ -65,12 +66,12 @@ def bus_loads(layout: Layout, channels: list, rate_hz: float) -> list[ChannelLoa
     return out
 
 
-def check_loads(loads: list[ChannelLoad]) -> list[str]:
-    """Warnings over WARN_LOAD; raises ValueError for a channel over MAX_LOAD."""
+def check_loads(loads: list[ChannelLoad], source: str = "(layout)") -> list[str]:
+    """Warnings over WARN_LOAD; raises BusLoadError for a channel over MAX_LOAD."""
     over = [c for c in loads if c.load > MAX_LOAD]
     if over:
         names = ", ".join(f"{c.channel} {100 * c.load:.0f}%" for c in over)
-        raise ValueError(f"CAN layout does not fit: {names} (over 100% of the bitrate)")
+        raise BusLoadError(source, "can.channels", f"does not fit: {names} (over 100% of the bitrate)")
     return [f"{c.channel} at {100 * c.load:.0f}% of its bitrate (over {100 * WARN_LOAD:.0f}%)"
             for c in loads if c.load > WARN_LOAD]
 

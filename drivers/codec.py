@@ -20,6 +20,8 @@ from pathlib import Path
 import cantools
 import numpy as np
 
+from .errors import LayoutError
+
 _CABLE_SIGNAL = re.compile(r"^(TORQUE|ENCODER|TENSION)_([1-8])$")
 _FORMATS = {(8, False): "B", (8, True): "b", (16, False): "H", (16, True): "h", (32, False): "I", (32, True): "i"}
 
@@ -45,6 +47,7 @@ class MessageCodec:
 
     @classmethod
     def from_message(cls, m: cantools.database.can.Message) -> MessageCodec:
+        """Raises ValueError for a message that mixes cable signals with others."""
         sigs = sorted(m.signals, key=lambda s: s.start)
         kinds = {_CABLE_SIGNAL.match(s.name).group(1) if _CABLE_SIGNAL.match(s.name) else None for s in sigs}
         if len(kinds) != 1:
@@ -109,20 +112,34 @@ class Layout:
 
 
 def load_layout(dbc: str | Path, channel_messages: dict[str, list[str]]) -> Layout:
-    """Compile a DBC and check that the channels carry each cable signal exactly once."""
-    db = cantools.database.load_file(str(dbc))
+    """Compile a DBC and check that the channels carry each cable signal exactly once.
+
+    Raises LayoutError (file, key, reason) for a DBC that is missing, unreadable or not a DBC, a
+    message the channels name that it lacks, or cable signals not carried exactly once."""
+    path = Path(dbc)
+    if not path.is_file():
+        raise LayoutError(path, "(file)", "no such file" if not path.exists() else "not a regular file")
+    try:
+        db = cantools.database.load_file(str(path), strict=True)
+    except Exception as e:          # cantools raises many kinds (parse errors, overlapping signals, ...)
+        raise LayoutError(path, "(file)", f"not a usable DBC: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
+                          ) from None
     names = {m.name: m for m in db.messages}
     messages: dict[int, MessageCodec] = {}
     channel_of: dict[int, str] = {}
     for channel, wanted in channel_messages.items():
         for name in wanted:
             if name not in names:
-                raise ValueError(f"channel {channel}: message {name} is not in {Path(dbc).name}")
-            codec = MessageCodec.from_message(names[name])
+                raise LayoutError(path, f"channel {channel}", f"message {name} is not in the DBC")
+            try:
+                codec = MessageCodec.from_message(names[name])
+            except ValueError as e:
+                raise LayoutError(path, name, str(e)) from None
             messages[codec.frame_id] = codec
             channel_of[codec.frame_id] = channel
     for kind in ("TORQUE", "ENCODER", "TENSION"):
         cables = sorted(c for m in messages.values() if m.kind == kind for c in m.cables)
         if cables != list(range(8)):
-            raise ValueError(f"the channels carry {kind} for cables {[c + 1 for c in cables]}, need 1..8 once each")
+            raise LayoutError(path, "channels", f"the channels carry {kind} for cables {[c + 1 for c in cables]}, "
+                                                "need 1..8 once each")
     return Layout(messages, channel_of, db)

@@ -1,24 +1,64 @@
-"""The `hil` command (BRIEF, contracts): run, evaluate, emulate, hub, bus-load, check-trajectory.
+"""The `hil` command: run, evaluate, emulate, hub, bus-load, check-trajectory (docs/decisions.md has the contracts).
 
-A bad config or scenario prints one line (file: key: reason) and exits 2."""
+Exit codes: 0 done; 1 a run or check that failed (one line of why); 2 bad input, printed as the one
+line `error: FILE: KEY: REASON` (config, scenario, DBC, bus load) or `error: --OPTION: REASON`."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
-from hil.config import DEFAULT_CONFIG, ConfigError, load_config
+from hil import __version__
+from hil.config import DATA, DEFAULT_CONFIG, load_config
+from hil.errors import INPUT_ERRORS, ConfigError, RunError
 from hil.scenario import Scenario, default_scenario, load_scenarios
+
+MAX_DURATION_S = 7 * 24 * 3600.0     # a week: longer is a typing error, not a run
+
+
+def packaged(path: str, folder: Path) -> Path:
+    """`path` itself if it exists, else the packaged file of that name (`demo` -> scenarios/demo.yaml)."""
+    given = Path(path)
+    if given.exists() or given.parent != Path("."):
+        return given
+    for candidate in (folder / path, folder / f"{path}.yaml"):
+        if candidate.is_file():
+            return candidate
+    return given
+
+
+def _duration(text: str) -> float:
+    """A run length in seconds: finite, above 0, at most a week."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not (0.0 < value <= MAX_DURATION_S):
+        raise argparse.ArgumentTypeError(f"{text} s: must be above 0 and at most {MAX_DURATION_S:g} s (a week)")
+    return value
+
+
+def _jobs(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: at least 1 worker")
+    return value
 
 
 def _scenario(args: argparse.Namespace, cfg) -> Scenario:
     if args.scenario is None:
         return default_scenario(args.duration or sum(cfg.trajectory.durations))
+    args.scenario = str(packaged(args.scenario, DATA / "scenarios"))
     scenarios = load_scenarios(args.scenario)
     if not scenarios:
         raise ConfigError(args.scenario, "(top level)", "no scenario in the file")
@@ -34,11 +74,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     from hil.run import run
 
     cfg = load_config(args.config)
+    if args.rerun == "spawn" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        print("warning: --rerun spawn needs a display (no DISPLAY or WAYLAND_DISPLAY): saving the recording "
+              "instead", file=sys.stderr)
+        args.rerun = "save"
     scenario = _scenario(args, cfg)
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     # The line on stderr says the loop starts now (a harness waits for it, tools/two_process.py).
     result = run(cfg, scenario, out, clock=args.clock, duration=args.duration, rerun_mode=args.rerun,
-                 emulate=not args.no_plant,
+                 emulate=args.plant == "inline",
                  on_start=lambda: print(f"started: {scenario.name}, {args.clock}", file=sys.stderr, flush=True))
     s = result.summary
     tr, tm, te = s["tracking"], s["timing"], s["tension"]
@@ -69,15 +113,23 @@ def _floats(text: str) -> list[float]:
             a, b, step = (float(x) for x in text.split(":"))
             if step <= 0 or b < a:
                 raise ValueError
-            return [round(x, 6) for x in np.arange(a, b + step / 2, step)]
-        return [float(x) for x in text.split(",") if x.strip()]
+            if not all(np.isfinite((a, b, step))) or (b - a) / step > 1000:
+                raise ValueError
+            values = [round(float(x), 6) for x in np.arange(a, b + step / 2, step)]
+        else:
+            values = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a list of thresholds: {text!r} (say 3,4,5 or 2:10:0.5)") from None
+    bad = [x for x in values if not (0.0 < x < 1e3)]
+    if bad:
+        raise argparse.ArgumentTypeError(f"thresholds must be finite newtons above 0 and under 1000, got {bad}")
+    return values
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from hil.evaluation.sweep import evaluate, format_report, write_json
 
+    args.scenarios = str(packaged(args.scenarios, DATA / "scenarios"))
     rep = evaluate(args.config, args.scenarios, identifier=args.identifier, jobs=args.jobs,
                    plots=Path(args.plots) if args.plots else None, thresholds=args.thresholds or (),
                    keep=Path(args.keep_runs) if args.keep_runs else None, progress=not args.no_progress)
@@ -164,12 +216,8 @@ def cmd_bus_load(args: argparse.Namespace) -> int:
     loads = bus_loads(layout_of(cfg), cfg.can.channels, cfg.control.rate_hz)
     print(f"bus load at {cfg.control.rate_hz:g} Hz, worst-case bit stuffing:")
     print(format_loads(loads))
-    try:
-        for w in check_loads(loads):
-            print(f"warning: {w}")
-    except ValueError as e:
-        print(f"error: {e}")
-        return 1
+    for w in check_loads(loads, cfg.source):
+        print(f"warning: {w}")
     return 0
 
 
@@ -184,35 +232,56 @@ def cmd_check_trajectory(args: argparse.Namespace) -> int:
     return 0 if chk.within_margin else 1
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as the one line `error: --OPTION: REASON` (exit 2), not usage and a message."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"error: {message.removeprefix('argument ')}", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hil", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
+    p = _Parser(prog="hil", description=__doc__.splitlines()[0],
+                epilog="A file option also takes a packaged file's name: --config two-process, --scenario demo.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def common(sp: argparse.ArgumentParser, scenario: bool = True) -> None:
-        sp.add_argument("--config", default=str(DEFAULT_CONFIG), help="YAML config (default: CRAFT)")
+        sp.add_argument("--config", default=str(DEFAULT_CONFIG), metavar="PATH",
+                        help="the robot's config, YAML (default: CRAFT, craft.yaml)")
         if scenario:
-            sp.add_argument("--scenario", help="scenario file (YAML); default: the trajectory, no collision")
+            sp.add_argument("--scenario", metavar="PATH",
+                            help="scenario file, YAML: presses and faults (default: the trajectory, no collision)")
             sp.add_argument("--name", help="which scenario of the file (default: the first)")
-            sp.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
+            sp.add_argument("--duration", type=_duration, metavar="S",
+                            help="seconds to run, above 0 (default: the scenario's)")
 
     r = sub.add_parser("run", help="the supervisor against the emulated plant (or the rig)")
     common(r)
-    r.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    r.add_argument("--rerun", choices=("off", "spawn", "serve", "save"), default="save")
-    r.add_argument("--out", help="run directory (default: runs/<scenario>-<time>)")
-    r.add_argument("--no-plant", action="store_true", help="the plant is elsewhere (hil emulate, the rig)")
+    r.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: simulated time, as fast as the CPU allows (default); realtime: the wall clock")
+    r.add_argument("--rerun", choices=("off", "spawn", "serve", "save"), default="save",
+                   help="Rerun recording: save to DIR/recording.rrd (default), spawn a local viewer, serve a web "
+                        "viewer on 127.0.0.1, or off")
+    r.add_argument("--out", metavar="DIR", help="where the run's files go (default: runs/<scenario>-<time>)")
+    r.add_argument("--plant", choices=("inline", "none"), default="inline",
+                   help="inline: the emulated plant in this process (default); none: the plant is elsewhere "
+                        "(hil emulate, or the rig)")
+    r.add_argument("--no-plant", dest="plant", action="store_const", const="none", help="the same as --plant none")
     r.set_defaults(func=cmd_run)
     v = sub.add_parser("evaluate", help="every scenario of a file in lock-step, in parallel: metrics and plots")
-    v.add_argument("--config", default=str(DEFAULT_CONFIG), help="YAML config (default: CRAFT)")
-    v.add_argument("--scenarios", required=True, help="scenario file (YAML)")
+    v.add_argument("--config", default=str(DEFAULT_CONFIG), metavar="PATH",
+                   help="the robot's config, YAML (default: CRAFT, craft.yaml)")
+    v.add_argument("--scenarios", required=True, metavar="PATH", help="scenario file, YAML")
     v.add_argument("--identifier", default="all",
-                   help="manage with this identifier, or `all`: manage with the configured one and score every "
-                        "identifier on the same runs (default)")
-    v.add_argument("--json", help="write the whole report here")
-    v.add_argument("--plots", help="directory for the PNG plots")
-    v.add_argument("--jobs", type=int, help="worker processes (default: the cores)")
-    v.add_argument("--thresholds", type=_floats, help="threshold sweep: 3,4,5 or 2:10:0.5 (N); one more run each")
-    v.add_argument("--keep-runs", help="keep every run's directory (summary.json, can.log) here")
+                   help="manage with this identifier (largest, gx, composite, wrench), or all: manage with the "
+                        "configured one and score every identifier on the same runs (default)")
+    v.add_argument("--json", metavar="PATH", help="write the whole report here")
+    v.add_argument("--plots", metavar="DIR", help="folder for the PNG figures")
+    v.add_argument("--jobs", type=_jobs, metavar="N", help="runs at once, 1 or more (default: the cores)")
+    v.add_argument("--thresholds", type=_floats, metavar="LIST",
+                   help="detection thresholds to sweep, N: 3,4,5 or 2:10:0.5 (start:stop:step); one more run each")
+    v.add_argument("--keep-runs", metavar="DIR", help="keep every run's folder (summary.json, can.log) here")
     v.add_argument("--no-progress", action="store_true", help="no progress bar")
     v.set_defaults(func=cmd_evaluate)
     e = sub.add_parser("emulate", help="the emulated plant alone on the configured buses, in real time")
@@ -226,19 +295,24 @@ def parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bus_load)
     c = sub.add_parser("check-trajectory", help="desired tensions within bounds; Strategy 1 workspace per cable")
     common(c, scenario=False)
-    c.add_argument("--step", type=float, default=0.01, help="sampling step (s)")
+    c.add_argument("--step", type=_duration, default=0.01, metavar="S", help="sampling step, seconds (default 0.01)")
     c.set_defaults(func=cmd_check_trajectory)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Parse, run one command, and turn every error of hil.errors into its one line and exit code."""
     args = parser().parse_args(argv)
-    np.seterr(all="ignore")
+    if getattr(args, "config", None) is not None:
+        args.config = str(packaged(args.config, DATA))
     try:
         return args.func(args)
-    except ConfigError as e:
+    except INPUT_ERRORS as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except RunError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

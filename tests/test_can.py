@@ -11,6 +11,7 @@ from hil.config import DEFAULT_CONFIG, load_config
 from hil.drivers.busload import bus_loads, check_loads, classic_frame_bits
 from hil.drivers.codec import FrameError, load_layout
 from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+from hil.drivers.errors import BusLoadError, LayoutError
 from hil.run import layout_of
 
 
@@ -50,9 +51,9 @@ def test_wrong_length_is_a_frame_error(layout):
 def test_layout_must_carry_every_cable_once(cfg):
     channels = {ch.name: ch.messages for ch in cfg.can.channels}
     channels["can1"] = [m for m in channels["can1"] if m != "ENCODER_7_8"]
-    with pytest.raises(ValueError, match=r"ENCODER for cables \[1, 2, 3, 4, 5, 6\]"):
+    with pytest.raises(LayoutError, match=r"ENCODER for cables \[1, 2, 3, 4, 5, 6\]"):
         load_layout(cfg.resolve(cfg.can.dbc), channels)
-    with pytest.raises(ValueError, match=r"not in craft\.dbc"):
+    with pytest.raises(LayoutError, match=r"message \w+ is not in the DBC"):
         load_layout(cfg.resolve(cfg.can.dbc), {"can0": ["NO_SUCH_FRAME"]})
 
 
@@ -73,7 +74,7 @@ def test_one_classic_bus_cannot_carry_craft(tmp_path):
     layout = load_layout(cfg.resolve(cfg.can.dbc), {"can0": one[0].messages})
     loads = bus_loads(layout, one, 1000.0)
     assert loads[0].load > 1.0
-    with pytest.raises(ValueError, match="does not fit"):
+    with pytest.raises(BusLoadError, match="does not fit"):
         check_loads(loads)
     assert check_loads(bus_loads(layout, one, 700.0))[0].startswith("can0 at 78%")   # (8 x 700 + 2 x 100) x 135 bit
     fd = [one[0].model_copy(update={"fd": True, "data_bitrate": 5_000_000})]
