@@ -193,6 +193,8 @@ class SupervisorEndpoint(Endpoint):
         self._same = np.zeros(N, int)
         self._last_tension = np.full(N, np.nan)
         self.plant_tick = -1
+        self.plant_status_stamp: float | None = None
+        self.plant_tick_stalls = 0        # status frames whose tick did not advance
         self._torque = layout.of_kind("TORQUE")
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
 
@@ -211,9 +213,17 @@ class SupervisorEndpoint(Endpoint):
                 self.rejections.mark("dynamometer", idx, bad, why)
                 self.tension.update(codec, values, now, ~bad)
             elif codec.name == "PLANT_STATUS":
-                self.plant_tick = int(values[0])
+                tick = int(values[0])
+                self.plant_tick_stalls += tick <= self.plant_tick
+                self.plant_tick, self.plant_status_stamp = tick, now
+
+    def heartbeat_age(self, now: float) -> float | None:
+        """Seconds since the plant's status frame was last heard (from the first one on); None if the
+        layout has no PLANT_STATUS or it was never heard (the sensors' startup check covers that)."""
+        return None if self.plant_status_stamp is None else now - self.plant_status_stamp
 
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
+        """The torque frames (N m, (m,)), and every cycle of SUPERVISOR_STATUS the tick and the mode's code."""
         for codec in self._torque:
             self._send(codec, torque[list(codec.cables)], now)
         if self._status is not None and tick % self._every(self._status) == 0:

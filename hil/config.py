@@ -204,6 +204,7 @@ class Can(Strict):
     sensor_grace_ticks: Annotated[int, Field(ge=1)]
     fault_after_ticks: Annotated[int, Field(ge=1)] = 50
     startup_timeout_s: Annotated[float, Field(gt=0)] = 2.0
+    heartbeat_timeout_s: Annotated[float, Field(gt=0, le=10.0)] = 0.1   # the plant's status frame, if the DBC has one
     checks: Checks = Field(default_factory=Checks)
 
     @field_validator("channels")

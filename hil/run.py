@@ -22,11 +22,12 @@ from hil.drivers.busload import bus_loads, check_loads
 from hil.drivers.canlog import CanLog
 from hil.drivers.codec import load_layout
 from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+from hil.evaluation.records import Recorder
 from hil.evaluation.summary import build_summary, write_summary
 from hil.plant.emulated import EmulatedPlant
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
-from hil.runtime.loop import LoopResult, Recorder, run_loop
+from hil.runtime.loop import LoopResult, run_loop
 from hil.runtime.supervisor import Supervisor
 from hil.runtime.trajectory import QuinticTrajectory
 from hil.scenario import Scenario
@@ -75,6 +76,18 @@ class _Signals:
             signal.signal(sig, old)
 
 
+def recording(rec: Recorder, plant: EmulatedPlant | None):
+    """The loop's on_tick: the tick's row, with the plant's truth beside it when the plant is here."""
+    if plant is None:
+        return rec.record
+
+    def on_tick(k, t, stamp, meas, tick, stages, jitter, late) -> None:
+        rec.record_truth(k, plant.plant.state, plant.plant.truth)
+        rec.record(k, t, stamp, meas, tick, stages, jitter, late)
+
+    return on_tick
+
+
 def with_scenario_safety(cfg: Config, scenario: Scenario, identifier: str | None = None) -> Config:
     """The config with the scenario's (or the caller's) strategy and identifier, if it names them."""
     changes = {k: v for k, v in (("strategy", scenario.strategy),
@@ -118,7 +131,7 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     try:
         with _Signals(on_reset=sup.request_reset) as sigs:
             on_start()
-            result = run_loop(sup, plant, n_ticks, clock, rec, should_stop=lambda: sigs.received)
+            result = run_loop(sup, plant, n_ticks, clock, recording(rec, plant), should_stop=lambda: sigs.received)
     except BaseException as exc:       # written below, then re-raised
         result = LoopResult(rec.count, time.perf_counter() - started, int(np.nansum(rec["late"])),
                             f"exception: {type(exc).__name__}: {exc}")

@@ -47,14 +47,31 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field, replace
+from enum import StrEnum
 
 import numpy as np
 
 from .action import Action
 from .classification import end_force, equivalent_force, severity
-from .detection import detect
+from .detection import detect, tension_error
 from .identification import IDENTIFIERS, g_values, identify
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
+
+
+class SafetyState(StrEnum):
+    """The pipeline's state; `code` is its number in records (the order below, fixed)."""
+
+    MONITORING = "monitoring"
+    MANAGING = "managing"
+    RECOVERING = "recovering"
+    IDENTIFYING = "identifying"
+
+    @property
+    def code(self) -> int:
+        return _STATE_CODES[self]
+
+
+_STATE_CODES = {state: k for k, state in enumerate(SafetyState)}
 
 
 @dataclass(frozen=True)
@@ -123,7 +140,8 @@ class TickSignals:
     dtau: np.ndarray = field(default_factory=lambda: np.zeros(8))
     g: np.ndarray = field(default_factory=lambda: np.zeros(8))
     f_eq: float = 0.0
-    state: str = "monitoring"
+    state: SafetyState = SafetyState.MONITORING
+    collided: int = 0          # the cable being handled, 1..m; 0: none
 
 
 class CollisionSupervisor:
@@ -132,7 +150,7 @@ class CollisionSupervisor:
         self.dt = 1.0 / rate_hz
         self.tau_min, self.tau_max = tau_min.copy(), tau_max.copy()
         self.window: deque[np.ndarray] = deque(maxlen=max(1, round(cfg.identify_window * rate_hz)))
-        self.state = "monitoring"
+        self.state = SafetyState.MONITORING
         self.t_detected = 0.0
         self.collision: Collision | None = None
         self.recovery_start: tuple[float, CableAction] | None = None
@@ -152,7 +170,8 @@ class CollisionSupervisor:
     # -- the tick ---------------------------------------------------------------------
 
     def step(self, inp: SafetyInputs) -> Action:
-        dtau = inp.tau_m - inp.tau_d
+        """One tick of the pipeline: the action for the next tick; `signals` and `events` updated."""
+        dtau = tension_error(inp.tau_m, inp.tau_d)
         self.window.append(dtau)
         mean = np.mean(self.window, axis=0)
         sig = self.signals
@@ -160,25 +179,27 @@ class CollisionSupervisor:
         c = self.collision
         force = equivalent_force(inp.u, mean) if c is None else end_force(inp.u, mean, c.cable)
         sig.f_eq = float(np.linalg.norm(force))
-        if self.state == "monitoring" and detect(dtau, self.cfg.threshold):
+        if self.state == SafetyState.MONITORING and detect(dtau, self.cfg.threshold):
             self._detected(inp)
-        elif self.state == "identifying" and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
+        elif self.state == SafetyState.IDENTIFYING and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
             self._start(inp, mean)
-        elif self.state == "managing":
+        elif self.state == SafetyState.MANAGING:
             self._manage(inp, mean)
-        elif self.state == "recovering":
+        elif self.state == SafetyState.RECOVERING:
             if dtau[self.collision.cable] > self.cfg.threshold:
                 self._resume(inp, mean)
             else:
                 self._recover(inp)
         sig.state = self.state
+        sig.collided = 0 if self.collision is None else self.collision.cable + 1
         return self.action
 
     def _detected(self, inp: SafetyInputs) -> None:
         """Eq. (10) fired: hold the trajectory at once; identify identify_delay later."""
-        dtau = inp.tau_m - inp.tau_d
-        self._event(inp.t, "detected", int(np.argmax(dtau)), dtau_max=float(np.max(dtau)), during="monitoring")
-        self.state, self.t_detected = "identifying", inp.t
+        dtau = tension_error(inp.tau_m, inp.tau_d)
+        self._event(inp.t, "detected", int(np.argmax(dtau)), dtau_max=float(np.max(dtau)),
+                    during=SafetyState.MONITORING)
+        self.state, self.t_detected = SafetyState.IDENTIFYING, inp.t
         self.action = replace(self.action, time_scale=0.0 if self.cfg.pause else 1.0)
         if self.cfg.identify_delay <= 0.0:
             self._start(inp, np.mean(self.window, axis=0))
@@ -201,7 +222,7 @@ class CollisionSupervisor:
         if strategy == "2":
             self._begin_release(inp, self.collision)
         self._event(t, "strategy_started", cable, strategy=strategy, v_col=v_col)
-        self.state = "managing"
+        self.state = SafetyState.MANAGING
         self.recovery_start = None
         self._apply(inp, mean)
 
@@ -219,7 +240,7 @@ class CollisionSupervisor:
             c.offset = now.q_offset
             c.release_m = -now.q_offset * float(inp.drum_radius[c.cable])
         self._event(inp.t, "strategy_started", c.cable, strategy=c.strategy, v_col=c.v_col)
-        self.state, self.recovery_start = "managing", None
+        self.state, self.recovery_start = SafetyState.MANAGING, None
         self._apply(inp, mean)
 
     def _begin_release(self, inp: SafetyInputs, c: Collision) -> None:
@@ -269,7 +290,7 @@ class CollisionSupervisor:
             c.quiet_since = t if c.quiet_since is None else c.quiet_since
             if t - c.quiet_since >= cfg.end_hold:
                 self._event(t, "end_detected", c.cable, quiet_since=c.quiet_since)
-                self.state = "recovering"
+                self.state = SafetyState.RECOVERING
                 self.recovery_start = (t, self._effective_action(inp, c.cable))
         else:
             c.quiet_since = None
@@ -283,7 +304,7 @@ class CollisionSupervisor:
         self._set(c.cable, act)
         if elapsed >= self.cfg.recovery_duration:
             self._event(inp.t, "recovered", c.cable)
-            self.state, self.collision, self.recovery_start = "monitoring", None, None
+            self.state, self.collision, self.recovery_start = SafetyState.MONITORING, None, None
             self.action = Action.nominal(self.tau_max)
 
     # -- the action -------------------------------------------------------------------

@@ -51,8 +51,8 @@ def test_joint_reference_derivatives_are_consistent(cfg, robot, trajectory):
     act = Action.nominal(robot.tau_max)
     qs, qds, qdds = [], [], []
     q = np.zeros(8)
-    for k in range(4000, 9000):
-        out = ctl.step(k * 1e-3, q, act)
+    for _k in range(4000, 9000):
+        out = ctl.step(q, act)
         q = out.reference.q
         qs.append(out.reference.q)
         qds.append(out.reference.qd)
@@ -85,7 +85,7 @@ def test_the_least_tension_of_the_one_lowered_cable_is_reported(cfg, robot, traj
     from hil.runtime.tension import TensionDistributor
 
     ctl = Controller(cfg, robot, trajectory)
-    assert ctl.step(0.0, np.zeros(8), Action.nominal(robot.tau_max)).least_tension is None
+    assert ctl.step(np.zeros(8), Action.nominal(robot.tau_max)).least_tension is None
     floored = free = 0
     for c in range(8):
         tau_max = robot.tau_max.copy()
@@ -94,7 +94,7 @@ def test_the_least_tension_of_the_one_lowered_cable_is_reported(cfg, robot, traj
         for t in np.arange(0.0, 60.0, 1.5):
             ctl = Controller(cfg, robot, trajectory)
             ctl.traj_time = float(t)
-            out = ctl.step(float(t), np.zeros(8), act)
+            out = ctl.step(np.zeros(8), act)
             cable, least = out.least_tension
             assert cable == c and least >= robot.tau_min[c]
             if out.tension_floor is not None:
@@ -121,11 +121,11 @@ def test_the_least_tension_kept_for_a_standing_pose_is_recomputed_when_it_moves(
     act = replace(Action.nominal(robot.tau_max), tau_max=tau_max)
     ctl = Controller(cfg, robot, trajectory)
     values = set()
-    for k in range(20000, 20400):
-        out = ctl.step(k * 1e-3, np.zeros(8), act)
+    for _k in range(20000, 20400):
+        out = ctl.step(np.zeros(8), act)
         fresh = Controller(cfg, robot, trajectory)
-        fresh.traj_time = ctl.tick_traj_time
-        other = fresh.step(k * 1e-3, np.zeros(8), act).least_tension
+        fresh.traj_time = out.traj_time
+        other = fresh.step(np.zeros(8), act).least_tension
         assert out.least_tension[0] == other[0] and abs(out.least_tension[1] - other[1]) < 1e-9
         values.add(out.least_tension[1])
     assert len(values) > 100                          # the pose moved: the value with it

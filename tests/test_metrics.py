@@ -101,7 +101,7 @@ def test_threshold_sweep_on_a_known_signal():
 
 def pressed_record(presses, n=20000, force=6.0):
     """A hand-made record: cable 8 touched over each (t0, t1, force) of `presses`."""
-    from hil.runtime.loop import Recorder
+    from hil.evaluation.records import Recorder
 
     rec = Recorder(n)
     t = np.arange(n) * 1e-3

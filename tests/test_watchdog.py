@@ -7,10 +7,11 @@ import numpy as np
 
 from hil.drivers.bus import open_buses
 from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+from hil.evaluation.records import Recorder
 from hil.plant.emulated import EmulatedPlant
 from hil.plant.physics import Plant
 from hil.run import layout_of
-from hil.runtime.loop import Recorder, run_loop
+from hil.runtime.loop import run_loop
 from hil.runtime.supervisor import Supervisor
 from hil.scenario import Scenario
 
@@ -37,7 +38,7 @@ def silent_run(cfg, t0, t1, ticks):
         plant = SilentAfter(Plant(cfg, Scenario(name="w", seed=1, duration=3)), PlantEndpoint(layout, plant_buses),
                             t0, t1)
         rec = Recorder(ticks)
-        run_loop(sup, plant, ticks, "lockstep", rec)
+        run_loop(sup, plant, ticks, "lockstep", rec.record)
         yield sup, plant, rec
     finally:
         for b in (*sup_buses.values(), *plant_buses.values()):
@@ -68,7 +69,7 @@ def test_the_operator_reset_is_taken_at_the_next_tick(cfg):
         assert sup.mode == "fault"
         sup.request_reset()
         assert sup.mode == "fault"                      # not before the next tick
-        run_loop(sup, plant, 1, "lockstep", Recorder(1))
+        run_loop(sup, plant, 1, "lockstep", Recorder(1).record)
     assert sup.mode == "running" and sup.events[-1]["reason"] == "reset from fault"
 
 

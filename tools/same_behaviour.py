@@ -29,14 +29,14 @@ def scenario_names(path: Path) -> list[str]:
     return [s["name"] for s in yaml.safe_load(path.read_text())]
 
 
-def record(out: Path, jobs: int) -> None:
+def record(out: Path, jobs: int, hil: list[str]) -> None:
     """Run every scenario of SCENARIO_FILES into out/NAME/ (summary.json, can.log)."""
     work = [(f, n) for f in SCENARIO_FILES for n in scenario_names(ROOT / f)]
 
     def one(item: tuple[str, str]) -> tuple[str, int]:
         f, name = item
         shutil.rmtree(out / name, ignore_errors=True)
-        cmd = ["hil", "run", "--scenario", str(ROOT / f), "--name", name, "--rerun", "off", "--out", str(out / name)]
+        cmd = [*hil, "run", "--scenario", str(ROOT / f), "--name", name, "--rerun", "off", "--out", str(out / name)]
         return name, subprocess.run(cmd, capture_output=True, text=True).returncode
 
     with ThreadPoolExecutor(jobs) as pool:
@@ -82,12 +82,13 @@ def main() -> int:
     r = sub.add_parser("record", help="run the scenarios into a folder")
     r.add_argument("out", type=Path)
     r.add_argument("--jobs", type=int, default=2, help="runs at once")
+    r.add_argument("--hil", default="hil", help="the command that runs hil (default: hil)")
     c = sub.add_parser("compare", help="compare two recorded folders")
     c.add_argument("a", type=Path)
     c.add_argument("b", type=Path)
     args = ap.parse_args()
     if args.cmd == "record":
-        record(args.out, args.jobs)
+        record(args.out, args.jobs, args.hil.split())
         return 0
     return compare(args.a, args.b)
 

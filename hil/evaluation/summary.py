@@ -7,7 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.runtime.loop import SAFETY_STATES, STAGES, LoopResult, Recorder
+from hil.evaluation.records import Recorder
+from hil.runtime.loop import STAGES, LoopResult
+from hil.safety.machine import SafetyState
 from hil.scenario import Scenario
 
 
@@ -135,7 +137,7 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
 def _managing_error_mm(rec: Recorder, t0: float, t1: float) -> float | None:
     """The platform's largest position error while this collision was managed."""
     t = rec["t"]
-    managed = (t >= t0) & (t <= t1) & (rec["safety_state"] == SAFETY_STATES.index("managing"))
+    managed = (t >= t0) & (t <= t1) & (rec["safety_state"] == SafetyState.MANAGING.code)
     if not managed.any():
         return None
     return _f(1e3 * np.nanmax(np.linalg.norm(rec["p_true"][managed] - rec["p_des"][managed], axis=1)), 3)

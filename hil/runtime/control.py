@@ -40,6 +40,7 @@ class ControlOutput:
     tension_floor: tuple[int, float] | None = None   # (cable, N): a lowered bound lifted to stay feasible
     least_tension: tuple[int, float] | None = None   # (cable, N): the least tension the pose allows the
     #                                                  one lowered cable (the floor it would be held at)
+    traj_time: float = 0.0    # s: the trajectory's own time this tick (it pauses during management)
 
 
 def joint_reference(
@@ -90,7 +91,7 @@ class Controller:
         self.qp_failures = 0
         self._least_key: tuple[int, np.ndarray, np.ndarray, float | None] | None = None
         # Trajectory time and its rate: the safety pipeline can bring the motion to rest and resume it.
-        self.traj_time, self.rate, self.tick_traj_time = 0.0, 1.0, 0.0
+        self.traj_time, self.rate = 0.0, 1.0
         self.pause_duration = cfg.safety.pause_duration
 
     def desired_tension(self, geo: Geometry, w_ext: np.ndarray, action: Action
@@ -138,14 +139,13 @@ class Controller:
         slope = 1.0 / self.pause_duration
         rate_dot = float(np.clip((target_rate - self.rate) / self.dt, -slope, slope))
         t, rate = self.traj_time, self.rate
-        self.tick_traj_time = t
         self.rate = rate + rate_dot * self.dt
         self.traj_time = t + rate * self.dt
         return t, rate, rate_dot if abs(target_rate - rate) > 1e-12 else 0.0
 
-    def step(self, t: float, q: np.ndarray, action: Action) -> ControlOutput:
-        """One tick at loop time t. The trajectory runs on its own clock (equal to t until the
-        safety pipeline asks for a pause)."""
+    def step(self, q: np.ndarray, action: Action) -> ControlOutput:
+        """One tick on the drum angles q (m,) rad with the previous tick's safety action. The trajectory
+        runs on its own clock (the loop's time until the safety pipeline asks for a pause)."""
         robot = self.robot
         traj_t, rate, rate_dot = self.advance_time(action.time_scale)
         des = self.trajectory(traj_t, rate, rate_dot)
@@ -162,4 +162,4 @@ class Controller:
             hold_integral=action.gamma_c_scale < 1.0,
         )
         torque, saturated = motor_command(robot.drum_radius, tau_d, gamma_c, action.gamma_c_scale, robot.torque_max)
-        return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor, least)
+        return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor, least, traj_t)

@@ -1,12 +1,13 @@
 """The supervisor: lifecycle and the read / update / write tick (ros2_control style).
 
-Lifecycle: configured (buses open, model built) -> active (ticking) -> finalized
-(log flushed, buses shut). One tick:
-  read():   drain the CAN buses into the latest encoder / dynamometer values;
-  update(): control with the safety action of the previous tick, then the safety
-            pipeline, which gives the action for the next tick (BRIEF, point 5);
-  write():  the motor torques, as CAN frames.
-Each is timed separately by the loop. The supervisor never sees the plant.
+Lifecycle (`Lifecycle`): inactive (built: buses open, model built) -> active (ticking) ->
+finalized. One tick, each part timed separately by the loop:
+  read(now) -> Measurement:            drain the CAN buses into the latest encoder and dynamometer values;
+  update(t, measurement) -> TickOutput: control with the safety action of the previous tick, then the
+                                       safety pipeline, which gives the action for the next tick
+                                       (docs/decisions.md, point 5);
+  write(now, command):                 the motor torques and the status frame (the mode), as CAN frames.
+The supervisor never sees the plant: everything it knows comes through its endpoint.
 
 Modes (the watchdog): running; protective_stop (a sensor's values rejected rejects_to_stop
 times in a row (drivers.endpoints: out of range, frozen, an impossible encoder step), or a
@@ -22,6 +23,7 @@ reset, taken at the next tick); every entry is an event with its reason.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from enum import StrEnum
 
 import numpy as np
 
@@ -31,7 +33,31 @@ from hil.runtime.control import Controller, ControlOutput
 from hil.runtime.model import build_robot
 from hil.runtime.trajectory import QuinticTrajectory
 from hil.safety.action import Action
-from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
+from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs, TickSignals
+
+
+class Lifecycle(StrEnum):
+    """Where the supervisor is in its life (ros2_control's states)."""
+
+    UNCONFIGURED = "unconfigured"
+    INACTIVE = "inactive"
+    ACTIVE = "active"
+    FINALIZED = "finalized"
+
+
+class Mode(StrEnum):
+    """The watchdog's mode; `code` is what SUPERVISOR_STATUS carries (SUP_STATE)."""
+
+    RUNNING = "running"
+    PROTECTIVE_STOP = "protective_stop"
+    FAULT = "fault"
+
+    @property
+    def code(self) -> int:
+        return _MODE_CODES[self]
+
+
+_MODE_CODES = {Mode.RUNNING: 0, Mode.PROTECTIVE_STOP: 1, Mode.FAULT: 2}
 
 
 @dataclass(frozen=True)
@@ -51,6 +77,18 @@ class Measurement:
         return bool(np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.tau)))
 
 
+@dataclass(frozen=True)
+class TickOutput:
+    """What one update() decided. Arrays are (m,), 0-based; `signals` is the pipeline's live record,
+    valid until the next update (copy it to keep it)."""
+
+    command: np.ndarray              # motor torques Gamma_mg (N m at the drum), what write() sends
+    mode: Mode
+    action: Action                   # the safety action computed this tick; the controller takes it next tick
+    control: ControlOutput | None    # None when nothing was controlled (a sensor never heard, a fault)
+    signals: TickSignals             # dtau, |g|, |f_eq|, the pipeline's state and the handled cable
+
+
 class Supervisor:
     def __init__(self, cfg: Config, endpoint: SupervisorEndpoint, trajectory: QuinticTrajectory | None = None):
         self.cfg = cfg
@@ -66,8 +104,9 @@ class Supervisor:
         self.safety = CollisionSupervisor(SafetyConfig.from_config(cfg.safety), self.robot.tau_min,
                                           self.robot.tau_max, cfg.control.rate_hz)
         self.torque = np.zeros(len(self.robot.l_ref))
-        self.state = "configured"
-        self.mode = "running"
+        self.lifecycle = Lifecycle.INACTIVE
+        self.mode = Mode.RUNNING
+        self.ticks = 0
         self.events: list[dict] = []
         self.missing_measurements = 0
         self._untrusted_ticks = 0          # ticks with a stale or rejected sensor since the stop
@@ -77,8 +116,10 @@ class Supervisor:
         self.grace = (cfg.can.sensor_grace_ticks + 0.5) * cfg.period
         self.fault_after_ticks = cfg.can.fault_after_ticks
         self.startup_timeout = cfg.can.startup_timeout_s
+        self.heartbeat_timeout = cfg.can.heartbeat_timeout_s
+        self._now: float | None = None
 
-    def _enter(self, t: float, mode: str, reason: str) -> None:
+    def _enter(self, t: float, mode: Mode, reason: str) -> None:
         self.mode = mode
         self.events.append({"t": round(t, 4), "kind": mode, "reason": reason})
 
@@ -88,8 +129,8 @@ class Supervisor:
 
     def reset(self, t: float) -> None:
         """The explicit reset out of a protective stop or a fault (the trajectory resumes)."""
-        if self.mode != "running":
-            self._enter(t, "running", f"reset from {self.mode}")
+        if self.mode != Mode.RUNNING:
+            self._enter(t, Mode.RUNNING, f"reset from {self.mode}")
             self._untrusted_ticks = 0
 
     def _watchdog(self, t: float, meas: Measurement) -> None:
@@ -97,32 +138,32 @@ class Supervisor:
         kind, i, run = rej.longest_run()
         stale_enc = np.flatnonzero(meas.encoder_age > self.grace)
         stale_ten = np.flatnonzero(meas.tension_age > self.grace)
-        if self.mode == "running":
+        if self.mode == Mode.RUNNING:
             if run >= self.rejects_to_stop:
-                self._enter(t, "protective_stop", f"{kind} of cable {i + 1}: {run} values in a row rejected "
+                self._enter(t, Mode.PROTECTIVE_STOP, f"{kind} of cable {i + 1}: {run} values in a row rejected "
                                                   f"({rej.reason[kind][i]})")
             elif len(stale_enc) or len(stale_ten):
                 parts = [f"{name} of cables {[int(k) + 1 for k in idx]}" for name, idx in
                          (("encoder", stale_enc), ("dynamometer", stale_ten)) if len(idx)]
                 age = 1e3 * max(meas.encoder_age.max(), meas.tension_age.max())
-                self._enter(t, "protective_stop", f"stale {' and '.join(parts)} ({age:.1f} ms > "
+                self._enter(t, Mode.PROTECTIVE_STOP, f"stale {' and '.join(parts)} ({age:.1f} ms > "
                                                   f"{1e3 * self.grace:.1f} ms grace)")
             return
-        if self.mode == "protective_stop":
+        if self.mode == Mode.PROTECTIVE_STOP:
             # A sensor that keeps failing (stale, or its latest value rejected) while stopped: fault.
             self._untrusted_ticks += bool(run or len(stale_enc) or len(stale_ten))
             if self._untrusted_ticks >= self.fault_after_ticks:
-                self._enter(t, "fault", f"sensors stale or rejected for {self._untrusted_ticks} ticks since the "
+                self._enter(t, Mode.FAULT, f"sensors stale or rejected for {self._untrusted_ticks} ticks since the "
                                         "stop: not trustworthy")
 
     def _silence_check(self, t: float, meas: Measurement) -> None:
         """A sensor never heard since the start: after the startup timeout, fault. Without it a
         supervisor whose plant never came up would sit in `running`, commanding nothing, unsaid."""
-        if self.mode == "fault" or t < self.startup_timeout:
+        if self.mode == Mode.FAULT or t < self.startup_timeout:
             return
         parts = [f"{name} of cables {[int(k) + 1 for k in np.flatnonzero(~np.isfinite(v))]}"
                  for name, v in (("encoder", meas.q), ("dynamometer", meas.tau)) if not np.all(np.isfinite(v))]
-        self._enter(t, "fault", f"no frame from {' and '.join(parts)} within {self.startup_timeout:g} s of the "
+        self._enter(t, Mode.FAULT, f"no frame from {' and '.join(parts)} within {self.startup_timeout:g} s of the "
                                 "start: nothing to control on")
 
     def _joint_check(self, t: float, out: ControlOutput, q: np.ndarray) -> None:
@@ -132,40 +173,57 @@ class Supervisor:
         self._saturated = np.where(out.saturated, self._saturated + 1, 0)
         i, j = int(np.argmax(err)), int(np.argmax(self._saturated))
         if err[i] > self.joint_error_max:
-            self._enter(t, "fault", f"drum of cable {i + 1} is {err[i]:.2f} rad from its reference "
+            self._enter(t, Mode.FAULT, f"drum of cable {i + 1} is {err[i]:.2f} rad from its reference "
                                     f"(> {self.joint_error_max:g} rad): encoder or winch not trustworthy")
         elif self._saturated[j] >= self.saturated_ticks_max:
-            self._enter(t, "fault", f"torque of cable {j + 1} saturated {self._saturated[j]} ticks in a row: "
+            self._enter(t, Mode.FAULT, f"torque of cable {j + 1} saturated {self._saturated[j]} ticks in a row: "
                                     "encoder stuck, winch jammed or cable blocked")
 
+    def _heartbeat_check(self, t: float, now: float) -> None:
+        """The plant's (or gateway's) status frame, where the layout has one: silent for longer than
+        the heartbeat timeout while running, a protective stop; its tick counter not moving is counted."""
+        age = self.endpoint.heartbeat_age(now)
+        if age is not None and self.mode == Mode.RUNNING and age > self.heartbeat_timeout:
+            self._enter(t, Mode.PROTECTIVE_STOP, f"plant heartbeat silent for {1e3 * age:.1f} ms "
+                                                 f"(> {1e3 * self.heartbeat_timeout:.0f} ms)")
+
     def read(self, now: float) -> Measurement:
+        """Drain the buses; the latest values (q rad, tau N; NaN before a sensor was heard) and their ages (s)."""
         self.endpoint.read(now)
+        self._now = now
         enc, ten = self.endpoint.encoder, self.endpoint.tension
         return Measurement(enc.value.copy(), ten.value.copy(), enc.age(now), ten.age(now))
 
-    def update(self, t: float, meas: Measurement) -> ControlOutput | None:
-        self.state = "active"
+    def update(self, t: float, meas: Measurement) -> TickOutput:
+        """One control and safety tick at loop time t (s) on `meas`; the command to write and why."""
+        self.lifecycle = Lifecycle.ACTIVE
         if self._reset_requested:
             self._reset_requested = False
             self.reset(t)
+        out = self._control(t, meas)
+        return TickOutput(self.torque, self.mode, self.action, out, self.safety.signals)
+
+    def _control(self, t: float, meas: Measurement) -> ControlOutput | None:
         if not meas.complete:
             # Nothing to control on yet (no frame from some sensor): keep the last command (zero).
             self.missing_measurements += 1
             self._silence_check(t, meas)
             return None
         self._watchdog(t, meas)
-        if self.mode == "fault":
+        if self._now is not None:
+            self._heartbeat_check(t, self._now)
+        if self.mode == Mode.FAULT:
             self.torque = np.zeros_like(self.torque)
             return None
-        if self.mode == "protective_stop":
-            out = self.controller.step(t, meas.q, replace(self.action, time_scale=0.0))
+        if self.mode == Mode.PROTECTIVE_STOP:
+            out = self.controller.step(meas.q, replace(self.action, time_scale=0.0))
             self._joint_check(t, out, meas.q)
-            self.torque = out.torque if self.mode == "protective_stop" else np.zeros_like(self.torque)
+            self.torque = out.torque if self.mode == Mode.PROTECTIVE_STOP else np.zeros_like(self.torque)
             return out
-        out = self.controller.step(t, meas.q, self.action)
+        out = self.controller.step(meas.q, self.action)
         self.torque = out.torque
         self._joint_check(t, out, meas.q)
-        if self.mode == "fault":
+        if self.mode == Mode.FAULT:
             self.torque = np.zeros_like(self.torque)
             return out
         rob = self.robot
@@ -175,8 +233,15 @@ class Supervisor:
             out.least_tension))
         return out
 
-    def write(self, now: float, tick: int) -> None:
-        self.endpoint.write(self.torque, now, tick)
+    def write(self, now: float, command: np.ndarray) -> None:
+        """The motor torques (m,) N m as CAN frames, and the status frame with this tick's number and mode."""
+        self.endpoint.write(command, now, self.ticks, self.mode.code)
+        self.ticks += 1
+
+    def idle(self) -> None:
+        """Work for the idle part of the period: the CAN log's pending lines."""
+        if self.endpoint.log is not None:
+            self.endpoint.log.write_pending()
 
     def finalize(self) -> None:
-        self.state = "finalized"
+        self.lifecycle = Lifecycle.FINALIZED

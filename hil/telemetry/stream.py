@@ -1,6 +1,6 @@
 """Rerun telemetry, off the 1 kHz path.
 
-The tick only writes its row into the Recorder's preallocated arrays (hil/loop.py), which
+The tick only writes its row into the Recorder's preallocated arrays (hil.evaluation.records), which
 live in shared memory when telemetry is on. A flusher in its own process
 (`TelemetryProcess`, running `Telemetry`) wakes every `period_s` of wall time, takes the
 rows written since its last batch and sends them with `rr.send_columns` (one call per
@@ -39,7 +39,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from hil.runtime.loop import Recorder
+from hil.evaluation.records import Recorder
 from hil.runtime.model import CableRobot, igem_reference
 from hil.runtime.pose import quaternions_xyzw, rotation
 
