@@ -27,25 +27,33 @@ IDENTIFIERS = ("largest", "gx", "composite", "wrench")
 
 
 def g_values(u: np.ndarray, dtau: np.ndarray) -> np.ndarray:
-    """g(x) of eq. (16) for every x; u (8, 3) the desired unit vectors."""
+    """g(x) of eq. (16) for every x, (m,) N; u (m, 3) the desired unit vectors, dtau (m,) N."""
     total = u.T @ dtau                                  # sum_i u_i dtau_i
     others = total[None, :] - u * dtau[:, None]         # sum_{i != x}, one row per x
     return np.linalg.norm(others, axis=1) - np.abs(dtau)
 
 
 def largest(dtau: np.ndarray) -> tuple[int, float]:
+    """The cable of the largest dtau (m,) N; margin: its lead over the second (N)."""
     order = np.argsort(dtau)[::-1]
     return int(order[0]), float(dtau[order[0]] - dtau[order[1]])
 
 
 def gx(u: np.ndarray, dtau: np.ndarray) -> tuple[int, float]:
+    """The cable of the smallest |g(x)|; margin: the gap to the second smallest (N)."""
     g = np.abs(g_values(u, dtau))
     order = np.argsort(g)
     return int(order[0]), float(g[order[1]] - g[order[0]])
 
 
 def composite(u: np.ndarray, dtau: np.ndarray) -> tuple[int, float]:
-    g = np.abs(g_values(u, dtau))
+    """The paper's criterion on u (m, 3) and dtau (m,) N: composite_pick with |g| of eq. (16)."""
+    return composite_pick(dtau, np.abs(g_values(u, dtau)))
+
+
+def composite_pick(dtau: np.ndarray, g: np.ndarray) -> tuple[int, float]:
+    """The two largest dtau intersected with the two smallest |g| (g: |g(x)| per cable, (m,)), with the
+    rule of the module docstring when the intersection is empty or has two cables: (pick, |g| margin)."""
     top_dtau = [int(i) for i in np.argsort(dtau)[::-1][:2]]
     low_g = [int(i) for i in np.argsort(g)[:2]]
     both = [i for i in top_dtau if i in low_g]
@@ -60,7 +68,7 @@ def composite(u: np.ndarray, dtau: np.ndarray) -> tuple[int, float]:
 
 def wrench_scores(w: np.ndarray, lever: np.ndarray, dtau: np.ndarray, tau_m: np.ndarray,
                   tau_d: np.ndarray) -> np.ndarray:
-    """The score of every candidate cable (smaller is more consistent)."""
+    """The score of every candidate cable, (m,) N^2 (smaller is more consistent); w (6, m), lever (m, 3) m."""
     n = w.shape[1]
     scores = np.empty(n)
     base = w @ dtau
@@ -83,6 +91,7 @@ def wrench(w: np.ndarray, lever: np.ndarray, dtau: np.ndarray, tau_m: np.ndarray
 
 def identify(name: str, u: np.ndarray, w: np.ndarray, lever: np.ndarray, dtau: np.ndarray, tau_m: np.ndarray,
              tau_d: np.ndarray) -> tuple[int, float]:
+    """The identifier `name` (one of IDENTIFIERS) on one tick's arrays; ValueError for an unknown name."""
     if name == "largest":
         return largest(dtau)
     if name == "gx":

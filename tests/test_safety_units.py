@@ -8,7 +8,7 @@ from hil.runtime.model import igem
 from hil.runtime.pose import rotation
 from hil.safety.classification import end_force, equivalent_force, severity
 from hil.safety.detection import detect, tension_error
-from hil.safety.identification import composite, g_values, gx, identify, largest, wrench, wrench_scores
+from hil.safety.identification import composite, composite_pick, g_values, gx, identify, largest, wrench, wrench_scores
 from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
 from hil.safety.management import (
     CableAction,
@@ -80,25 +80,25 @@ def test_composite_rules(robot):
     rng = np.random.default_rng(3)
     # One cable in the intersection: a consistent collision where that cable also rises most.
     dtau = consistent_dtau(u, 5, bent(u[5], rng, 30), 15.0)
-    top = set(np.argsort(dtau)[::-1][:2])
-    low = set(np.argsort(np.abs(g_values(u, dtau)))[:2])
     pick, margin = composite(u, dtau)
-    if len(top & low) == 1:
-        assert pick == next(iter(top & low))
-    else:
-        assert pick in top
-    assert margin >= 0
-    # Empty intersection: the pick is the one of the two largest dtau with the smaller |g|.
-    for seed in range(40):
-        d = np.random.default_rng(seed).normal(0, 6, 8)
-        g = np.abs(g_values(u, d))
-        a, b = np.argsort(d)[::-1][:2]
-        low2 = set(np.argsort(g)[:2])
-        got = composite(u, d)[0]
-        if not ({a, b} & low2) or {a, b} == low2:
-            assert got == (a if g[a] <= g[b] else b)
-        else:
-            assert got == next(iter({a, b} & low2))
+    assert pick == 5 and margin > 0
+
+
+# dtau (N), |g| (N), the pick by the rule as written in safety.identification, its margin.
+COMPOSITE_CASES = [
+    # one cable in both sets: it (0 is 2nd largest dtau and 1st smallest |g|)
+    ([9, 10, 1, 0, 0, 0, 0, 0], [1, 7, 2, 5, 5, 5, 5, 5], 0, 6.0),
+    # the two largest dtau are the two smallest |g|: the smaller |g| of them
+    ([9, 10, 1, 0, 0, 0, 0, 0], [3, 2, 6, 5, 5, 5, 5, 5], 1, 1.0),
+    # no overlap: of the two largest dtau, the smaller |g| (the diagonal-pair case)
+    ([0, 0, 0, 8, 0, 0, 0, 9], [1, 2, 5, 6, 5, 5, 5, 4], 7, 2.0),
+    ([0, 0, 0, 9, 0, 0, 0, 8], [1, 2, 5, 3, 5, 5, 5, 4], 3, 1.0),
+]
+
+
+@pytest.mark.parametrize(("dtau", "g", "pick", "margin"), COMPOSITE_CASES)
+def test_composite_rule_on_written_cases(dtau, g, pick, margin):
+    assert composite_pick(np.array(dtau, float), np.array(g, float)) == (pick, margin)
 
 
 @pytest.mark.parametrize("c", range(8))

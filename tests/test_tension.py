@@ -67,12 +67,17 @@ def test_per_cable_upper_bound_is_honoured(robot):
     geo = igem(robot, np.array([1.5, 2.0, 0.9]), np.eye(3))
     w_ext = inverse_dynamics(robot, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))
     qp = TensionDistributor()
+    solved = 0
     for c in range(8):
         tau_max = robot.tau_max.copy()
         tau_max[c] = 3.0
         res = qp.solve(geo.w, w_ext, robot.tau_min, tau_max)
         if res.ok:
+            solved += 1
             assert res.tau[c] <= 3.0 + 1e-6 and np.abs(geo.w @ res.tau + w_ext).max() < 1e-6
+        else:
+            assert res.infeasible, res.status     # a bound the pose cannot allow, said so
+    assert solved >= 4
 
 
 @pytest.fixture(scope="module")

@@ -60,7 +60,10 @@ def test_decoders_never_raise_and_count_what_they_reject(cfg, frames):
         assert c.received == len(frames)
         assert c.unknown_id == len(frames) - len(known)
         assert c.bad_length == sum(len(d) != layout.messages[f].length for f, d in known)
-        assert np.all(np.isfinite(ep.encoder.value[np.isfinite(ep.encoder.value)]))
+        # A value is either never heard (NaN) or a finite decoded one: nothing else gets in.
+        heard = ~np.isnan(ep.encoder.value)
+        assert np.all(np.isfinite(ep.encoder.value[heard]))
+        assert np.array_equal(heard, np.isfinite(ep.encoder.stamp))
     finally:
         for b in (bus, other, tx):
             b.shutdown()
