@@ -23,7 +23,7 @@ from hil.drivers.canlog import CanLog
 from hil.drivers.codec import load_layout
 from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
 from hil.evaluation.records import Recorder
-from hil.evaluation.summary import build_summary, write_summary
+from hil.evaluation.summary import RunFacts, build_summary, write_summary
 from hil.plant.emulated import EmulatedPlant
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
@@ -144,15 +144,12 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
         if telemetry is not None:
             batches = telemetry.close()  # the last batch: the recording is complete up to the stop
         rec.release()
-        summary = build_summary(rec, result, clock, scenario, {
-            "period": cfg.period, "qp_failures": sup.controller.qp_failures,
-            "missing_measurement_ticks": sup.missing_measurements,
-            "events": sorted(sup.safety.events + sup.events, key=lambda e: e["t"]), "mode": sup.mode,
-            "can": {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
-                    "rejected": sup.endpoint.rejections.as_dict(),
-                    "log": "can.log"},
-            "telemetry": {"mode": rerun_mode, "batches": batches},
-        })
+        summary = build_summary(rec, result, clock, scenario, RunFacts(
+            cfg.period, sup.controller.qp_failures, sup.missing_measurements,
+            sorted(sup.safety.events + sup.events, key=lambda e: e["t"]), sup.mode,
+            {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
+             "rejected": sup.endpoint.rejections.as_dict(), "log": "can.log"},
+            {"mode": rerun_mode, "batches": batches}))
         write_summary(out_dir / "summary.json", summary)
         if server is not None:
             stop_server(server)

@@ -127,7 +127,7 @@ def test_an_unmanaged_deep_press_loses_the_platform_and_the_sweep_cuts_the_run_t
     """Unmanaged, the press slackens three cables and tumbles the platform into a pose it
     never leaves: the sweep's unmanaged pass is cut at the first off-track tick after the
     collision window. Managed (the same press), the platform is back on track by then."""
-    from hil.evaluation.summary import MATCH_GRACE_S
+    from hil.evaluation.terms import MATCH_GRACE_S
     from hil.run import run
     from hil.scenario import Scenario
 

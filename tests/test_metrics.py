@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hil.evaluation import metrics
-from hil.evaluation.summary import MATCH_GRACE_S
+from hil.evaluation.terms import MATCH_GRACE_S
 
 
 def col(cable, onset, end, detected=None, picked=None, others=None, severity=None, strategy=None, force=0.0,

@@ -4,7 +4,7 @@ be checked on hand-made records whose metrics are known.
 
 Definitions (docs/paper-reproduction.md repeats them beside the figures):
 - a collision is detected when a detection falls in its window (onset .. true end +
-  summary.MATCH_GRACE_S); any other detection is a false alarm;
+  terms.MATCH_GRACE_S); any other detection is a false alarm;
 - collision-free time: a run's duration minus its collision windows; false alarms per
   collision-free hour are counted on it;
 - identification: right when the identified cable is the collided one; undetected or
@@ -23,9 +23,8 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from hil.evaluation.summary import MATCH_GRACE_S
+from hil.evaluation.terms import PRESSED_FORCE_N, TRUE_SEVERE_CONTACT_N, collision_window, in_any_window
 
-TRUE_SEVERE_CONTACT_N = 5.0
 CABLES = tuple(range(1, 9))
 NONE = "none"
 
@@ -41,7 +40,8 @@ def stats(values: Iterable[float | None]) -> dict:
 
 def collision_free_s(duration_s: float, collisions: Sequence[dict]) -> float:
     """The run's time outside its collision windows (which never overlap: one hand at a time)."""
-    inside = sum(max(0.0, min(c["t_end_true"] + MATCH_GRACE_S, duration_s) - c["t_onset"]) for c in collisions)
+    windows = [collision_window(c["t_onset"], c["t_end_true"]) for c in collisions]
+    inside = sum(max(0.0, min(b, duration_s) - a) for a, b in windows)
     return max(0.0, duration_s - inside)
 
 
@@ -112,7 +112,7 @@ def strategy_metrics(runs: Sequence[dict]) -> dict:
         groups.setdefault(c["strategy"], []).append(c)
     out = {}
     for name, cs in sorted(groups.items()):
-        pressed = [c for c in cs if c["peak_contact_force_n"] >= 5.0]
+        pressed = [c for c in cs if c["peak_contact_force_n"] >= PRESSED_FORCE_N]
         out[name] = {
             "collisions": len(cs),
             "peak_contact_force_n": stats(c["peak_contact_force_n"] for c in cs),
@@ -172,7 +172,7 @@ def threshold_sweep(t: np.ndarray, dtau_max: np.ndarray, windows: Sequence[tuple
         for a, b in windows:
             first = np.flatnonzero((t >= a) & (t <= b) & (dtau_max > th))
             latencies.append(round(float(t[first[0]]) - a, 4) if first.size else None)
-        false = sum(not any(a <= f <= b for a, b in windows) for f in fired)
+        false = sum(not in_any_window(f, windows) for f in fired)
         rows.append({"threshold_n": th, "latencies_s": latencies, "false_alarms": int(false)})
     return rows
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hil.evaluation.records import Recorder
+from hil.evaluation.terms import RELIEF_FORCE_N, collision_window, in_any_window, wrapped_difference
 from hil.runtime.loop import STAGES, LoopResult
 from hil.safety.machine import SafetyState
 from hil.scenario import Scenario
@@ -27,7 +29,7 @@ def tracking(rec: Recorder, settle_s: float = 0.0) -> dict:
     p_des, a_des = rec["p_des"][1:], rec["angles_des"][1:]
     sel = ok[1:] & ok[:-1]
     err = np.linalg.norm(p_true[sel] - p_des[sel], axis=1) * 1e3
-    ang = np.degrees(np.abs(np.angle(np.exp(1j * (a_true[sel] - a_des[sel]))))).max()
+    ang = np.degrees(np.abs(wrapped_difference(a_true[sel], a_des[sel]))).max()
     return {"position_rms_mm": _f(np.sqrt(np.mean(err**2))), "position_max_mm": _f(err.max()),
             "orientation_max_deg": _f(ang, 4)}
 
@@ -56,23 +58,67 @@ def timing(rec: Recorder, result: LoopResult, clock: str) -> dict:
     return out
 
 
-MATCH_GRACE_S = 3.0   # a detection this long after a collision's true end still belongs to it
-RELIEF_FORCE_N = 5.0  # contact force under which the person is relieved
 
 
 def _first(events: list[dict], kind: str, after: float, before: float = np.inf) -> dict | None:
     return next((e for e in events if e["kind"] == kind and after <= e["t"] <= before), None)
 
 
+@dataclass
+class CollisionRecord:
+    """One injected collision in summary.json: the plant's truth beside the pipeline's events.
+
+    Times in s on the run's clock, forces in N, cables 1..m; None where it did not happen (not
+    detected, not identified, no end detected, never relieved)."""
+
+    cable_true: int
+    t_onset: float | None
+    trajectory_time_at_onset: float | None
+    t_end_true: float | None
+    t_detected: float | None = None
+    cable_identified: int | None = None
+    t_identified: float | None = None
+    identification_margin: float | None = None
+    identified_by: dict | None = None        # every identifier's pick at the identification
+    severity: str | None = None
+    strategy: str | None = None
+    t_end_detected: float | None = None
+    detection_latency_s: float | None = None
+    end_detection_delay_s: float | None = None
+    infeasible: bool | None = None
+    tracking_max_mm_managing: float | None = None
+    peak_contact_force_n: float | None = None
+    time_to_relief_s: float | None = None
+    peak_tension_n: float | None = None
+    tension_after_5s_n: float | None = None
+
+    def detected(self, events: list[dict], t_det: float, nxt: float, rec: Recorder) -> None:
+        """Fill in what the pipeline did between its detection at t_det and the next detection."""
+        ident = _first(events, "identified", t_det, nxt)
+        end = _first(events, "end_detected", t_det, nxt)
+        until = end["t"] if end else nxt
+        sev = [e["severity"] for e in events if e["kind"] in ("classified", "escalated") and t_det <= e["t"] <= until]
+        strat = [e["strategy"] for e in events if e["kind"] == "strategy_started" and t_det <= e["t"] <= until]
+        self.t_detected, self.detection_latency_s = _f(t_det), _f(t_det - self.t_onset)
+        if ident:
+            self.cable_identified, self.t_identified = ident["cable"], ident["t"]
+            self.identification_margin, self.identified_by = ident.get("margin"), ident.get("all")
+        self.severity, self.strategy = (sev[-1] if sev else None), (strat[-1] if strat else None)
+        if end:
+            self.t_end_detected, self.end_detection_delay_s = end["t"], _f(end["t"] - self.t_end_true)
+        self.infeasible = any(e["kind"] == "infeasible" and t_det <= e["t"] <= until for e in events)
+        self.tracking_max_mm_managing = _managing_error_mm(rec, t_det, until)
+
+
 def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> tuple[list[dict], int]:
-    """One record per injected collision (the plant's truth beside the pipeline's events),
-    and the number of detections that match no collision (false alarms)."""
+    """One record per injected collision (CollisionRecord, as dicts), and the number of detections
+    that match no collision's window (false alarms)."""
     t = rec["t"]
     # Row k holds the plant's truth after tick k: at t[k] + dt, which is when it touched.
     t_truth = t + (t[1] - t[0] if t.size > 1 else 0.0)
     detections = [e for e in events if e["kind"] == "detected"]
     matched: set[int] = set()
-    out = []
+    records: list[CollisionRecord] = []
     # A collision scheduled after the run's end (a run cut short by --duration) did not happen.
     run_end = float(t_truth[-1]) if t.size else 0.0
     ordered = sorted((c for c in scenario.collisions if c.start < run_end), key=lambda c: c.start)
@@ -82,56 +128,36 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
         until_next = ordered[n + 1].start if n + 1 < len(ordered) else np.inf
         touching = (rec["contact_cable"] == c.cable) & (t_truth >= c.start) & (t_truth < until_next)
         t_end_true = float(t_truth[touching].max()) if touching.any() else c.end
-        det = next((k for k, e in enumerate(detections) if k not in matched
-                    and c.start <= e["t"] <= t_end_true + MATCH_GRACE_S), None)
+        window = [collision_window(c.start, t_end_true)]
+        det = next((k for k, e in enumerate(detections) if k not in matched and in_any_window(e["t"], window)), None)
         k0 = min(int(np.searchsorted(t, c.start)), rec.count - 1)
-        record = {"cable_true": c.cable, "t_onset": _f(c.start), "trajectory_time_at_onset": _f(rec["traj_t"][k0]),
-                  "t_detected": None, "cable_identified": None, "t_identified": None,
-                  "identification_margin": None, "severity": None, "strategy": None, "t_end_true": _f(t_end_true),
-                  "t_end_detected": None, "detection_latency_s": None, "end_detection_delay_s": None}
+        record = CollisionRecord(c.cable, _f(c.start), _f(rec["traj_t"][k0]), _f(t_end_true))
         t_det = None
         if det is not None:
             matched.add(det)
             t_det = detections[det]["t"]
-            nxt = detections[det + 1]["t"] if det + 1 < len(detections) else np.inf
-            ident = _first(events, "identified", t_det, nxt)
-            end = _first(events, "end_detected", t_det, nxt)
-            until = end["t"] if end else nxt
-            sev = [e["severity"] for e in events
-                   if e["kind"] in ("classified", "escalated") and t_det <= e["t"] <= until]
-            strat = [e["strategy"] for e in events if e["kind"] == "strategy_started" and t_det <= e["t"] <= until]
-            record.update({
-                "t_detected": _f(t_det), "detection_latency_s": _f(t_det - c.start),
-                "cable_identified": ident["cable"] if ident else None,
-                "t_identified": ident["t"] if ident else None,
-                "identification_margin": ident.get("margin") if ident else None,
-                "identified_by": ident.get("all") if ident else None,
-                "severity": sev[-1] if sev else None, "strategy": strat[-1] if strat else None,
-                "t_end_detected": end["t"] if end else None,
-                "end_detection_delay_s": _f(end["t"] - t_end_true) if end else None,
-                "infeasible": any(e["kind"] == "infeasible" and t_det <= e["t"] <= until for e in events),
-                "tracking_max_mm_managing": _managing_error_mm(rec, t_det, until),
-            })
+            record.detected(events, t_det, detections[det + 1]["t"] if det + 1 < len(detections) else np.inf, rec)
         # Its contact and what follows for 1 s, on the truth's time, up to the next collision.
-        window = (t_truth >= c.start) & (t_truth <= t_end_true + 1.0) & (t_truth < until_next)
-        force = rec["contact_force"][window]
-        relief = None
-        if t_det is not None and force.size and np.nanmax(force) >= RELIEF_FORCE_N:
-            # From detection until the contact force, past its first crossing of 5 N, is back under it.
-            t_win = t_truth[window]
-            above = np.flatnonzero(force >= RELIEF_FORCE_N)
-            later = np.flatnonzero((force < RELIEF_FORCE_N) & (np.arange(force.size) > above[0]))
-            relief = _f(max(float(t_win[later[0]]) - t_det, 0.0)) if later.size else None
-        record.update({
-            "peak_contact_force_n": _f(np.nanmax(force) if force.size else 0.0, 2),
-            "time_to_relief_s": relief,
-            "peak_tension_n": _f(np.nanmax(rec["tension_true"][window, i]) if window.any() else None, 2),
-            "tension_after_5s_n": _tension_after(rec, i, t_det, 5.0),
-        })
-        out.append(record)
-    windows = [(c.start, r["t_end_true"] + MATCH_GRACE_S) for c, r in zip(ordered, out, strict=True)]
-    false = [e for e in detections if not any(a <= e["t"] <= b for a, b in windows)]
-    return out, len(false)
+        contact = (t_truth >= c.start) & (t_truth <= t_end_true + 1.0) & (t_truth < until_next)
+        force = rec["contact_force"][contact]
+        record.peak_contact_force_n = _f(np.nanmax(force) if force.size else 0.0, 2)
+        record.time_to_relief_s = _relief_s(t_truth[contact], force, t_det)
+        record.peak_tension_n = _f(np.nanmax(rec["tension_true"][contact, i]) if contact.any() else None, 2)
+        record.tension_after_5s_n = _tension_after(rec, i, t_det, 5.0)
+        records.append(record)
+    windows = [collision_window(c.start, r.t_end_true) for c, r in zip(ordered, records, strict=True)]
+    false = [e for e in detections if not in_any_window(e["t"], windows)]
+    return [asdict(r) for r in records], len(false)
+
+
+def _relief_s(t: np.ndarray, force: np.ndarray, t_det: float | None) -> float | None:
+    """From detection until the contact force (N, at times t), past its first crossing of RELIEF_FORCE_N,
+    is back under it; None if not detected, never that strong, or never relieved."""
+    if t_det is None or not force.size or np.nanmax(force) < RELIEF_FORCE_N:
+        return None
+    above = np.flatnonzero(force >= RELIEF_FORCE_N)
+    later = np.flatnonzero((force < RELIEF_FORCE_N) & (np.arange(force.size) > above[0]))
+    return _f(max(float(t[later[0]]) - t_det, 0.0)) if later.size else None
 
 
 def _managing_error_mm(rec: Recorder, t0: float, t1: float) -> float | None:
@@ -151,29 +177,43 @@ def _tension_after(rec: Recorder, cable: int, t_det: float | None, delay: float)
     return _f(rec["tension_true"][k, cable], 2) if k < rec.count else None
 
 
-def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scenario, extra: dict) -> dict:
+@dataclass(frozen=True)
+class RunFacts:
+    """What a run knows besides its record: counts from the supervisor, its events, the CAN and telemetry side."""
+
+    period: float                      # s
+    qp_failures: int
+    missing_measurement_ticks: int
+    events: list[dict]                 # sorted by time
+    mode: str                          # the supervisor's mode at the end
+    can: dict
+    telemetry: dict
+
+
+def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scenario, facts: RunFacts) -> dict:
+    """summary.json of one run, from its record and facts (docs/decisions.md lists the contract's keys)."""
     tau_d = rec["tau_d"]
     finite = np.isfinite(tau_d[:, 0])
-    collisions, false_alarms = collision_records(rec, scenario, extra.get("events", []))
+    collisions, false_alarms = collision_records(rec, scenario, facts.events)
+    simulated = rec.count * facts.period
     return {
         "scenario": scenario.name, "seed": scenario.seed,
-        "duration_s": _f(rec.count * extra["period"]), "clock": clock, "ticks": result.ticks,
-        "wall_s": _f(result.wall_s), "realtime_factor": _f(rec.count * extra["period"] / result.wall_s, 2)
-        if result.wall_s > 0 else None,
+        "duration_s": _f(simulated), "clock": clock, "ticks": result.ticks,
+        "wall_s": _f(result.wall_s), "realtime_factor": _f(simulated / result.wall_s, 2) if result.wall_s > 0 else None,
         "tracking": tracking(rec),
         "tension": {"desired_min_n": _f(tau_d[finite].min() if finite.any() else None),
                     "desired_max_n": _f(tau_d[finite].max() if finite.any() else None),
-                    "qp_failures": int(extra["qp_failures"]),
+                    "qp_failures": int(facts.qp_failures),
                     "measured_error_max_n": _f(np.nanmax(np.abs(rec["tau_m"] - tau_d)) if finite.any() else None)},
         "timing": timing(rec, result, clock),
-        "events": extra.get("events", []),
+        "events": facts.events,
         "false_alarms": false_alarms,
         "collisions": collisions,
-        "can": extra.get("can", {}),
-        "telemetry": extra.get("telemetry", {}),
+        "can": facts.can,
+        "telemetry": facts.telemetry,
         "stopped_by": result.stopped_by,
-        "supervisor_mode": extra.get("mode", "running"),
-        "missing_measurement_ticks": extra.get("missing_measurement_ticks", 0),
+        "supervisor_mode": str(facts.mode),
+        "missing_measurement_ticks": facts.missing_measurement_ticks,
     }
 
 

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from hil.config import ConfigError, load_config
 from hil.evaluation import metrics
-from hil.evaluation.summary import MATCH_GRACE_S
+from hil.evaluation.terms import windows_of, wrapped_difference
 from hil.scenario import Scenario, load_scenarios
 
 UNREACHABLE_THRESHOLD_N = 1e9
@@ -119,27 +119,23 @@ def _sweep_run(cfg, sc: Scenario, out_dir: Path, thresholds: Sequence[float]) ->
     dtau_max = np.max(rec["tau_m"] - rec["tau_d"], axis=1)
     cols = out.summary["collisions"]
     off = off_track(rec["p_true"], rec["p_des"], rec["angles_true"], rec["angles_des"])
-    lost = metrics.lost_track_at(t, off, _windows(cols))
+    lost = metrics.lost_track_at(t, off, windows_of(cols))
     duration = out.summary["duration_s"]
     if lost is not None:            # the run is cut where the unmanaged platform was lost
         keep = t < lost
         t, dtau_max, duration = t[keep], dtau_max[keep], lost
         cols = [c for c in cols if c["t_onset"] < lost]      # their windows end before `lost`
-    windows = _windows(cols)
+    windows = windows_of(cols)
     refractory = s.management_duration + s.end_hold + s.recovery_duration
     return {"collision_free_s": metrics.collision_free_s(duration, cols), "lost_track_at_s": lost,
             "collisions_cut": len(out.summary["collisions"]) - len(cols),
             "rows": metrics.threshold_sweep(t, dtau_max, windows, thresholds, refractory)}
 
 
-def _windows(cols: Sequence[dict]) -> list[tuple[float, float]]:
-    return [(c["t_onset"], c["t_end_true"] + MATCH_GRACE_S) for c in cols]
-
-
 def off_track(p_true: np.ndarray, p_des: np.ndarray, angles_true: np.ndarray, angles_des: np.ndarray) -> np.ndarray:
     """Ticks where the platform is further from the desired pose than OFF_TRACK_M or
     OFF_TRACK_RAD (in any Euler angle, wrapped)."""
-    dang = np.angle(np.exp(1j * (angles_true - angles_des)))
+    dang = wrapped_difference(angles_true, angles_des)
     return (np.linalg.norm(p_true - p_des, axis=1) > OFF_TRACK_M) | (np.abs(dang).max(axis=1) > OFF_TRACK_RAD)
 
 

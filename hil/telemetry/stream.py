@@ -178,8 +178,9 @@ class Telemetry:
                                                fill_mode=rr.components.FillMode.Solid), static=True)
         s.log("world/platform_desired/box", rr.Boxes3D(half_sizes=[self.box], colors=[(60, 160, 60, 90)],
                                                        fill_mode=wire), static=True)
-        s.log("signals/f_eq/end_level", rr.SeriesLines(colors=[(40, 160, 40)], names=["end 5 N"]), static=True)
-        s.log("signals/f_eq/severe_level", rr.SeriesLines(colors=[(220, 40, 40)], names=["severe 10 N"]),
+        end, severe = self.levels
+        s.log("signals/f_eq/end_level", rr.SeriesLines(colors=[(40, 160, 40)], names=[f"end {end:g} N"]), static=True)
+        s.log("signals/f_eq/severe_level", rr.SeriesLines(colors=[(220, 40, 40)], names=[f"severe {severe:g} N"]),
               static=True)
         s.log("signals/dtau/threshold", rr.SeriesLines(colors=[(0, 0, 0)], names=["T_h"]), static=True)
         for i in range(8):
