@@ -147,28 +147,29 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     from hil.drivers.bus import open_buses
     from hil.drivers.endpoints import PlantEndpoint
     from hil.plant.emulated import EmulatedPlant
+    from hil.plant.faults import FaultInjector
     from hil.plant.physics import Plant
     from hil.run import layout_of
+    from hil.runtime.clock import RealtimeClock
 
     cfg = load_config(args.config)
     scenario = _scenario(args, cfg)
     buses = open_buses(cfg.can.channels)
-    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout_of(cfg), buses, rate_hz=cfg.control.rate_hz))
-    dt = cfg.period
+    faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
+    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout_of(cfg), buses, rate_hz=cfg.control.rate_hz),
+                          faults)
     n = round((args.duration or scenario.duration) * cfg.control.rate_hz)
     late = 0
     print(f"emulating {scenario.name} for {n} ticks on {[c.channel for c in cfg.can.channels]}", flush=True)
+    clock = RealtimeClock(cfg.period)
     t0 = time.perf_counter()
+    clock.start()
     plant.publish(0.0)
     try:
         for k in range(n):
-            deadline = t0 + (k + 1) * dt
-            while (now := time.perf_counter()) < deadline:
-                if deadline - now > 3e-4:
-                    time.sleep(deadline - now - 2e-4)
-            plant.step(now - t0)
-            if time.perf_counter() - t0 > (k + 2) * dt:
-                late += 1
+            tick = clock.wait(k + 1)
+            plant.step(tick.stamp)
+            late += clock.late(tick, 0.0, time.perf_counter())
     except KeyboardInterrupt:
         pass
     finally:

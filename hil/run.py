@@ -31,7 +31,8 @@ from hil.runtime.loop import LoopResult, run_loop
 from hil.runtime.supervisor import Supervisor
 from hil.runtime.trajectory import QuinticTrajectory
 from hil.scenario import Scenario
-from hil.telemetry.stream import SERVE_GRPC_PORT, SERVE_WEB_PORT, TelemetryProcess, start_server, stop_server
+from hil.telemetry.flusher import TelemetryProcess
+from hil.telemetry.server import SERVE_GRPC_PORT, SERVE_WEB_PORT, start_server, stop_server
 
 
 @dataclass

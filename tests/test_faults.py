@@ -18,7 +18,7 @@ from hil.evaluation.sweep import evaluate
 from hil.plant.faults import FaultInjector
 from hil.run import run
 from hil.scenario import Fault, Scenario
-from hil.telemetry.stream import read_recording
+from hil.telemetry.readback import read_recording
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECKS = SensorChecks(tension_min=-10.0, tension_max=500.0, frozen_ticks=3, drum_speed_max=60.0)

@@ -11,7 +11,8 @@ from scipy.spatial.transform import Rotation
 from hil.run import run
 from hil.runtime.pose import quaternions_xyzw, rotation
 from hil.scenario import Collision, Scenario
-from hil.telemetry.stream import CABLE_COLOURS, cable_states, read_recording
+from hil.telemetry.layout import CABLE_COLOURS, cable_states
+from hil.telemetry.readback import read_recording
 
 
 def _seconds(col) -> np.ndarray:
@@ -112,7 +113,7 @@ def _listeners(port: int) -> set[str]:
 
 
 def test_serve_mode_listens_on_loopback_only_and_stops_with_the_run(tmp_path):
-    from hil.telemetry.stream import start_server, stop_server
+    from hil.telemetry.server import start_server, stop_server
 
     grpc, web = _free_port(), _free_port()
     proc = start_server(grpc, web)

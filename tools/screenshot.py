@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 from hil.config import load_config  # noqa: E402
 from hil.run import run  # noqa: E402
 from hil.scenario import Collision, Scenario  # noqa: E402
-from hil.telemetry.stream import start_server, stop_server  # noqa: E402
+from hil.telemetry.server import start_server, stop_server  # noqa: E402
 
 GRPC_PORT, WEB_PORT = 9887, 9097
 CHROMIUM_ARGS = ("--headless=new", "--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",

@@ -103,7 +103,7 @@ def _norm(v: np.ndarray) -> float:
 
 
 class Plant:
-    def __init__(self, cfg: Config, scenario: Scenario, seed: int | None = None):
+    def __init__(self, cfg: Config, scenario: Scenario):
         pc = cfg.plant
         self.cfg = cfg
         self.robot: CableRobot = build_robot(
@@ -118,7 +118,7 @@ class Plant:
         self.hang_point = np.array(pc.comm_cable.hang_point)
         self.comm_weight = pc.comm_cable.mass_per_length * cfg.robot.gravity
         self.hand_k, self.hand_c, self.hand_max_force = pc.hand.stiffness, pc.hand.damping, pc.hand.max_force
-        self.rng = np.random.default_rng(scenario.seed if seed is None else seed)
+        self.rng = np.random.default_rng(scenario.seed)
         self.noise = pc.tension_noise
         self.tension_range = pc.tension_range
         self.counts_per_rad = pc.encoder_counts_per_rev / (2 * np.pi)

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+from hil.runtime.clock import clock_for
 from hil.runtime.supervisor import Measurement, Supervisor, TickOutput
 
 STAGES = ("read", "update", "write", "plant")
@@ -66,24 +67,16 @@ def run_loop(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_ti
 
 def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_tick: OnTick,
            should_stop: Callable[[], str | None]) -> LoopResult:
-    dt = sup.cfg.period
     perf = time.perf_counter
+    clk = clock_for(clock, sup.cfg.period)
     misses = 0
     done = 0
     stopped = None
     wall0 = perf()
+    clk.start()
     for k in range(n_ticks):
-        t = k * dt
-        jitter = 0.0
-        if clock == "realtime":
-            deadline = wall0 + t
-            while (now := perf()) < deadline:
-                if deadline - now > 3e-4:
-                    time.sleep(deadline - now - 2e-4)
-            jitter = perf() - deadline
-            stamp = perf() - wall0
-        else:
-            stamp = t
+        tick_time = clk.wait(k)
+        t, stamp, jitter = tick_time.t, tick_time.stamp, tick_time.jitter
         c0 = perf()
         meas = sup.read(stamp)
         c1 = perf()
@@ -94,7 +87,7 @@ def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_tick
         if peer is not None:
             peer.step(stamp)
         c4 = perf()
-        late = c4 - wall0 > t + dt if clock == "realtime" else c3 - c0 > dt
+        late = clk.late(tick_time, c0, c4 if clk.realtime else c3)
         misses += late
         on_tick(k, t, stamp, meas, tick, [c1 - c0, c2 - c1, c3 - c2, c4 - c3], jitter, late)
         done = k + 1

@@ -1,4 +1,4 @@
-"""Rerun telemetry, off the 1 kHz path.
+"""What the telemetry process sends to Rerun, batch by batch, from the run's record (and the stream it sends on).
 
 The tick only writes its row into the Recorder's preallocated arrays (hil.evaluation.records), which
 live in shared memory when telemetry is on. A flusher in its own process
@@ -10,71 +10,21 @@ measured in docs/performance.md). The state machine's events reach it through a 
 and go out as a text log at their own time. When the run ends, a last flush sends what
 is left, so a recording is complete up to the stop.
 
-Entity paths, cables numbered 1..8:
-  world/frame, world/pulleys, world/cables/cable_i (coloured by state), world/platform
-  (the plant's true pose), world/platform_desired, world/hand (the plant's ground truth);
-  signals/dtau/cable_i and signals/dtau/threshold, signals/g/cable_i, signals/f_eq/{value,
-  end_level, severe_level}, signals/tension/{measured,desired}/cable_i, signals/tau_max/
-  cable_i, signals/corrector/cable_i, signals/motor_torque/cable_i; collided/{measured,
-  desired, tau_max, corrector, contact_force} (the cable being handled, NaN otherwise);
-  safety/state, timing/tick_us, timing/deadline_miss, tracking/position_error_mm,
-  truth/contact_force; events/<kind> (TextLog, one entity per kind of event).
-Timelines: sim_time (every run), wall_time (real-time runs).
+Entity paths and timelines: hil.telemetry.layout.
 """
 
 from __future__ import annotations
 
-import contextlib
-import os
-import shutil
-import signal
-import socket
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from hil.evaluation.records import Recorder
 from hil.runtime.model import CableRobot, igem_reference
 from hil.runtime.pose import quaternions_xyzw, rotation
-
-CABLE_COLOURS = {"normal": (170, 170, 170), "collided": (230, 40, 40), "released": (255, 150, 0),
-                 "slack": (60, 120, 255)}
-SLACK_N = 0.5
-EVENT_LEVELS = {"detected": "WARN", "protective_stop": "WARN", "fault": "ERROR", "infeasible": "WARN",
-                "escalated": "WARN"}
-SERVE_GRPC_PORT, SERVE_WEB_PORT = 9877, 9090
-
-
-def blueprint() -> rrb.Blueprint:
-    """The layout a run opens on: the robot in 3D, dtau with its threshold, the collided cable
-    in detail and the events; the other signals in tabs."""
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial3DView(origin="world", name="CRAFT (3D; platform and hand: plant truth)"),
-                rrb.TextLogView(origin="events", name="events"),
-                row_shares=[3, 1]),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="signals/dtau", name="dtau per cable, with T_h"),
-                rrb.TimeSeriesView(origin="collided", name="collided cable"),
-                rrb.Tabs(
-                    rrb.TimeSeriesView(origin="signals/g", name="|g(x)|"),
-                    rrb.TimeSeriesView(origin="signals/f_eq", name="|f_eq|"),
-                    rrb.TimeSeriesView(origin="signals/tension", name="tensions"),
-                    rrb.TimeSeriesView(origin="signals/corrector", name="joint corrector"),
-                    rrb.TimeSeriesView(origin="signals/motor_torque", name="motor torques"),
-                    rrb.TimeSeriesView(origin="timing", name="timing"),
-                    rrb.TimeSeriesView(origin="tracking", name="tracking"),
-                ),
-                row_shares=[2, 2, 2]),
-            column_shares=[1, 1]),
-        rrb.TimePanel(state="collapsed"), collapse_panels=False)
+from hil.telemetry.layout import CABLE_COLOURS, EVENT_LEVELS, blueprint, cable_states
 
 
 def open_stream(mode: str, out_dir: Path, name: str, server_url: str | None = None) -> rr.RecordingStream | None:
@@ -92,58 +42,6 @@ def open_stream(mode: str, out_dir: Path, name: str, server_url: str | None = No
     else:
         raise ValueError(f"unknown rerun mode {mode!r}")
     return stream
-
-
-def start_server(grpc_port: int, web_port: int, *files: str) -> subprocess.Popen:
-    """`rerun --serve-web` bound to 127.0.0.1 (gRPC proxy and web viewer), optionally with files;
-    the CLI's usage analytics switched off first (no traffic leaves 127.0.0.1)."""
-    exe = str(Path(sys.executable).with_name("rerun"))
-    if not Path(exe).exists():
-        exe = shutil.which("rerun") or "rerun"
-    subprocess.run([exe, "analytics", "disable"], capture_output=True, check=False)
-    proc = subprocess.Popen([exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
-                             "--web-viewer-port", str(web_port), *files],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = time.monotonic() + 20.0
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", grpc_port)) == 0:
-                return proc
-        if proc.poll() is not None:
-            raise RuntimeError(f"rerun server exited with {proc.returncode}")
-        time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError(f"rerun server did not listen on 127.0.0.1:{grpc_port} within 20 s")
-
-
-def stop_server(proc: subprocess.Popen) -> None:
-    """The server and its children (the `rerun` entry point runs the real binary as a child, in
-    the same process group): SIGTERM, then SIGKILL for whatever is left after 5 s."""
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGTERM)
-    with contextlib.suppress(subprocess.TimeoutExpired):
-        proc.wait(timeout=5.0)
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        try:
-            os.killpg(proc.pid, 0)            # anyone left in the group?
-        except ProcessLookupError:
-            return
-        time.sleep(0.05)
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGKILL)
-
-
-def cable_states(rec_slice: dict[str, np.ndarray]) -> np.ndarray:
-    """Each cable's state per tick: 0 normal, 1 collided and identified, 2 being released, 3 slack."""
-    n = rec_slice["tau_m"].shape[0]
-    state = np.zeros((n, 8), int)
-    collided = rec_slice["collided"].astype(int)
-    rows = np.flatnonzero(collided > 0)
-    state[rows, collided[rows] - 1] = 1
-    state[rec_slice["q_offset"] < -1e-6] = 2
-    state[rec_slice["tau_m"] < SLACK_N] = 3
-    return state
 
 
 class Telemetry:
@@ -292,92 +190,3 @@ class Telemetry:
                 detail = ", ".join(f"{k} {v}" for k, v in ev.items() if k not in ("t", "kind"))
                 level = EVENT_LEVELS.get(ev["kind"], "INFO")
                 self.stream.log(f"events/{ev['kind']}", rr.TextLog(f"{ev['kind']}: {detail}", level=level))
-
-
-
-def read_recording(path: str | Path, contents: list[str], index: str = "sim_time"):
-    """The recording's rows for the entity patterns (e.g. "/signals/dtau/**"), as a pyarrow
-    table with one column per entity and component, read back through a Rerun server on
-    127.0.0.1 (rerun-sdk 0.41: the catalog API; the old rerun.dataframe is gone)."""
-    with rr.server.Server(host="127.0.0.1", datasets={"run": [str(path)]}) as server:
-        ds = server.client().get_dataset("run")
-        return ds.filter_contents(contents).reader(index=index).to_arrow_table()
-
-
-def _flusher_main(shm_name: str, n: int, cfg, mode: str, out_dir: str, name: str, server_url: str | None,
-                  realtime: bool, events, stop, batches) -> None:
-    """The telemetry process: attach to the run's shared record, stream it until told to stop."""
-    import queue
-
-    from hil.runtime.model import build_robot
-
-    # Ctrl-C reaches the whole process group: the run decides when the flusher stops (it sends
-    # the rest first); if the run's process dies, the flusher flushes and ends by itself.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    parent = os.getppid()
-    rec = Recorder(n, attach_to=shm_name)
-    stream = open_stream(mode, Path(out_dir), name, server_url)
-    received: list[dict] = []
-    tel = Telemetry(stream, rec, build_robot(cfg), cfg, [received], realtime)
-    tel.log_static()
-
-    def drain() -> None:
-        while True:
-            try:
-                received.append(events.get_nowait())
-            except queue.Empty:
-                return
-
-    while not stop.wait(tel.period_s) and os.getppid() == parent:
-        drain()
-        tel.flush()
-    drain()
-    tel.flush()
-    stream.flush()
-    stream.disconnect()
-    batches.value = tel.batches
-
-
-class TelemetryProcess:
-    """The run's side of the telemetry process: starts it, hands it the events (a light thread
-    that looks at the event lists every 0.2 s), stops it and waits for its last batch."""
-
-    def __init__(self, rec: Recorder, cfg, mode: str, out_dir: Path, name: str, event_lists: list[list[dict]],
-                 realtime: bool, server_url: str | None = None):
-        import multiprocessing as mp
-
-        ctx = mp.get_context("spawn")
-        self.events, self.stop, self.batches = ctx.Queue(), ctx.Event(), ctx.Value("i", 0)
-        self.event_lists, self.sent = event_lists, [0] * len(event_lists)
-        self.proc = ctx.Process(target=_flusher_main, name="telemetry", daemon=True,
-                                args=(rec.shared_name, rec.n, cfg, mode, str(out_dir), name, server_url, realtime,
-                                      self.events, self.stop, self.batches))
-        self._done = threading.Event()
-        self._thread = threading.Thread(target=self._forward_loop, name="telemetry-events", daemon=True)
-
-    def start(self) -> TelemetryProcess:
-        self.proc.start()
-        self._thread.start()
-        return self
-
-    def _forward(self) -> None:
-        for j, lst in enumerate(self.event_lists):
-            for ev in lst[self.sent[j]:]:
-                self.events.put(ev)
-                self.sent[j] += 1
-
-    def _forward_loop(self) -> None:
-        while not self._done.wait(0.2):
-            self._forward()
-
-    def close(self, timeout: float = 120.0) -> int:
-        """Last events, then stop and wait for the last batch; the number of batches sent."""
-        self._done.set()
-        self._thread.join()
-        self._forward()
-        self.stop.set()
-        self.proc.join(timeout)
-        if self.proc.is_alive():
-            self.proc.terminate()
-        return self.batches.value

@@ -1,0 +1,77 @@
+"""The loop's two clocks, one implementation for `hil run` and `hil emulate`.
+
+lockstep: simulated time, tick k at k * period, as fast as the CPU allows.
+realtime: the wall clock, absolute deadlines t0 + k * period (no drift): sleep until shortly before,
+then spin the last SPIN_S, so the wake-up is late by the scheduler's latency only.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+SPIN_S = 2e-4           # s: spun, not slept, before a deadline
+SLEEP_FROM_S = 3e-4     # s: sleep only when the deadline is further than this
+
+
+@dataclass(frozen=True)
+class Tick:
+    k: int            # the period's index
+    t: float          # s: the loop's time of the period, k * period
+    stamp: float      # s: the time the tick's frames carry (t in lock-step, the wall clock since start in real time)
+    jitter: float     # s: how late the wake-up was (0 in lock-step)
+
+
+class LockstepClock:
+    """Simulated time: every tick is on time; `late` says a tick computed for longer than a period."""
+
+    realtime = False
+
+    def __init__(self, period: float):
+        self.period = period
+
+    def start(self) -> None:
+        """Start the clock (nothing to do in simulated time)."""
+
+    def wait(self, k: int) -> Tick:
+        return Tick(k, k * self.period, k * self.period, 0.0)
+
+    def late(self, tick: Tick, began: float, ended: float) -> bool:
+        """began, ended: perf_counter() around the supervisor's read, update and write (s)."""
+        return ended - began > self.period
+
+
+class RealtimeClock:
+    """The wall clock: `wait(k)` returns at t0 + k * period (or at once if that has passed)."""
+
+    realtime = True
+
+    def __init__(self, period: float):
+        self.period = period
+        self.wall0 = time.perf_counter()
+
+    def start(self) -> None:
+        """t0 := now."""
+        self.wall0 = time.perf_counter()
+
+    def wait(self, k: int) -> Tick:
+        perf = time.perf_counter
+        deadline = self.wall0 + k * self.period
+        while (now := perf()) < deadline:
+            if deadline - now > SLEEP_FROM_S:
+                time.sleep(deadline - now - SPIN_S)
+        woke = perf()
+        return Tick(k, k * self.period, woke - self.wall0, woke - deadline)
+
+    def late(self, tick: Tick, began: float, ended: float) -> bool:
+        """The tick's work ended (ended: perf_counter(), s) after its period's deadline, the start of the next one."""
+        return ended - self.wall0 > tick.t + self.period
+
+
+def clock_for(name: str, period: float) -> LockstepClock | RealtimeClock:
+    """'lockstep' or 'realtime'; ValueError for another name."""
+    if name == "lockstep":
+        return LockstepClock(period)
+    if name == "realtime":
+        return RealtimeClock(period)
+    raise ValueError(f"unknown clock {name!r}: lockstep or realtime")

@@ -1,0 +1,62 @@
+"""What a run looks like in Rerun: entity paths, cable colours and states, the blueprint it opens on.
+
+Entity paths, cables numbered 1..m:
+  world/frame, world/pulleys, world/cables/cable_i (coloured by state), world/platform
+  (the plant's true pose), world/platform_desired, world/hand (the plant's ground truth);
+  signals/dtau/cable_i and signals/dtau/threshold, signals/g/cable_i, signals/f_eq/{value,
+  end_level, severe_level}, signals/tension/{measured,desired}/cable_i, signals/tau_max/
+  cable_i, signals/corrector/cable_i, signals/motor_torque/cable_i; collided/{measured,
+  desired, tau_max, corrector, contact_force} (the cable being handled, NaN otherwise);
+  safety/state, timing/tick_us, timing/deadline_miss, tracking/position_error_mm,
+  truth/contact_force; events/<kind> (TextLog, one entity per kind of event).
+Timelines: sim_time (every run), wall_time (real-time runs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rerun.blueprint as rrb
+
+CABLE_COLOURS = {"normal": (170, 170, 170), "collided": (230, 40, 40), "released": (255, 150, 0),
+                 "slack": (60, 120, 255)}
+SLACK_N = 0.5
+EVENT_LEVELS = {"detected": "WARN", "protective_stop": "WARN", "fault": "ERROR", "infeasible": "WARN",
+                "escalated": "WARN"}
+
+
+def blueprint() -> rrb.Blueprint:
+    """The layout a run opens on: the robot in 3D, dtau with its threshold, the collided cable
+    in detail and the events; the other signals in tabs."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="world", name="CRAFT (3D; platform and hand: plant truth)"),
+                rrb.TextLogView(origin="events", name="events"),
+                row_shares=[3, 1]),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="signals/dtau", name="dtau per cable, with T_h"),
+                rrb.TimeSeriesView(origin="collided", name="collided cable"),
+                rrb.Tabs(
+                    rrb.TimeSeriesView(origin="signals/g", name="|g(x)|"),
+                    rrb.TimeSeriesView(origin="signals/f_eq", name="|f_eq|"),
+                    rrb.TimeSeriesView(origin="signals/tension", name="tensions"),
+                    rrb.TimeSeriesView(origin="signals/corrector", name="joint corrector"),
+                    rrb.TimeSeriesView(origin="signals/motor_torque", name="motor torques"),
+                    rrb.TimeSeriesView(origin="timing", name="timing"),
+                    rrb.TimeSeriesView(origin="tracking", name="tracking"),
+                ),
+                row_shares=[2, 2, 2]),
+            column_shares=[1, 1]),
+        rrb.TimePanel(state="collapsed"), collapse_panels=False)
+
+
+def cable_states(rec_slice: dict[str, np.ndarray]) -> np.ndarray:
+    """Each cable's state per tick: 0 normal, 1 collided and identified, 2 being released, 3 slack."""
+    n = rec_slice["tau_m"].shape[0]
+    state = np.zeros((n, 8), int)
+    collided = rec_slice["collided"].astype(int)
+    rows = np.flatnonzero(collided > 0)
+    state[rows, collided[rows] - 1] = 1
+    state[rec_slice["q_offset"] < -1e-6] = 2
+    state[rec_slice["tau_m"] < SLACK_N] = 3
+    return state

@@ -1,0 +1,55 @@
+"""Rerun's server and web viewer on 127.0.0.1 (`--rerun serve`): start, wait until it listens, stop its group."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SERVE_GRPC_PORT, SERVE_WEB_PORT = 9877, 9090
+
+
+def start_server(grpc_port: int, web_port: int, *files: str) -> subprocess.Popen:
+    """`rerun --serve-web` bound to 127.0.0.1 (gRPC proxy and web viewer), optionally with files;
+    the CLI's usage analytics switched off first (no traffic leaves 127.0.0.1)."""
+    exe = str(Path(sys.executable).with_name("rerun"))
+    if not Path(exe).exists():
+        exe = shutil.which("rerun") or "rerun"
+    subprocess.run([exe, "analytics", "disable"], capture_output=True, check=False)
+    proc = subprocess.Popen([exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+                             "--web-viewer-port", str(web_port), *files],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", grpc_port)) == 0:
+                return proc
+        if proc.poll() is not None:
+            raise RuntimeError(f"rerun server exited with {proc.returncode}")
+        time.sleep(0.1)
+    proc.kill()
+    raise RuntimeError(f"rerun server did not listen on 127.0.0.1:{grpc_port} within 20 s")
+
+
+def stop_server(proc: subprocess.Popen) -> None:
+    """The server and its children (the `rerun` entry point runs the real binary as a child, in
+    the same process group): SIGTERM, then SIGKILL for whatever is left after 5 s."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGTERM)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout=5.0)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)            # anyone left in the group?
+        except ProcessLookupError:
+            return
+        time.sleep(0.05)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
