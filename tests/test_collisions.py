@@ -6,16 +6,17 @@ import json
 import numpy as np
 import pytest
 
+from hil.config import DATA
 from hil.run import run
 from hil.scenario import Scenario, load_scenarios
-
-from .collision_cases import MINOR_TIMES, minor_case
 
 # Measured misidentifications by `composite` (docs/safety.md): the diagonal pairs the paper
 # warns about. Strict: if one of them starts to pass, the doc and this list must change.
 KNOWN_MISIDENTIFIED = {(3, 33.0): 7, (4, 28.0): 8, (8, 5.0): 4}
 
-CASES = [(c, t) for c, times in MINOR_TIMES.items() for t in times]
+PRESSES = {(s.collisions[0].cable, s.collisions[0].start): s
+           for s in load_scenarios(DATA / "scenarios" / "presses.yaml")}
+CASES = sorted(PRESSES)
 
 
 def run_case(cfg, tmp_path, scenario, **kw):
@@ -26,7 +27,7 @@ def run_case(cfg, tmp_path, scenario, **kw):
 @pytest.mark.slow
 @pytest.mark.parametrize(("cable", "start"), CASES, ids=[f"cable{c}-t{t:g}" for c, t in CASES])
 def test_minor_collision(cfg, tmp_path, cable, start):
-    out, s = run_case(cfg, tmp_path, minor_case(cable, start))
+    out, s = run_case(cfg, tmp_path, PRESSES[cable, start])
     rec = out.recorder
     (col,) = s["collisions"]
     kinds = [e["kind"] for e in s["events"]]

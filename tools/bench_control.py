@@ -18,11 +18,8 @@ import contextlib
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from hil.config import load_config
 from hil.runtime.control import joint_reference

@@ -14,18 +14,14 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from hil.config import load_config  # noqa: E402
-from hil.run import run  # noqa: E402
-from hil.scenario import Collision, Scenario  # noqa: E402
-from hil.telemetry.server import start_server, stop_server  # noqa: E402
+from hil.config import load_config
+from hil.run import run
+from hil.scenario import Collision, Scenario
+from hil.telemetry.server import start_server, stop_server
 
 GRPC_PORT, WEB_PORT = 9887, 9097
 CHROMIUM_ARGS = ("--headless=new", "--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
@@ -63,7 +59,8 @@ def screenshot(url: str, out: Path, wait_s: float) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rrd", type=Path)
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "figures" / "rerun-web.png")
+    docs = Path(__file__).resolve().parent.parent / "docs"
+    ap.add_argument("--out", type=Path, default=docs / "figures" / "rerun-web.png")
     ap.add_argument("--wait", type=float, default=60.0)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:

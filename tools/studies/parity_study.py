@@ -31,12 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from hil.config import load_config  # noqa: E402
-from hil.runtime.model import build_robot, igem, unstretched_from_angle  # noqa: E402
-from hil.runtime.pose import rotation  # noqa: E402
+from hil.config import load_config
+from hil.runtime.model import build_robot, igem, unstretched_from_angle
+from hil.runtime.pose import rotation
 
 
 def detections(state: np.ndarray) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Detection latency and identification accuracy of every identifier, on the collisions
 of the safety tests: a minor collision on each cable at two trajectory times
-(tests/collision_cases.py), the paper's Fig. 5 sequence and its severe collisions
+(config/scenarios/presses.yaml), the paper's Fig. 5 sequence and its severe collisions
 (config/scenarios/paper.yaml).
 
     .venv/bin/python tools/safety_report.py [--jobs 2] [--json OUT] [--records DIR]
@@ -14,28 +14,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
-
-from collision_cases import MINOR_TIMES, minor_case  # noqa: E402
-
-from hil.config import load_config  # noqa: E402
-from hil.run import run  # noqa: E402
-from hil.safety.identification import IDENTIFIERS  # noqa: E402
-from hil.scenario import load_scenarios  # noqa: E402
+from hil.config import DATA, load_config
+from hil.run import run
+from hil.safety.identification import IDENTIFIERS
+from hil.scenario import load_scenarios
 
 
 def scenarios():
-    cases = [minor_case(c, t) for c, times in MINOR_TIMES.items() for t in times]
-    paper = {s.name: s for s in load_scenarios(ROOT / "config" / "scenarios" / "paper.yaml")}
+    cases = load_scenarios(DATA / "scenarios" / "presses.yaml")
+    paper = {s.name: s for s in load_scenarios(DATA / "scenarios" / "paper.yaml")}
     return cases + [paper[n] for n in ("fig4-cable8", "fig5-sequence-8-4-7", "fig8-minor-strategy1",
                                        "fig9-severe-strategy1", "fig11-severe-strategy2")]
 
