@@ -1,4 +1,4 @@
-"""Scenario files (BRIEF, contracts): a YAML list of scenarios, each with name,
+"""Scenario files (docs/decisions.md, contracts): a YAML list of scenarios, each with name,
 seed, duration, an optional trajectory, and the collisions the emulated hand makes."""
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ class Collision(Strict):
 
 
 class Fault(Strict):
-    """A fault the emulated plant injects (issue: fail safe). sensor: what is faulty; for
+    """A fault the emulated plant injects (hil.plant.faults). sensor: what is faulty; for
     `crash` (the plant stops publishing and listening, for good) sensor and cable are moot."""
 
     kind: Literal["drop", "delay", "stuck", "noise", "crash"]

@@ -1,4 +1,4 @@
-"""What the safety pipeline asks of the controller for the next tick (BRIEF, point 5)."""
+"""What the safety pipeline asks of the controller for the next tick (docs/decisions.md, point 5)."""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ the 0-based cable and how clearly it won (same unit as its criterion).
 - largest:   the cable with the largest dtau (the paper's first heuristic; the baseline).
 - gx:        the smallest |g(x)|, eq. (16): g(x) = ||sum_{i != x} u_id dtau_i|| - |dtau_x|.
 - composite: the paper's criterion: the two largest dtau intersected with the two smallest
-             |g|. Rule for what the paper leaves open (BRIEF, point 2): one cable in the
+             |g|. Rule for what the paper leaves open (docs/decisions.md, point 2): one cable in the
              intersection: it. Two (the same pair both ways): the smaller |g|, since g is
              the criterion the paper adds for what dtau gets wrong (diagonal pairs). None:
              of the two largest dtau, the one with the smaller |g| (a collision raises the

@@ -1,46 +1,19 @@
-"""The collision state machine: one per supervisor, stepped once a tick.
+"""The collision state machine: one per supervisor, stepped once a tick; it sequences the pure functions of the package.
 
-    monitoring --detect--> managing --end detected--> recovering --done--> monitoring
-                             |  ^                         |
-                             escalate (minor -> severe)   detect: a new collision
+    monitoring --detect--> identifying --> managing --end detected--> recovering --done--> monitoring
+                                             |  ^                         |
+                                             escalate (minor -> severe)   detect: the hand again
 
-monitoring: dtau against T_h (eq. 10). On detection the trajectory is held at once.
-identifying: identify_delay later (0 for CRAFT: at once, the paper's "at that moment"),
-    identify on dtau averaged over the last identify_window, classify (eq. 17), start the
-    strategy. A delay lets a light press grow out of the noise, but lets a strong one load
-    its diagonal partner more: measured both ways in docs/safety.md; 0 did best overall.
-managing: the strategy's action; |f_eq| (eq. 17, without the collided cable, averaged
-    over the same window) is watched: above severe_force a minor collision becomes
-    severe, and with strategy `auto` Strategy 2's release starts then (the tension
-    reduction goes on from where it is). The end: |f_eq| < end_force held for end_hold,
-    counted once the management ramp is over: before that, |f_eq| mixes the collision with
-    the ramp itself, and a light press can sit under 5 N from the start (the collision-free
-    |f_eq| is about 3 N here: model error). The paper's Fig. 12 fits this reading: 5 s of
-    management after 32.6 s, then 1 s quiet, detected at 39.5 s. While a collision is
-    handled, a collided cable carrying less than its desired tension has its shortfall
-    counted back into f_eq (classification.end_force): a hand only adds tension, and a cable
-    that Strategy 2 has released goes slack once the hand is gone; eq. (17) alone would read
-    its missing tension as a force on the platform and, at a pose that needs that cable,
-    never see the end (37 of 52 Strategy 2 cases of the sweep, before this). With a slack
-    cable the end means "the hand no longer loads it", not "the hand is gone": the recovery
-    winds the cable back, and a hand still there loads it again (see recovering).
-recovering: back to nominal over recovery_duration (release first, then the bounds).
-While managing and recovering, the trajectory is brought to rest (`pause`, on for CRAFT)
-and resumed once recovered. The paper does not say; we do it because with one drum
-frozen (Strategy 1, a non-backdrivable winch) the platform cannot follow a moving
-trajectory: the frozen cable would be stretched or slackened by the motion itself
-(tens of newtons within a second: measured in docs/safety.md), and a cable that
-moves keeps sweeping into the person's hand.
-A new collision while managing or recovering is not detected as a new one: the desired
-tensions are not the collision-free ones then, and the recovery's own transients would
-raise false alarms. On the managed cable, a collision prolongs the management (|f_eq|
-stays high, so its end waits), and during recovery the recovering cable's dtau over T_h
-sends it back to managing (the hand is still, or again, on it). A collision on another
-cable is detected once the recovery is over, at most recovery_duration later: the price
-of not acting on dtau that the pipeline itself has made meaningless.
-
-Every transition is a time-stamped event; the action computed at tick k is applied at
-tick k + 1 (BRIEF, point 5).
+monitoring: dtau against T_h (eq. 10); on detection the trajectory is held at once (docs/decisions.md, point 6).
+identifying: identify_delay later (point 7), identify on dtau averaged over identify_window, classify (eq. 17),
+    start the strategy.
+managing: the strategy's action; |f_eq| (eq. 17 without the collided cable, same window) above severe_force
+    makes a minor collision severe (with strategy `auto`, Strategy 2's release starts then). The end:
+    |f_eq| < end_force held for end_hold, counted once the management ramp is over (point 10).
+recovering: back to nominal over recovery_duration (point 11); the recovering cable's dtau over T_h
+    sends it back to managing. A collision on another cable is seen once monitoring again (point 12).
+Every transition is a time-stamped event (cables 1..m in events); the action computed at tick k is
+applied at tick k + 1 (point 5).
 """
 
 from __future__ import annotations
@@ -315,10 +288,8 @@ class CollisionSupervisor:
                            float(a.q_offset_rate[cable]))
 
     def _effective_action(self, inp: SafetyInputs, cable: int) -> CableAction:
-        """The action as the controller applied it: a bound under the pose's floor (BRIEF point 4)
-        acted as the floor. The recovery raises it from there: from the nominal value, its ramp
-        would do nothing until it reached the floor and then lift the desired tension in a
-        fraction of its time (a 5 N jolt on the recovering cable in sweep-005, read as a press)."""
+        """The action as the controller applied it: a bound under the pose's floor acted as the floor,
+        and the recovery raises it from there (docs/decisions.md, points 4 and 11)."""
         act = self._cable_action(cable)
         floor = inp.tension_floor
         if floor is not None and floor[0] == cable and floor[1] > act.tau_max:

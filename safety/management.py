@@ -1,34 +1,15 @@
-"""Collision management (Section V) as functions of time since the strategy started.
+"""Collision management (Section V) and recovery (Section VI) as pure functions of time since the strategy started.
 
+Times in s, tensions in N, lengths in m, drum offsets in rad (<= 0: cable paid out), cables 0-based.
 s(t): a smooth (quintic) fall from 1 to 0 over a duration, zero slope at both ends.
 
-Strategy 1: tau_max of the collided cable falls from its desired tension at detection
-(v_col: the bound bites at once, instead of after the 100 N -> 20 N part of the way)
-to tau_min, tau_max_c = tau_min + (v_col - tau_min) s(t) over the management duration,
-and its Gamma_c is scaled by s(t) to zero.
-
-Strategy 2: Strategy 1's tension reduction, plus the release of eq. (19),
-l_c = alpha tau_m,c l_u / ES, as a drum offset -l_c / r_d paid out no faster than
-release_speed, the cable's joint loop kept at full scale to follow it (BRIEF, point 3).
-The paper computes l_c once, at detection. A hand that goes on pressing after that
-(or a platform whose trajectory carries the cable into the hand) takes up the released
-length and the tension rises again. So once a release has been applied, if the
-collided cable still carries more than its desired tension + T_h (the detection test:
-the hand still loads it), eq. (19) is applied again on top of it, with the tension
-measured then (`next_release`), up to release_max in all. "Desired" is the least tension
-the pose allows the cable (`release_floor`: the controller's floor of BRIEF point 4, from
-the moment its bound is lowered), not tau_min: at a pose that needs the cable (8.5 N
-say), a released cable is pulled taut again by the platform sagging onto it, each
-further release sags it more, and against tau_min + T_h the ratchet ran to 5 cm and 30 mm
-of sag (sweep-006). Nor the desired tension of the tick, which falls with the 5 s ramp:
-against it the release waited for the ramp and relieved the hand later (sweep p50 time
-to relief 1.27 s, against 0.65 s now; docs/safety.md). That gate stays selectable
-(safety.release_until: desired) for a rig that prefers less platform motion.
-
-Recovery (Section VI), from wherever the action is, in two halves with the same s(t):
-first the released length is wound back (the cable taut again on its own geometry),
-then tau_max and the Gamma_c scale return to nominal. Raising the bound while the cable
-is still slack would hand it load it cannot take, and jolt the others.
+Strategy 1: tau_max_c = tau_min + (v_col - tau_min) s(t) over the management duration (v_col: the
+desired tension at detection, docs/decisions.md point 8), and Gamma_c scaled by s(t) to zero.
+Strategy 2: Strategy 1's tension reduction, plus the release of eq. (19), l_c = alpha tau_m,c l_u / ES,
+as a drum offset -l_c / r_d paid out no faster than release_speed, the cable's joint loop kept
+(point 3), applied again while the cable still carries more than its gate + T_h, up to release_max
+(the ratchet, point 9; the gate: `release_floor`).
+Recovery: the released length wound back first, then tau_max and the Gamma_c scale (point 11).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""summary.json of a run (BRIEF, contracts), computed from the recorded arrays."""
+"""summary.json of a run (docs/decisions.md, contracts), computed from the recorded arrays."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """`hil evaluate`: every scenario of a file in lock-step, in parallel over the machine's
-cores, reduced to the metrics of hil/metrics.py (per scenario and in aggregate), with
+cores, reduced to the metrics of hil.evaluation.metrics (per scenario and in aggregate), with
 the paper-style plots and an optional threshold sweep.
 
 Each scenario is one job in a worker process: a run against the emulated plant (its CAN

@@ -1,7 +1,7 @@
 """The emulated CRAFT: the truth on the far side of the bus.
 
 It never shares state with the supervisor: it takes motor torques and gives
-encoder angles and dynamometer tensions (through drivers.plant_side over CAN).
+encoder angles and dynamometer tensions (through hil.drivers.endpoints.PlantEndpoint, over CAN).
 Its robot is built with the config's mismatch factors (mass, ES, friction), it
 carries the unmodelled communication cable, and the emulated hand presses the
 cables as the scenario says. Time advances only through `advance` (one tick,
@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hil.config import Config
-from hil.plant import kernel as kernel
+from hil.plant import kernel
 from hil.runtime.model import CableRobot, build_robot, igem, pulley_exit, unstretched_length
 from hil.runtime.pose import rotation
 from hil.runtime.trajectory import quintic

@@ -98,7 +98,7 @@ class Controller:
                         ) -> tuple[TensionResult, np.ndarray, tuple[int, float] | None, tuple[int, float] | None]:
         """The QP; if it is infeasible because the safety pipeline lowered a bound, that bound is
         lifted to the smallest tension the other cables allow (plus FLOOR_MARGIN) and the QP
-        solved again (BRIEF, point 4). A failure that remains is counted and the last tensions held.
+        solved again (docs/decisions.md, point 4). A failure that remains is counted and the last tensions held.
         With one bound lowered, that smallest tension is also returned, feasible or not: Strategy 2
         stops releasing at it (safety.management)."""
         robot = self.robot
@@ -123,8 +123,8 @@ class Controller:
         return result, held, floor, least
 
     def _least_of(self, c: int, w: np.ndarray, w_ext: np.ndarray, result: TensionResult) -> float | None:
-        """min_feasible_tension, kept while the pose stands (the trajectory is held during
-        management): 72-95 us p50 a call, tools/bench_control.py (docs/performance.md)."""
+        """min_feasible_tension for cable c, kept while the pose (w, w_ext) stands: the trajectory is held
+        during management, and the solve costs tens of microseconds (tools/bench_control.py)."""
         key = self._least_key
         if key is not None and key[0] == c and np.array_equal(key[1], w) and np.array_equal(key[2], w_ext):
             return key[3]

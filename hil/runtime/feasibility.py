@@ -1,5 +1,5 @@
-"""Trajectory check (issue: desired tensions within bounds with a margin, and where
-each cable can be held at tau_min: the workspace in which Strategy 1 can work)."""
+"""Trajectory check: the desired tensions within [tau_min, tau_max] with the config's margin at every
+sampled time, and where each cable can be held at tau_min (the workspace in which Strategy 1 can work)."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 With e = q_d - q the closed loop e'' + Kd e' + Kp e + Ki int(e) = 0 (eq. 1)
 asks for q'' = q_d'' + Kd (q_d' - q') + Kp (q_d - q) + Ki int(q_d - q): the stable
-form of eq. (2) (BRIEF, point 1). Gamma_c = I_m q'' + f_s sign(q_d') + f_v q_d'
+form of eq. (2) (docs/decisions.md, point 1). Gamma_c = I_m q'' + f_s sign(q_d') + f_v q_d'
 (eq. 3) and Gamma_mg = sat(r_d tau_d + scale * Gamma_c) (eq. 7), with a per-cable
 scale that the safety pipeline lowers.
 """

@@ -97,7 +97,7 @@ class TensionDistributor:
 
 def min_feasible_tension(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
                          cable: int) -> float | None:
-    """The smallest tension of `cable` that the other cables' bounds allow (BRIEF, point 4):
+    """The smallest tension of `cable` that the other cables' bounds allow (docs/decisions.md, point 4):
     min tau_c over {tau_min <= tau <= tau_max, cable's upper bound lifted}, an LP in the
     2-D null space solved exactly by its vertices (vectorised; about 105 candidates).
     None when even an unbounded cable cannot make the pose feasible."""
