@@ -125,7 +125,8 @@ can:
       channel: craft1
       bitrate: 1000000
       messages: [TORQUE_CMD_5_8, ENCODER_5_6, ENCODER_7_8, TENSION_5_8]
-  sensor_grace_ticks: 5       # assumption: a sensor older than this many ticks is stale: protective stop
+  sensor_grace_ticks: 20      # a sensor older than this many ticks is stale: protective stop (docs/realtime.md:
+                              # 2.5x the longest stall hil rt-check measured here, 7.8 ms)
   fault_after_ticks: 50       # assumption: still stale this many ticks after the stop: fault (drums held at zero torque)
   startup_timeout_s: 2.0      # assumption: s, a sensor never heard this long after the start: fault (nothing to control on)
   checks:                     # a value that fails one is rejected and counted per sensor
@@ -136,3 +137,13 @@ can:
     rejects_to_stop: 3        # assumption: this many rejected values in a row from one sensor: protective stop
     joint_error_max: 1.0      # assumption: rad, a drum this far from its reference: fault (measured normal max 0.17)
     saturated_ticks_max: 100  # assumption: a torque command saturated this many ticks in a row: fault (measured normal max 26)
+
+realtime:                     # `--rt` (hil.runtime.realtime) and the real-time clock's overrun stop
+  priority: 80                # SCHED_FIFO priority of the loop; the plant process (--plant process) takes one less
+  cpu: 1                      # the loop's CPU; an isolated one on a rig PC (isolcpus=1)
+  plant_cpu: 0                # the emulated plant's CPU with --plant process
+  lock_memory: true           # mlockall: no page faults on the hot path
+  best_effort: false          # without the privilege: refuse (exit 2) rather than run without it
+  rt_time_limit_s: 0.5        # RLIMIT_RTTIME: the kernel stops a FIFO loop that runs 0.5 s without sleeping
+  missed_deadlines_to_stop: 20   # in a row (skipped periods count): protective stop (docs/realtime.md: 2.5x the
+                                 # longest run of overruns hil rt-check measured here; libfranka stops at 20)

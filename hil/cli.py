@@ -1,13 +1,15 @@
-"""The `hil` command: run, evaluate, emulate, hub, bus-load, check-trajectory (docs/decisions.md has the contracts).
+"""The `hil` command: run, evaluate, emulate, rt-check, bus-load, check-trajectory (contracts: docs/decisions.md).
 
 Exit codes: 0 done; 1 a run or check that failed (one line of why); 2 bad input, printed as the one
-line `error: FILE: KEY: REASON` (config, scenario, DBC, bus load) or `error: --OPTION: REASON`."""
+line `error: FILE: KEY: REASON` (config, scenario, DBC, bus load) or `error: --OPTION: REASON`;
+`hil run` also 3 (it ended in a protective stop or a fault) and 128 + N when signal N ended it."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -17,7 +19,7 @@ import numpy as np
 
 from hil import __version__
 from hil.config import DATA, DEFAULT_CONFIG, load_config
-from hil.errors import INPUT_ERRORS, ConfigError, RunError
+from hil.errors import INPUT_ERRORS, ConfigError, OptionError, RunError
 from hil.scenario import Scenario, default_scenario, load_scenarios
 
 MAX_DURATION_S = 7 * 24 * 3600.0     # a week: longer is a typing error, not a run
@@ -42,6 +44,17 @@ def _duration(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
     if not (0.0 < value <= MAX_DURATION_S):
         raise argparse.ArgumentTypeError(f"{text} s: must be above 0 and at most {MAX_DURATION_S:g} s (a week)")
+    return value
+
+
+def _rate(text: str) -> float:
+    """A loop rate in Hz: finite, 1 to 20000."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a rate in Hz: {text!r}") from None
+    if not (1.0 <= value <= 20000.0):
+        raise argparse.ArgumentTypeError(f"{text} Hz: must be from 1 to 20000 Hz")
     return value
 
 
@@ -79,10 +92,15 @@ def cmd_run(args: argparse.Namespace) -> int:
               "instead", file=sys.stderr)
         args.rerun = "save"
     scenario = _scenario(args, cfg)
+    wall = args.rt or args.plant == "process"
+    clock = args.clock or ("realtime" if wall else "lockstep")
+    if clock == "lockstep" and wall:
+        raise OptionError("--clock", "lockstep cannot run with --rt or --plant process: both need the wall clock")
+    args.clock = clock
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     # The line on stderr says the loop starts now (a harness waits for it, tools/two_process.py).
     result = run(cfg, scenario, out, clock=args.clock, duration=args.duration, rerun_mode=args.rerun,
-                 emulate=args.plant == "inline",
+                 plant=args.plant, rt=args.rt,
                  on_start=lambda: print(f"started: {scenario.name}, {args.clock}", file=sys.stderr, flush=True))
     s = result.summary
     tr, tm, te = s["tracking"], s["timing"], s["tension"]
@@ -103,7 +121,19 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"{c['t_end_detected']} s (true end {c['t_end_true']} s)")
     print(f"  false alarms: {s['false_alarms']}")
     print(f"  wrote {out}/summary.json, {out}/can.log" + (f", {out}/recording.rrd" if args.rerun == "save" else ""))
-    return 0
+    return run_exit_code(s)
+
+
+STOPPED_EXIT = 3      # the run went to its end but finished in a protective stop or a fault
+
+
+def run_exit_code(summary: dict) -> int:
+    """0 complete and running; 128 + the signal's number when a signal ended it (130 SIGINT, 143 SIGTERM,
+    129 SIGHUP); STOPPED_EXIT when it ended in a protective stop or a fault."""
+    by = summary.get("stopped_by") or ""
+    if by.startswith("SIG"):
+        return 128 + int(getattr(signal.Signals, by, signal.SIGTERM))
+    return STOPPED_EXIT if summary.get("supervisor_mode") in ("protective_stop", "fault") else 0
 
 
 def _floats(text: str) -> list[float]:
@@ -144,69 +174,48 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_emulate(args: argparse.Namespace) -> int:
     """The emulated plant alone, in real time on the configured buses."""
-    from hil.drivers.bus import open_buses
-    from hil.drivers.endpoints import PlantEndpoint
-    from hil.plant.emulated import EmulatedPlant
-    from hil.plant.faults import FaultInjector
-    from hil.plant.physics import Plant
-    from hil.run import layout_of
-    from hil.runtime.clock import RealtimeClock
+    from hil.run import emulate_alone
 
     cfg = load_config(args.config)
     scenario = _scenario(args, cfg)
-    buses = open_buses(cfg.can.channels)
-    faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
-    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout_of(cfg), buses, rate_hz=cfg.control.rate_hz),
-                          faults)
-    n = round((args.duration or scenario.duration) * cfg.control.rate_hz)
-    late = 0
-    print(f"emulating {scenario.name} for {n} ticks on {[c.channel for c in cfg.can.channels]}", flush=True)
-    clock = RealtimeClock(cfg.period)
-    t0 = time.perf_counter()
-    clock.start()
-    plant.publish(0.0)
-    try:
-        for k in range(n):
-            tick = clock.wait(k + 1)
-            plant.step(tick.stamp)
-            late += clock.late(tick, 0.0, time.perf_counter())
-    except KeyboardInterrupt:
-        pass
-    finally:
-        for b in buses.values():
-            b.shutdown()
-    wall = time.perf_counter() - t0
-    print(json.dumps({"ticks": plant.tick, "wall_s": round(wall, 3), "late_ticks": late,
-                      "frames": plant.endpoint.counters.as_dict()}))
+    report = emulate_alone(cfg, scenario, args.duration or scenario.duration, rt=args.rt,
+                           wait_for_supervisor=args.wait_for_supervisor,
+                           truth=Path(args.truth) if args.truth else None)
+    print(json.dumps(report), flush=True)
     return 0
 
 
-def cmd_hub(args: argparse.Namespace) -> int:
-    """A python-can-remote hub on 127.0.0.1: one port per channel, each a virtual bus."""
-    import threading
-
-    from can_remote.server import RemoteServer
+def cmd_rt_check(args: argparse.Namespace) -> int:
+    """Wake-up latency of the real-time clock on this machine, with the loop's settings; what limits it."""
+    from hil.runtime import realtime, rtcheck
 
     cfg = load_config(args.config)
-    servers = []
-    for ch in cfg.can.channels:
-        url = str(ch.channel)
-        if ch.interface != "remote" or not url.startswith("ws://127.0.0.1:"):
-            raise ConfigError(cfg.source, "can.channels", "the hub serves remote channels on ws://127.0.0.1:PORT/")
-        port = int(url.rsplit(":", 1)[1].strip("/"))
-        srv = RemoteServer("127.0.0.1", port, channel=f"hub-{ch.name}", interface="virtual",
-                           receive_own_messages=False)
-        servers.append(srv)
-        threading.Thread(target=srv.serve_forever, daemon=True).start()
-        print(f"hub: {ch.name} on {url}", flush=True)
+    rate = args.rate or cfg.control.rate_hz
+    state = realtime.enter(cfg.realtime) if args.rt else None
     try:
-        while True:
-            time.sleep(0.5)
-    except KeyboardInterrupt:
-        return 0
+        late = rtcheck.measure(rate, args.duration)
     finally:
-        for s in servers:
-            s.shutdown()
+        if state is not None:
+            realtime.leave(state)
+    fig = rtcheck.latency_figures(late, 1.0 / rate)
+    n_stop = cfg.realtime.missed_deadlines_to_stop
+    sched = "; ".join(state.applied + state.warnings) if state else "default scheduling (no --rt)"
+    print(f"wake-up latency at {rate:g} Hz over {args.duration:g} s ({fig['wakeups']} wake-ups), {sched}:")
+    print(f"  p50 {fig['p50_us']} us, p99 {fig['p99_us']} us, p99.9 {fig['p99_9_us']} us, max {fig['max_us']} us")
+    print(f"  overruns (woke more than a period late): {fig['overruns']} ({100 * fig['overrun_rate']:.3f} %), "
+          f"longest run {fig['longest_overrun_run']}")
+    print(f"  verdict for {rate:g} Hz: {rtcheck.verdict(fig, 1.0 / rate, n_stop)} "
+          f"(the loop stops after {n_stop} missed deadlines in a row)")
+    print("this machine:")
+    findings = rtcheck.machine()
+    for f in findings:
+        print(f"  {'ok ' if f.ok else 'fix'}  {f.what}: {f.value}" + (f"\n       -> {f.fix}" if f.fix else ""))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"rate_hz": rate, "duration_s": args.duration, "rt": bool(args.rt),
+                                               "scheduling": sched, **fig,
+                                               "verdict": rtcheck.verdict(fig, 1.0 / rate, n_stop),
+                                               "machine": [f.__dict__ for f in findings]}, indent=2))
+    return 0
 
 
 def cmd_bus_load(args: argparse.Namespace) -> int:
@@ -259,15 +268,18 @@ def parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="the supervisor against the emulated plant (or the rig)")
     common(r)
-    r.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
-                   help="lockstep: simulated time, as fast as the CPU allows (default); realtime: the wall clock")
+    r.add_argument("--clock", choices=("lockstep", "realtime"),
+                   help="lockstep: simulated time, as fast as the CPU allows (the default); realtime: the wall clock "
+                        "(the default with --rt or --plant process)")
     r.add_argument("--rerun", choices=("off", "spawn", "serve", "save"), default="save",
                    help="Rerun recording: save to DIR/recording.rrd (default), spawn a local viewer, serve a web "
                         "viewer on 127.0.0.1, or off")
     r.add_argument("--out", metavar="DIR", help="where the run's files go (default: runs/<scenario>-<time>)")
-    r.add_argument("--plant", choices=("inline", "none"), default="inline",
-                   help="inline: the emulated plant in this process (default); none: the plant is elsewhere "
-                        "(hil emulate, or the rig)")
+    r.add_argument("--plant", choices=("inline", "process", "none"), default="inline",
+                   help="inline: the emulated plant in this process (default); process: started here as its own "
+                        "`hil emulate` process on the configured buses; none: the plant is elsewhere (the rig)")
+    r.add_argument("--rt", action="store_true",
+                   help="real-time scheduling: SCHED_FIFO, a CPU pin, locked memory (the config's realtime section)")
     r.add_argument("--no-plant", dest="plant", action="store_const", const="none", help="the same as --plant none")
     r.set_defaults(func=cmd_run)
     v = sub.add_parser("evaluate", help="every scenario of a file in lock-step, in parallel: metrics and plots")
@@ -287,13 +299,23 @@ def parser() -> argparse.ArgumentParser:
     v.set_defaults(func=cmd_evaluate)
     e = sub.add_parser("emulate", help="the emulated plant alone on the configured buses, in real time")
     common(e)
+    e.add_argument("--rt", action="store_true", help="real-time scheduling (the config's realtime section; the plant "
+                                                     "takes realtime.plant_cpu, one priority under the supervisor)")
+    e.add_argument("--wait-for-supervisor", action="store_true",
+                   help="time 0 is the first torque frame: until then only publish the measurements")
+    e.add_argument("--truth", metavar="PATH", help="write the plant's truth per tick here at the end (.npz)")
     e.set_defaults(func=cmd_emulate)
-    h = sub.add_parser("hub", help="serve the configured remote channels on 127.0.0.1 (two-process runs)")
-    common(h, scenario=False)
-    h.set_defaults(func=cmd_hub)
     b = sub.add_parser("bus-load", help="load of every CAN channel at the loop rate")
     common(b, scenario=False)
     b.set_defaults(func=cmd_bus_load)
+    k = sub.add_parser("rt-check", help="wake-up latency of the real-time clock here, and what limits it")
+    common(k, scenario=False)
+    k.add_argument("--duration", type=_duration, default=10.0, metavar="S", help="seconds to measure (default 10)")
+    k.add_argument("--rate", type=_rate, metavar="HZ", help="loop rate (default: the config's)")
+    k.add_argument("--rt", action="store_true", help="with the config's real-time settings (SCHED_FIFO, CPU pin, "
+                                                     "locked memory)")
+    k.add_argument("--json", metavar="PATH", help="write the figures here")
+    k.set_defaults(func=cmd_rt_check)
     c = sub.add_parser("check-trajectory", help="desired tensions within bounds; Strategy 1 workspace per cable")
     common(c, scenario=False)
     c.add_argument("--step", type=_duration, default=0.01, metavar="S", help="sampling step, seconds (default 0.01)")
@@ -308,6 +330,9 @@ def main(argv: list[str] | None = None) -> int:
         args.config = str(packaged(args.config, DATA))
     try:
         return args.func(args)
+    except BrokenPipeError:                  # the reader went away (| head): nothing more to say
+        sys.stderr.close()
+        return 0
     except INPUT_ERRORS as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

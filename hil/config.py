@@ -219,6 +219,18 @@ class Can(Strict):
         return v
 
 
+class Realtime(Strict):
+    """The real-time mode (`--rt`, hil.runtime.realtime) and the overrun supervision of the real-time clock."""
+
+    priority: Annotated[int, Field(ge=1, le=99)] = 80
+    cpu: Annotated[int, Field(ge=0)] | None = 1          # the loop's CPU (None or absent: the last allowed one)
+    plant_cpu: Annotated[int, Field(ge=0)] | None = 0    # `--plant process`: the emulated plant's CPU
+    lock_memory: bool = True
+    best_effort: bool = False
+    rt_time_limit_s: Annotated[float, Field(gt=0.01, le=10.0)] = 0.5
+    missed_deadlines_to_stop: Annotated[int, Field(ge=2, le=1000)] = 20   # in a row: protective stop
+
+
 class Config(Strict):
     robot: Robot
     pulleys: Pulleys
@@ -230,6 +242,7 @@ class Config(Strict):
     safety: Safety
     plant: Plant
     can: Can
+    realtime: Realtime = Field(default_factory=Realtime)
     source: str = ""      # the file this came from, for messages and relative paths
 
     @model_validator(mode="after")

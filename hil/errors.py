@@ -3,6 +3,7 @@
     HilError                   base of everything below
     ├── ConfigError            a config or scenario file: `FILE: KEY: REASON`, exit 2
     ├── OptionError            a command-line option: `--OPTION: REASON`, exit 2
+    ├── RealtimeError          real time asked for and not permitted here (what is missing), exit 2
     └── RunError               a run that cannot go on: one line of why, exit 1
     DriverError (hil.drivers)  a DBC layout (LayoutError) or a bus load (BusLoadError): `FILE: KEY: REASON`, exit 2
 
@@ -37,11 +38,15 @@ class OptionError(HilError):
         super().__init__(f"{option}: {reason}")
 
 
+class RealtimeError(HilError):
+    """Real-time scheduling asked for and refused: the one line says what is missing and the fix."""
+
+
 class RunError(HilError):
     """A run that cannot start or go on, with the one-line reason."""
 
 
-INPUT_ERRORS: tuple[type[Exception], ...] = (ConfigError, OptionError, DriverError)
+INPUT_ERRORS: tuple[type[Exception], ...] = (ConfigError, OptionError, DriverError, RealtimeError)
 
 __all__ = ["INPUT_ERRORS", "BusLoadError", "ConfigError", "DriverError", "HilError", "LayoutError", "OptionError",
-           "RunError"]
+           "RealtimeError", "RunError"]

@@ -6,7 +6,9 @@ everything recorded until then is written."""
 from __future__ import annotations
 
 import contextlib
+import json
 import signal
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -15,6 +17,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 import numpy as np
+import yaml
 
 from hil.config import Config
 from hil.drivers.bus import open_buses
@@ -22,11 +25,13 @@ from hil.drivers.busload import bus_loads, check_loads
 from hil.drivers.canlog import CanLog
 from hil.drivers.codec import load_layout
 from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+from hil.errors import RunError
 from hil.evaluation.records import Recorder
 from hil.evaluation.summary import RunFacts, build_summary, write_summary
-from hil.plant.emulated import EmulatedPlant
+from hil.plant.emulated import EmulatedPlant, TruthLog, emulate
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
+from hil.runtime import realtime
 from hil.runtime.loop import LoopResult, run_loop
 from hil.runtime.supervisor import Supervisor
 from hil.runtime.trajectory import QuinticTrajectory
@@ -96,10 +101,116 @@ def with_scenario_safety(cfg: Config, scenario: Scenario, identifier: str | None
     return cfg.model_copy(update={"safety": cfg.safety.model_copy(update=changes)}) if changes else cfg
 
 
+PLANT_READY_TIMEOUT_S = 180.0     # s: a plant process compiling its kernel cold on a busy machine
+PLANT_STOP_TIMEOUT_S = 20.0
+
+
+def scenario_file(scenario: Scenario, path: Path) -> Path:
+    """The scenario as a one-scenario file (what a plant process is given)."""
+    path.write_text(yaml.safe_dump([scenario.model_dump(mode="json", exclude_none=True)], sort_keys=False))
+    return path
+
+
+def config_file(cfg: Config, path: Path) -> Path:
+    """The config as a file that stands alone (its DBC by absolute path)."""
+    data = cfg.model_dump(mode="json", exclude={"source"})
+    data["can"]["dbc"] = str(cfg.resolve(cfg.can.dbc))
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@dataclass
+class PlantProcess:
+    """`hil emulate` in a process of its own, for one run: started, waited for, stopped, its truth read back."""
+
+    proc: subprocess.Popen
+    truth: Path
+
+    @classmethod
+    def start(cls, cfg: Config, scenario: Scenario, out_dir: Path, duration: float, rt: bool) -> PlantProcess:
+        """Started on the config's buses; returns once it publishes (RunError if it dies or never does)."""
+        truth = out_dir / "plant-truth.npz"
+        config = config_file(cfg, out_dir / "plant-config.yaml")
+        cmd = [sys.executable, "-m", "hil.cli", "emulate", "--config", str(config),
+               "--scenario", str(scenario_file(scenario, out_dir / "plant-scenario.yaml")),
+               "--duration", f"{duration + 60.0:g}", "--wait-for-supervisor", "--truth", str(truth)]
+        proc = subprocess.Popen([*cmd, *(["--rt"] if rt else [])], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, start_new_session=True)
+        deadline = time.monotonic() + PLANT_READY_TIMEOUT_S
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if line.startswith("emulating"):
+                print(f"plant process: pid {proc.pid}", file=sys.stderr, flush=True)
+                return cls(proc, truth)
+            if not line and proc.poll() is not None:
+                raise RunError(f"the plant process exited with {proc.returncode} before it ticked: "
+                               f"{proc.stderr.read().strip().splitlines()[-1:] or ''}")
+        proc.kill()
+        raise RunError(f"the plant process did not start within {PLANT_READY_TIMEOUT_S:g} s")
+
+    def stop(self) -> dict:
+        """SIGINT, wait, and its report (empty if it gave none); killed if it does not end."""
+        with contextlib.suppress(ProcessLookupError):
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            out, _err = self.proc.communicate(timeout=PLANT_STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _err = self.proc.communicate()
+        lines = [ln for ln in out.splitlines() if ln.startswith("{")]
+        return json.loads(lines[-1]) if lines else {}
+
+
+def merge_truth(rec: Recorder, truth_file: Path, period: float) -> int:
+    """The plant process's truth into the record's rows (row at loop time t: the plant's row after its tick
+    at t); the number of rows merged."""
+    if not truth_file.exists():
+        return 0
+    truth = np.load(truth_file)
+    rows = np.rint(rec["t"] / period).astype(int)
+    ok = rows < len(truth["t"])
+    for key in ("p_true", "angles_true", "tension_true", "contact_force", "contact_cable", "contact_point",
+                "contact_dir"):
+        rec.arrays[key][: rec.count][ok] = truth[key][rows[ok]]
+    return int(ok.sum())
+
+
+def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = False,
+                  wait_for_supervisor: bool = False, truth: Path | None = None) -> dict:
+    """`hil emulate`: the plant on the configured buses in real time until its duration or SIGINT / SIGTERM."""
+    buses = open_buses(cfg.can.channels)
+    faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
+    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout_of(cfg), buses, rate_hz=cfg.control.rate_hz),
+                          faults)
+    n = round(duration * cfg.control.rate_hz)
+    log = TruthLog(n) if truth else None
+    state = None
+    if rt:
+        settings = cfg.realtime.model_copy(update={"cpu": cfg.realtime.plant_cpu,
+                                                   "priority": max(1, cfg.realtime.priority - 1)})
+        state = realtime.enter(settings)
+    print(f"emulating {scenario.name} for {n} ticks on {[c.channel for c in cfg.can.channels]}", flush=True)
+    report: dict = {}
+    try:
+        with _Signals() as sigs:
+            report = emulate(plant, cfg.period, n, wait_for_supervisor, log, lambda: sigs.received is not None)
+    finally:
+        if state is not None:
+            realtime.leave(state)
+        for b in buses.values():
+            b.shutdown()
+        if log is not None:
+            log.save(truth)
+    return report
+
+
 def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep", duration: float | None = None,
-        rerun_mode: str = "save", emulate: bool = True, identifier: str | None = None,
-        on_start: Callable[[], None] = lambda: None) -> RunOutput:
-    """`on_start` is called once everything is built, just before the first tick."""
+        rerun_mode: str = "save", plant: str = "inline", identifier: str | None = None,
+        on_start: Callable[[], None] = lambda: None, rt: bool = False) -> RunOutput:
+    """One run into out_dir. plant: inline (the emulated plant in this process, stepped by the loop),
+    process (a `hil emulate` process on the configured buses, its truth merged afterwards) or none (the rig).
+    rt: real-time scheduling for the loop (hil.runtime.realtime; RealtimeError if refused).
+    `on_start` is called once everything is built, just before the first tick."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = with_scenario_safety(cfg, scenario, identifier)
     layout = layout_of(cfg)
@@ -110,13 +221,15 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     n_ticks = round(duration * cfg.control.rate_hz)
     rec = Recorder(n_ticks, shared=rerun_mode != "off")
     log = CanLog(out_dir / "can.log")
+    emulate = plant == "inline"
     sup_buses = open_buses(cfg.can.channels)
     plant_buses = open_buses(cfg.can.channels) if emulate else {}
     rate = cfg.control.rate_hz
     sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, rate), trajectory_of(cfg, scenario))
     faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
-    plant = (EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate), faults)
-             if emulate else None)
+    peer = (EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate), faults)
+            if emulate else None)
+    plant_process = PlantProcess.start(cfg, scenario, out_dir, duration, rt) if plant == "process" else None
     result = LoopResult(0, 0.0, 0, None)
     server, server_url = None, None
     if rerun_mode == "serve":
@@ -128,17 +241,30 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
         telemetry = TelemetryProcess(rec, cfg, rerun_mode, out_dir, scenario.name, [sup.safety.events, sup.events],
                                      realtime=clock == "realtime", server_url=server_url).start()
     batches = 0
+    plant_report: dict = {}
+    rt_state = None
     started = time.perf_counter()
     try:
         with _Signals(on_reset=sup.request_reset) as sigs:
+            if clock == "realtime":
+                sup.warm_up()
+            if rt:
+                rt_state = realtime.enter(cfg.realtime)
+                for w in rt_state.warnings:
+                    print(f"warning: real time: {w}", file=sys.stderr)
             on_start()
-            result = run_loop(sup, plant, n_ticks, clock, recording(rec, plant), should_stop=lambda: sigs.received)
+            result = run_loop(sup, peer, n_ticks, clock, recording(rec, peer), should_stop=lambda: sigs.received)
     except BaseException as exc:       # written below, then re-raised
         result = LoopResult(rec.count, time.perf_counter() - started, int(np.nansum(rec["late"])),
                             f"exception: {type(exc).__name__}: {exc}")
         raise
     finally:
+        if rt_state is not None:
+            realtime.leave(rt_state)
         sup.finalize()
+        if plant_process is not None:
+            plant_report = plant_process.stop()
+            merge_truth(rec, plant_process.truth, cfg.period)
         log.close()
         for b in (*sup_buses.values(), *plant_buses.values()):
             b.shutdown()
@@ -150,7 +276,9 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
             sorted(sup.safety.events + sup.events, key=lambda e: e["t"]), sup.mode,
             {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
              "rejected": sup.endpoint.rejections.as_dict(), "log": "can.log"},
-            {"mode": rerun_mode, "batches": batches}))
+            {"mode": rerun_mode, "batches": batches},
+            {"mode": plant, **({"process": plant_report} if plant_process is not None else {})},
+            {"applied": rt_state.applied, "warnings": rt_state.warnings} if rt_state is not None else None))
         write_summary(out_dir / "summary.json", summary)
         if server is not None:
             stop_server(server)

@@ -139,7 +139,7 @@ def test_a_signal_stops_the_run_and_everything_is_written(tmp_path, sig):
         assert time.monotonic() < deadline
         time.sleep(0.2)
     os.kill(proc.pid, sig)
-    proc.wait(timeout=60)
+    assert proc.wait(timeout=60) == 128 + sig                       # 130 SIGINT, 143 SIGTERM
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stopped_by"] == signal.Signals(sig).name
     assert 0 < summary["ticks"] < 60000

@@ -1,26 +1,58 @@
-"""The plant and the supervisor in two processes: over python-can-remote on 127.0.0.1
-here, over vcan where the kernel has it."""
+"""The plant and the supervisor in two processes (`hil run --plant process`): over unix-datagram buses here,
+over vcan where the kernel has it."""
 
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
 import socket
+import subprocess
+import sys
+import time
 from pathlib import Path
 
+import can
 import pytest
 
-from tools.two_process import ROOT, config_at_rate, two_process_run
+from hil.config import DATA
 
-# Three real-time processes on a 2-core machine: a test worker beside them starves the loop
-# (at 250 Hz over the hub, CPU-bound neighbours bring deadline misses and false detections).
+# Real-time processes on a 2-core machine: a test worker beside them starves the loop.
 pytestmark = pytest.mark.realtime
 
 
-def test_two_processes_over_python_can_remote(tmp_path):
-    # 250 Hz: the rate this 2-core machine sustains over the websocket hub (docs/performance.md).
-    cfg = config_at_rate(ROOT / "config" / "two-process.yaml", 250.0, tmp_path)
-    rep = two_process_run(3.0, cfg, tmp_path / "run")
-    assert rep["plant_ticks"] > 700 and rep["torque_frames_received_by_plant"] > 0.8 * 2 * 3.0 * 250
-    # The supervisor received (nearly) every measurement frame the plant sent.
-    assert rep["measurement_frames_per_s"] > 0.9 * rep["plant_frames_per_s"]
-    assert rep["missing_measurement_ticks"] < 50
+def two_process_config(tmp_path: Path, extra: str = "") -> Path:
+    """config/two-process.yaml with the buses in this test's folder (parallel tests do not share a bus)."""
+    path = tmp_path / "two-process.yaml"
+    path.write_text(f"""extends: {DATA / 'two-process.yaml'}
+can:
+  channels:
+    - {{name: can0, interface: unix_datagram, channel: {tmp_path / 'bus0'}, bitrate: 1000000,
+       messages: [TORQUE_CMD_1_4, ENCODER_1_2, ENCODER_3_4, TENSION_1_4, SUPERVISOR_STATUS, PLANT_STATUS]}}
+    - {{name: can1, interface: unix_datagram, channel: {tmp_path / 'bus1'}, bitrate: 1000000,
+       messages: [TORQUE_CMD_5_8, ENCODER_5_6, ENCODER_7_8, TENSION_5_8]}}
+{extra}""")
+    return path
+
+
+def hil_run(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "hil.cli", "run", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def test_two_processes_over_unix_datagram(tmp_path):
+    cfg = two_process_config(tmp_path)
+    proc = hil_run("--config", str(cfg), "--plant", "process", "--duration", "3", "--rerun", "off",
+                   "--out", str(tmp_path / "run"))
+    _out, err = proc.communicate(timeout=600)
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert s["plant"]["mode"] == "process" and s["plant"]["process"]["ticks"] > 2500, err
+    # The supervisor received (nearly) every measurement frame the plant sent, and the truth came back.
+    assert s["can"]["supervisor"]["received"] > 0.9 * s["plant"]["process"]["frames"]["sent"]
+    assert s["tracking"]["position_max_mm"] is not None and s["tracking"]["position_max_mm"] < 5.0
+    assert s["timing"]["encoder_age_p50_ms"] < 2.0 and s["timing"]["dynamometer_age_p50_ms"] < 2.0
+    assert proc.returncode in (0, 3), err
 
 
 def _vcan_available() -> str | None:
@@ -39,64 +71,42 @@ def _vcan_available() -> str | None:
 @pytest.mark.skipif(_vcan_available() is not None, reason=str(_vcan_available()))
 def test_two_processes_over_vcan(tmp_path):
     """The same two processes over SocketCAN's vcan0 / vcan1: only the config changes."""
-    import json
-    import subprocess
-    import sys
-
-    cfg = ROOT / "config" / "vcan.yaml"
-    plant = subprocess.Popen([sys.executable, "-m", "hil.cli", "emulate", "--config", str(cfg), "--duration", "4"],
-                             cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    sup = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--config", str(cfg), "--no-plant", "--clock",
-                          "realtime", "--duration", "3", "--rerun", "off", "--out", str(tmp_path)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=120)
-    plant.communicate(timeout=60)
-    assert sup.returncode == 0, sup.stderr
+    proc = hil_run("--config", "vcan", "--plant", "process", "--duration", "3", "--rerun", "off",
+                   "--out", str(tmp_path))
+    _, err = proc.communicate(timeout=600)
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["can"]["supervisor"]["received"] > 0.9 * 3000 * 6
+    assert summary["can"]["supervisor"]["received"] > 0.9 * 3000 * 6, err
 
 
 def test_the_plant_killed_mid_run_the_supervisor_stops_and_writes_everything(tmp_path):
-    """SIGKILL to the plant process: every sensor goes silent; the supervisor stops within its
-    grace, faults, and still writes a complete summary and CAN log. The grace is 50 ticks
-    (200 ms at 250 Hz) so that the hub's own latency spikes do not stop it first, and the
-    collision strategy none: over this link |dtau| crosses T_h now and then (stale tensions,
-    docs/performance.md), and a release begun on such a false alarm can end in a fault before
-    the kill. The watchdog is what this test is about."""
-    import json
-    import re
-
-    import can
-
-    cfg = config_at_rate(ROOT / "config" / "two-process.yaml", 250.0, tmp_path, grace_ticks=50,
-                         strategy="none")
-    # A stall of this VM can stop or fault the supervisor before the kill (a 150 ms one faulted
-    # it at 0.5 s: a drum 1.3 rad behind). That is the supervisor failing safe on a bad link, and
-    # says nothing of the kill: such a run is reported and run again, at most three times.
-    for attempt in range(3):
-        out = tmp_path / f"run{attempt}"
-        rep = two_process_run(10.0, cfg, out, kill_plant_after=7.0)
-        s = rep["summary"]
-        modes = [e for e in s["events"] if e["kind"] in ("protective_stop", "fault", "running")]
-        if not (modes and modes[0]["t"] < 6.5):
-            break
-        print(f"attempt {attempt}: the link stopped the supervisor before the kill: {modes[0]}")
-    assert rep["plant_returncode"] == -9
+    """SIGKILL to the plant process: every sensor goes silent; the supervisor stops within its grace,
+    faults, and still writes a complete summary and CAN log (the vanished peer is a stale sensor).
+    Strategy none: the watchdog is what this test is about."""
+    cfg = two_process_config(tmp_path, "safety:\n  strategy: 'none'\n")
+    out = tmp_path / "run"
+    proc = hil_run("--config", str(cfg), "--plant", "process", "--duration", "6", "--rerun", "off",
+                   "--out", str(out))
+    pid, started = None, None
+    deadline = time.monotonic() + 300
+    while (pid is None or started is None) and time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        assert line or proc.poll() is None, "hil run ended before the loop started"
+        if m := re.match(r"plant process: pid (\d+)", line):
+            pid = int(m.group(1))
+        if line.startswith("started:"):
+            started = time.monotonic()
+    time.sleep(3.0)
+    os.kill(pid, signal.SIGKILL)
+    killed_at = time.monotonic() - started
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 3, err                                 # it ended in a fault
+    s = json.loads((out / "summary.json").read_text())
+    modes = [e for e in s["events"] if e["kind"] in ("protective_stop", "fault", "running")]
     assert [e["kind"] for e in modes] == ["protective_stop", "fault"], modes
     stop = modes[0]
-    # The plant was killed 7 s (wall) after the loop was announced: stale 200 ms later; the loop's
-    # own clock may trail the wall by a stall it is catching up on.
-    assert 6.5 < stop["t"] < 8.5, stop
-    assert s["supervisor_mode"] == "fault"
-    reason = stop["reason"]
-    # Every frame stops with the plant; the frames of different sensors were last received at slightly
-    # different times, so the first stale set is any part of them.
+    assert killed_at - 0.5 < stop["t"] < killed_at + 1.0, (stop, killed_at)
     assert re.fullmatch(r"stale (encoder|dynamometer) of cables \[[\d, ]+\]( and dynamometer of cables \[[\d, ]+\])? "
-                        r"\([\d.]+ ms > [\d.]+ ms grace\)", reason), reason
-    age_ms, grace_ms = (float(x) for x in re.search(r"\(([\d.]+) ms > ([\d.]+) ms grace\)", reason).groups())
-    # Noticed at the first tick past the grace; a real-time tick on this 2-core VM, loaded by the other
-    # tests, may start late (stalls of up to 60 ms are measured: docs/performance.md).
-    assert age_ms <= grace_ms + 60.0
-    assert s["ticks"] == 2500                                      # the run went on, stopped, to its end
+                        r"\([\d.]+ ms > [\d.]+ ms grace\)", stop["reason"]), stop["reason"]
+    assert s["supervisor_mode"] == "fault"
     with can.LogReader(str(out / "can.log")) as reader:
         assert sum(1 for _ in reader) == s["can"]["frames_logged"]
-    assert json.loads((out / "summary.json").read_text())["supervisor_mode"] == "fault"

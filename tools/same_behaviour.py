@@ -44,9 +44,10 @@ def record(out: Path, jobs: int, hil: list[str]) -> None:
             print(f"{name}: exit {code}")
 
 
-def behaviour(summary: dict) -> dict:
-    """The summary without the fields that depend on the machine."""
-    return {k: v for k, v in summary.items() if k not in MACHINE_FIELDS}
+def behaviour(summary: dict, keys: set[str] | None = None) -> dict:
+    """The summary without the fields that depend on the machine (and, given `keys`, only those top-level keys:
+    a later summary may extend the contract with new keys, which are not a change of behaviour)."""
+    return {k: v for k, v in summary.items() if k not in MACHINE_FIELDS and (keys is None or k in keys)}
 
 
 def differences(a: object, b: object, where: str = "") -> list[str]:
@@ -68,7 +69,11 @@ def compare(a: Path, b: Path) -> int:
             print(f"{run}: missing in {b}")
             bad += 1
             continue
-        diff = differences(left, behaviour(json.loads(right_file.read_text())))
+        right = json.loads(right_file.read_text())
+        extended = sorted(set(right) - set(left) - MACHINE_FIELDS)
+        diff = differences(left, behaviour(right, set(left)))
+        if extended:
+            print(f"{run}: new keys (an extension, not compared): {', '.join(extended)}")
         print(f"{run}: {'identical' if not diff else f'{len(diff)} differences'}")
         for d in diff[:20]:
             print(f"  {d}")

@@ -1,167 +1,62 @@
-"""A two-process run: the emulated plant in one process (`hil emulate`), the supervisor
-in another (`hil run --no-plant`), over python-can-remote served by `hil hub` on
-127.0.0.1 (config/two-process.yaml), both in real time.
+"""What a two-process run sustains: `hil run --plant process` (the emulated plant as its own `hil emulate`
+process, over the config's buses: unix_datagram in config/two-process.yaml), in real time.
 
-    .venv/bin/python tools/two_process.py [--duration S] [--config PATH] [--out DIR]
+    .venv/bin/python tools/two_process.py [--duration S] [--config PATH] [--scenario PATH] [--rt] [--out DIR]
 
-Prints what the link sustained: measurement frames the supervisor received per
-second against the 6000/s the plant sends, the age of the measurements it used,
-its deadline misses, and the plant's late ticks.
+Prints the link's figures from the run's summary.json: measurement frames received per second against
+those the plant sent, measurement age p50 / p99 per sensor kind, missed deadlines and skipped periods,
+the plant's late ticks, the supervisor's mode and stop reasons.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import signal
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-HIL = [sys.executable, "-m", "hil.cli"]
 
-
-def wait_for_ports(ports: list[int], timeout: float = 10.0) -> None:
-    import socket
-
-    end = time.monotonic() + timeout
-    for port in ports:
-        while True:
-            try:
-                with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                    break
-            except OSError:
-                if time.monotonic() > end:
-                    raise RuntimeError(f"hub did not open 127.0.0.1:{port}") from None
-                time.sleep(0.05)
-
-
-class LineReader:
-    """Every line of a process's stream, read by a thread (so that the harness can wait for
-    one line without blocking on, or losing, the others)."""
-
-    def __init__(self, stream) -> None:
-        self.lines: list[str] = []
-        self._seen = threading.Condition()
-        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
-        self._thread.start()
-
-    def _read(self, stream) -> None:
-        for line in stream:
-            with self._seen:
-                self.lines.append(line)
-                self._seen.notify_all()
-        with self._seen:
-            self.lines.append("")        # EOF
-            self._seen.notify_all()
-
-    def wait_for(self, prefix: str, timeout: float) -> None:
-        with self._seen:
-            ok = self._seen.wait_for(lambda: any(x.startswith(prefix) or x == "" for x in self.lines), timeout)
-        if not ok or not any(x.startswith(prefix) for x in self.lines):
-            raise RuntimeError(f"no line {prefix!r} within {timeout} s: {''.join(self.lines)[-2000:]}")
-
-    def text(self) -> str:
-        self._thread.join(timeout=10)
-        return "".join(self.lines)
-
-
-def two_process_run(duration: float, config: Path, out: Path, kill_plant_after: float | None = None,
-                    startup_timeout: float = 120.0) -> dict:
-    """Hub, plant and supervisor as three processes. The supervisor is started once the plant
-    ticks, and the plant stopped (SIGINT) once the supervisor is done: builds and numba
-    compiles, slow on a loaded machine, never eat into the run. With `kill_plant_after`, the
-    plant is killed (SIGKILL) that many seconds after the supervisor's loop started."""
-    out.mkdir(parents=True, exist_ok=True)
-    hub = subprocess.Popen([*HIL, "hub", "--config", str(config)], cwd=ROOT, stdout=subprocess.PIPE,
-                           stderr=subprocess.STDOUT, text=True)
-    try:
-        try:
-            wait_for_ports([54701, 54702])
-        except RuntimeError:
-            hub.terminate()
-            raise RuntimeError(f"hub did not start: {hub.communicate(timeout=10)[0][-2000:]}") from None
-        plant = subprocess.Popen([*HIL, "emulate", "--config", str(config), "--duration", str(duration + 600.0)],
-                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        plant_out, _plant_err = LineReader(plant.stdout), LineReader(plant.stderr)   # drained: a full pipe blocks
-        sup = None
-        try:
-            plant_out.wait_for("emulating", startup_timeout)
-            sup = subprocess.Popen([*HIL, "run", "--config", str(config), "--no-plant", "--clock", "realtime",
-                                    "--duration", str(duration), "--rerun", "off", "--out", str(out)],
-                                   cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            sup_out, sup_err = LineReader(sup.stdout), LineReader(sup.stderr)
-            sup_err.wait_for("started:", startup_timeout)
-            if kill_plant_after is not None:
-                time.sleep(kill_plant_after)
-                plant.kill()
-            sup.wait(timeout=duration + 120)
-            sup_out.text()
-        finally:
-            if sup is not None and sup.poll() is None:  # a harness error or a hung supervisor: no orphan
-                sup.kill()
-                sup.wait(timeout=10)
-            if plant.poll() is None:
-                plant.send_signal(signal.SIGINT)       # hil emulate prints its report and exits
-            plant.wait(timeout=60)
-    finally:
-        hub.terminate()
-        hub.wait(timeout=10)
-    sup_text, plant_text = sup_err.text(), plant_out.text()
-    if sup.returncode != 0:
-        raise RuntimeError(f"supervisor failed: {sup_text[-2000:]}")
-    summary = json.loads((out / "summary.json").read_text())
-    if kill_plant_after is not None:
-        return {"summary": summary, "plant_returncode": plant.returncode}
-    plant_report = json.loads(plant_text.strip().splitlines()[-1])
-    received = summary["can"]["supervisor"]["received"]
-    wall = summary["wall_s"]
+def two_process(duration: float, config: str, out: Path, scenario: str | None = None, rt: bool = False) -> dict:
+    """One `hil run --plant process`; its link figures (RuntimeError if the run failed)."""
+    cmd = [sys.executable, "-m", "hil.cli", "run", "--config", config, "--plant", "process", "--duration",
+           f"{duration:g}", "--rerun", "off", "--out", str(out), *(["--scenario", scenario] if scenario else []),
+           *(["--rt"] if rt else [])]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 600)
+    if proc.returncode not in (0, 3):
+        raise RuntimeError(f"hil run exited {proc.returncode}: {proc.stderr[-2000:]}")
+    s = json.loads((out / "summary.json").read_text())
+    t, plant = s["timing"], (s.get("plant") or {}).get("process", {})
+    wall = s["wall_s"] or 1.0
     return {
-        "duration_s": duration,
-        "measurement_frames_per_s": round(received / wall, 1),
-        "plant_frames_per_s": round(plant_report["frames"]["sent"] / plant_report["wall_s"], 1),
-        "tension_error_max_n": summary["tension"]["measured_error_max_n"],
-        "measurement_age_p50_ms": summary["timing"].get("measurement_age_p50_ms"),
-        "measurement_age_p99_ms": summary["timing"].get("measurement_age_p99_ms"),
-        "supervisor_deadline_misses": summary["timing"]["deadline_misses"],
-        "supervisor_tick_p99_us": summary["timing"]["tick_p99_us"],
-        "plant_late_ticks": plant_report["late_ticks"],
-        "plant_ticks": plant_report["ticks"],
-        "missing_measurement_ticks": summary.get("missing_measurement_ticks"),
-        "torque_frames_received_by_plant": plant_report["frames"]["received"],
-        "supervisor_mode": summary["supervisor_mode"],
+        "duration_s": duration, "rt": rt, "ticks": s["ticks"],
+        "measurement_frames_per_s": round(s["can"]["supervisor"]["received"] / wall, 1),
+        "plant_frames_per_s": round(plant.get("frames", {}).get("sent", 0) / (plant.get("wall_s") or 1.0), 1),
+        "encoder_age_p50_ms": t.get("encoder_age_p50_ms"), "encoder_age_p99_ms": t.get("encoder_age_p99_ms"),
+        "dynamometer_age_p50_ms": t.get("dynamometer_age_p50_ms"),
+        "dynamometer_age_p99_ms": t.get("dynamometer_age_p99_ms"),
+        "deadline_misses": t["deadline_misses"], "skipped_periods": t.get("skipped_periods"),
+        "missed_rate": round((t["deadline_misses"] + (t.get("skipped_periods") or 0)) / max(1, round(duration * 1000)),
+                             5),
+        "wakeup_latency_p99_us": t.get("wakeup_latency_p99_us"), "tick_p99_us": t["tick_p99_us"],
+        "plant_late_ticks": plant.get("late_ticks"), "send_errors": s["can"]["supervisor"].get("send_errors"),
+        "tension_error_max_n": s["tension"]["measured_error_max_n"],
+        "supervisor_mode": s["supervisor_mode"],
+        "stops": [e for e in s["events"] if e["kind"] in ("protective_stop", "fault")],
+        "collisions": [{k: c[k] for k in ("cable_true", "cable_identified", "detection_latency_s", "strategy",
+                                          "time_to_relief_s", "t_end_detected")} for c in s["collisions"]],
     }
 
 
-def config_at_rate(base: Path, rate_hz: float, out: Path, grace_ticks: int | None = None,
-                   strategy: str | None = None) -> Path:
-    """A variant of the config at another loop rate (file written next to the run), and
-    optionally another sensor grace and collision strategy."""
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"config-{rate_hz:g}hz.yaml"
-    text = f"extends: {base.resolve()}\ncontrol:\n  rate_hz: {rate_hz}\n"
-    if grace_ticks is not None:
-        text += f"can:\n  sensor_grace_ticks: {grace_ticks}\n"
-    if strategy is not None:
-        text += f"safety:\n  strategy: '{strategy}'\n"
-    path.write_text(text)
-    return path
-
-
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0)
-    ap.add_argument("--config", type=Path, default=ROOT / "config" / "two-process.yaml")
-    ap.add_argument("--rates", type=float, nargs="+", default=[1000.0], help="loop rates to try (Hz)")
-    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "two-process")
+    ap.add_argument("--config", default="two-process")
+    ap.add_argument("--scenario")
+    ap.add_argument("--rt", action="store_true")
+    ap.add_argument("--out", type=Path, default=Path("runs") / "two-process")
     args = ap.parse_args()
-    for rate in args.rates:
-        cfg = config_at_rate(args.config, rate, args.out) if rate != 1000.0 else args.config
-        report = two_process_run(args.duration, cfg, args.out / f"{rate:g}hz")
-        print(json.dumps({"rate_hz": rate, **report}))
+    print(json.dumps(two_process(args.duration, args.config, args.out, args.scenario, args.rt), indent=1))
 
 
 if __name__ == "__main__":

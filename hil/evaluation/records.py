@@ -33,6 +33,7 @@ class Recorder:
         "tau_max": (8,), "gamma_scale": (8,), "meas_age": (),
         "g": (8,), "f_eq": (), "safety_state": (), "q_offset": (8,), "traj_t": (),
         "collided": (), "late": (), "stamp": (), "contact_point": (3,), "contact_dir": (3,),
+        "encoder_age": (), "tension_age": (),
     }
 
     def __post_init__(self) -> None:
@@ -111,4 +112,5 @@ class Recorder:
         a["g"][k], a["f_eq"][k], a["safety_state"][k], a["collided"][k] = sig.g, sig.f_eq, sig.state.code, sig.collided
         a["stage_s"][k], a["jitter_s"][k] = stages, jitter
         a["meas_age"][k] = meas.age
+        a["encoder_age"][k], a["tension_age"][k] = meas.encoder_age.max(), meas.tension_age.max()
         self.count = k + 1

@@ -34,30 +34,41 @@ def tracking(rec: Recorder, settle_s: float = 0.0) -> dict:
             "orientation_max_deg": _f(ang, 4)}
 
 
+def _pct(values: np.ndarray, q: float, scale: float = 1.0, nd: int = 1) -> float | None:
+    """The q-th percentile of the finite values times scale, rounded; None when there are none."""
+    v = values[np.isfinite(values)]
+    return _f(np.percentile(v, q) * scale, nd) if v.size else None
+
+
 def timing(rec: Recorder, result: LoopResult, clock: str) -> dict:
+    """Tick and stage times (us), missed deadlines and skipped periods, measurement ages (ms) per sensor kind,
+    and in real time the wake-up latency (us); None where nothing was measured."""
     stages = rec["stage_s"]
     tick = stages[:, :3].sum(axis=1) * 1e6
     out = {
-        "tick_p50_us": _f(np.percentile(tick, 50), 1), "tick_p99_us": _f(np.percentile(tick, 99), 1),
-        "tick_max_us": _f(tick.max(), 1), "deadline_misses": int(result.deadline_misses),
-        "deadline_rule": ("tick ended after the next period began" if clock == "realtime"
-                          else "supervisor tick (read+update+write) longer than the period"),
-        "stage_p50_us": {s: _f(np.percentile(stages[:, i], 50) * 1e6, 1) for i, s in enumerate(STAGES)},
-        "stage_p99_us": {s: _f(np.percentile(stages[:, i], 99) * 1e6, 1) for i, s in enumerate(STAGES)},
+        "tick_p50_us": _pct(tick, 50), "tick_p99_us": _pct(tick, 99), "tick_max_us": _pct(tick, 100),
+        "deadline_misses": int(result.deadline_misses),
+        "deadline_rule": ("the tick's command went out after its period's deadline (the start of the next)"
+                          if clock == "realtime" else "supervisor tick (read+update+write) longer than the period"),
+        "skipped_periods": int(result.skipped_periods),
+        "stage_p50_us": {s: _pct(stages[:, i], 50, 1e6) for i, s in enumerate(STAGES)},
+        "stage_p99_us": {s: _pct(stages[:, i], 99, 1e6) for i, s in enumerate(STAGES)},
     }
-    age = rec["meas_age"][np.isfinite(rec["meas_age"])] * 1e3
-    if age.size:
-        out["measurement_age_p50_ms"] = _f(np.percentile(age, 50), 3)
-        out["measurement_age_p99_ms"] = _f(np.percentile(age, 99), 3)
-        out["measurement_age_max_ms"] = _f(age.max(), 3)
+    age = rec["meas_age"] * 1e3
+    if np.isfinite(age).any():
+        out["measurement_age_p50_ms"] = _pct(age, 50, nd=3)
+        out["measurement_age_p99_ms"] = _pct(age, 99, nd=3)
+        out["measurement_age_max_ms"] = _pct(age, 100, nd=3)
+        for kind, key in (("encoder", "encoder_age"), ("dynamometer", "tension_age")):
+            out[f"{kind}_age_p50_ms"] = _pct(rec[key] * 1e3, 50, nd=3)
+            out[f"{kind}_age_p99_ms"] = _pct(rec[key] * 1e3, 99, nd=3)
     if clock == "realtime":
         j = rec["jitter_s"] * 1e6
-        out["wakeup_jitter_p50_us"], out["wakeup_jitter_p99_us"] = _f(np.percentile(j, 50), 1), _f(
-            np.percentile(j, 99), 1)
-        out["wakeup_jitter_max_us"] = _f(j.max(), 1)
+        out["wakeup_jitter_p50_us"], out["wakeup_jitter_p99_us"] = _pct(j, 50), _pct(j, 99)
+        out["wakeup_jitter_max_us"] = _pct(j, 100)
+        out["wakeup_latency_p50_us"], out["wakeup_latency_p99_us"] = _pct(j, 50), _pct(j, 99)
+        out["wakeup_latency_max_us"] = _pct(j, 100)
     return out
-
-
 
 
 def _first(events: list[dict], kind: str, after: float, before: float = np.inf) -> dict | None:
@@ -188,6 +199,8 @@ class RunFacts:
     mode: str                          # the supervisor's mode at the end
     can: dict
     telemetry: dict
+    plant: dict | None = None          # {"mode": inline | process | none, "process": its report}
+    realtime: dict | None = None       # what --rt applied, and what it could not
 
 
 def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scenario, facts: RunFacts) -> dict:
@@ -213,6 +226,8 @@ def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scena
         "telemetry": facts.telemetry,
         "stopped_by": result.stopped_by,
         "supervisor_mode": str(facts.mode),
+        "plant": facts.plant,
+        "realtime": facts.realtime,
         "missing_measurement_ticks": facts.missing_measurement_ticks,
     }
 

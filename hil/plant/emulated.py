@@ -5,14 +5,22 @@ scenario (hil.faults) are applied to what is published and to the torques applie
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+from pathlib import Path
+
 import numpy as np
 
 from hil.drivers.endpoints import PlantEndpoint
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
+from hil.runtime.clock import RealtimeClock
+from hil.runtime.pose import angles_of
 
 
 class EmulatedPlant:
+    """The plant behind its endpoint; `publish(now)` sends its measurements, `step(now)` advances one tick."""
+
     def __init__(self, plant: Plant, endpoint: PlantEndpoint, faults: FaultInjector | None = None):
         self.plant, self.endpoint, self.faults = plant, endpoint, faults
         self.tick = 0
@@ -34,3 +42,63 @@ class EmulatedPlant:
         self.plant.advance(self.applied)
         self.tick += 1
         self.publish(now + self.plant.dt)
+
+
+class TruthLog:
+    """The plant's truth per tick in a process of its own, saved for the supervisor's summary (npz).
+
+    Columns: t (s, the plant's time), p_true (n, 3), angles_true (n, 3), tension_true (n, m) N,
+    contact_force N, contact_cable (1..m, 0: none), contact_point (n, 3), contact_dir (n, 3)."""
+
+    def __init__(self, n: int, m: int = 8):
+        self.n, self.count = n, 0
+        self.arrays = {"t": np.full(n, np.nan), "p_true": np.full((n, 3), np.nan),
+                       "angles_true": np.full((n, 3), np.nan), "tension_true": np.full((n, m), np.nan),
+                       "contact_force": np.full(n, np.nan), "contact_cable": np.full(n, np.nan),
+                       "contact_point": np.full((n, 3), np.nan), "contact_dir": np.full((n, 3), np.nan)}
+
+    def add(self, t: float, plant: Plant) -> None:
+        """The row of the plant's state after a tick ending at time t; rows past n are not kept."""
+        if self.count >= self.n:
+            return
+        k, a, s, tr = self.count, self.arrays, plant.state, plant.truth
+        a["t"][k], a["p_true"][k], a["angles_true"][k] = t, s.position, angles_of(s.rot)
+        a["tension_true"][k], a["contact_force"][k], a["contact_cable"][k] = tr.tension, tr.contact_force, \
+            tr.contact_cable
+        if tr.contact_point is not None:
+            a["contact_point"][k], a["contact_dir"][k] = tr.contact_point, tr.contact_dir
+        self.count += 1
+
+    def save(self, path: Path) -> None:
+        np.savez(path, **{k: v[: self.count] for k, v in self.arrays.items()})
+
+
+def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervisor: bool = False,
+            truth: TruthLog | None = None, should_stop: Callable[[], bool] = lambda: False) -> dict:
+    """The plant in real time on its own: n_ticks periods (s each) of read torques, advance, publish.
+
+    With `wait_for_supervisor`, time 0 is the first torque frame heard: until then the plant only
+    publishes its measurements every period, so that its scenario's times are the supervisor's.
+    Returns its report: ticks, wall_s, late_ticks (a step that ended after its next deadline), frames."""
+    clock = RealtimeClock(period)
+    clock.start()
+    plant.publish(0.0)
+    k = late = 0
+    if wait_for_supervisor:
+        while not should_stop() and not np.all(np.isfinite(plant.endpoint.torque.stamp)):
+            k += 1
+            clock.wait(k)
+            plant.endpoint.read(0.0)
+            plant.publish(0.0)
+        clock.start()
+    t0 = time.perf_counter()
+    for j in range(n_ticks):
+        if should_stop():
+            break
+        tick = clock.wait(j + 1)
+        plant.step(tick.stamp)
+        if truth is not None:
+            truth.add((j + 1) * period, plant.plant)
+        late += clock.late(tick, 0.0, time.perf_counter())
+    return {"ticks": plant.tick, "wall_s": round(time.perf_counter() - t0, 3), "late_ticks": int(late),
+            "frames": plant.endpoint.counters.as_dict()}

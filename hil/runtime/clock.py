@@ -40,6 +40,10 @@ class LockstepClock:
         """began, ended: perf_counter() around the supervisor's read, update and write (s)."""
         return ended - began > self.period
 
+    def next_period(self, k: int) -> int:
+        """The period after k: always k + 1 in simulated time."""
+        return k + 1
+
 
 class RealtimeClock:
     """The wall clock: `wait(k)` returns at t0 + k * period (or at once if that has passed)."""
@@ -64,8 +68,14 @@ class RealtimeClock:
         return Tick(k, k * self.period, woke - self.wall0, woke - deadline)
 
     def late(self, tick: Tick, began: float, ended: float) -> bool:
-        """The tick's work ended (ended: perf_counter(), s) after its period's deadline, the start of the next one."""
+        """The tick's command went out (ended: perf_counter() after the write, s) after its period's deadline,
+        the start of the next period: a missed deadline."""
         return ended - self.wall0 > tick.t + self.period
+
+    def next_period(self, k: int) -> int:
+        """The period to run after k: k + 1, or the current one if k + 1 is already over (the lost ones skipped)."""
+        current = int((time.perf_counter() - self.wall0) / self.period)
+        return max(k + 1, current)
 
 
 def clock_for(name: str, period: float) -> LockstepClock | RealtimeClock:

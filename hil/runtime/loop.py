@@ -38,43 +38,47 @@ OnTick = Callable[[int, float, float, Measurement, TickOutput, list[float], floa
 
 @dataclass
 class LoopResult:
-    ticks: int
+    ticks: int                  # ticks run (rows recorded)
     wall_s: float
-    deadline_misses: int
+    deadline_misses: int        # ticks whose command went out after their period's deadline
     stopped_by: str | None = None
+    skipped_periods: int = 0    # periods with no tick at all: lost to a stall, not caught up (real time)
 
 
 def run_loop(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_tick: OnTick,
              should_stop: Callable[[], str | None] = lambda: None) -> LoopResult:
-    """Run up to n_ticks; `peer` None means the plant is elsewhere (another process, the rig).
+    """Run the periods 0..n_ticks-1; `peer` None means the plant is elsewhere (another process, the rig).
 
-    on_tick(k, t, stamp, measurement, tick_output, stage_seconds, jitter_s, late) is called after
-    every tick; `should_stop` returning a reason ends the loop after the tick."""
+    on_tick(row, t, stamp, measurement, tick_output, stage_seconds, jitter_s, late) is called after
+    every tick; `should_stop` returning a reason ends the loop after the tick. In real time, a tick
+    that wakes after its period is over does not burst through the periods it lost: the loop goes on
+    at the current period and counts the lost ones as skipped (docs/realtime.md)."""
     if peer is not None:
         peer.publish(0.0)
-    # No cyclic garbage is made per tick: keep the collector's pauses out of the loop. Any
-    # background thread gets the GIL in short slices, not 5 ms ones.
+    # No cyclic garbage is made per tick: keep the collector's pauses out of the loop, and what
+    # exists now out of any later collection. Background threads get the GIL in short slices.
     gc.collect()
+    gc.freeze()
     gc.disable()
     switch = sys.getswitchinterval()
     sys.setswitchinterval(GIL_SLICE_S)
     try:
-        return _ticks(sup, peer, n_ticks, clock, on_tick, should_stop)
+        return _ticks(sup, peer, n_ticks, clock_for(clock, sup.cfg.period), on_tick, should_stop)
     finally:
         sys.setswitchinterval(switch)
         gc.enable()
+        gc.unfreeze()
 
 
-def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_tick: OnTick,
+def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clk, on_tick: OnTick,
            should_stop: Callable[[], str | None]) -> LoopResult:
     perf = time.perf_counter
-    clk = clock_for(clock, sup.cfg.period)
-    misses = 0
-    done = 0
+    misses = skipped = row = 0
     stopped = None
     wall0 = perf()
     clk.start()
-    for k in range(n_ticks):
+    k = 0
+    while k < n_ticks:
         tick_time = clk.wait(k)
         t, stamp, jitter = tick_time.t, tick_time.stamp, tick_time.jitter
         c0 = perf()
@@ -87,11 +91,16 @@ def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_tick
         if peer is not None:
             peer.step(stamp)
         c4 = perf()
-        late = clk.late(tick_time, c0, c4 if clk.realtime else c3)
+        late = clk.late(tick_time, c0, c3)
         misses += late
-        on_tick(k, t, stamp, meas, tick, [c1 - c0, c2 - c1, c3 - c2, c4 - c3], jitter, late)
-        done = k + 1
+        on_tick(row, t, stamp, meas, tick, [c1 - c0, c2 - c1, c3 - c2, c4 - c3], jitter, late)
+        row += 1
         sup.idle()                                   # the idle part of the period
+        nxt = clk.next_period(k)
+        lost = nxt - k - 1
+        skipped += lost
+        sup.deadlines(t, late and clk.realtime, lost)     # in lock-step a slow tick is only counted
         if (stopped := should_stop()) is not None:
             break
-    return LoopResult(done, perf() - wall0, misses, stopped)
+        k = nxt
+    return LoopResult(row, perf() - wall0, misses, stopped, skipped)

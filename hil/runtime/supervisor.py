@@ -116,7 +116,10 @@ class Supervisor:
         self.grace = (cfg.can.sensor_grace_ticks + 0.5) * cfg.period
         self.fault_after_ticks = cfg.can.fault_after_ticks
         self.startup_timeout = cfg.can.startup_timeout_s
-        self.heartbeat_timeout = cfg.can.heartbeat_timeout_s
+        # The status frame is slower than the sensors: it never stops the loop before their grace would.
+        self.heartbeat_timeout = max(cfg.can.heartbeat_timeout_s, self.grace)
+        self.missed_to_stop = cfg.realtime.missed_deadlines_to_stop
+        self._missed_in_row = 0
         self._now: float | None = None
 
     def _enter(self, t: float, mode: Mode, reason: str) -> None:
@@ -237,6 +240,32 @@ class Supervisor:
         """The motor torques (m,) N m as CAN frames, and the status frame with this tick's number and mode."""
         self.endpoint.write(command, now, self.ticks, self.mode.code)
         self.ticks += 1
+
+    def warm_up(self, ticks: int = 200) -> None:
+        """Run the control and safety code `ticks` times on scratch copies (the supervisor's own state untouched),
+        so that first-call costs (compiled kernels, solver set-up, caches) are paid before the first deadline."""
+        ctl = Controller(self.cfg, self.robot, self.trajectory)
+        safety = CollisionSupervisor(SafetyConfig.from_config(self.cfg.safety), self.robot.tau_min,
+                                     self.robot.tau_max, self.cfg.control.rate_hz)
+        action, q = Action.nominal(self.robot.tau_max), np.zeros(len(self.robot.l_ref))
+        rob = self.robot
+        for k in range(ticks):
+            out = ctl.step(q, action)
+            q = out.reference.q
+            safety.step(SafetyInputs(k * self.cfg.period, out.tau_d, out.tau_d, out.geometry.u, out.geometry.w,
+                                     out.geometry.anchors - out.desired.position, rob.l_ref - rob.drum_radius * q,
+                                     rob.stiffness, rob.drum_radius, out.tension_floor, out.least_tension))
+
+    def deadlines(self, t: float, late: bool, skipped: int) -> None:
+        """The loop's word on the tick just run: its command late, and how many periods were lost after it.
+        missed_deadlines_to_stop in a row (lost periods count: no command went out) is a protective stop."""
+        if late or skipped:
+            self._missed_in_row += int(late) + skipped
+        else:
+            self._missed_in_row = 0
+        if self._missed_in_row >= self.missed_to_stop and self.mode == Mode.RUNNING:
+            self._enter(t, Mode.PROTECTIVE_STOP, f"{self._missed_in_row} deadlines missed in a row "
+                                                 f"(>= {self.missed_to_stop}): the loop cannot hold its rate")
 
     def idle(self) -> None:
         """Work for the idle part of the period: the CAN log's pending lines."""

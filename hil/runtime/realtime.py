@@ -1,0 +1,113 @@
+"""Real-time mode for the loop's process: SCHED_FIFO (reset on fork), a CPU pin, locked memory, a CPU-time bound.
+
+`enter(settings)` applies them and returns what it did; without the privilege it raises RealtimeError
+with one line naming what is missing (RLIMIT_RTPRIO, CAP_SYS_NICE), or, with `best_effort`, returns
+the warnings and goes on. `leave(state)` goes back to the scheduler the process had. The FIFO loop is
+always pinned and bounded: RLIMIT_RTTIME makes the kernel signal (SIGXCPU) a FIFO thread that runs
+`rt_time_limit_s` without sleeping, and kill it at twice that.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import resource
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hil.config import Realtime as RealtimeSettings
+from hil.errors import RealtimeError
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+SCHED_RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0x40000000)
+
+
+@dataclass
+class RealtimeState:
+    """What `enter` changed, for `leave` and the summary."""
+
+    scheduler: int
+    priority: int
+    cpus: set[int]
+    applied: list[str] = field(default_factory=list)     # what took effect, in words
+    warnings: list[str] = field(default_factory=list)    # what did not (best effort)
+    locked: bool = False
+    fifo: bool = False
+
+
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+
+
+def privilege_hint() -> str:
+    """Why SCHED_FIFO may be refused here, in words: the RLIMIT_RTPRIO limit and CAP_SYS_NICE."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    cap = has_cap_sys_nice()
+    return (f"RLIMIT_RTPRIO is {soft} and the process {'has' if cap else 'lacks'} CAP_SYS_NICE "
+            "(fix: `@realtime - rtprio 95` and `@realtime - memlock unlimited` in /etc/security/limits.conf "
+            "for the user's group, or setcap cap_sys_nice+ep on the interpreter)")
+
+
+def has_cap_sys_nice() -> bool:
+    """CAP_SYS_NICE (bit 23) in the process's effective capabilities."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("CapEff:"):
+                return bool(int(line.split()[1], 16) >> 23 & 1)
+    except OSError:
+        pass
+    return os.geteuid() == 0
+
+
+def pick_cpu(wanted: int | None) -> int:
+    """The CPU to pin to: `wanted` if the process may run there, else the last CPU it may use."""
+    allowed = sorted(os.sched_getaffinity(0))
+    return wanted if wanted in allowed else allowed[-1]
+
+
+def enter(settings: RealtimeSettings) -> RealtimeState:
+    """Apply the settings to this process (see the module docstring); RealtimeError without the privilege."""
+    state = RealtimeState(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, os.sched_getaffinity(0))
+    cpu = pick_cpu(settings.cpu)
+    os.sched_setaffinity(0, {cpu})
+    state.applied.append(f"pinned to CPU {cpu}")
+    limit_us = int(settings.rt_time_limit_s * 1e6)
+    try:
+        resource.setrlimit(resource.RLIMIT_RTTIME, (limit_us, 2 * limit_us))
+    except (ValueError, OSError) as e:
+        _refuse(settings, state, f"cannot bound the FIFO loop's CPU time (RLIMIT_RTTIME): {e}")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO | SCHED_RESET_ON_FORK, os.sched_param(settings.priority))
+        state.fifo = True
+        state.applied.append(f"SCHED_FIFO priority {settings.priority} (reset on fork)")
+    except PermissionError:
+        _refuse(settings, state, f"SCHED_FIFO at priority {settings.priority} not permitted: {privilege_hint()}")
+    if settings.lock_memory:
+        libc = _libc()
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+            state.locked = True
+            state.applied.append("memory locked (mlockall)")
+        else:
+            err = ctypes.get_errno()
+            _refuse(settings, state, f"mlockall failed: {os.strerror(err)} (RLIMIT_MEMLOCK "
+                                     f"{resource.getrlimit(resource.RLIMIT_MEMLOCK)[0]} bytes)")
+    return state
+
+
+def _refuse(settings: RealtimeSettings, state: RealtimeState, reason: str) -> None:
+    if not settings.best_effort:
+        leave(state)
+        raise RealtimeError(reason)
+    state.warnings.append(reason)
+
+
+def leave(state: RealtimeState) -> None:
+    """Back to the scheduler, priority and CPUs the process had; memory unlocked."""
+    if state.locked:
+        _libc().munlockall()
+        state.locked = False
+    if state.fifo:
+        os.sched_setscheduler(0, state.scheduler, os.sched_param(state.priority))
+        state.fifo = False
+    os.sched_setaffinity(0, state.cpus)

@@ -1,0 +1,111 @@
+"""Real-time mode: SCHED_FIFO with a CPU pin and a CPU-time bound, the refusal without the privilege, the
+overrun stop, the skipped periods, and rt-check's figures."""
+
+from __future__ import annotations
+
+import os
+import resource
+import time
+
+import numpy as np
+import pytest
+
+from hil.cli import main
+from hil.errors import RealtimeError
+from hil.runtime import realtime, rtcheck
+from hil.scenario import Scenario
+
+
+def _fifo_allowed() -> str | None:
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, before[0], before[1])
+    except PermissionError:
+        return "SCHED_FIFO not permitted here (no CAP_SYS_NICE, RLIMIT_RTPRIO 0)"
+    return None
+
+
+needs_fifo = pytest.mark.skipif(_fifo_allowed() is not None, reason=str(_fifo_allowed()))
+
+
+@needs_fifo
+def test_enter_pins_schedules_and_bounds_and_leave_restores(cfg):
+    before = os.sched_getscheduler(0), os.sched_getaffinity(0), resource.getrlimit(resource.RLIMIT_RTTIME)
+    state = realtime.enter(cfg.realtime.model_copy(update={"lock_memory": False, "cpu": 0}))
+    try:
+        assert os.sched_getscheduler(0) & ~realtime.SCHED_RESET_ON_FORK == os.SCHED_FIFO
+        assert os.sched_getscheduler(0) & realtime.SCHED_RESET_ON_FORK           # helpers do not inherit it
+        assert os.sched_getparam(0).sched_priority == cfg.realtime.priority
+        assert os.sched_getaffinity(0) == {0}
+        assert resource.getrlimit(resource.RLIMIT_RTTIME)[0] == int(cfg.realtime.rt_time_limit_s * 1e6)
+    finally:
+        realtime.leave(state)
+    assert os.sched_getscheduler(0) == before[0] and os.sched_getaffinity(0) == before[1]
+
+
+def test_refused_without_the_privilege_in_one_line(cfg, monkeypatch, capsys):
+    def refuse(*_a):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    affinity = os.sched_getaffinity(0)
+    with pytest.raises(RealtimeError, match=r"SCHED_FIFO at priority 80 not permitted: RLIMIT_RTPRIO is \d+ "
+                                            r"and the process (has|lacks) CAP_SYS_NICE"):
+        realtime.enter(cfg.realtime.model_copy(update={"lock_memory": False}))
+    state = realtime.enter(cfg.realtime.model_copy(update={"lock_memory": False, "best_effort": True}))
+    cpu = realtime.pick_cpu(cfg.realtime.cpu)
+    assert any("not permitted" in w for w in state.warnings) and state.applied == [f"pinned to CPU {cpu}"]
+    os.sched_setaffinity(0, affinity)
+    # The command line: one line, exit 2.
+    assert main(["run", "--rt", "--duration", "0.1", "--rerun", "off", "--plant", "none"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: SCHED_FIFO at priority 80 not permitted")
+    os.sched_setaffinity(0, affinity)
+
+
+def test_a_stalled_loop_skips_the_lost_periods_and_stops_after_n_missed(cfg, tmp_path, monkeypatch):
+    """A 60 ms stall at 1 kHz: the loop does not burst through 60 periods; it counts them as skipped,
+    and 20 missed in a row (config: realtime.missed_deadlines_to_stop) is a protective stop with its reason."""
+    from hil.plant.emulated import EmulatedPlant
+    from hil.run import run
+
+    real = EmulatedPlant.step
+    stalled = []
+
+    def stall_once(self, now):
+        if now >= 0.5 and not stalled:
+            stalled.append(now)
+            time.sleep(0.060)
+        real(self, now)
+
+    monkeypatch.setattr(EmulatedPlant, "step", stall_once)
+    out = run(cfg, Scenario(name="stall", seed=1, duration=1.5), tmp_path, clock="realtime", rerun_mode="off")
+    s = out.summary
+    stops = [e for e in s["events"] if e["kind"] == "protective_stop"]
+    assert stops and "deadlines missed in a row" in stops[0]["reason"], s["events"]
+    assert 0.5 <= stops[0]["t"] <= 0.7
+    assert s["timing"]["skipped_periods"] >= 50                  # the stall's periods, not caught up
+    assert s["ticks"] + s["timing"]["skipped_periods"] == 1500   # every period either ran or was skipped
+    t = out.recorder["t"]
+    assert np.diff(t).max() >= 0.05                               # the loop's time jumped over the stall
+
+
+def test_latency_figures_on_a_known_sample():
+    period = 1e-3
+    late = np.full(1000, 10e-6)
+    late[500:505] = 3e-3                                           # one stall: five overruns in a row
+    late[900] = 2e-3
+    fig = rtcheck.latency_figures(late, period)
+    assert fig["wakeups"] == 1000 and fig["p50_us"] == 10.0 and fig["max_us"] == 3000.0
+    assert fig["overruns"] == 6 and fig["longest_overrun_run"] == 5
+    assert rtcheck.verdict(fig, period, 20) == "fits"
+    assert rtcheck.verdict({**fig, "p99_us": 400.0}, period, 20) == "marginal"
+    assert rtcheck.verdict({**fig, "max_us": 30000.0}, period, 20) == "does not fit"
+
+
+def test_measure_wakes_once_a_period():
+    late = rtcheck.measure(500.0, 0.2)
+    assert late.size == 100 and np.all(late >= 0)
+    findings = {f.what: f for f in rtcheck.machine()}
+    assert "kernel preemption" in findings and "SCHED_FIFO permission" in findings

@@ -1,0 +1,120 @@
+"""The unix-datagram CAN transport: a bus between processes on one machine (hil.drivers.unixdgram)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import can
+import numpy as np
+import pytest
+
+from hil.drivers.unixdgram import UnixDatagramBus, decode_frame, encode_frame, max_dgram_qlen
+
+
+def frame(i: int, **kw) -> can.Message:
+    return can.Message(arbitration_id=0x100 + i % 16, data=i.to_bytes(4, "little") + bytes(4), is_extended_id=False,
+                       timestamp=i * 1e-3, **kw)
+
+
+def drain(bus: can.BusABC, timeout: float = 0.5) -> list[can.Message]:
+    out, deadline = [], time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = bus.recv(timeout=0.05)
+        if msg is not None:
+            out.append(msg)
+        elif out:
+            break
+    return out
+
+
+def test_a_frame_survives_the_datagram_whole():
+    for msg in (frame(7), can.Message(arbitration_id=0x1ABCDEF, is_extended_id=True, data=b"\x01\x02"),
+                can.Message(arbitration_id=0x12, is_remote_frame=True, dlc=3, is_extended_id=False),
+                can.Message(arbitration_id=0x33, is_fd=True, bitrate_switch=True, data=bytes(range(64)),
+                            is_extended_id=False)):
+        back = decode_frame(encode_frame(msg), "x")
+        assert back.equals(msg, timestamp_delta=None, check_channel=False), (msg, back)
+    with pytest.raises(ValueError, match="shorter than a frame header"):
+        decode_frame(b"\x00" * 3, "x")
+
+
+def test_frames_arrive_in_order_at_every_other_party_and_not_at_the_sender(tmp_path):
+    buses = [can.Bus(interface="unix_datagram", channel=str(tmp_path)) for _ in range(3)]
+    try:
+        a, b, c = buses
+        for i in range(8):                   # within the kernel's queue (10 by default)
+            a.send(frame(i))
+        got_b, got_c = drain(b), drain(c)
+        assert [int.from_bytes(m.data[:4], "little") for m in got_b] == list(range(8))
+        assert [m.data for m in got_c] == [m.data for m in got_b]
+        assert a.recv(timeout=0.05) is None                      # not its own
+        c.send(frame(99))
+        assert [m.data[:1] for m in drain(a)] == [m.data[:1] for m in drain(b)] == [b"\x63"]
+        assert c.recv(timeout=0.05) is None
+    finally:
+        for bus in buses:
+            bus.shutdown()
+
+
+def test_a_full_queue_is_counted_and_raised_never_blocking(tmp_path):
+    sender = UnixDatagramBus(tmp_path)
+    deaf = UnixDatagramBus(tmp_path)                  # never reads
+    try:
+        n, raised, slowest = 200, 0, 0.0
+        for i in range(n):
+            t0 = time.perf_counter()
+            try:
+                sender.send(frame(i))
+            except can.CanOperationError as e:
+                raised += 1
+                assert "receive queue full" in str(e)
+            slowest = max(slowest, time.perf_counter() - t0)
+        queued = len(drain(deaf))
+        assert queued + raised == n and raised > 0                        # nothing lost unsaid
+        assert sum(sender.queue_full.values()) == raised
+        assert slowest < 0.05                                             # it never waited for the reader
+        qlen = max_dgram_qlen()
+        if qlen is not None:
+            assert queued <= max(qlen, 1) + 1
+    finally:
+        sender.shutdown()
+        deaf.shutdown()
+
+
+def test_a_vanished_peer_is_forgotten(tmp_path):
+    a, b = UnixDatagramBus(tmp_path), UnixDatagramBus(tmp_path)
+    a.send(frame(1))
+    b._sock.close()                                   # a process that died: its file left, nobody bound
+    time.sleep(0.06)
+    a.send(frame(2))                                  # no error for the sender
+    assert a.peers_lost == 1 and not b.path.exists()
+    a.shutdown()
+
+
+def test_python_can_logger_logs_the_traffic(tmp_path):
+    bus_dir, log = tmp_path / "bus", tmp_path / "log.asc"
+    proc = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "unix_datagram", "-c", str(bus_dir),
+                             "-f", str(log)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        sender = None
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (bus_dir.exists() and any(bus_dir.glob("*.sock"))):
+            time.sleep(0.05)
+        assert bus_dir.exists(), "the logger never joined the bus"
+        sender = can.Bus(interface="unix_datagram", channel=str(bus_dir))
+        for i in range(20):
+            sender.send(frame(i))
+            time.sleep(0.002)
+        time.sleep(0.3)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+        if sender is not None:
+            sender.shutdown()
+    logged = list(can.LogReader(str(log)))
+    assert len(logged) == 20, out
+    assert [int.from_bytes(bytes(m.data[:4]), "little") for m in logged] == list(range(20))
+    assert np.all(np.diff([m.timestamp for m in logged]) >= 0)
