@@ -114,14 +114,14 @@ plant:                        # the emulated CRAFT: the truth the supervisor doe
 
 can:
   dbc: craft.dbc              # relative to this file
-  channels:                   # one python-can bus each; interface: virtual here, socketcan on the rig / vcan
-    - name: can0
-      interface: virtual
+  channels:                   # one python-can bus each; interface: inprocess here (hil.drivers.inprocess), socketcan
+    - name: can0              # on the rig or vcan (vcan.yaml), unix_datagram for two processes (two-process.yaml)
+      interface: inprocess
       channel: craft0
       bitrate: 1000000
       messages: [TORQUE_CMD_1_4, ENCODER_1_2, ENCODER_3_4, TENSION_1_4, SUPERVISOR_STATUS, PLANT_STATUS]
     - name: can1
-      interface: virtual
+      interface: inprocess
       channel: craft1
       bitrate: 1000000
       messages: [TORQUE_CMD_5_8, ENCODER_5_6, ENCODER_7_8, TENSION_5_8]

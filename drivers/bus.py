@@ -1,6 +1,6 @@
 """Opening the configured channels as python-can buses. The interface is chosen
-by name in the config (virtual here; socketcan on the rig or vcan; remote for a
-plant in another process): nothing else in the program changes."""
+by name in the config (inprocess or virtual in one process; socketcan on the rig or vcan; unix_datagram
+for a plant in another process): nothing else in the program changes."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from .config import Channel
 
 
 def open_bus(ch: Channel, receive_own_messages: bool = False) -> can.BusABC:
+    """The python-can bus of one configured channel (can.CanError and friends from python-can if it cannot open)."""
     kwargs: dict[str, object] = {"interface": ch.interface, "channel": ch.channel}
-    if ch.interface == "virtual":
+    if ch.interface in ("virtual", "inprocess"):
         kwargs["receive_own_messages"] = receive_own_messages
     else:
         kwargs["bitrate"] = ch.bitrate

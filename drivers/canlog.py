@@ -15,19 +15,24 @@ import can
 
 
 class CanLog:
+    """Frames queued with `add` during the tick, written by `write_pending`; `count` frames written so far."""
+
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self._pending: list[can.Message] = []
+        self._pending: list[tuple[can.Message, float, str | int | None, bool]] = []
         self._writer = can.Logger(str(self.path))
         self.count = 0
         self.closed = False
 
     def add(self, msg: can.Message) -> None:
-        self._pending.append(msg)
+        """Queue a frame as it is now: its time, channel and direction are kept, whoever touches it later (an
+        in-process receiver stamps the very object the sender logged)."""
+        self._pending.append((msg, msg.timestamp, msg.channel, msg.is_rx))
 
     def write_pending(self) -> None:
         pending, self._pending = self._pending, []
-        for msg in pending:
+        for msg, stamp, channel, rx in pending:
+            msg.timestamp, msg.channel, msg.is_rx = stamp, channel, rx
             self._writer.on_message_received(msg)
         self.count += len(pending)
 

@@ -135,6 +135,9 @@ class Endpoint:
         self.rate_hz = rate_hz
         self.counters = FrameCounters()
         self._tx = {m.frame_id: (m, buses[layout.channel_of[m.frame_id]]) for m in layout.messages.values()}
+        # A bus's own no-wait receive where it has one (hil.drivers.inprocess), python-can's recv otherwise.
+        self._receivers = [(name, getattr(bus, "recv_nowait", None) or (lambda bus=bus: bus.recv(timeout=0.0)))
+                           for name, bus in buses.items()]
 
     def _every(self, codec: MessageCodec) -> int:
         """Ticks between two frames of a periodic (status) message."""
@@ -157,8 +160,8 @@ class Endpoint:
 
     def _drain(self, now: float):
         """Every frame waiting on every bus, decoded: yields (codec, values)."""
-        for name, bus in self.buses.items():
-            while (msg := bus.recv(timeout=0.0)) is not None:
+        for name, recv in self._receivers:
+            while (msg := recv()) is not None:
                 self.counters.received += 1
                 msg.timestamp, msg.channel, msg.is_rx = now, name, True
                 if self.log is not None:

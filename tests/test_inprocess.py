@@ -1,0 +1,66 @@
+"""The in-process bus (hil.drivers.inprocess): a wire between parties of one process, and a lock-step run over
+it the same as over python-can's virtual bus."""
+
+from __future__ import annotations
+
+import json
+
+import can
+import pytest
+
+from hil.config import load_config
+from hil.drivers.inprocess import InProcessBus
+from hil.run import run
+from hil.scenario import Collision, Scenario
+
+
+def test_frames_reach_every_other_party_in_order_and_a_second_receiver_gets_a_copy():
+    a, b, c = (InProcessBus("t-wire") for _ in range(3))
+    try:
+        sent = [can.Message(arbitration_id=i, data=[i], is_extended_id=False) for i in range(5)]
+        for m in sent:
+            a.send(m)
+        got_b = [b.recv(timeout=0) for _ in range(5)]
+        got_c = [c.recv(timeout=0) for _ in range(5)]
+        assert [m.arbitration_id for m in got_b] == [m.arbitration_id for m in got_c] == list(range(5))
+        assert got_b[0] is sent[0] and got_c[0] is not sent[0] and got_c[0].equals(sent[0])
+        assert a.recv(timeout=0) is None and b.recv(timeout=0) is None        # not its own; nothing more
+        got_c[1].timestamp = 99.0
+        assert got_b[1].timestamp == 0.0                                      # receivers do not share
+    finally:
+        for bus in (a, b, c):
+            bus.shutdown()
+    assert "t-wire" not in InProcessBus._wires
+
+
+def test_a_full_queue_is_counted_and_raised():
+    a, b = InProcessBus("t-full"), InProcessBus("t-full", queue_limit=3)
+    try:
+        for i in range(3):
+            a.send(can.Message(arbitration_id=i, is_extended_id=False))
+        with pytest.raises(can.CanOperationError, match="receive queue"):
+            a.send(can.Message(arbitration_id=9, is_extended_id=False))
+        assert b.queue_full == 1 and [b.recv(timeout=0).arbitration_id for _ in range(3)] == [0, 1, 2]
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+@pytest.mark.slow
+def test_a_lock_step_run_is_the_same_over_the_virtual_bus(tmp_path):
+    """Summary (but for wall time and timing) and CAN log identical, frame for frame."""
+    sc = Scenario(name="same", seed=3, duration=4.0,
+                  collisions=[Collision(cable=8, start=1.0, position=0.5, depth=0.12, ramp=0.3, hold=1.0, release=0.3)])
+    base = load_config()
+    outs = {}
+    for interface in ("inprocess", "virtual"):
+        chans = [ch.model_copy(update={"interface": interface, "channel": f"same-{interface}-{ch.name}"})
+                 for ch in base.can.channels]
+        cfg = base.model_copy(update={"can": base.can.model_copy(update={"channels": chans})})
+        run(cfg, sc, tmp_path / interface, rerun_mode="off")
+        s = json.loads((tmp_path / interface / "summary.json").read_text())
+        outs[interface] = ({k: v for k, v in s.items() if k not in ("wall_s", "realtime_factor", "timing")},
+                           (tmp_path / interface / "can.log").read_text())
+    assert outs["inprocess"][0] == outs["virtual"][0]
+    assert outs["inprocess"][0]["events"], "the press was detected: the comparison covers the pipeline"
+    assert outs["inprocess"][1] == outs["virtual"][1]
