@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.config import Config
+from hil.runtime import control_kernel as kernel
 from hil.runtime.joint import JointState, PidGains, motor_command, pid_step
 from hil.runtime.model import CableRobot, Geometry, drum_angle, igem, inverse_dynamics, unstretched_length
 from hil.runtime.tension import TensionDistributor, TensionResult, min_feasible_tension
@@ -78,14 +79,22 @@ FLOOR_MARGIN = 0.5   # N above the least feasible tension: a feasible set, not a
 class Controller:
     """The control scheme with its state: the QP, the PID state and the derivative history."""
 
-    def __init__(self, cfg: Config, robot: CableRobot, trajectory: QuinticTrajectory):
+    def __init__(self, cfg: Config, robot: CableRobot, trajectory: QuinticTrajectory, compiled: bool = True):
+        """compiled: the tick's arithmetic in hil.runtime.control_kernel (the default); False: the numpy functions
+        it stands for, the reference the tests hold the compiled path to."""
         self.cfg, self.robot, self.trajectory = cfg, robot, trajectory
+        self.compiled = compiled
         self.dt = cfg.period
         self.gains = PidGains.triple_pole(cfg.control.pid_bandwidth)
         rc = 1.0 / (2 * np.pi * cfg.control.velocity_filter_hz)
         self.alpha = self.dt / (self.dt + rc)
-        self.qp = TensionDistributor()
+        self.qp = TensionDistributor(n_cables=len(robot.l_ref), compiled=compiled)
         self.joint = JointState.zeros(len(robot.l_ref))
+        m = len(robot.l_ref)
+        self._hist = np.zeros((2, m))                 # the compiled path's derivative history (l_dot, stretch)
+        self._has_hist = False
+        self._integral, self._q_prev, self._velocity = np.zeros(m), np.zeros(m), np.zeros(m)
+        self._started = False
         self._history: tuple[np.ndarray, np.ndarray] | None = None
         self.last_tau: np.ndarray | None = None
         self.qp_failures = 0
@@ -148,10 +157,17 @@ class Controller:
         runs on its own clock (the loop's time until the safety pipeline asks for a pause)."""
         robot = self.robot
         traj_t, rate, rate_dot = self.advance_time(action.time_scale)
-        des = self.trajectory(traj_t, rate, rate_dot)
+        des = self.trajectory(traj_t, rate, rate_dot, compiled=self.compiled)
         geo = igem(robot, des.position, des.rot)
-        w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
+        if self.compiled:
+            w_ext = np.empty(6)
+            kernel.inverse_dynamics_into(robot.mass, robot.gravity, robot.inertia_body, des.rot, des.accel,
+                                         des.omega, des.omega_dot, w_ext)
+        else:
+            w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
         qp, tau_d, floor, least = self.desired_tension(geo, w_ext, action)
+        if self.compiled:
+            return self._joint_compiled(q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t)
         ref, self._history = joint_reference(
             robot, geo, np.concatenate((des.velocity, des.omega)), tau_d, self._history, self.dt
         )
@@ -163,3 +179,19 @@ class Controller:
         )
         torque, saturated = motor_command(robot.drum_radius, tau_d, gamma_c, action.gamma_c_scale, robot.torque_max)
         return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor, least, traj_t)
+
+    def _joint_compiled(self, q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t) -> ControlOutput:
+        robot, g = self.robot, self.gains
+        m = len(robot.l_ref)
+        q_d, qd_d, qdd_d, gamma_c, torque = (np.empty(m) for _ in range(5))
+        saturated = np.empty(m, np.bool_)
+        kernel.joint_tick(geo.length, geo.w, np.concatenate((des.velocity, des.omega)), tau_d, robot.stiffness,
+                          robot.l_ref, robot.drum_radius, self.dt, self._hist[0], self._hist[1], self._has_hist,
+                          action.q_offset, action.q_offset_rate, q, self._integral, self._q_prev, self._velocity,
+                          self._started, g.kp, g.ki, g.kd, robot.winch_inertia, robot.friction_coulomb,
+                          robot.friction_viscous, self.alpha, self.cfg.control.integral_limit,
+                          action.gamma_c_scale < 1.0, action.gamma_c_scale, robot.torque_max, q_d, qd_d, qdd_d,
+                          gamma_c, torque, saturated)
+        self._has_hist = self._started = True
+        return ControlOutput(des, geo, w_ext, qp, tau_d, JointReference(q_d, qd_d, qdd_d), gamma_c, torque, saturated,
+                             floor, least, traj_t)

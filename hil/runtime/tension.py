@@ -19,6 +19,8 @@ import numpy as np
 import osqp
 from scipy import sparse
 
+from hil.runtime import control_kernel as kernel
+
 _INFEASIBLE = {osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE}
 
 
@@ -45,8 +47,11 @@ def null_space_split(w: np.ndarray, w_ext: np.ndarray) -> tuple[np.ndarray, np.n
 class TensionDistributor:
     """One osqp problem, set up once and updated every tick."""
 
-    def __init__(self, n_cables: int = 8, dof: int = 6, eps: float = 1e-6):
+    def __init__(self, n_cables: int = 8, dof: int = 6, eps: float = 1e-6, compiled: bool = True):
+        """compiled: the null-space split and its alignment in hil.runtime.control_kernel; False: numpy's."""
         self.dim = n_cables - dof
+        self.compiled = compiled
+        self._tau_p, self._basis = np.empty(n_cables), np.empty((n_cables, self.dim))
         self._prev_basis: np.ndarray | None = None
         pattern = sparse.csc_matrix(np.ones((n_cables, self.dim)))
         self._solver = osqp.OSQP()
@@ -80,8 +85,15 @@ class TensionDistributor:
         tau_max = np.maximum(tau_max, tau_min)
         if not (np.all(np.isfinite(w)) and np.all(np.isfinite(w_ext))):
             return TensionResult(False, False, "non-finite model", None, np.full(w.shape[1], np.nan), None)
-        tau_p, basis = null_space_split(w, w_ext)
-        basis = self._aligned(basis)
+        if self.compiled:
+            prev = self._prev_basis if self._prev_basis is not None else self._basis
+            tau_p, basis = np.empty(w.shape[1]), np.empty((w.shape[1], self.dim))
+            if not kernel.null_space_split_aligned(w, w_ext, prev, self._prev_basis is not None, tau_p, basis):
+                raise np.linalg.LinAlgError("wrench matrix is rank deficient")
+            self._prev_basis = basis
+        else:
+            tau_p, basis = null_space_split(w, w_ext)
+            basis = self._aligned(basis)
         if not force_qp and np.all(tau_p >= tau_min) and np.all(tau_p <= tau_max):
             return TensionResult(True, False, "unconstrained", tau_p, tau_p, basis)
         self._solver.update(Ax=basis.ravel(order="F"), l=tau_min - tau_p, u=tau_max - tau_p)

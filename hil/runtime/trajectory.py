@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.config import Trajectory as TrajectoryConfig
+from hil.runtime import control_kernel as kernel
 from hil.runtime.pose import angular_velocity_acceleration, rotation
 
 
@@ -56,9 +57,19 @@ class QuinticTrajectory:
         delta = self.poses[k + 1] - self.poses[k]
         return self.poses[k] + s * delta, (ds / span) * delta, (dds / span**2) * delta
 
-    def __call__(self, t: float, rate: float = 1.0, rate_dot: float = 0.0) -> Desired:
-        """The desired motion at trajectory time t, travelled at d(t)/d(wall) = rate (time scaling:
-        dx/dt = x' rate, d2x/dt2 = x'' rate^2 + x' rate_dot)."""
+    def __call__(self, t: float, rate: float = 1.0, rate_dot: float = 0.0, compiled: bool = True) -> Desired:
+        """The desired motion at trajectory time t (s), travelled at d(t)/d(wall) = rate (time scaling:
+        dx/dt = x' rate, d2x/dt2 = x'' rate^2 + x' rate_dot). compiled: hil.runtime.control_kernel's
+        arithmetic; False: the numpy functions it stands for (the reference)."""
+        if compiled:
+            x, dx, ddx = np.empty(6), np.empty(6), np.empty(6)
+            kernel.quintic_coordinates(self.poses, self.starts, float(t), x, dx, ddx)
+            if rate != 1.0 or rate_dot != 0.0:
+                kernel.time_scaled(dx, ddx, float(rate), float(rate_dot))
+            rot, omega, omega_dot = np.empty((3, 3)), np.empty(3), np.empty(3)
+            kernel.rotation_into(x[3], x[4], x[5], rot)
+            kernel.angular_rates(x[3:], dx[3:], ddx[3:], omega, omega_dot)
+            return Desired(x[:3], x[3:], rot, dx[:3], omega, ddx[:3], omega_dot)
         x, dx, ddx = self.coordinates(t)
         if rate != 1.0 or rate_dot != 0.0:
             dx, ddx = dx * rate, ddx * rate * rate + dx * rate_dot

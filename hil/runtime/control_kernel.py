@@ -1,0 +1,165 @@
+"""The control tick's arithmetic compiled with numba: the formulas of trajectory, pose, model, tension and joint as
+scalar loops over small arrays, so that a tick costs microseconds instead of numpy's per-call overhead.
+
+Each function writes into arrays it is given and is checked against the numpy functions it stands for
+(tests/test_control_kernel.py): trajectory.QuinticTrajectory.coordinates, pose.rotation and
+angular_velocity_acceleration, model.inverse_dynamics, tension.null_space_split with the basis alignment
+of TensionDistributor, control.joint_reference, joint.pid_step and joint.motor_command. Units as there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def quintic_coordinates(poses, starts, t, x, dx, ddx):
+    """Pose coordinates (6,) at trajectory time t and their two time derivatives, into x, dx, ddx."""
+    n = starts.shape[0]
+    if t <= 0.0 or t >= starts[n - 1]:
+        row = 0 if t <= 0.0 else n - 1
+        for i in range(6):
+            x[i], dx[i], ddx[i] = poses[row, i], 0.0, 0.0
+        return
+    k = np.searchsorted(starts, t, side="right") - 1
+    k = min(k, n - 2)
+    span = starts[k + 1] - starts[k]
+    s = (t - starts[k]) / span
+    s2 = s * s
+    q = s2 * s * (10 - 15 * s + 6 * s2)
+    dq = 30 * s2 * (1 - s) ** 2
+    ddq = 60 * s * (1 - s) * (1 - 2 * s)
+    for i in range(6):
+        delta = poses[k + 1, i] - poses[k, i]
+        x[i] = poses[k, i] + q * delta
+        dx[i] = (dq / span) * delta
+        ddx[i] = (ddq / span**2) * delta
+
+
+@njit(cache=True)
+def time_scaled(dx, ddx, rate, rate_dot):
+    """dx/dt = x' rate, d2x/dt2 = x'' rate^2 + x' rate_dot, in place."""
+    for i in range(dx.shape[0]):
+        ddx[i] = ddx[i] * rate * rate + dx[i] * rate_dot
+        dx[i] = dx[i] * rate
+
+
+@njit(cache=True)
+def rotation_into(a, b, c, r):
+    """R = Rz(c) Ry(b) Rx(a) into r (3, 3)."""
+    ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), math.sin(c)
+    r[0, 0], r[0, 1], r[0, 2] = cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa
+    r[1, 0], r[1, 1], r[1, 2] = sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa
+    r[2, 0], r[2, 1], r[2, 2] = -sb, cb * sa, cb * ca
+
+
+@njit(cache=True)
+def angular_rates(angles, rates, accels, omega, omega_dot):
+    """omega = E rates and d(omega)/dt = E accels + dE rates (pose.angular_velocity_acceleration), in place."""
+    b, c = angles[1], angles[2]
+    db, dc = rates[1], rates[2]
+    cb, sb, cc, sc = math.cos(b), math.sin(b), math.cos(c), math.sin(c)
+    e = np.array([[cb * cc, -sc, 0.0], [cb * sc, cc, 0.0], [-sb, 0.0, 1.0]])
+    de = np.array([[-sb * cc * db - cb * sc * dc, -cc * dc, 0.0],
+                   [-sb * sc * db + cb * cc * dc, -sc * dc, 0.0],
+                   [-cb * db, 0.0, 0.0]])
+    for i in range(3):
+        omega[i] = e[i, 0] * rates[0] + e[i, 1] * rates[1] + e[i, 2] * rates[2]
+        omega_dot[i] = (e[i, 0] * accels[0] + e[i, 1] * accels[1] + e[i, 2] * accels[2]
+                        + (de[i, 0] * rates[0] + de[i, 1] * rates[1] + de[i, 2] * rates[2]))
+
+
+@njit(cache=True)
+def inverse_dynamics_into(mass, gravity, inertia_body, rot, accel, omega, omega_dot, w):
+    """w_ext of eq. (4) into w (6,): m a + m g e_z; I dw + w x (I w), I = R I_b R^T."""
+    inertia = rot @ inertia_body @ rot.T
+    for i in range(3):
+        w[i] = mass * accel[i]
+    w[2] += mass * gravity
+    iw = inertia @ omega
+    idw = inertia @ omega_dot
+    w[3] = idw[0] + (omega[1] * iw[2] - omega[2] * iw[1])
+    w[4] = idw[1] + (omega[2] * iw[0] - omega[0] * iw[2])
+    w[5] = idw[2] + (omega[0] * iw[1] - omega[1] * iw[0])
+
+
+@njit(cache=True)
+def polar_2x2(m):
+    """The orthogonal matrix nearest to the 2x2 matrix m (its polar factor): a rotation if det m > 0, else a
+    reflection; what a @ bt of the SVD m = a s bt gives."""
+    x, y = 0.5 * (m[0, 0] + m[1, 1]), 0.5 * (m[1, 0] - m[0, 1])      # the similarity part [[x, -y], [y, x]]
+    u, v = 0.5 * (m[0, 0] - m[1, 1]), 0.5 * (m[0, 1] + m[1, 0])      # the anti-similarity part [[u, v], [v, -u]]
+    out = np.empty((2, 2))
+    if x * x + y * y >= u * u + v * v:
+        h = math.sqrt(x * x + y * y)
+        out[0, 0], out[0, 1], out[1, 0], out[1, 1] = x / h, -y / h, y / h, x / h
+    else:
+        h = math.sqrt(u * u + v * v)
+        out[0, 0], out[0, 1], out[1, 0], out[1, 1] = u / h, v / h, v / h, -u / h
+    return out
+
+
+@njit(cache=True)
+def null_space_split_aligned(w, w_ext, prev, has_prev, tau_p, basis):
+    """tau_p = -W^+ w_ext and an orthonormal basis of ker W (m - 6 columns) rotated to the one nearest to `prev`
+    (when has_prev), into tau_p and basis; False when W is rank deficient."""
+    u, s, vt = np.linalg.svd(w)
+    rows = w.shape[0]
+    if s[rows - 1] < 1e-9 * s[0]:
+        return False
+    proj = (u.T @ w_ext) / s
+    m = w.shape[1]
+    for i in range(m):
+        acc = 0.0
+        for j in range(rows):
+            acc += vt[j, i] * proj[j]
+        tau_p[i] = -acc
+    raw = vt[rows:].T.copy()
+    if has_prev:
+        if raw.shape[1] == 2:
+            raw = raw @ polar_2x2(raw.T @ prev)
+        else:                                   # another null-space dimension: the polar factor by SVD
+            a, _, bt = np.linalg.svd(raw.T @ prev)
+            raw = raw @ (a @ bt)
+    basis[:, :] = raw
+    return True
+
+
+@njit(cache=True)
+def joint_tick(length, w, twist, tau_d, stiffness, l_ref, drum, dt, hist_l_dot, hist_stretch, has_hist,
+               q_offset, q_offset_rate, q, integral, q_prev, velocity, started, kp, ki, kd, inertia, f_s, f_v,
+               alpha, integral_limit, hold, scale, torque_max, q_d, qd_d, qdd_d, gamma_c, torque, saturated):
+    """One tick of control.joint_reference (+ the release offset), joint.pid_step and joint.motor_command.
+
+    In: the IGEM's length (m,) and W (6, m) at the desired pose, the desired twist (6,), tau_d (m,), the
+    derivative history (updated in place), q (m,) measured. State in place: integral, q_prev, velocity.
+    Out, in place: the reference q_d, qd_d, qdd_d, Gamma_c, Gamma_mg (torque) and which cables saturated."""
+    m = length.shape[0]
+    for i in range(m):
+        l_u = length[i] / (1.0 + tau_d[i] / stiffness[i])
+        stretch = length[i] - l_u
+        l_dot = 0.0
+        for j in range(6):
+            l_dot += w[j, i] * twist[j]
+        prev_l_dot = hist_l_dot[i] if has_hist else l_dot
+        prev_stretch = hist_stretch[i] if has_hist else stretch
+        l_ddot = (l_dot - prev_l_dot) / dt
+        s_dot = (stretch - prev_stretch) / dt
+        hist_l_dot[i], hist_stretch[i] = l_dot, stretch
+        q_d[i] = (l_ref[i] - l_u) / drum[i] + q_offset[i]
+        qd_d[i] = -(l_dot - s_dot) / drum[i] + q_offset_rate[i]
+        qdd_d[i] = -l_ddot / drum[i]
+        v = velocity[i] + alpha * ((q[i] - q_prev[i]) / dt - velocity[i]) if started else 0.0
+        e = q_d[i] - q[i]
+        step = 0.0 if hold[i] else e * dt
+        integ = min(max(integral[i] + step, -integral_limit), integral_limit)
+        accel = qdd_d[i] + kd * (qd_d[i] - v) + kp * e + ki * integ
+        sign = 1.0 if qd_d[i] > 0.0 else (-1.0 if qd_d[i] < 0.0 else 0.0)
+        g = inertia[i] * accel + f_s[i] * sign + f_v[i] * qd_d[i]
+        integral[i], q_prev[i], velocity[i], gamma_c[i] = integ, q[i], v, g
+        raw = drum[i] * tau_d[i] + scale[i] * g
+        out = 0.0 if math.isnan(raw) else min(max(raw, -torque_max[i]), torque_max[i])
+        torque[i], saturated[i] = out, out != raw

@@ -1,0 +1,59 @@
+"""The compiled control tick (hil.runtime.control_kernel) against the numpy functions it stands for."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from hil.runtime import control_kernel as kernel
+from hil.runtime.control import Controller
+from hil.safety.action import Action
+
+
+def actions(robot):
+    """Nominal; cable 8 held low (Strategy 1: the QP active); a pause with a release offset on cable 4."""
+    nominal = Action.nominal(robot.tau_max)
+    low = robot.tau_max.copy()
+    low[7] = 3.0
+    scale = np.ones(8)
+    scale[7] = 0.3
+    offset = np.zeros(8)
+    offset[3], rate = -0.2, np.zeros(8)
+    rate[3] = -0.05
+    return {"nominal": nominal, "strategy1": replace(nominal, tau_max=low, gamma_c_scale=scale),
+            "paused-release": replace(nominal, time_scale=0.0, q_offset=offset, q_offset_rate=rate)}
+
+
+@pytest.mark.parametrize("which", ["nominal", "strategy1", "paused-release"])
+def test_the_compiled_tick_equals_the_numpy_one(cfg, robot, trajectory, which):
+    act = actions(robot)[which]
+    fast, ref = Controller(cfg, robot, trajectory), Controller(cfg, robot, trajectory, compiled=False)
+    rng = np.random.default_rng(4)
+    q = np.zeros(8)
+    worst = {}
+    for k in range(3000):
+        if k == 500:                                           # somewhere along the trajectory
+            fast.traj_time = ref.traj_time = 17.3
+        a, b = fast.step(q, act), ref.step(q, act)
+        for name, x, y in (("tau_d", a.tau_d, b.tau_d), ("q_d", a.reference.q, b.reference.q),
+                           ("qd_d", a.reference.qd, b.reference.qd), ("qdd_d", a.reference.qdd, b.reference.qdd),
+                           ("gamma_c", a.gamma_c, b.gamma_c), ("torque", a.torque, b.torque),
+                           ("w_ext", a.w_ext, b.w_ext), ("omega_dot", a.desired.omega_dot, b.desired.omega_dot),
+                           ("rot", a.desired.rot, b.desired.rot)):
+            worst[name] = max(worst.get(name, 0.0), float(np.max(np.abs(x - y))))
+        assert np.array_equal(a.saturated, b.saturated) and a.qp.ok == b.qp.ok
+        q = b.reference.q + rng.normal(0, 1e-4, 8)             # a drum near its reference, with noise
+    assert worst["tau_d"] < 1e-6, worst                        # osqp's own tolerance when it is active
+    assert all(v < 1e-6 for v in worst.values()), worst
+    if which != "strategy1":
+        assert worst["tau_d"] < 1e-9 and worst["torque"] < 1e-9, worst
+
+
+def test_the_polar_factor_is_the_nearest_orthogonal_matrix():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        m = rng.normal(size=(2, 2))
+        a, _, bt = np.linalg.svd(m)
+        assert np.allclose(kernel.polar_2x2(m), a @ bt, atol=1e-12)
