@@ -125,8 +125,8 @@ can:
       channel: craft1
       bitrate: 1000000
       messages: [TORQUE_CMD_5_8, ENCODER_5_6, ENCODER_7_8, TENSION_5_8]
-  sensor_grace_ticks: 20      # a sensor older than this many ticks is stale: protective stop (docs/realtime.md:
-                              # 2.5x the longest stall hil rt-check measured here, 7.8 ms)
+  sensor_grace_ticks: 50      # a sensor older than this many ticks is stale: protective stop (docs/realtime.md:
+                              # over the longest stall measured on this VM, 39 ms; a PREEMPT_RT rig can take 5)
   fault_after_ticks: 50       # assumption: still stale this many ticks after the stop: fault (drums held at zero torque)
   startup_timeout_s: 2.0      # assumption: s, a sensor never heard this long after the start: fault (nothing to control on)
   checks:                     # a value that fails one is rejected and counted per sensor
@@ -145,5 +145,5 @@ realtime:                     # `--rt` (hil.runtime.realtime) and the real-time 
   lock_memory: true           # mlockall: no page faults on the hot path
   best_effort: false          # without the privilege: refuse (exit 2) rather than run without it
   rt_time_limit_s: 0.5        # RLIMIT_RTTIME: the kernel stops a FIFO loop that runs 0.5 s without sleeping
-  missed_deadlines_to_stop: 20   # in a row (skipped periods count): protective stop (docs/realtime.md: 2.5x the
-                                 # longest run of overruns hil rt-check measured here; libfranka stops at 20)
+  missed_deadlines_to_stop: 100  # in a row (skipped periods count): protective stop (docs/realtime.md: 2.5x the
+                                 # longest stall measured on this VM, 39 ms; libfranka stops at 20 on a RT kernel)

@@ -72,6 +72,10 @@ class MessageCodec:
             lo, hi, m.cycle_time, m, struct.Struct(fmt) if fmt else None,
         )
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_scale", self.scale.tolist())
+        object.__setattr__(self, "_offset", self.offset.tolist())
+
     @property
     def signal_names(self) -> list[str]:
         return [s.name for s in sorted(self.message.signals, key=lambda s: s.start)]
@@ -82,6 +86,17 @@ class MessageCodec:
         if self._struct is not None:
             return self._struct.pack(*raw.astype(np.int64).tolist())
         return self.message.encode(dict(zip(self.signal_names, raw * self.scale + self.offset, strict=True)))
+
+    def decode_values(self, data: bytes | bytearray) -> tuple[list[float], bool]:
+        """decode as a list of floats, and whether every value is finite for sure (the struct path's integers
+        are); the same numbers as `decode`. FrameError on a frame of the wrong length."""
+        if self._struct is None:
+            values = self.decode(data)
+            return values.tolist(), bool(np.all(np.isfinite(values)))
+        if len(data) != self.length:
+            raise FrameError(f"{self.name}: {len(data)} bytes, expected {self.length}")
+        return [r * s + o for r, s, o in zip(self._struct.unpack(bytes(data)), self._scale, self._offset,
+                                             strict=True)], True
 
     def decode(self, data: bytes | bytearray) -> np.ndarray:
         """Physical values in signal order; FrameError on a frame of the wrong length."""

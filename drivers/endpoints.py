@@ -174,11 +174,11 @@ class Endpoint:
                     self.counters.unknown_id += 1
                     continue
                 try:
-                    values = codec.decode(msg.data)
+                    values, finite = codec.decode_values(msg.data)
                 except FrameError:
                     self.counters.bad_length += 1
                     continue
-                if not np.all(np.isfinite(values)):
+                if not finite:
                     self.counters.not_finite += 1
                     continue
                 yield codec, values
@@ -199,26 +199,52 @@ class SupervisorEndpoint(Endpoint):
         self.plant_status_stamp: float | None = None
         self.plant_tick_stalls = 0        # status frames whose tick did not advance
         self._torque = layout.of_kind("TORQUE")
+        self._torque_index = [list(c.cables) for c in self._torque]
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
+        self._index = {m.frame_id: np.array(m.cables, int) for m in layout.messages.values()}
+        self._batch = {kind: (np.zeros(N), np.zeros(N, bool)) for kind in ("ENCODER", "TENSION")}
 
     def read(self, now: float) -> None:
+        """Every waiting frame: the encoder and dynamometer values checked and kept (`encoder`, `tension`).
+
+        The values of one tick are checked together, once per sensor kind (a batch); a second frame for a
+        cable already in the batch first closes it, so that each frame is checked against the one before it."""
+        enc, ten = self._batch["ENCODER"], self._batch["TENSION"]
         for codec, values in self._drain(now):
-            idx = np.array(codec.cables)
-            if codec.kind == "ENCODER":
-                since = np.maximum(now - self.encoder.stamp[idx], 1.0 / self.rate_hz)
-                bad, why = check_encoder(values, self.encoder.value[idx], since, self.checks)
-                self.rejections.mark("encoder", idx, bad, why)
-                self.encoder.update(codec, values, now, ~bad)
-            elif codec.kind == "TENSION":
-                same = self._same[idx]
-                bad, why = check_tension(values, self._last_tension[idx], same, self.checks)
-                self._same[idx], self._last_tension[idx] = same, values
-                self.rejections.mark("dynamometer", idx, bad, why)
-                self.tension.update(codec, values, now, ~bad)
+            batch = enc if codec.kind == "ENCODER" else ten if codec.kind == "TENSION" else None
+            if batch is not None:
+                idx = self._index[codec.frame_id]
+                if batch[1][idx].any():
+                    self._check(codec.kind, batch, now)
+                batch[0][idx] = values
+                batch[1][idx] = True
             elif codec.name == "PLANT_STATUS":
                 tick = int(values[0])
                 self.plant_tick_stalls += tick <= self.plant_tick
                 self.plant_tick, self.plant_status_stamp = tick, now
+        for kind, batch in self._batch.items():
+            if batch[1].any():
+                self._check(kind, batch, now)
+
+    def _check(self, kind: str, batch: tuple[np.ndarray, np.ndarray], now: float) -> None:
+        """The batch's values checked and the good ones kept; the batch emptied."""
+        values_in, new = batch
+        idx = np.flatnonzero(new)
+        values = values_in[idx]
+        if kind == "ENCODER":
+            since = np.maximum(now - self.encoder.stamp[idx], 1.0 / self.rate_hz)
+            bad, why = check_encoder(values, self.encoder.value[idx], since, self.checks)
+            self.rejections.mark("encoder", idx, bad, why)
+            keep = idx[~bad]
+            self.encoder.value[keep], self.encoder.stamp[keep] = values[~bad], now
+        else:
+            same = self._same[idx]
+            bad, why = check_tension(values, self._last_tension[idx], same, self.checks)
+            self._same[idx], self._last_tension[idx] = same, values
+            self.rejections.mark("dynamometer", idx, bad, why)
+            keep = idx[~bad]
+            self.tension.value[keep], self.tension.stamp[keep] = values[~bad], now
+        new[:] = False
 
     def heartbeat_age(self, now: float) -> float | None:
         """Seconds since the plant's status frame was last heard (from the first one on); None if the
@@ -227,8 +253,8 @@ class SupervisorEndpoint(Endpoint):
 
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
         """The torque frames (N m, (m,)), and every cycle of SUPERVISOR_STATUS the tick and the mode's code."""
-        for codec in self._torque:
-            self._send(codec, torque[list(codec.cables)], now)
+        for codec, idx in zip(self._torque, self._torque_index, strict=True):
+            self._send(codec, torque[idx], now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, state], float), now)
 

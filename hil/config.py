@@ -228,7 +228,7 @@ class Realtime(Strict):
     lock_memory: bool = True
     best_effort: bool = False
     rt_time_limit_s: Annotated[float, Field(gt=0.01, le=10.0)] = 0.5
-    missed_deadlines_to_stop: Annotated[int, Field(ge=2, le=1000)] = 20   # in a row: protective stop
+    missed_deadlines_to_stop: Annotated[int, Field(ge=2, le=1000)] = 100   # in a row: protective stop
 
 
 class Config(Strict):

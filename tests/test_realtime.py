@@ -65,8 +65,8 @@ def test_refused_without_the_privilege_in_one_line(cfg, monkeypatch, capsys):
 
 
 def test_a_stalled_loop_skips_the_lost_periods_and_stops_after_n_missed(cfg, tmp_path, monkeypatch):
-    """A 60 ms stall at 1 kHz: the loop does not burst through 60 periods; it counts them as skipped,
-    and 20 missed in a row (config: realtime.missed_deadlines_to_stop) is a protective stop with its reason."""
+    """A 150 ms stall at 1 kHz: the loop does not burst through 150 periods; it counts them as skipped,
+    and 100 missed in a row (config: realtime.missed_deadlines_to_stop) is a protective stop with its reason."""
     from hil.plant.emulated import EmulatedPlant
     from hil.run import run
 
@@ -76,7 +76,7 @@ def test_a_stalled_loop_skips_the_lost_periods_and_stops_after_n_missed(cfg, tmp
     def stall_once(self, now):
         if now >= 0.5 and not stalled:
             stalled.append(now)
-            time.sleep(0.060)
+            time.sleep(0.150)
         real(self, now)
 
     monkeypatch.setattr(EmulatedPlant, "step", stall_once)
@@ -85,10 +85,10 @@ def test_a_stalled_loop_skips_the_lost_periods_and_stops_after_n_missed(cfg, tmp
     stops = [e for e in s["events"] if e["kind"] == "protective_stop"]
     assert stops and "deadlines missed in a row" in stops[0]["reason"], s["events"]
     assert 0.5 <= stops[0]["t"] <= 0.7
-    assert s["timing"]["skipped_periods"] >= 50                  # the stall's periods, not caught up
+    assert s["timing"]["skipped_periods"] >= 140                 # the stall's periods, not caught up
     assert s["ticks"] + s["timing"]["skipped_periods"] == 1500   # every period either ran or was skipped
     t = out.recorder["t"]
-    assert np.diff(t).max() >= 0.05                               # the loop's time jumped over the stall
+    assert np.diff(t).max() >= 0.14                               # the loop's time jumped over the stall
 
 
 def test_latency_figures_on_a_known_sample():
