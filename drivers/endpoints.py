@@ -74,11 +74,15 @@ class Rejections:
     count: dict[str, np.ndarray] = field(default_factory=lambda: {k: np.zeros(N, int) for k in SENSORS})
     run: dict[str, np.ndarray] = field(default_factory=lambda: {k: np.zeros(N, int) for k in SENSORS})
     reason: dict[str, list[str]] = field(default_factory=lambda: {k: [""] * N for k in SENSORS})
+    in_run: bool = False              # some sensor's latest value was rejected (its run is not zero)
 
     def mark(self, kind: str, cables: np.ndarray, bad: np.ndarray, why: list[str]) -> None:
         if not bad.any():                 # the 1 kHz case: no Python loop, no strings
-            self.run[kind][cables] = 0
+            if self.in_run:
+                self.run[kind][cables] = 0
+                self.in_run = any(r.any() for r in self.run.values())
             return
+        self.in_run = True
         for j, i in enumerate(cables):
             if bad[j]:
                 self.count[kind][i] += 1

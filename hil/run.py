@@ -6,10 +6,13 @@ everything recorded until then is written."""
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import json
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -101,6 +104,7 @@ def with_scenario_safety(cfg: Config, scenario: Scenario, identifier: str | None
     return cfg.model_copy(update={"safety": cfg.safety.model_copy(update=changes)}) if changes else cfg
 
 
+PR_SET_PDEATHSIG = 1
 PLANT_READY_TIMEOUT_S = 180.0     # s: a plant process compiling its kernel cold on a busy machine
 PLANT_STOP_TIMEOUT_S = 20.0
 
@@ -135,7 +139,7 @@ class PlantProcess:
                "--scenario", str(scenario_file(scenario, out_dir / "plant-scenario.yaml")),
                "--duration", f"{duration + 60.0:g}", "--wait-for-supervisor", "--truth", str(truth)]
         proc = subprocess.Popen([*cmd, *(["--rt"] if rt else [])], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, start_new_session=True)
+                                text=True, start_new_session=True, preexec_fn=_end_with_parent)
         deadline = time.monotonic() + PLANT_READY_TIMEOUT_S
         while time.monotonic() < deadline:
             line = proc.stdout.readline()
@@ -159,6 +163,23 @@ class PlantProcess:
             out, _err = self.proc.communicate()
         lines = [ln for ln in out.splitlines() if ln.startswith("{")]
         return json.loads(lines[-1]) if lines else {}
+
+
+def _end_with_parent() -> None:
+    """In the plant process, before it runs: SIGTERM when the process that started it dies (no orphan plant
+    left publishing on the bus)."""
+    ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def private_buses(cfg: Config) -> Config:
+    """The config with every unix_datagram channel in a new folder of its own: a run and its plant process
+    share a bus that no other run is on."""
+    if not any(ch.interface == "unix_datagram" for ch in cfg.can.channels):
+        return cfg
+    folder = Path(tempfile.mkdtemp(prefix="cdpr-hil-bus-"))
+    chans = [ch.model_copy(update={"channel": str(folder / ch.name)}) if ch.interface == "unix_datagram" else ch
+             for ch in cfg.can.channels]
+    return cfg.model_copy(update={"can": cfg.can.model_copy(update={"channels": chans})})
 
 
 def merge_truth(rec: Recorder, truth_file: Path, period: float) -> int:
@@ -213,6 +234,8 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     `on_start` is called once everything is built, just before the first tick."""
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = with_scenario_safety(cfg, scenario, identifier)
+    if plant == "process":
+        cfg = private_buses(cfg)
     layout = layout_of(cfg)
     warnings = check_loads(bus_loads(layout, cfg.can.channels, cfg.control.rate_hz))
     for w in warnings:

@@ -18,7 +18,6 @@ applied at tick k + 1 (point 5).
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
@@ -122,7 +121,9 @@ class CollisionSupervisor:
         self.cfg = cfg
         self.dt = 1.0 / rate_hz
         self.tau_min, self.tau_max = tau_min.copy(), tau_max.copy()
-        self.window: deque[np.ndarray] = deque(maxlen=max(1, round(cfg.identify_window * rate_hz)))
+        # The last identify_window of dtau, oldest row first (rows shift by one each tick), and how many are real.
+        self.window = np.zeros((max(1, round(cfg.identify_window * rate_hz)), len(tau_min)))
+        self.window_rows = 0
         self.state = SafetyState.MONITORING
         self.t_detected = 0.0
         self.collision: Collision | None = None
@@ -145,8 +146,7 @@ class CollisionSupervisor:
     def step(self, inp: SafetyInputs) -> Action:
         """One tick of the pipeline: the action for the next tick; `signals` and `events` updated."""
         dtau = tension_error(inp.tau_m, inp.tau_d)
-        self.window.append(dtau)
-        mean = np.mean(self.window, axis=0)
+        mean = self._windowed(dtau)
         sig = self.signals
         sig.dtau, sig.g = dtau, np.abs(g_values(inp.u, dtau))
         c = self.collision
@@ -167,6 +167,14 @@ class CollisionSupervisor:
         sig.collided = 0 if self.collision is None else self.collision.cable + 1
         return self.action
 
+    def _windowed(self, dtau: np.ndarray) -> np.ndarray:
+        """dtau appended to the window; the mean of its rows (oldest first, as a deque's mean would add them)."""
+        w = self.window
+        w[:-1] = w[1:]
+        w[-1] = dtau
+        self.window_rows = min(self.window_rows + 1, len(w))
+        return w[len(w) - self.window_rows:].mean(axis=0)
+
     def _detected(self, inp: SafetyInputs) -> None:
         """Eq. (10) fired: hold the trajectory at once; identify identify_delay later."""
         dtau = tension_error(inp.tau_m, inp.tau_d)
@@ -175,7 +183,7 @@ class CollisionSupervisor:
         self.state, self.t_detected = SafetyState.IDENTIFYING, inp.t
         self.action = replace(self.action, time_scale=0.0 if self.cfg.pause else 1.0)
         if self.cfg.identify_delay <= 0.0:
-            self._start(inp, np.mean(self.window, axis=0))
+            self._start(inp, self.window[len(self.window) - self.window_rows:].mean(axis=0))
 
     def _start(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         t, cfg = inp.t, self.cfg

@@ -87,7 +87,8 @@ def main() -> int:
     r = sub.add_parser("record", help="run the scenarios into a folder")
     r.add_argument("out", type=Path)
     r.add_argument("--jobs", type=int, default=2, help="runs at once")
-    r.add_argument("--hil", default="hil", help="the command that runs hil (default: hil)")
+    r.add_argument("--hil", default=f"{sys.executable} -m hil.cli",
+                   help="the command that runs hil (default: this Python's hil.cli)")
     c = sub.add_parser("compare", help="compare two recorded folders")
     c.add_argument("a", type=Path)
     c.add_argument("b", type=Path)

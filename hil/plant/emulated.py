@@ -44,6 +44,9 @@ class EmulatedPlant:
         self.publish(now + self.plant.dt)
 
 
+WAITING_PUBLISH_S = 0.05      # s: how often a plant waiting for its supervisor publishes
+
+
 class TruthLog:
     """The plant's truth per tick in a process of its own, saved for the supervisor's summary (npz).
 
@@ -78,18 +81,21 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
     """The plant in real time on its own: n_ticks periods (s each) of read torques, advance, publish.
 
     With `wait_for_supervisor`, time 0 is the first torque frame heard: until then the plant only
-    publishes its measurements every period, so that its scenario's times are the supervisor's.
+    publishes its measurements every WAITING_PUBLISH_S (a supervisor still starting up is not flooded),
+    so that its scenario's times are the supervisor's.
     Returns its report: ticks, wall_s, late_ticks (a step that ended after its next deadline), frames."""
     clock = RealtimeClock(period)
     clock.start()
     plant.publish(0.0)
     k = late = 0
     if wait_for_supervisor:
+        every = max(1, round(WAITING_PUBLISH_S / period))
         while not should_stop() and not np.all(np.isfinite(plant.endpoint.torque.stamp)):
             k += 1
             clock.wait(k)
             plant.endpoint.read(0.0)
-            plant.publish(0.0)
+            if k % every == 0:
+                plant.publish(0.0)
         clock.start()
     t0 = time.perf_counter()
     for j in range(n_ticks):

@@ -91,9 +91,11 @@ class Controller:
         self.qp = TensionDistributor(n_cables=len(robot.l_ref), compiled=compiled)
         self.joint = JointState.zeros(len(robot.l_ref))
         m = len(robot.l_ref)
-        self._hist = np.zeros((2, m))                 # the compiled path's derivative history (l_dot, stretch)
-        self._has_hist = False
-        self._integral, self._q_prev, self._velocity = np.zeros(m), np.zeros(m), np.zeros(m)
+        # The compiled path's constants, gains and state (rows: control_kernel.CONSTS, STATE).
+        self._consts = np.array([getattr(robot, name) for name in kernel.CONSTS], float)
+        self._gains = np.array([self.dt, self.gains.kp, self.gains.ki, self.gains.kd, self.alpha,
+                                cfg.control.integral_limit])
+        self._state = np.zeros((len(kernel.STATE), m))
         self._started = False
         self._history: tuple[np.ndarray, np.ndarray] | None = None
         self.last_tau: np.ndarray | None = None
@@ -181,17 +183,11 @@ class Controller:
         return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor, least, traj_t)
 
     def _joint_compiled(self, q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t) -> ControlOutput:
-        robot, g = self.robot, self.gains
-        m = len(robot.l_ref)
-        q_d, qd_d, qdd_d, gamma_c, torque = (np.empty(m) for _ in range(5))
-        saturated = np.empty(m, np.bool_)
-        kernel.joint_tick(geo.length, geo.w, np.concatenate((des.velocity, des.omega)), tau_d, robot.stiffness,
-                          robot.l_ref, robot.drum_radius, self.dt, self._hist[0], self._hist[1], self._has_hist,
-                          action.q_offset, action.q_offset_rate, q, self._integral, self._q_prev, self._velocity,
-                          self._started, g.kp, g.ki, g.kd, robot.winch_inertia, robot.friction_coulomb,
-                          robot.friction_viscous, self.alpha, self.cfg.control.integral_limit,
-                          action.gamma_c_scale < 1.0, action.gamma_c_scale, robot.torque_max, q_d, qd_d, qdd_d,
-                          gamma_c, torque, saturated)
-        self._has_hist = self._started = True
-        return ControlOutput(des, geo, w_ext, qp, tau_d, JointReference(q_d, qd_d, qdd_d), gamma_c, torque, saturated,
-                             floor, least, traj_t)
+        m = len(self.robot.l_ref)
+        out, saturated = np.empty((len(kernel.OUT), m)), np.empty(m, np.bool_)
+        kernel.joint_tick(geo.length, geo.w, np.concatenate((des.velocity, des.omega)), tau_d, q, action.q_offset,
+                          action.q_offset_rate, action.gamma_c_scale, self._consts, self._gains, self._state,
+                          self._started, out, saturated)
+        self._started = True
+        return ControlOutput(des, geo, w_ext, qp, tau_d, JointReference(out[0], out[1], out[2]), out[3], out[4],
+                             saturated, floor, least, traj_t)

@@ -102,64 +102,120 @@ def polar_2x2(m):
     return out
 
 
-@njit(cache=True)
-def null_space_split_aligned(w, w_ext, prev, has_prev, tau_p, basis):
-    """tau_p = -W^+ w_ext and an orthonormal basis of ker W (m - 6 columns) rotated to the one nearest to `prev`
-    (when has_prev), into tau_p and basis; False when W is rank deficient."""
-    u, s, vt = np.linalg.svd(w)
-    rows = w.shape[0]
-    if s[rows - 1] < 1e-9 * s[0]:
-        return False
-    proj = (u.T @ w_ext) / s
-    m = w.shape[1]
-    for i in range(m):
-        acc = 0.0
-        for j in range(rows):
-            acc += vt[j, i] * proj[j]
-        tau_p[i] = -acc
-    raw = vt[rows:].T.copy()
-    if has_prev:
-        if raw.shape[1] == 2:
-            raw = raw @ polar_2x2(raw.T @ prev)
-        else:                                   # another null-space dimension: the polar factor by SVD
-            a, _, bt = np.linalg.svd(raw.T @ prev)
-            raw = raw @ (a @ bt)
-    basis[:, :] = raw
-    return True
+CONSTS = ("stiffness", "l_ref", "drum_radius", "winch_inertia", "friction_coulomb", "friction_viscous", "torque_max")
+STATE = ("l_dot", "stretch", "integral", "q_prev", "velocity")      # rows of joint_tick's state
+OUT = ("q_d", "qd_d", "qdd_d", "gamma_c", "torque")                 # rows of its output
 
 
 @njit(cache=True)
-def joint_tick(length, w, twist, tau_d, stiffness, l_ref, drum, dt, hist_l_dot, hist_stretch, has_hist,
-               q_offset, q_offset_rate, q, integral, q_prev, velocity, started, kp, ki, kd, inertia, f_s, f_v,
-               alpha, integral_limit, hold, scale, torque_max, q_d, qd_d, qdd_d, gamma_c, torque, saturated):
+def joint_tick(length, w, twist, tau_d, q, q_offset, q_offset_rate, scale, consts, gains, state, started, out,
+               saturated):
     """One tick of control.joint_reference (+ the release offset), joint.pid_step and joint.motor_command.
 
-    In: the IGEM's length (m,) and W (6, m) at the desired pose, the desired twist (6,), tau_d (m,), the
-    derivative history (updated in place), q (m,) measured. State in place: integral, q_prev, velocity.
-    Out, in place: the reference q_d, qd_d, qdd_d, Gamma_c, Gamma_mg (torque) and which cables saturated."""
+    In: the IGEM's length (m,) and W (6, m) at the desired pose, the desired twist (6,), tau_d (m,), q (m,)
+    measured, the safety action's offset, its rate and the corrector scale (m,); consts (CONSTS, m) from the
+    robot; gains = [dt, kp, ki, kd, alpha, integral_limit]. State (STATE, m) updated in place; started:
+    the state holds a previous tick. Out, in place: out (OUT, m) and which cables saturated."""
+    dt, kp, ki, kd, alpha, integral_limit = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5]
     m = length.shape[0]
     for i in range(m):
-        l_u = length[i] / (1.0 + tau_d[i] / stiffness[i])
+        stiffness, l_ref, drum, inertia = consts[0, i], consts[1, i], consts[2, i], consts[3, i]
+        f_s, f_v, torque_max = consts[4, i], consts[5, i], consts[6, i]
+        l_u = length[i] / (1.0 + tau_d[i] / stiffness)
         stretch = length[i] - l_u
         l_dot = 0.0
         for j in range(6):
             l_dot += w[j, i] * twist[j]
-        prev_l_dot = hist_l_dot[i] if has_hist else l_dot
-        prev_stretch = hist_stretch[i] if has_hist else stretch
+        prev_l_dot = state[0, i] if started else l_dot
+        prev_stretch = state[1, i] if started else stretch
         l_ddot = (l_dot - prev_l_dot) / dt
         s_dot = (stretch - prev_stretch) / dt
-        hist_l_dot[i], hist_stretch[i] = l_dot, stretch
-        q_d[i] = (l_ref[i] - l_u) / drum[i] + q_offset[i]
-        qd_d[i] = -(l_dot - s_dot) / drum[i] + q_offset_rate[i]
-        qdd_d[i] = -l_ddot / drum[i]
-        v = velocity[i] + alpha * ((q[i] - q_prev[i]) / dt - velocity[i]) if started else 0.0
-        e = q_d[i] - q[i]
-        step = 0.0 if hold[i] else e * dt
-        integ = min(max(integral[i] + step, -integral_limit), integral_limit)
-        accel = qdd_d[i] + kd * (qd_d[i] - v) + kp * e + ki * integ
-        sign = 1.0 if qd_d[i] > 0.0 else (-1.0 if qd_d[i] < 0.0 else 0.0)
-        g = inertia[i] * accel + f_s[i] * sign + f_v[i] * qd_d[i]
-        integral[i], q_prev[i], velocity[i], gamma_c[i] = integ, q[i], v, g
-        raw = drum[i] * tau_d[i] + scale[i] * g
-        out = 0.0 if math.isnan(raw) else min(max(raw, -torque_max[i]), torque_max[i])
-        torque[i], saturated[i] = out, out != raw
+        state[0, i], state[1, i] = l_dot, stretch
+        q_d = (l_ref - l_u) / drum + q_offset[i]
+        qd_d = -(l_dot - s_dot) / drum + q_offset_rate[i]
+        qdd_d = -l_ddot / drum
+        v = state[4, i] + alpha * ((q[i] - state[3, i]) / dt - state[4, i]) if started else 0.0
+        e = q_d - q[i]
+        step = 0.0 if scale[i] < 1.0 else e * dt
+        integ = min(max(state[2, i] + step, -integral_limit), integral_limit)
+        accel = qdd_d + kd * (qd_d - v) + kp * e + ki * integ
+        sign = 1.0 if qd_d > 0.0 else (-1.0 if qd_d < 0.0 else 0.0)
+        g = inertia * accel + f_s * sign + f_v * qd_d
+        state[2, i], state[3, i], state[4, i] = integ, q[i], v
+        raw = drum * tau_d[i] + scale[i] * g
+        cmd = 0.0 if math.isnan(raw) else min(max(raw, -torque_max), torque_max)
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = q_d, qd_d, qdd_d, g, cmd
+        saturated[i] = cmd != raw
+
+
+@njit(cache=True)
+def tension_split(w, w_ext, tau_min, tau_max, prev, has_prev, tau_p, basis):
+    """tau_p = -W^+ w_ext and an orthonormal basis of ker W aligned to `prev` (when has_prev), by a Householder
+    QR of W^T (m, 6), into tau_p and basis. Returns 1 when tau_p is within [tau_min, tau_max] (the exact
+    optimum: no QP needed), 0 when the QP must run, -1 for a model that is not finite, -2 for a W of lower rank."""
+    rows, m = w.shape
+    for j in range(rows):
+        if not math.isfinite(w_ext[j]):
+            return -1
+        for i in range(m):
+            if not math.isfinite(w[j, i]):
+                return -1
+    a = w.T.copy()                       # (m, rows), reduced to R in place
+    vs = np.zeros((rows, m))
+    for j in range(rows):
+        norm = 0.0
+        for i in range(j, m):
+            norm += a[i, j] * a[i, j]
+        norm = math.sqrt(norm)
+        alpha = -norm if a[j, j] >= 0.0 else norm
+        vnorm = 0.0
+        for i in range(j, m):
+            vs[j, i] = a[i, j]
+        vs[j, j] -= alpha
+        for i in range(j, m):
+            vnorm += vs[j, i] * vs[j, i]
+        vnorm = math.sqrt(vnorm)
+        if vnorm > 0.0:
+            for i in range(j, m):
+                vs[j, i] /= vnorm
+            for c in range(j, rows):
+                dot = 0.0
+                for i in range(j, m):
+                    dot += vs[j, i] * a[i, c]
+                for i in range(j, m):
+                    a[i, c] -= 2.0 * vs[j, i] * dot
+    big, small = 0.0, math.inf
+    for j in range(rows):
+        big, small = max(big, abs(a[j, j])), min(small, abs(a[j, j]))
+    if small < 1e-9 * big:
+        return -2
+    q = np.eye(m)                        # Q = H_0 H_1 ... H_{rows-1}, applied to I from the right end
+    for j in range(rows - 1, -1, -1):
+        for c in range(m):
+            dot = 0.0
+            for i in range(j, m):
+                dot += vs[j, i] * q[i, c]
+            for i in range(j, m):
+                q[i, c] -= 2.0 * vs[j, i] * dot
+    y = np.empty(rows)                   # R^T y = w_ext (forward substitution)
+    for j in range(rows):
+        acc = w_ext[j]
+        for k in range(j):
+            acc -= a[k, j] * y[k]
+        y[j] = acc / a[j, j]
+    inside = True
+    for i in range(m):
+        acc = 0.0
+        for j in range(rows):
+            acc += q[i, j] * y[j]
+        tau_p[i] = -acc
+        inside = inside and tau_min[i] <= tau_p[i] <= tau_max[i]
+    raw = q[:, rows:].copy()
+    if has_prev:
+        if raw.shape[1] == 2:
+            raw = raw @ polar_2x2(raw.T @ prev)
+        else:
+            u_, _, vt_ = np.linalg.svd(raw.T @ prev)
+            raw = raw @ (u_ @ vt_)
+    basis[:, :] = raw
+    return 1 if inside else 0

@@ -72,6 +72,16 @@ def enter(settings: RealtimeSettings) -> RealtimeState:
     cpu = pick_cpu(settings.cpu)
     os.sched_setaffinity(0, {cpu})
     state.applied.append(f"pinned to CPU {cpu}")
+    if settings.lock_memory:
+        # Before SCHED_FIFO: locking faults every page in, which takes long enough to trip RLIMIT_RTTIME.
+        libc = _libc()
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+            state.locked = True
+            state.applied.append("memory locked (mlockall)")
+        else:
+            err = ctypes.get_errno()
+            _refuse(settings, state, f"mlockall failed: {os.strerror(err)} (RLIMIT_MEMLOCK "
+                                     f"{resource.getrlimit(resource.RLIMIT_MEMLOCK)[0]} bytes)")
     limit_us = int(settings.rt_time_limit_s * 1e6)
     try:
         resource.setrlimit(resource.RLIMIT_RTTIME, (limit_us, 2 * limit_us))
@@ -83,15 +93,6 @@ def enter(settings: RealtimeSettings) -> RealtimeState:
         state.applied.append(f"SCHED_FIFO priority {settings.priority} (reset on fork)")
     except PermissionError:
         _refuse(settings, state, f"SCHED_FIFO at priority {settings.priority} not permitted: {privilege_hint()}")
-    if settings.lock_memory:
-        libc = _libc()
-        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
-            state.locked = True
-            state.applied.append("memory locked (mlockall)")
-        else:
-            err = ctypes.get_errno()
-            _refuse(settings, state, f"mlockall failed: {os.strerror(err)} (RLIMIT_MEMLOCK "
-                                     f"{resource.getrlimit(resource.RLIMIT_MEMLOCK)[0]} bytes)")
     return state
 
 

@@ -74,7 +74,8 @@ class Measurement:
 
     @property
     def complete(self) -> bool:
-        return bool(np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.tau)))
+        """Every sensor heard: no NaN among q and tau (a sum is NaN or inf if any of its terms is)."""
+        return bool(np.isfinite(self.q.sum() + self.tau.sum()))
 
 
 @dataclass(frozen=True)
@@ -138,9 +139,12 @@ class Supervisor:
 
     def _watchdog(self, t: float, meas: Measurement) -> None:
         rej = self.endpoint.rejections
-        kind, i, run = rej.longest_run()
-        stale_enc = np.flatnonzero(meas.encoder_age > self.grace)
-        stale_ten = np.flatnonzero(meas.tension_age > self.grace)
+        kind, i, run = rej.longest_run() if rej.in_run else ("", 0, 0)
+        if meas.encoder_age.max() > self.grace or meas.tension_age.max() > self.grace:
+            stale_enc = np.flatnonzero(meas.encoder_age > self.grace)
+            stale_ten = np.flatnonzero(meas.tension_age > self.grace)
+        else:
+            stale_enc = stale_ten = ()
         if self.mode == Mode.RUNNING:
             if run >= self.rejects_to_stop:
                 self._enter(t, Mode.PROTECTIVE_STOP, f"{kind} of cable {i + 1}: {run} values in a row rejected "

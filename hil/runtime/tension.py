@@ -83,18 +83,23 @@ class TensionDistributor:
         # A bound ramped down to tau_min can land a rounding error under it: osqp refuses l > u
         # (and keeps its old bounds), so hold such a cable at tau_min exactly.
         tau_max = np.maximum(tau_max, tau_min)
-        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(w_ext))):
-            return TensionResult(False, False, "non-finite model", None, np.full(w.shape[1], np.nan), None)
         if self.compiled:
             prev = self._prev_basis if self._prev_basis is not None else self._basis
             tau_p, basis = np.empty(w.shape[1]), np.empty((w.shape[1], self.dim))
-            if not kernel.null_space_split_aligned(w, w_ext, prev, self._prev_basis is not None, tau_p, basis):
+            code = kernel.tension_split(w, w_ext, tau_min, tau_max, prev, self._prev_basis is not None, tau_p, basis)
+            if code == -1:
+                return TensionResult(False, False, "non-finite model", None, np.full(w.shape[1], np.nan), None)
+            if code == -2:
                 raise np.linalg.LinAlgError("wrench matrix is rank deficient")
             self._prev_basis = basis
+            inside = code == 1
         else:
+            if not (np.all(np.isfinite(w)) and np.all(np.isfinite(w_ext))):
+                return TensionResult(False, False, "non-finite model", None, np.full(w.shape[1], np.nan), None)
             tau_p, basis = null_space_split(w, w_ext)
             basis = self._aligned(basis)
-        if not force_qp and np.all(tau_p >= tau_min) and np.all(tau_p <= tau_max):
+            inside = bool(np.all(tau_p >= tau_min) and np.all(tau_p <= tau_max))
+        if not force_qp and inside:
             return TensionResult(True, False, "unconstrained", tau_p, tau_p, basis)
         self._solver.update(Ax=basis.ravel(order="F"), l=tau_min - tau_p, u=tau_max - tau_p)
         res = self._solver.solve(raise_error=False)
