@@ -206,7 +206,8 @@ class SupervisorEndpoint(Endpoint):
         self._torque_index = [list(c.cables) for c in self._torque]
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
         self._index = {m.frame_id: np.array(m.cables, int) for m in layout.messages.values()}
-        self._batch = {kind: (np.zeros(N), np.zeros(N, bool)) for kind in ("ENCODER", "TENSION")}
+        # One tick's values per sensor kind before they are checked: plain lists (cheaper than numpy per frame).
+        self._batch = {kind: ([0.0] * N, [False] * N) for kind in ("ENCODER", "TENSION")}
 
     def read(self, now: float) -> None:
         """Every waiting frame: the encoder and dynamometer values checked and kept (`encoder`, `tension`).
@@ -217,24 +218,27 @@ class SupervisorEndpoint(Endpoint):
         for codec, values in self._drain(now):
             batch = enc if codec.kind == "ENCODER" else ten if codec.kind == "TENSION" else None
             if batch is not None:
-                idx = self._index[codec.frame_id]
-                if batch[1][idx].any():
-                    self._check(codec.kind, batch, now)
-                batch[0][idx] = values
-                batch[1][idx] = True
+                vals, new = batch
+                cables = codec.cables
+                for i in cables:
+                    if new[i]:
+                        self._check(codec.kind, batch, now)
+                        break
+                for i, v in zip(cables, values, strict=True):
+                    vals[i], new[i] = v, True
             elif codec.name == "PLANT_STATUS":
                 tick = int(values[0])
                 self.plant_tick_stalls += tick <= self.plant_tick
                 self.plant_tick, self.plant_status_stamp = tick, now
         for kind, batch in self._batch.items():
-            if batch[1].any():
+            if any(batch[1]):
                 self._check(kind, batch, now)
 
     def _check(self, kind: str, batch: tuple[np.ndarray, np.ndarray], now: float) -> None:
         """The batch's values checked and the good ones kept; the batch emptied."""
         values_in, new = batch
         idx = np.flatnonzero(new)
-        values = values_in[idx]
+        values = np.array(values_in)[idx]
         if kind == "ENCODER":
             since = np.maximum(now - self.encoder.stamp[idx], 1.0 / self.rate_hz)
             bad, why = check_encoder(values, self.encoder.value[idx], since, self.checks)
@@ -248,7 +252,7 @@ class SupervisorEndpoint(Endpoint):
             self.rejections.mark("dynamometer", idx, bad, why)
             keep = idx[~bad]
             self.tension.value[keep], self.tension.stamp[keep] = values[~bad], now
-        new[:] = False
+        new[:] = [False] * len(new)
 
     def heartbeat_age(self, now: float) -> float | None:
         """Seconds since the plant's status frame was last heard (from the first one on); None if the
