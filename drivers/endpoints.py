@@ -201,6 +201,7 @@ class SupervisorEndpoint(Endpoint):
         self._last_tension = np.full(N, np.nan)
         self.plant_tick = -1
         self.plant_status_stamp: float | None = None
+        self.sensed_since_status = 0      # reads that brought sensor frames since the last status frame
         self.plant_tick_stalls = 0        # status frames whose tick did not advance
         self._torque = layout.of_kind("TORQUE")
         self._torque_index = [list(c.cables) for c in self._torque]
@@ -215,9 +216,11 @@ class SupervisorEndpoint(Endpoint):
         The values of one tick are checked together, once per sensor kind (a batch); a second frame for a
         cable already in the batch first closes it, so that each frame is checked against the one before it."""
         enc, ten = self._batch["ENCODER"], self._batch["TENSION"]
+        sensed = False
         for codec, values in self._drain(now):
             batch = enc if codec.kind == "ENCODER" else ten if codec.kind == "TENSION" else None
             if batch is not None:
+                sensed = True
                 vals, new = batch
                 cables = codec.cables
                 for i in cables:
@@ -230,6 +233,9 @@ class SupervisorEndpoint(Endpoint):
                 tick = int(values[0])
                 self.plant_tick_stalls += tick <= self.plant_tick
                 self.plant_tick, self.plant_status_stamp = tick, now
+                self.sensed_since_status = 0
+        if sensed and self.plant_status_stamp is not None:
+            self.sensed_since_status += 1
         for kind, batch in self._batch.items():
             if any(batch[1]):
                 self._check(kind, batch, now)
@@ -254,10 +260,11 @@ class SupervisorEndpoint(Endpoint):
             self.tension.value[keep], self.tension.stamp[keep] = values[~bad], now
         new[:] = [False] * len(new)
 
-    def heartbeat_age(self, now: float) -> float | None:
-        """Seconds since the plant's status frame was last heard (from the first one on); None if the
-        layout has no PLANT_STATUS or it was never heard (the sensors' startup check covers that)."""
-        return None if self.plant_status_stamp is None else now - self.plant_status_stamp
+    def heartbeat_silence(self) -> int | None:
+        """Reads that brought sensor frames since the plant's status frame was last heard; None before the first
+        one (or without PLANT_STATUS in the layout). Counted in reads, not seconds: a loop that stalled has
+        heard nothing either, and a silent bus is the sensor watchdog's."""
+        return None if self.plant_status_stamp is None else self.sensed_since_status
 
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
         """The torque frames (N m, (m,)), and every cycle of SUPERVISOR_STATUS the tick and the mode's code."""

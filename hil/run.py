@@ -9,6 +9,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -60,8 +61,9 @@ def trajectory_of(cfg: Config, scenario: Scenario) -> QuinticTrajectory:
 
 
 class _Signals:
-    """SIGTERM (and SIGINT) end the loop at the next tick, so that the run writes everything;
-    SIGUSR1 is the operator's reset out of a protective stop or a fault."""
+    """SIGTERM, SIGINT and SIGHUP end the loop at the next tick, so that the run writes everything; SIGXCPU
+    (the real-time CPU-time bound) too, after leaving SCHED_FIFO; SIGUSR1 is the operator's reset out of a
+    protective stop or a fault."""
 
     def __init__(self, on_reset=lambda: None) -> None:
         self.received: str | None = None
@@ -69,7 +71,7 @@ class _Signals:
         self._old: dict[int, object] = {}
 
     def __enter__(self) -> _Signals:
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGHUP, signal.SIGXCPU):
             with contextlib.suppress(ValueError):   # not the main thread: leave the handlers alone
                 self._old[sig] = signal.signal(sig, self._handle)
         return self
@@ -77,8 +79,13 @@ class _Signals:
     def _handle(self, signum: int, _frame: object) -> None:
         if signum == signal.SIGUSR1:
             self.on_reset()
-        else:
-            self.received = signal.Signals(signum).name
+            return
+        if signum == signal.SIGXCPU:
+            # The kernel's RLIMIT_RTTIME: a FIFO loop ran that long without sleeping. Leave SCHED_FIFO at
+            # once (before the hard limit kills the process) and end the run with everything written.
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        self.received = self.received or signal.Signals(signum).name
 
     def __exit__(self, *exc: object) -> None:
         for sig, old in self._old.items():

@@ -65,7 +65,7 @@ def test_silent_plant_protective_stop_then_fault_then_reset(cfg):
 
 
 def test_the_operator_reset_is_taken_at_the_next_tick(cfg):
-    with silent_run(cfg, 0.5, 0.6, 800) as (sup, plant, _):
+    with silent_run(cfg, 0.5, 0.7, 900) as (sup, plant, _):      # longer than grace + fault_after_ticks
         assert sup.mode == "fault"
         sup.request_reset()
         assert sup.mode == "fault"                      # not before the next tick
@@ -94,3 +94,34 @@ def test_a_plant_that_comes_up_within_the_startup_timeout_is_not_a_fault(cfg):
         pass
     assert sup.events == [] and sup.mode == "running"
     assert 0 < sup.missing_measurements <= 0.5 * timeout * cfg.control.rate_hz + 1
+
+
+class MutedHeartbeat(EmulatedPlant):
+    """A plant whose status frame stops at t0 while its sensors go on (a gateway whose software hung)."""
+
+    def __init__(self, *a, t0: float):
+        super().__init__(*a)
+        self.t0 = t0
+
+    def publish(self, now):
+        if now > self.t0:
+            self.endpoint._status = None
+        super().publish(now)
+
+
+def test_a_silent_heartbeat_with_live_sensors_is_a_protective_stop(cfg):
+    layout = layout_of(cfg)
+    sup_buses, plant_buses = open_buses(cfg.can.channels), open_buses(cfg.can.channels)
+    try:
+        sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses))
+        plant = MutedHeartbeat(Plant(cfg, Scenario(name="hb", seed=1, duration=2)), PlantEndpoint(layout, plant_buses),
+                               t0=0.5)
+        run_loop(sup, plant, 1000, "lockstep", Recorder(1000).record)
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()
+    (stop,) = [e for e in sup.events if e["kind"] == "protective_stop"]
+    limit = round(cfg.can.heartbeat_timeout_s * cfg.control.rate_hz)
+    assert stop["reason"] == f"plant heartbeat silent for {limit + 1} ticks of sensor frames (> {limit})"
+    # The last status frame went out at the last multiple of its cycle before 0.5 s.
+    assert 0.5 < stop["t"] <= 0.5 + cfg.can.heartbeat_timeout_s + 0.012

@@ -117,11 +117,9 @@ class Supervisor:
         self.grace = (cfg.can.sensor_grace_ticks + 0.5) * cfg.period
         self.fault_after_ticks = cfg.can.fault_after_ticks
         self.startup_timeout = cfg.can.startup_timeout_s
-        # The status frame is slower than the sensors: it never stops the loop before their grace would.
-        self.heartbeat_timeout = max(cfg.can.heartbeat_timeout_s, self.grace)
+        self.heartbeat_ticks = round(cfg.can.heartbeat_timeout_s * cfg.control.rate_hz)
         self.missed_to_stop = cfg.realtime.missed_deadlines_to_stop
         self._missed_in_row = 0
-        self._now: float | None = None
 
     def _enter(self, t: float, mode: Mode, reason: str) -> None:
         self.mode = mode
@@ -186,18 +184,17 @@ class Supervisor:
             self._enter(t, Mode.FAULT, f"torque of cable {j + 1} saturated {self._saturated[j]} ticks in a row: "
                                     "encoder stuck, winch jammed or cable blocked")
 
-    def _heartbeat_check(self, t: float, now: float) -> None:
-        """The plant's (or gateway's) status frame, where the layout has one: silent for longer than
-        the heartbeat timeout while running, a protective stop; its tick counter not moving is counted."""
-        age = self.endpoint.heartbeat_age(now)
-        if age is not None and self.mode == Mode.RUNNING and age > self.heartbeat_timeout:
-            self._enter(t, Mode.PROTECTIVE_STOP, f"plant heartbeat silent for {1e3 * age:.1f} ms "
-                                                 f"(> {1e3 * self.heartbeat_timeout:.0f} ms)")
+    def _heartbeat_check(self, t: float) -> None:
+        """The plant's (or gateway's) status frame, where the layout has one: missing while its sensor frames
+        keep coming for longer than the heartbeat timeout (in ticks), a protective stop."""
+        silence = self.endpoint.heartbeat_silence()
+        if silence is not None and self.mode == Mode.RUNNING and silence > self.heartbeat_ticks:
+            self._enter(t, Mode.PROTECTIVE_STOP, f"plant heartbeat silent for {silence} ticks of sensor frames "
+                                                 f"(> {self.heartbeat_ticks})")
 
     def read(self, now: float) -> Measurement:
         """Drain the buses; the latest values (q rad, tau N; NaN before a sensor was heard) and their ages (s)."""
         self.endpoint.read(now)
-        self._now = now
         enc, ten = self.endpoint.encoder, self.endpoint.tension
         return Measurement(enc.value.copy(), ten.value.copy(), enc.age(now), ten.age(now))
 
@@ -217,8 +214,7 @@ class Supervisor:
             self._silence_check(t, meas)
             return None
         self._watchdog(t, meas)
-        if self._now is not None:
-            self._heartbeat_check(t, self._now)
+        self._heartbeat_check(t)
         if self.mode == Mode.FAULT:
             self.torque = np.zeros_like(self.torque)
             return None
