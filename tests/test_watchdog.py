@@ -5,6 +5,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from hil.config import load_config
 from hil.drivers.bus import open_buses
 from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
 from hil.evaluation.records import Recorder
@@ -64,8 +65,11 @@ def test_silent_plant_protective_stop_then_fault_then_reset(cfg):
     assert sup.mode == "running" and sup.events[-1]["reason"] == "reset from fault"
 
 
-def test_the_operator_reset_is_taken_at_the_next_tick(cfg):
-    with silent_run(cfg, 0.5, 0.7, 900) as (sup, plant, _):      # longer than grace + fault_after_ticks
+def test_the_operator_reset_is_taken_at_the_next_tick():
+    # A short grace: the drums must not wander while the plant obeys commands made on stale values
+    # (what a reset does after a long stop is the reliability issue's).
+    cfg = load_config(overrides={"can": {"sensor_grace_ticks": 5}})
+    with silent_run(cfg, 0.5, 0.6, 800) as (sup, plant, _):
         assert sup.mode == "fault"
         sup.request_reset()
         assert sup.mode == "fault"                      # not before the next tick
