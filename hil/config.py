@@ -229,6 +229,7 @@ class Realtime(Strict):
     best_effort: bool = False
     rt_time_limit_s: Annotated[float, Field(gt=0.01, le=10.0)] = 0.5
     missed_deadlines_to_stop: Annotated[int, Field(ge=2, le=1000)] = 100   # in a row: protective stop
+    spin_us: Annotated[float, Field(ge=0.0, le=500.0)] = 200.0   # the real-time clock spins this long before a tick
 
 
 class Config(Strict):

@@ -221,7 +221,8 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
     report: dict = {}
     try:
         with _Signals() as sigs:
-            report = emulate(plant, cfg.period, n, wait_for_supervisor, log, lambda: sigs.received is not None)
+            report = emulate(plant, cfg.period, n, wait_for_supervisor, log, lambda: sigs.received is not None,
+                             cfg.realtime.spin_us * 1e-6)
     finally:
         if state is not None:
             realtime.leave(state)

@@ -77,14 +77,15 @@ class TruthLog:
 
 
 def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervisor: bool = False,
-            truth: TruthLog | None = None, should_stop: Callable[[], bool] = lambda: False) -> dict:
+            truth: TruthLog | None = None, should_stop: Callable[[], bool] = lambda: False,
+            spin: float = 2e-4) -> dict:
     """The plant in real time on its own: n_ticks periods (s each) of read torques, advance, publish.
 
     With `wait_for_supervisor`, time 0 is the first torque frame heard: until then the plant only
     publishes its measurements every WAITING_PUBLISH_S (a supervisor still starting up is not flooded),
     so that its scenario's times are the supervisor's.
     Returns its report: ticks, wall_s, late_ticks (a step that ended after its next deadline), frames."""
-    clock = RealtimeClock(period)
+    clock = RealtimeClock(period, spin)
     clock.start()
     plant.publish(0.0)
     k = late = 0

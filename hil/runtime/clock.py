@@ -46,12 +46,14 @@ class LockstepClock:
 
 
 class RealtimeClock:
-    """The wall clock: `wait(k)` returns at t0 + k * period (or at once if that has passed)."""
+    """The wall clock: `wait(k)` returns at t0 + k * period (or at once if that has passed), sleeping until
+    `spin` s before and spinning the rest (spin 0: sleep all the way, the wake-up as late as the scheduler)."""
 
     realtime = True
 
-    def __init__(self, period: float):
+    def __init__(self, period: float, spin: float = SPIN_S):
         self.period = period
+        self.spin = spin
         self.wall0 = time.perf_counter()
 
     def start(self) -> None:
@@ -61,9 +63,12 @@ class RealtimeClock:
     def wait(self, k: int) -> Tick:
         perf = time.perf_counter
         deadline = self.wall0 + k * self.period
+        spin = self.spin
         while (now := perf()) < deadline:
-            if deadline - now > SLEEP_FROM_S:
-                time.sleep(deadline - now - SPIN_S)
+            if spin <= 0.0:
+                time.sleep(deadline - now)
+            elif deadline - now > spin + SLEEP_FROM_S - SPIN_S:
+                time.sleep(deadline - now - spin)
         woke = perf()
         return Tick(k, k * self.period, woke - self.wall0, woke - deadline)
 
@@ -78,10 +83,10 @@ class RealtimeClock:
         return max(k + 1, current)
 
 
-def clock_for(name: str, period: float) -> LockstepClock | RealtimeClock:
-    """'lockstep' or 'realtime'; ValueError for another name."""
+def clock_for(name: str, period: float, spin: float = SPIN_S) -> LockstepClock | RealtimeClock:
+    """'lockstep' or 'realtime' (spin: see RealtimeClock); ValueError for another name."""
     if name == "lockstep":
         return LockstepClock(period)
     if name == "realtime":
-        return RealtimeClock(period)
+        return RealtimeClock(period, spin)
     raise ValueError(f"unknown clock {name!r}: lockstep or realtime")

@@ -86,8 +86,8 @@ class Controller:
         self.compiled = compiled
         self.dt = cfg.period
         self.gains = PidGains.triple_pole(cfg.control.pid_bandwidth)
-        rc = 1.0 / (2 * np.pi * cfg.control.velocity_filter_hz)
-        self.alpha = self.dt / (self.dt + rc)
+        self.rc = 1.0 / (2 * np.pi * cfg.control.velocity_filter_hz)
+        self.alpha = self.dt / (self.dt + self.rc)
         self.qp = TensionDistributor(n_cables=len(robot.l_ref), compiled=compiled)
         self.joint = JointState.zeros(len(robot.l_ref))
         m = len(robot.l_ref)
@@ -144,21 +144,31 @@ class Controller:
         self._least_key = (c, w.copy(), w_ext.copy(), value)
         return value
 
-    def advance_time(self, target_rate: float) -> tuple[float, float, float]:
+    def advance_time(self, target_rate: float, periods: int = 1) -> tuple[float, float, float]:
         """Trajectory time, rate and rate derivative this tick: the rate moves toward the target
-        at 1 / pause_duration per second (a linear ramp of speed: a smooth stop, a smooth start)."""
+        at 1 / pause_duration per second (a linear ramp of speed: a smooth stop, a smooth start).
+        periods > 1: the loop lost periods-1 of them (a stall in real time); the trajectory's time went on."""
         slope = 1.0 / self.pause_duration
+        if periods > 1:
+            extra = (periods - 1) * self.dt
+            ramp = float(np.clip((target_rate - self.rate) / extra, -slope, slope))
+            self.traj_time += self.rate * extra
+            self.rate += ramp * extra
         rate_dot = float(np.clip((target_rate - self.rate) / self.dt, -slope, slope))
         t, rate = self.traj_time, self.rate
         self.rate = rate + rate_dot * self.dt
         self.traj_time = t + rate * self.dt
         return t, rate, rate_dot if abs(target_rate - rate) > 1e-12 else 0.0
 
-    def step(self, q: np.ndarray, action: Action) -> ControlOutput:
-        """One tick on the drum angles q (m,) rad with the previous tick's safety action. The trajectory
-        runs on its own clock (the loop's time until the safety pipeline asks for a pause)."""
+    def step(self, q: np.ndarray, action: Action, periods: int = 1) -> ControlOutput:
+        """One tick on the drum angles q (m,) rad with the previous tick's safety action, `periods` loop
+        periods after the last one (more than 1 after a real-time stall: the derivatives, the integral and
+        the trajectory's time use the time that really passed). The trajectory runs on its own clock (the
+        loop's time until the safety pipeline asks for a pause)."""
         robot = self.robot
-        traj_t, rate, rate_dot = self.advance_time(action.time_scale)
+        elapsed = self.dt if periods == 1 else periods * self.dt
+        alpha = self.alpha if periods == 1 else elapsed / (elapsed + self.rc)
+        traj_t, rate, rate_dot = self.advance_time(action.time_scale, periods)
         des = self.trajectory(traj_t, rate, rate_dot, compiled=self.compiled)
         geo = igem(robot, des.position, des.rot)
         if self.compiled:
@@ -169,24 +179,25 @@ class Controller:
             w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
         qp, tau_d, floor, least = self.desired_tension(geo, w_ext, action)
         if self.compiled:
-            return self._joint_compiled(q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t)
+            gains = self._gains if periods == 1 else np.array([elapsed, *self._gains[1:4], alpha, self._gains[5]])
+            return self._joint_compiled(q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t, gains)
         ref, self._history = joint_reference(
-            robot, geo, np.concatenate((des.velocity, des.omega)), tau_d, self._history, self.dt
+            robot, geo, np.concatenate((des.velocity, des.omega)), tau_d, self._history, elapsed
         )
         ref = JointReference(ref.q + action.q_offset, ref.qd + action.q_offset_rate, ref.qdd)
         gamma_c, self.joint = pid_step(
             self.joint, self.gains, robot.winch_inertia, robot.friction_coulomb, robot.friction_viscous,
-            ref.q, ref.qd, ref.qdd, q, self.dt, self.alpha, self.cfg.control.integral_limit,
+            ref.q, ref.qd, ref.qdd, q, elapsed, alpha, self.cfg.control.integral_limit,
             hold_integral=action.gamma_c_scale < 1.0,
         )
         torque, saturated = motor_command(robot.drum_radius, tau_d, gamma_c, action.gamma_c_scale, robot.torque_max)
         return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor, least, traj_t)
 
-    def _joint_compiled(self, q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t) -> ControlOutput:
+    def _joint_compiled(self, q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t, gains) -> ControlOutput:
         m = len(self.robot.l_ref)
         out, saturated = np.empty((len(kernel.OUT), m)), np.empty(m, np.bool_)
         kernel.joint_tick(geo.length, geo.w, np.concatenate((des.velocity, des.omega)), tau_d, q, action.q_offset,
-                          action.q_offset_rate, action.gamma_c_scale, self._consts, self._gains, self._state,
+                          action.q_offset_rate, action.gamma_c_scale, self._consts, gains, self._state,
                           self._started, out, saturated)
         self._started = True
         return ControlOutput(des, geo, w_ext, qp, tau_d, JointReference(out[0], out[1], out[2]), out[3], out[4],

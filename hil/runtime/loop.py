@@ -63,7 +63,8 @@ def run_loop(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_ti
     switch = sys.getswitchinterval()
     sys.setswitchinterval(GIL_SLICE_S)
     try:
-        return _ticks(sup, peer, n_ticks, clock_for(clock, sup.cfg.period), on_tick, should_stop)
+        clk = clock_for(clock, sup.cfg.period, sup.cfg.realtime.spin_us * 1e-6)
+        return _ticks(sup, peer, n_ticks, clk, on_tick, should_stop)
     finally:
         sys.setswitchinterval(switch)
         gc.enable()

@@ -119,6 +119,7 @@ class Supervisor:
         self.startup_timeout = cfg.can.startup_timeout_s
         self.heartbeat_ticks = round(cfg.can.heartbeat_timeout_s * cfg.control.rate_hz)
         self.missed_to_stop = cfg.realtime.missed_deadlines_to_stop
+        self._t_updated: float | None = None
         self._missed_in_row = 0
 
     def _enter(self, t: float, mode: Mode, reason: str) -> None:
@@ -204,10 +205,10 @@ class Supervisor:
         if self._reset_requested:
             self._reset_requested = False
             self.reset(t)
-        out = self._control(t, meas)
+        out = self._control(t, meas, self._periods(t))
         return TickOutput(self.torque, self.mode, self.action, out, self.safety.signals)
 
-    def _control(self, t: float, meas: Measurement) -> ControlOutput | None:
+    def _control(self, t: float, meas: Measurement, periods: int) -> ControlOutput | None:
         if not meas.complete:
             # Nothing to control on yet (no frame from some sensor): keep the last command (zero).
             self.missing_measurements += 1
@@ -219,11 +220,11 @@ class Supervisor:
             self.torque = np.zeros_like(self.torque)
             return None
         if self.mode == Mode.PROTECTIVE_STOP:
-            out = self.controller.step(meas.q, replace(self.action, time_scale=0.0))
+            out = self.controller.step(meas.q, replace(self.action, time_scale=0.0), periods)
             self._joint_check(t, out, meas.q)
             self.torque = out.torque if self.mode == Mode.PROTECTIVE_STOP else np.zeros_like(self.torque)
             return out
-        out = self.controller.step(meas.q, self.action)
+        out = self.controller.step(meas.q, self.action, periods)
         self.torque = out.torque
         self._joint_check(t, out, meas.q)
         if self.mode == Mode.FAULT:
@@ -235,6 +236,11 @@ class Supervisor:
             rob.l_ref - rob.drum_radius * meas.q, rob.stiffness, rob.drum_radius, out.tension_floor,
             out.least_tension))
         return out
+
+    def _periods(self, t: float) -> int:
+        """Loop periods since the last update (1 but after periods the real-time loop lost to a stall)."""
+        last, self._t_updated = self._t_updated, t
+        return 1 if last is None else max(1, round((t - last) / self.cfg.period))
 
     def write(self, now: float, command: np.ndarray) -> None:
         """The motor torques (m,) N m as CAN frames, and the status frame with this tick's number and mode."""
