@@ -63,3 +63,13 @@ def test_the_layering_contracts_hold_on_the_installed_tree(wheel_venv, tmp_path)
                           cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "4 kept, 0 broken" in proc.stdout
+
+
+def test_spawn_without_a_display_saves_instead_in_one_line(tmp_path):
+    env = {k: v for k, v in _env().items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run([sys.executable, "-m", "hil.cli", "run", "--duration", "0.3", "--rerun", "spawn", "--out",
+                           str(tmp_path / "run")], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    said = "warning: --rerun spawn needs a display (no DISPLAY or WAYLAND_DISPLAY): saving the recording instead"
+    assert said in proc.stderr
+    assert (tmp_path / "run" / "recording.rrd").stat().st_size > 0
