@@ -47,8 +47,11 @@ class MessageCodec:
 
     @classmethod
     def from_message(cls, m: cantools.database.can.Message) -> MessageCodec:
-        """Raises ValueError for a message that mixes cable signals with others."""
+        """Raises ValueError for a message that mixes cable signals with others, or a signal of scale 0."""
         sigs = sorted(m.signals, key=lambda s: s.start)
+        zero = [s.name for s in sigs if not s.scale]
+        if zero:
+            raise ValueError(f"signal {zero[0]} has scale 0: every value would decode the same")
         kinds = {_CABLE_SIGNAL.match(s.name).group(1) if _CABLE_SIGNAL.match(s.name) else None for s in sigs}
         if len(kinds) != 1:
             raise ValueError(f"{m.name}: mixes cable signals with others")

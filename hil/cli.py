@@ -98,6 +98,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise OptionError("--clock", "lockstep cannot run with --rt or --plant process: both need the wall clock")
     args.clock = clock
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    earlier = [n for n in ("summary.json", "can.log", "recording.rrd") if (out / n).exists()]
+    if earlier and not args.force:
+        raise OptionError("--out", f"{out} holds an earlier run ({', '.join(earlier)}): give another folder, "
+                                   "or --force to replace it")
+    if earlier:
+        for n in (*earlier, "plant-truth.npz", "plant-config.yaml", "plant-scenario.yaml"):
+            (out / n).unlink(missing_ok=True)
     # The line on stderr says the loop starts now (a harness waits for it, tools/two_process.py).
     result = run(cfg, scenario, out, clock=args.clock, duration=args.duration, rerun_mode=args.rerun,
                  plant=args.plant, rt=args.rt,
@@ -275,6 +282,7 @@ def parser() -> argparse.ArgumentParser:
                    help="Rerun recording: save to DIR/recording.rrd (default), spawn a local viewer, serve a web "
                         "viewer on 127.0.0.1, or off")
     r.add_argument("--out", metavar="DIR", help="where the run's files go (default: runs/<scenario>-<time>)")
+    r.add_argument("--force", action="store_true", help="replace an earlier run in --out (refused without it)")
     r.add_argument("--plant", choices=("inline", "process", "none"), default="inline",
                    help="inline: the emulated plant in this process (default); process: started here as its own "
                         "`hil emulate` process on the configured buses; none: the plant is elsewhere (the rig)")

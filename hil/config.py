@@ -201,10 +201,11 @@ class Plant(Strict):
 class Can(Strict):
     dbc: str
     channels: Annotated[list[Channel], Field(min_length=1)]
-    sensor_grace_ticks: Annotated[int, Field(ge=1)]
-    fault_after_ticks: Annotated[int, Field(ge=1)] = 50
-    startup_timeout_s: Annotated[float, Field(gt=0)] = 2.0
-    heartbeat_timeout_s: Annotated[float, Field(gt=0, le=10.0)] = 0.1   # the plant's status frame, if the DBC has one
+    # Bounded: a grace or timeout that large switches its check off.
+    sensor_grace_ticks: Annotated[int, Field(ge=1, le=1000)]
+    fault_after_ticks: Annotated[int, Field(ge=1, le=10000)] = 50
+    startup_timeout_s: Annotated[float, Field(gt=0, le=60.0, allow_inf_nan=False)] = 2.0
+    heartbeat_timeout_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.1   # the status frame
     checks: Checks = Field(default_factory=Checks)
 
     @field_validator("channels")
@@ -271,14 +272,43 @@ def _key(loc: tuple) -> str:
     return ".".join(str(p) for p in loc) or "(top level)"
 
 
+MAX_YAML_BYTES = 4 << 20      # a config or scenario file larger than this is refused before it is read
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key given twice in one mapping (PyYAML keeps the last silently)."""
+
+
+def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: set = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(None, None, f"key {key!r} given twice", key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
 def read_yaml(path: str | Path) -> object:
+    """The YAML document of a file; ConfigError (one line) for a missing, non-regular, too large, non-UTF-8 or
+    invalid file, and for a key given twice."""
     path = Path(path)
     try:
-        text = path.read_text()
+        if not path.is_file():
+            raise ConfigError(path, "(file)", "no such file" if not path.exists() else "not a regular file")
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise ConfigError(path, "(file)", f"{size} bytes: larger than {MAX_YAML_BYTES} bytes, refused unread")
+        text = path.read_bytes().decode("utf-8")
     except OSError as e:
         raise ConfigError(path, "(file)", e.strerror or str(e)) from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(path, "(file)", f"not UTF-8 text (byte {e.start})") from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_UniqueKeyLoader)     # a SafeLoader that refuses duplicate keys
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else "(file)"

@@ -66,7 +66,7 @@ class Expect(Strict):
 
 
 class Scenario(Strict):
-    name: str
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")]    # a file name, never a path
     seed: Annotated[int, Field(ge=0)]
     duration: PositiveFloat
     trajectory: Trajectory | None = None
@@ -84,6 +84,10 @@ class Scenario(Strict):
 
     @model_validator(mode="after")
     def _ordered(self) -> Scenario:
+        late = [f"{kind} at {x.start:g} s" for kind, xs in (("a collision", self.collisions), ("a fault", self.faults))
+                for x in xs if x.start >= self.duration]
+        if late:
+            raise ValueError(f"{late[0]} starts after the run's end (duration {self.duration:g} s)")
         spans = sorted((c.start, c.end) for c in self.collisions)
         for (_, end), (start, _) in itertools.pairwise(spans):
             if start < end:

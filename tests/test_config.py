@@ -74,7 +74,7 @@ def test_config_errors_name_file_key_reason(tmp_path, what, data, key, reason):
 
 
 def test_missing_file_and_bad_yaml(tmp_path):
-    with pytest.raises(ConfigError, match="No such file"):
+    with pytest.raises(ConfigError, match="no such file"):
         load_config(tmp_path / "nope.yaml")
     with pytest.raises(ConfigError, match=r"line \d+: not valid YAML"):
         load_config(write(tmp_path, "robot:\n  name: [unclosed\n"))
