@@ -24,6 +24,7 @@ from .canlog import CanLog
 from .codec import FrameError, Layout, MessageCodec
 
 N = 8
+MAX_FRAMES_PER_READ = 256     # a read takes at most this many frames (about 30 ticks' worth); the rest waits
 
 
 @dataclass
@@ -35,6 +36,10 @@ class FrameCounters:
     not_finite: int = 0
     error_frames: int = 0
     send_errors: int = 0
+    foreign_own_id: int = 0       # frames on an id this endpoint sends, from another sender: a second talker
+    extended_id: int = 0          # extended-id frames (the layout's ids are standard: never decoded as ours)
+    remote_frames: int = 0
+    flooded_reads: int = 0        # reads that stopped at MAX_FRAMES_PER_READ with frames still waiting
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -139,6 +144,8 @@ class Endpoint:
         self.rate_hz = rate_hz
         self.counters = FrameCounters()
         self._tx = {m.frame_id: (m, buses[layout.channel_of[m.frame_id]]) for m in layout.messages.values()}
+        self._tx_ids: frozenset[int] = frozenset()      # the ids this endpoint sends (set by each side)
+        self.foreign_last: tuple[int, str] | None = None  # (id, channel) of the last frame a second talker sent
         # A bus's own no-wait receive where it has one (hil.drivers.inprocess), python-can's recv otherwise.
         self._receivers = [(name, getattr(bus, "recv_nowait", None) or (lambda bus=bus: bus.recv(timeout=0.0)))
                            for name, bus in buses.items()]
@@ -163,15 +170,30 @@ class Endpoint:
             self.log.add(msg)
 
     def _drain(self, now: float):
-        """Every frame waiting on every bus, decoded: yields (codec, values)."""
+        """The frames waiting on every bus, decoded: yields (codec, values). At most MAX_FRAMES_PER_READ a read
+        (a flood is counted, not drained without bound); error, remote and extended-id frames, unknown ids and
+        frames on this endpoint's own ids (another sender's) are counted and not used."""
+        budget = MAX_FRAMES_PER_READ
+        c = self.counters
         for name, recv in self._receivers:
-            while (msg := recv()) is not None:
-                self.counters.received += 1
+            while budget > 0 and (msg := recv()) is not None:
+                budget -= 1
+                c.received += 1
                 msg.timestamp, msg.channel, msg.is_rx = now, name, True
                 if self.log is not None:
                     self.log.add(msg)
                 if msg.is_error_frame:
-                    self.counters.error_frames += 1
+                    c.error_frames += 1
+                    continue
+                if msg.is_extended_id:
+                    c.extended_id += 1
+                    continue
+                if msg.is_remote_frame:
+                    c.remote_frames += 1
+                    continue
+                if msg.arbitration_id in self._tx_ids:
+                    c.foreign_own_id += 1
+                    self.foreign_last = (msg.arbitration_id, name)
                     continue
                 codec = self.layout.messages.get(msg.arbitration_id)
                 if codec is None:
@@ -186,6 +208,8 @@ class Endpoint:
                     self.counters.not_finite += 1
                     continue
                 yield codec, values
+        if budget == 0:
+            c.flooded_reads += 1
 
 
 class SupervisorEndpoint(Endpoint):
@@ -206,6 +230,7 @@ class SupervisorEndpoint(Endpoint):
         self._torque = layout.of_kind("TORQUE")
         self._torque_index = [list(c.cables) for c in self._torque]
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
+        self._tx_ids = frozenset(c.frame_id for c in (*self._torque, *([self._status] if self._status else [])))
         self._index = {m.frame_id: np.array(m.cables, int) for m in layout.messages.values()}
         # One tick's values per sensor kind before they are checked: plain lists (cheaper than numpy per frame).
         self._batch = {kind: ([0.0] * N, [False] * N) for kind in ("ENCODER", "TENSION")}
@@ -284,6 +309,8 @@ class PlantEndpoint(Endpoint):
         self._encoder = layout.of_kind("ENCODER")
         self._tension = layout.of_kind("TENSION")
         self._status = layout.by_name("PLANT_STATUS") if "PLANT_STATUS" in _names(layout) else None
+        self._tx_ids = frozenset(c.frame_id for c in (*self._encoder, *self._tension,
+                                                      *([self._status] if self._status else [])))
 
     def read(self, now: float) -> None:
         for codec, values in self._drain(now):

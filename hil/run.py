@@ -28,7 +28,7 @@ from hil.drivers.bus import open_buses
 from hil.drivers.busload import bus_loads, check_loads
 from hil.drivers.canlog import CanLog
 from hil.drivers.codec import load_layout
-from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
+from hil.drivers.endpoints import Endpoint, PlantEndpoint, SupervisorEndpoint
 from hil.errors import RunError
 from hil.evaluation.records import Recorder
 from hil.evaluation.summary import RunFacts, build_summary, write_summary
@@ -208,8 +208,11 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
     """`hil emulate`: the plant on the configured buses in real time until its duration or SIGINT / SIGTERM."""
     buses = open_buses(cfg.can.channels)
     faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
-    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout_of(cfg), buses, rate_hz=cfg.control.rate_hz),
-                          faults)
+    spoofing = faults is not None and faults.has_foreign_talker
+    intruder_buses = open_buses(cfg.can.channels) if spoofing else {}
+    layout = layout_of(cfg)
+    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, buses, rate_hz=cfg.control.rate_hz),
+                          faults, Endpoint(layout, intruder_buses, rate_hz=cfg.control.rate_hz) if spoofing else None)
     n = round(duration * cfg.control.rate_hz)
     log = TruthLog(n) if truth else None
     state = None
@@ -226,7 +229,7 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
     finally:
         if state is not None:
             realtime.leave(state)
-        for b in buses.values():
+        for b in (*buses.values(), *intruder_buses.values()):
             b.shutdown()
         if log is not None:
             log.save(truth)
@@ -255,10 +258,13 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     emulate = plant == "inline"
     sup_buses = open_buses(cfg.can.channels)
     plant_buses = open_buses(cfg.can.channels) if emulate else {}
+    spoofing = emulate and any(f.kind == "foreign_talker" for f in scenario.faults)
+    intruder_buses = open_buses(cfg.can.channels) if spoofing else {}
     rate = cfg.control.rate_hz
     sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, rate), trajectory_of(cfg, scenario))
     faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
-    peer = (EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate), faults)
+    peer = (EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate), faults,
+                          Endpoint(layout, intruder_buses, rate_hz=rate) if spoofing else None)
             if emulate else None)
     plant_process = PlantProcess.start(cfg, scenario, out_dir, duration, rt) if plant == "process" else None
     result = LoopResult(0, 0.0, 0, None)
@@ -297,7 +303,7 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
             plant_report = plant_process.stop()
             merge_truth(rec, plant_process.truth, cfg.period)
         log.close()
-        for b in (*sup_buses.values(), *plant_buses.values()):
+        for b in (*sup_buses.values(), *plant_buses.values(), *intruder_buses.values()):
             b.shutdown()
         if telemetry is not None:
             batches = telemetry.close()  # the last batch: the recording is complete up to the stop

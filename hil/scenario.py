@@ -46,7 +46,7 @@ class Fault(Strict):
     """A fault the emulated plant injects (hil.plant.faults). sensor: what is faulty; for
     `crash` (the plant stops publishing and listening, for good) sensor and cable are moot."""
 
-    kind: Literal["drop", "delay", "stuck", "noise", "crash"]
+    kind: Literal["drop", "delay", "stuck", "noise", "crash", "foreign_talker"]
     sensor: Literal["encoder", "dynamometer", "motor"] = "dynamometer"
     cable: Annotated[int, Field(ge=1, le=8)] = 1
     start: NonNegFloat

@@ -104,3 +104,32 @@ def test_endpoints_count_frames_they_cannot_use(cfg, layout):
     finally:
         for b in (*sup_buses.values(), *plant_buses.values(), raw):
             b.shutdown()
+
+
+def test_extended_remote_foreign_and_flooding_frames_are_counted_not_used(cfg):
+    """An extended id 0x100 is not ENCODER_1_2; a remote frame carries no value; a frame on the supervisor's own
+    torque id came from another sender; a flood is read in bounded bites."""
+    from hil.drivers.endpoints import MAX_FRAMES_PER_READ
+
+    layout = layout_of(cfg)
+    channels = {"can0": "t-ext-0", "can1": "t-ext-1"}
+    sup_buses = {n: can.Bus(interface="inprocess", channel=c) for n, c in channels.items()}
+    raw = can.Bus(interface="inprocess", channel="t-ext-0")
+    try:
+        sup = SupervisorEndpoint(layout, sup_buses)
+        raw.send(can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=True))
+        raw.send(can.Message(arbitration_id=0x100, is_remote_frame=True, dlc=8, is_extended_id=False))
+        raw.send(can.Message(arbitration_id=0x080, data=bytes(8), is_extended_id=False))    # TORQUE_CMD_1_4
+        sup.read(now=0.1)
+        c = sup.counters
+        assert (c.extended_id, c.remote_frames, c.foreign_own_id) == (1, 1, 1)
+        assert sup.foreign_last == (0x080, "can0") and np.all(np.isnan(sup.encoder.value))
+        for _ in range(MAX_FRAMES_PER_READ + 50):
+            raw.send(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False))
+        sup.read(now=0.2)
+        assert c.flooded_reads == 1 and c.unknown_id == MAX_FRAMES_PER_READ
+        sup.read(now=0.3)                                   # the rest, next tick
+        assert c.flooded_reads == 1 and c.unknown_id == MAX_FRAMES_PER_READ + 50
+    finally:
+        for b in (*sup_buses.values(), raw):
+            b.shutdown()

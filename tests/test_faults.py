@@ -3,6 +3,7 @@ nothing lost when a run is stopped by a signal or an exception."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -90,11 +91,28 @@ def test_every_fault_scenario_ends_as_expected_with_nothing_lost():
                    progress=False)
     f = rep["faults"]
     kinds = {(x["kind"], x.get("sensor")) for s in _fault_scenarios() for x in s["faults"]}
-    assert {k for k, _ in kinds} == {"drop", "delay", "stuck", "noise", "crash"}
+    assert {k for k, _ in kinds} == {"drop", "delay", "stuck", "noise", "crash", "foreign_talker"}
     assert {s for _, s in kinds} - {None} == {"encoder", "dynamometer", "motor"}
     bad = {n: c["why"] + c["lost"] for n, c in f["runs"].items() if not (c["as_expected"] and c["nothing_lost"])}
     assert not bad, bad
-    assert f["survived"] == f["scenarios"] == 13 and not rep["errors"]
+    assert f["survived"] == f["scenarios"] == 14 and not rep["errors"]
+
+
+def test_a_second_talker_on_the_torque_ids_stops_the_supervisor_at_once(cfg, tmp_path):
+    """A third party sends +3 N m on every drum from 2 s: the supervisor, which never hears its own frames,
+    sees frames on its own ids and stops at the next tick, naming the id; the emulated drives obeyed them
+    (they have no rolling counter or checksum to tell)."""
+    sc = Scenario(name="spoof", seed=2, duration=2.5,
+                  faults=[Fault(kind="foreign_talker", sensor="motor", start=2.0, duration=0.4, magnitude=3.0)])
+    out = run(cfg, sc, tmp_path, rerun_mode="off")
+    s = out.summary
+    stop = next(e for e in s["events"] if e["kind"] == "protective_stop")
+    assert 2.0 < stop["t"] <= 2.0 + 0.010                            # within 10 ms of the first foreign frame
+    assert re.fullmatch(r"a second talker: frame 0x08[01] \(TORQUE_CMD_[15]_[48]\) on can[01] not sent by the "
+                        r"supervisor \(\d+ so far\)", stop["reason"]), stop["reason"]
+    assert s["can"]["supervisor"]["foreign_own_id"] >= 2 * 400 - 2   # every foreign frame counted
+    with can.LogReader(str(tmp_path / "can.log")) as reader:
+        assert sum(1 for _ in reader) == s["can"]["frames_logged"]
 
 
 def _fault_scenarios():

@@ -66,3 +66,8 @@
   duration: 4.0
   faults: [{kind: noise, sensor: motor, cable: 5, start: 2.0, magnitude: 1.0}]
   expect: {mode: running}
+- name: foreign-talker
+  seed: 24
+  duration: 4.0
+  faults: [{kind: foreign_talker, sensor: motor, start: 2.0, duration: 2.0, magnitude: 3.0}]
+  expect: {mode: fault, event: protective_stop, reason: a second talker}

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.drivers.endpoints import PlantEndpoint
+from hil.drivers.endpoints import Endpoint, PlantEndpoint
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
 from hil.runtime.clock import RealtimeClock
@@ -21,10 +21,13 @@ from hil.runtime.pose import angles_of
 class EmulatedPlant:
     """The plant behind its endpoint; `publish(now)` sends its measurements, `step(now)` advances one tick."""
 
-    def __init__(self, plant: Plant, endpoint: PlantEndpoint, faults: FaultInjector | None = None):
-        self.plant, self.endpoint, self.faults = plant, endpoint, faults
+    def __init__(self, plant: Plant, endpoint: PlantEndpoint, faults: FaultInjector | None = None,
+                 intruder: Endpoint | None = None):
+        """intruder: a third party on the buses, for the foreign_talker fault (it sends the torque frames)."""
+        self.plant, self.endpoint, self.faults, self.intruder = plant, endpoint, faults, intruder
         self.tick = 0
         self.applied = np.zeros(8)
+        self._foreign = endpoint.layout.of_kind("TORQUE")
 
     def publish(self, now: float) -> None:
         q, tau = self.plant.measure()
@@ -35,6 +38,13 @@ class EmulatedPlant:
         self.endpoint.write(q, tau, now, self.tick)
 
     def step(self, now: float) -> None:
+        spoof = None if self.faults is None or self.intruder is None else self.faults.foreign_torque(now)
+        if self.intruder is not None:
+            for _ in self.intruder._drain(now):      # it hears the bus too: keep its queue empty
+                pass
+        if spoof is not None:
+            for codec in self._foreign:
+                self.intruder._send(codec, np.full(len(codec.cables), spoof), now)
         if self.faults is None or not self.faults.crashed(now):
             self.endpoint.read(now)
             received = self.endpoint.torque.value

@@ -7,7 +7,10 @@ supervisor receives, and what the winches apply, made wrong on purpose.
 - stuck: the value sent stays the one at the fault's start;
 - noise: Gaussian noise of std `magnitude` is added (20 N, 0.01 rad, 1 N m by default);
 - crash: the plant stops publishing and listening for good (its process died); its
-         physics go on with the last torques, as a rig's would with a dead link.
+         physics go on with the last torques, as a rig's would with a dead link;
+- foreign_talker: a third party on the bus sends torque frames on the supervisor's own ids,
+         `magnitude` N m on every drum (3 by default), every tick; the emulated drives, like
+         drives without a rolling counter or a checksum, obey the last frame they got.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ import numpy as np
 
 from hil.scenario import Fault
 
-DEFAULT_MAGNITUDE = {"delay": 0.02, "noise": {"dynamometer": 20.0, "encoder": 0.01, "motor": 1.0}}
+DEFAULT_MAGNITUDE = {"delay": 0.02, "noise": {"dynamometer": 20.0, "encoder": 0.01, "motor": 1.0},
+                     "foreign_talker": 3.0}
 
 
 def magnitude(f: Fault) -> float:
@@ -41,13 +45,21 @@ class FaultInjector:
     def crashed(self, t: float) -> bool:
         return any(f.kind == "crash" and t >= f.start for f in self.faults)
 
+    def foreign_torque(self, t: float) -> float | None:
+        """The torque (N m, every drum) a foreign talker sends at time t, or None when none is active."""
+        return next((magnitude(f) for f in self.faults if f.kind == "foreign_talker" and f.active(t)), None)
+
+    @property
+    def has_foreign_talker(self) -> bool:
+        return any(f.kind == "foreign_talker" for f in self.faults)
+
     def _apply(self, t: float, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The faulted copy of {sensor: values}; dropped cables come back as NaN."""
         for k, v in values.items():
             self.history[k].append(v.copy())
         out = {k: v.copy() for k, v in values.items()}
         for n, f in enumerate(self.faults):
-            if f.sensor not in out or f.kind == "crash":
+            if f.sensor not in out or f.kind in ("crash", "foreign_talker"):
                 continue
             i = f.cable - 1
             if not f.active(t):

@@ -35,6 +35,8 @@ from hil.runtime.trajectory import QuinticTrajectory
 from hil.safety.action import Action
 from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs, TickSignals
 
+FLOODED_READS_TO_STOP = 10     # reads in a row that hit the read bound: a flood, not a backlog
+
 
 class Lifecycle(StrEnum):
     """Where the supervisor is in its life (ros2_control's states)."""
@@ -120,6 +122,7 @@ class Supervisor:
         self.heartbeat_ticks = round(cfg.can.heartbeat_timeout_s * cfg.control.rate_hz)
         self.missed_to_stop = cfg.realtime.missed_deadlines_to_stop
         self._t_updated: float | None = None
+        self._foreign_seen = self._flood_seen = self._flooded = 0
         self._missed_in_row = 0
 
     def _enter(self, t: float, mode: Mode, reason: str) -> None:
@@ -185,6 +188,23 @@ class Supervisor:
             self._enter(t, Mode.FAULT, f"torque of cable {j + 1} saturated {self._saturated[j]} ticks in a row: "
                                     "encoder stuck, winch jammed or cable blocked")
 
+    def _bus_check(self, t: float) -> None:
+        """Nobody else drives the winches: a frame on one of the supervisor's own ids from another sender is a
+        protective stop naming the id; so are FLOODED_READS_TO_STOP reads in a row that hit the read bound."""
+        c = self.endpoint.counters
+        if c.foreign_own_id > self._foreign_seen:
+            self._foreign_seen = c.foreign_own_id
+            if self.mode == Mode.RUNNING:
+                fid, channel = self.endpoint.foreign_last
+                name = self.endpoint.layout.messages[fid].name
+                self._enter(t, Mode.PROTECTIVE_STOP, f"a second talker: frame 0x{fid:03X} ({name}) on {channel} not "
+                                                     f"sent by the supervisor ({c.foreign_own_id} so far)")
+        self._flooded = self._flooded + 1 if c.flooded_reads > self._flood_seen else 0
+        self._flood_seen = c.flooded_reads
+        if self._flooded >= FLOODED_READS_TO_STOP and self.mode == Mode.RUNNING:
+            self._enter(t, Mode.PROTECTIVE_STOP, f"bus flooded: {self._flooded} reads in a row stopped at their "
+                                                 "bound with frames still waiting")
+
     def _heartbeat_check(self, t: float) -> None:
         """The plant's (or gateway's) status frame, where the layout has one: missing while its sensor frames
         keep coming for longer than the heartbeat timeout (in ticks), a protective stop."""
@@ -215,6 +235,7 @@ class Supervisor:
             self._silence_check(t, meas)
             return None
         self._watchdog(t, meas)
+        self._bus_check(t)
         self._heartbeat_check(t)
         if self.mode == Mode.FAULT:
             self.torque = np.zeros_like(self.torque)
