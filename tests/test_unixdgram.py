@@ -63,7 +63,7 @@ def test_a_full_queue_is_counted_and_raised_never_blocking(tmp_path):
     sender = UnixDatagramBus(tmp_path)
     deaf = UnixDatagramBus(tmp_path)                  # never reads
     try:
-        n, raised, slowest = 200, 0, 0.0
+        n, raised, slowest = (max_dgram_qlen() or 10) + 100, 0, 0.0       # more than the kernel queues
         for i in range(n):
             t0 = time.perf_counter()
             try:
@@ -78,7 +78,7 @@ def test_a_full_queue_is_counted_and_raised_never_blocking(tmp_path):
         assert slowest < 0.05                                             # it never waited for the reader
         qlen = max_dgram_qlen()
         if qlen is not None:
-            assert queued <= max(qlen, 1) + 1
+            assert queued <= qlen + 1
     finally:
         sender.shutdown()
         deaf.shutdown()
