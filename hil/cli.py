@@ -333,6 +333,10 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, run one command, and turn every error of hil.errors into its one line and exit code."""
+    if signal.getsignal(signal.SIGUSR1) is signal.SIG_DFL:        # `python -m hil.cli`: not through hil.entry
+        from hil.entry import _reset_before_the_loop
+
+        signal.signal(signal.SIGUSR1, _reset_before_the_loop)
     args = parser().parse_args(argv)
     if getattr(args, "config", None) is not None:
         args.config = str(packaged(args.config, DATA))

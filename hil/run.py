@@ -65,9 +65,10 @@ class _Signals:
     (the real-time CPU-time bound) too, after leaving SCHED_FIFO; SIGUSR1 is the operator's reset out of a
     protective stop or a fault."""
 
-    def __init__(self, on_reset=lambda: None) -> None:
+    def __init__(self) -> None:
         self.received: str | None = None
-        self.on_reset = on_reset
+        self.count = 0                    # ending signals received: a second one while finishing means hurry
+        self.on_reset: Callable[[], None] = self.ignore_reset
         self._old: dict[int, object] = {}
 
     def __enter__(self) -> _Signals:
@@ -76,10 +77,16 @@ class _Signals:
                 self._old[sig] = signal.signal(sig, self._handle)
         return self
 
+    @staticmethod
+    def ignore_reset() -> None:
+        print("SIGUSR1 while no loop runs: ignored (the reset is for a protective stop or a fault during a run)",
+              file=sys.stderr, flush=True)
+
     def _handle(self, signum: int, _frame: object) -> None:
         if signum == signal.SIGUSR1:
             self.on_reset()
             return
+        self.count += 1
         if signum == signal.SIGXCPU:
             # The kernel's RLIMIT_RTTIME: a FIFO loop ran that long without sleeping. Leave SCHED_FIFO at
             # once (before the hard limit kills the process) and end the run with everything written.
@@ -112,6 +119,7 @@ def with_scenario_safety(cfg: Config, scenario: Scenario, identifier: str | None
 
 
 PR_SET_PDEATHSIG = 1
+HURRIED_CLOSE_S = 5.0             # s: the telemetry's last batch, when a second signal asks to finish fast
 PLANT_READY_TIMEOUT_S = 180.0     # s: a plant process compiling its kernel cold on a busy machine
 PLANT_STOP_TIMEOUT_S = 20.0
 
@@ -252,6 +260,12 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     duration = scenario.duration if duration is None else duration
+    with _Signals() as sigs:          # installed until the last file is closed
+        return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout, warnings, sigs)
+
+
+def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: float, rerun_mode: str, plant: str,
+         on_start: Callable[[], None], rt: bool, layout, warnings: list[str], sigs: _Signals) -> RunOutput:
     n_ticks = round(duration * cfg.control.rate_hz)
     rec = Recorder(n_ticks, shared=rerun_mode != "off")
     log = CanLog(out_dir / "can.log")
@@ -282,15 +296,15 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     rt_state = None
     started = time.perf_counter()
     try:
-        with _Signals(on_reset=sup.request_reset) as sigs:
-            if clock == "realtime":
-                sup.warm_up()
-            if rt:
-                rt_state = realtime.enter(cfg.realtime)
-                for w in rt_state.warnings:
-                    print(f"warning: real time: {w}", file=sys.stderr)
-            on_start()
-            result = run_loop(sup, peer, n_ticks, clock, recording(rec, peer), should_stop=lambda: sigs.received)
+        if clock == "realtime":
+            sup.warm_up()
+        if rt:
+            rt_state = realtime.enter(cfg.realtime)
+            for w in rt_state.warnings:
+                print(f"warning: real time: {w}", file=sys.stderr)
+        sigs.on_reset = sup.request_reset
+        on_start()
+        result = run_loop(sup, peer, n_ticks, clock, recording(rec, peer), should_stop=lambda: sigs.received)
     except BaseException as exc:       # written below, then re-raised
         result = LoopResult(rec.count, time.perf_counter() - started, int(np.nansum(rec["late"])),
                             f"exception: {type(exc).__name__}: {exc}")
@@ -305,8 +319,10 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
         log.close()
         for b in (*sup_buses.values(), *plant_buses.values(), *intruder_buses.values()):
             b.shutdown()
+        sigs.on_reset = sigs.ignore_reset
         if telemetry is not None:
-            batches = telemetry.close()  # the last batch: the recording is complete up to the stop
+            # The last batch: the recording is complete up to the stop (a second signal: hurry).
+            batches = telemetry.close(timeout=HURRIED_CLOSE_S if sigs.count > 1 else 120.0)
         rec.release()
         summary = build_summary(rec, result, clock, scenario, RunFacts(
             cfg.period, sup.controller.qp_failures, sup.missing_measurements,

@@ -164,6 +164,39 @@ def test_a_signal_stops_the_run_and_everything_is_written(tmp_path, sig):
     _outputs_complete(out, summary)
 
 
+@pytest.mark.slow
+def test_more_signals_while_finishing_hurry_it_never_kill_it(tmp_path):
+    """SIGINT, then four more while the run is writing its files: still exit 130 and everything written."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "run", "--duration", "60", "--rerun", "save",
+                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out / "can.log").exists() or (out / "can.log").stat().st_size < 1_000_000:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGINT)
+    for _ in range(4):
+        time.sleep(0.05)
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGINT)
+    assert proc.wait(timeout=60) == 130, proc.stderr.read().decode()[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stopped_by"] == "SIGINT"
+    _outputs_complete(out, summary)
+
+
+def test_sigusr1_before_the_loop_is_ignored_with_a_line(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "hil.entry", "run", "--duration", "0.5", "--rerun", "off",
+                             "--out", str(tmp_path / "run")], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    time.sleep(0.3)                       # importing: hil.entry's handler is in place, the loop is far off
+    os.kill(proc.pid, signal.SIGUSR1)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert "SIGUSR1 while no loop runs: ignored" in err
+
+
 def test_an_exception_in_the_plant_still_writes_everything(cfg, tmp_path, monkeypatch):
     from hil.plant.emulated import EmulatedPlant
 
