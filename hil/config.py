@@ -124,6 +124,7 @@ class Control(Strict):
     pid_bandwidth: PositiveFloat
     velocity_filter_hz: PositiveFloat
     integral_limit: PositiveFloat
+    qp_failures_to_stop: Annotated[int, Field(ge=1, le=10000)] = 20   # in a row, outside management: protective stop
 
     @model_validator(mode="after")
     def _sampled(self) -> Control:

@@ -29,14 +29,16 @@ from hil.drivers.busload import bus_loads, check_loads
 from hil.drivers.canlog import CanLog
 from hil.drivers.codec import load_layout
 from hil.drivers.endpoints import Endpoint, PlantEndpoint, SupervisorEndpoint
-from hil.errors import RunError
+from hil.errors import ConfigError, RunError
 from hil.evaluation.records import Recorder
 from hil.evaluation.summary import RunFacts, build_summary, write_summary
 from hil.plant.emulated import EmulatedPlant, TruthLog, emulate
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
 from hil.runtime import realtime
+from hil.runtime.feasibility import first_infeasible
 from hil.runtime.loop import LoopResult, run_loop
+from hil.runtime.model import build_robot
 from hil.runtime.supervisor import Supervisor
 from hil.runtime.trajectory import QuinticTrajectory
 from hil.scenario import Scenario
@@ -251,7 +253,6 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     process (a `hil emulate` process on the configured buses, its truth merged afterwards) or none (the rig).
     rt: real-time scheduling for the loop (hil.runtime.realtime; RealtimeError if refused).
     `on_start` is called once everything is built, just before the first tick."""
-    out_dir.mkdir(parents=True, exist_ok=True)
     cfg = with_scenario_safety(cfg, scenario, identifier)
     if plant == "process":
         cfg = private_buses(cfg)
@@ -260,6 +261,13 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     duration = scenario.duration if duration is None else duration
+    bad = first_infeasible(build_robot(cfg), trajectory_of(cfg, scenario))
+    if bad is not None:               # before anything is written or moves
+        where = f"scenario {scenario.name}" if scenario.trajectory else cfg.source
+        raise ConfigError(where, "trajectory", f"no tension distribution within [{cfg.tension.min:g}, "
+                                               f"{cfg.tension.max:g}] N holds the platform at t = {bad:.2f} s "
+                                               "(hil check-trajectory tells more)")
+    out_dir.mkdir(parents=True, exist_ok=True)
     with _Signals() as sigs:          # installed until the last file is closed
         return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout, warnings, sigs)
 

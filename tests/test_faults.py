@@ -13,6 +13,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+import yaml
 
 from hil.drivers.endpoints import Rejections, SensorChecks, check_encoder, check_tension
 from hil.evaluation.sweep import evaluate
@@ -214,3 +215,45 @@ def test_an_exception_in_the_plant_still_writes_everything(cfg, tmp_path, monkey
     assert summary["stopped_by"] == "exception: RuntimeError: plant crashed"
     assert summary["ticks"] == 500
     _outputs_complete(tmp_path, summary)
+
+
+def test_an_unreachable_trajectory_is_refused_before_anything_moves(tmp_path, capsys):
+    """Through the exit points' plane: no tension distribution can hold it; hil run says so in one line."""
+    from hil.cli import main
+    from hil.config import DATA
+
+    sc = yaml.safe_load((DATA / "scenarios" / "demo.yaml").read_text())[0]
+    sc.update(name="unreachable", collisions=[], duration=4.0,
+              trajectory={"waypoints": [{"position": [1.78395, 2.22966, 0.86889], "orientation_deg": [0, 0, 0]},
+                                        {"position": [1.78, 2.23, 2.9], "orientation_deg": [0, 0, 0]}],
+                          "durations": [3.0]})
+    path = tmp_path / "unreachable.yaml"
+    path.write_text(yaml.safe_dump([sc]))
+    code = main(["run", "--scenario", str(path), "--rerun", "off", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert re.fullmatch(r"error: scenario unreachable: trajectory: no tension distribution within \[1, 100\] N holds "
+                        r"the platform at t = [\d.]+ s \(hil check-trajectory tells more\)", err[0]), err
+    assert not (tmp_path / "run").exists()                           # nothing written, nothing moved
+
+
+def test_qp_failures_in_a_row_are_a_protective_stop(cfg, tmp_path, monkeypatch):
+    from hil.runtime.tension import TensionDistributor, TensionResult
+
+    real = TensionDistributor.solve
+    calls = {"n": 0}
+
+    def failing_after_one_second(self, w, w_ext, tau_min, tau_max, force_qp=False):
+        calls["n"] += 1
+        res = real(self, w, w_ext, tau_min, tau_max, force_qp)
+        if calls["n"] > 1000:                # after the first second
+            return TensionResult(False, True, "primal infeasible", None, res.particular, res.null_basis)
+        return res
+
+    monkeypatch.setattr(TensionDistributor, "solve", failing_after_one_second)
+    monkeypatch.setattr("hil.run.first_infeasible", lambda robot, traj: None)   # the check before the run
+    out = run(cfg, Scenario(name="qp", seed=1, duration=1.5), tmp_path, rerun_mode="off")
+    stop = next(e for e in out.summary["events"] if e["kind"] == "protective_stop")
+    assert stop["reason"] == ("no tension distribution for 20 ticks in a row (primal infeasible): the pose cannot be "
+                              "held within the bounds")
+    assert out.summary["tension"]["qp_failures"] >= 20

@@ -65,6 +65,23 @@ def check_trajectory(cfg: Config, robot: CableRobot, traj: QuinticTrajectory, st
     return TrajectoryCheck(times, tau, feasible, held, cfg.tension.margin, cfg.tension.min, cfg.tension.max)
 
 
+def first_infeasible(robot: CableRobot, traj: QuinticTrajectory, step: float = 0.05) -> float | None:
+    """The first trajectory time (s, sampled every `step`) at which no tension distribution within
+    [tau_min, tau_max] holds the desired motion (or the model is not finite); None if there is none."""
+    qp = TensionDistributor(n_cables=len(robot.l_ref))
+    for t in np.arange(0.0, traj.duration + 1e-9, step):
+        des = traj(float(t))
+        geo = igem(robot, des.position, des.rot)
+        w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
+        try:
+            ok = qp.solve(geo.w, w_ext, robot.tau_min, robot.tau_max).ok
+        except np.linalg.LinAlgError:
+            ok = False
+        if not ok:
+            return float(t)
+    return None
+
+
 def format_check(chk: TrajectoryCheck) -> str:
     lines = [
         f"desired tensions over {chk.times[-1]:.1f} s (every {1000 * (chk.times[1] - chk.times[0]):.0f} ms): "

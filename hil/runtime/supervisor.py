@@ -33,7 +33,7 @@ from hil.runtime.control import Controller, ControlOutput
 from hil.runtime.model import build_robot
 from hil.runtime.trajectory import QuinticTrajectory
 from hil.safety.action import Action
-from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs, TickSignals
+from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs, SafetyState, TickSignals
 
 FLOODED_READS_TO_STOP = 10     # reads in a row that hit the read bound: a flood, not a backlog
 
@@ -123,6 +123,9 @@ class Supervisor:
         self.missed_to_stop = cfg.realtime.missed_deadlines_to_stop
         self._t_updated: float | None = None
         self._foreign_seen = self._flood_seen = self._flooded = 0
+        self._qp_failed = 0
+        self.qp_failures_to_stop = cfg.control.qp_failures_to_stop
+        self.over_tension = self.robot.tau_max + cfg.safety.threshold
         self._missed_in_row = 0
 
     def _enter(self, t: float, mode: Mode, reason: str) -> None:
@@ -188,6 +191,22 @@ class Supervisor:
             self._enter(t, Mode.FAULT, f"torque of cable {j + 1} saturated {self._saturated[j]} ticks in a row: "
                                     "encoder stuck, winch jammed or cable blocked")
 
+    def _limits_check(self, t: float, out: ControlOutput, meas: Measurement) -> None:
+        """Outside collision management: qp_failures_to_stop ticks in a row without a tension distribution, or a
+        measured tension over tau_max + T_h, is a protective stop (the robot is not where its model can hold it)."""
+        self._qp_failed = 0 if out.qp.ok else self._qp_failed + 1
+        if self.mode != Mode.RUNNING or self.safety.state != SafetyState.MONITORING:
+            return
+        if self._qp_failed >= self.qp_failures_to_stop:
+            self._enter(t, Mode.PROTECTIVE_STOP, f"no tension distribution for {self._qp_failed} ticks in a row "
+                                                 f"({out.qp.status}): the pose cannot be held within the bounds")
+            return
+        over = meas.tau - self.over_tension
+        i = int(np.argmax(over))
+        if over[i] > 0.0:
+            self._enter(t, Mode.PROTECTIVE_STOP, f"cable {i + 1} carries {meas.tau[i]:.1f} N, over tau_max + T_h "
+                                                 f"({self.over_tension[i]:g} N), with no collision managed")
+
     def _bus_check(self, t: float) -> None:
         """Nobody else drives the winches: a frame on one of the supervisor's own ids from another sender is a
         protective stop naming the id; so are FLOODED_READS_TO_STOP reads in a row that hit the read bound."""
@@ -248,6 +267,7 @@ class Supervisor:
         out = self.controller.step(meas.q, self.action, periods)
         self.torque = out.torque
         self._joint_check(t, out, meas.q)
+        self._limits_check(t, out, meas)
         if self.mode == Mode.FAULT:
             self.torque = np.zeros_like(self.torque)
             return out
