@@ -35,7 +35,8 @@
   seed: 17
   duration: 4.0
   faults: [{kind: noise, sensor: dynamometer, cable: 4, start: 2.0, magnitude: 600.0}]
-  expect: {mode: fault, event: protective_stop, reason: out of range}
+  # The first wild value within the sensor's range (266 N) is already over tau_max + T_h: that stop comes first.
+  expect: {mode: fault, event: protective_stop, reason: over tau_max + T_h}
 - name: noise-encoder-jumps
   seed: 18
   duration: 4.0
