@@ -56,9 +56,11 @@ def test_decoders_never_raise_and_count_what_they_reject(cfg, frames):
             tx.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
         ep.read(0.0)
         c = ep.counters
-        known = [(f, d) for f, d in frames if f in layout.messages]
+        own = {0x80, 0x81, 0x700}                         # the supervisor's own ids: another sender's frames
+        known = [(f, d) for f, d in frames if f in layout.messages and f not in own]
         assert c.received == len(frames)
-        assert c.unknown_id == len(frames) - len(known)
+        assert c.foreign_own_id == sum(f in own for f, _ in frames)
+        assert c.unknown_id == len(frames) - len(known) - c.foreign_own_id
         assert c.bad_length == sum(len(d) != layout.messages[f].length for f, d in known)
         # A value is either never heard (NaN) or a finite decoded one: nothing else gets in.
         heard = ~np.isnan(ep.encoder.value)
