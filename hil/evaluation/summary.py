@@ -9,7 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from hil.evaluation.records import Recorder
-from hil.evaluation.terms import RELIEF_FORCE_N, collision_window, in_any_window, wrapped_difference
+from hil.evaluation.terms import (
+    RELIEF_FORCE_N,
+    TENSION_AFTER_S,
+    collision_window,
+    in_any_window,
+    wrapped_difference,
+)
 from hil.runtime.loop import STAGES, LoopResult
 from hil.safety.machine import SafetyState
 from hil.scenario import Scenario
@@ -154,7 +160,7 @@ def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> 
         record.peak_contact_force_n = _f(np.nanmax(force) if force.size else 0.0, 2)
         record.time_to_relief_s = _relief_s(t_truth[contact], force, t_det)
         record.peak_tension_n = _f(np.nanmax(rec["tension_true"][contact, i]) if contact.any() else None, 2)
-        record.tension_after_5s_n = _tension_after(rec, i, t_det, 5.0)
+        record.tension_after_5s_n = _tension_after(rec, i, t_det, TENSION_AFTER_S)
         records.append(record)
     windows = [collision_window(c.start, r.t_end_true) for c, r in zip(ordered, records, strict=True)]
     false = [e for e in detections if not in_any_window(e["t"], windows)]

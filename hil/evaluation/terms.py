@@ -14,6 +14,7 @@ MATCH_GRACE_S = 3.0            # s: a detection this long after a collision's tr
 RELIEF_FORCE_N = 5.0           # N: contact force under which the person counts as relieved
 TRUE_SEVERE_CONTACT_N = 5.0    # N: peak contact force from which a press is severe by the plant's truth
 PRESSED_FORCE_N = 5.0          # N: a press whose peak contact force reaches this counts in the relief figures
+TENSION_AFTER_S = 5.0          # s after detection: the collided cable's tension then (Fig. 9 against Fig. 11)
 
 Window = tuple[float, float]
 

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 SERVE_GRPC_PORT, SERVE_WEB_PORT = 9877, 9090
+STOP_GRACE_S = 5.0         # s: SIGTERM's grace for the server's process group, before SIGKILL
 
 
 def start_server(grpc_port: int, web_port: int, *files: str) -> subprocess.Popen:
@@ -43,8 +44,8 @@ def stop_server(proc: subprocess.Popen) -> None:
     with contextlib.suppress(ProcessLookupError):
         os.killpg(proc.pid, signal.SIGTERM)
     with contextlib.suppress(subprocess.TimeoutExpired):
-        proc.wait(timeout=5.0)
-    deadline = time.monotonic() + 5.0
+        proc.wait(timeout=STOP_GRACE_S)
+    deadline = time.monotonic() + STOP_GRACE_S
     while time.monotonic() < deadline:
         try:
             os.killpg(proc.pid, 0)            # anyone left in the group?
