@@ -125,6 +125,7 @@ class Control(Strict):
     velocity_filter_hz: PositiveFloat
     integral_limit: PositiveFloat
     qp_failures_to_stop: Annotated[int, Field(ge=1, le=10000)] = 20   # in a row, outside management: protective stop
+    soft_start_s: Annotated[float, Field(gt=0, le=30.0, allow_inf_nan=False)] = 1.0   # after a reset: measured -> own
 
     @model_validator(mode="after")
     def _sampled(self) -> Control:
@@ -166,6 +167,7 @@ class Safety(Strict):
     identify_delay: NonNegFloat = 0.0
     pause: bool = True
     pause_duration: PositiveFloat = 0.5
+    arm_settle_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.2   # after a reset: dtau quiet
 
     @field_validator("strategy", mode="before")
     @classmethod

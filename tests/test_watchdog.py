@@ -129,3 +129,26 @@ def test_a_silent_heartbeat_with_live_sensors_is_a_protective_stop(cfg):
     assert stop["reason"] == f"plant heartbeat silent for {limit + 1} ticks of sensor frames (> {limit})"
     # The last status frame went out at the last multiple of its cycle before 0.5 s.
     assert 0.5 < stop["t"] <= 0.5 + cfg.can.heartbeat_timeout_s + 0.012
+
+
+def test_a_reset_starts_softly_from_the_measured_state_and_arms_the_pipeline_once_quiet(cfg):
+    """Out of a fault after a long silence (the drums moved meanwhile): no jolt, no false collision, no new
+    stop; the pipeline is armed again once dtau has settled after the soft start."""
+    with silent_run(cfg, 0.5, 0.7, 900) as (sup, plant, _):
+        assert sup.mode == "fault"
+        sup.request_reset()
+        plant.t0 = plant.t1 = -1.0                        # the second loop's clock starts at 0 again: no silence
+        rec = Recorder(2500)
+        run_loop(sup, plant, 2500, "lockstep", rec.record)
+    after = [e for e in sup.events if e["t"] >= 0.0 and e.get("reason", "").startswith("reset from")]
+    assert after, sup.events
+    later = sup.events[sup.events.index(after[-1]) + 1:]
+    assert [e["kind"] for e in later] == ["armed"], later
+    assert sup.safety.events == [] and sup.mode == "running"
+    t = rec["t"]
+    armed_at = later[0]["t"]
+    assert cfg.control.soft_start_s + cfg.safety.arm_settle_s - 0.01 <= armed_at < 2.5
+    # No jolt: every command within its limit, the drums near their references, dtau small once armed.
+    assert np.abs(rec["torque"]).max() < 0.9 * cfg.winch.torque_max
+    assert np.abs(rec["q"] - rec["q_d"]).max() < 0.05
+    assert np.abs(rec["tau_m"] - rec["tau_d"])[t > armed_at].max() < cfg.safety.threshold

@@ -7,7 +7,7 @@ release offset) -> joint PID (Gamma_c, scaled per cable) -> sat(r_d tau_d + Gamm
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -76,6 +76,27 @@ def joint_reference(
 FLOOR_MARGIN = 0.5   # N above the least feasible tension: a feasible set, not a single point
 
 
+@dataclass
+class SoftStart:
+    """From the measured state to the controller's own over `duration` s, the trajectory held meanwhile:
+    the drum reference offset by (1 - s) (q0 - q_d0) and the feed-forward tension tau0 + s (tau_d - tau0),
+    s the quintic from 0 to 1; q0 and tau0 measured when it starts, q_d0 the reference then."""
+
+    duration: float
+    q0: np.ndarray
+    tau0: np.ndarray
+    offset: np.ndarray | None = None
+    elapsed: float = 0.0
+
+    def blend(self, tau_d: np.ndarray) -> tuple[float, float, np.ndarray]:
+        """(s, ds/dt, the blended tension) at the current time of the ramp."""
+        x = min(self.elapsed / self.duration, 1.0)
+        x2 = x * x
+        s = x2 * x * (10 - 15 * x + 6 * x2)
+        ds = 30 * x2 * (1 - x) ** 2 / self.duration
+        return s, ds, self.tau0 + s * (tau_d - self.tau0)
+
+
 class Controller:
     """The control scheme with its state: the QP, the PID state and the derivative history."""
 
@@ -104,6 +125,7 @@ class Controller:
         # Trajectory time and its rate: the safety pipeline can bring the motion to rest and resume it.
         self.traj_time, self.rate = 0.0, 1.0
         self.pause_duration = cfg.safety.pause_duration
+        self.soft: SoftStart | None = None
 
     def desired_tension(self, geo: Geometry, w_ext: np.ndarray, action: Action
                         ) -> tuple[TensionResult, np.ndarray, tuple[int, float] | None, tuple[int, float] | None]:
@@ -160,6 +182,28 @@ class Controller:
         self.traj_time = t + rate * self.dt
         return t, rate, rate_dot if abs(target_rate - rate) > 1e-12 else 0.0
 
+    def start_soft(self, q: np.ndarray, tau: np.ndarray, duration: float) -> None:
+        """Begin a SoftStart from the measured drum angles q (rad) and tensions tau (N): the joint loop's
+        integral, velocity and derivative history start again, so that nothing from before carries over."""
+        self.soft = SoftStart(duration, q.copy(), np.where(np.isfinite(tau), tau, self.robot.tau_min))
+        self._state[:] = 0.0
+        self._started = False
+        self.joint = JointState.zeros(len(self.robot.l_ref))
+        self._history = None
+
+    def _soften(self, q: np.ndarray, geo: Geometry, action: Action, tau_d: np.ndarray, elapsed: float
+                ) -> tuple[Action, np.ndarray]:
+        soft, robot = self.soft, self.robot
+        s, ds, tau_ff = soft.blend(tau_d)
+        if soft.offset is None:           # the reference the loop would track now, without the ramp
+            l_u = unstretched_length(geo.length, tau_ff, robot.stiffness)
+            soft.offset = soft.q0 - (drum_angle(robot, l_u) + action.q_offset)
+        soft.elapsed += elapsed
+        if soft.elapsed >= soft.duration:
+            self.soft = None
+        return replace(action, q_offset=action.q_offset + (1.0 - s) * soft.offset,
+                       q_offset_rate=action.q_offset_rate - ds * soft.offset), tau_ff
+
     def step(self, q: np.ndarray, action: Action, periods: int = 1) -> ControlOutput:
         """One tick on the drum angles q (m,) rad with the previous tick's safety action, `periods` loop
         periods after the last one (more than 1 after a real-time stall: the derivatives, the integral and
@@ -178,6 +222,8 @@ class Controller:
         else:
             w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
         qp, tau_d, floor, least = self.desired_tension(geo, w_ext, action)
+        if self.soft is not None:
+            action, tau_d = self._soften(q, geo, action, tau_d, elapsed)
         if self.compiled:
             gains = self._gains if periods == 1 else np.array([elapsed, *self._gains[1:4], alpha, self._gains[5]])
             return self._joint_compiled(q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t, gains)

@@ -125,6 +125,10 @@ class Supervisor:
         self._foreign_seen = self._flood_seen = self._flooded = 0
         self._qp_failed = 0
         self.qp_failures_to_stop = cfg.control.qp_failures_to_stop
+        self._soft_pending, self._armed, self._settled = False, True, 0
+        self.soft_start_s = cfg.control.soft_start_s
+        self.threshold = cfg.safety.threshold
+        self.arm_settle_ticks = max(1, round(cfg.safety.arm_settle_s * cfg.control.rate_hz))
         self.over_tension = self.robot.tau_max + cfg.safety.threshold
         self._missed_in_row = 0
 
@@ -137,10 +141,13 @@ class Supervisor:
         self._reset_requested = True
 
     def reset(self, t: float) -> None:
-        """The explicit reset out of a protective stop or a fault (the trajectory resumes)."""
+        """The explicit reset out of a protective stop or a fault. The controller starts again from the measured
+        state (a SoftStart over control.soft_start_s, the trajectory held), and the collision pipeline is armed
+        again only once dtau has settled: under T_h for safety.arm_settle_s after the ramp."""
         if self.mode != Mode.RUNNING:
             self._enter(t, Mode.RUNNING, f"reset from {self.mode}")
             self._untrusted_ticks = 0
+            self._soft_pending, self._armed, self._settled = True, False, 0
 
     def _watchdog(self, t: float, meas: Measurement) -> None:
         rej = self.endpoint.rejections
@@ -190,6 +197,14 @@ class Supervisor:
         elif self._saturated[j] >= self.saturated_ticks_max:
             self._enter(t, Mode.FAULT, f"torque of cable {j + 1} saturated {self._saturated[j]} ticks in a row: "
                                     "encoder stuck, winch jammed or cable blocked")
+
+    def _arm(self, t: float, softening: bool, dtau: np.ndarray) -> None:
+        """After a reset: the pipeline armed once dtau has stayed under T_h for arm_settle_s after the ramp."""
+        self._settled = 0 if softening or np.abs(dtau).max() >= self.threshold else self._settled + 1
+        if self._settled >= self.arm_settle_ticks:
+            self._armed = True
+            self.events.append({"t": round(t, 4), "kind": "armed", "reason": f"dtau under {self.threshold:g} N for "
+                                f"{self._settled} ticks after the soft start: the collision pipeline watches again"})
 
     def _limits_check(self, t: float, out: ControlOutput, meas: Measurement) -> None:
         """Outside collision management: qp_failures_to_stop ticks in a row without a tension distribution, or a
@@ -264,9 +279,17 @@ class Supervisor:
             self._joint_check(t, out, meas.q)
             self.torque = out.torque if self.mode == Mode.PROTECTIVE_STOP else np.zeros_like(self.torque)
             return out
-        out = self.controller.step(meas.q, self.action, periods)
+        if self._soft_pending:
+            self._soft_pending = False
+            self.controller.start_soft(meas.q, meas.tau, self.soft_start_s)
+        softening = self.controller.soft is not None
+        action = replace(self.action, time_scale=0.0) if softening else self.action
+        out = self.controller.step(meas.q, action, periods)
         self.torque = out.torque
         self._joint_check(t, out, meas.q)
+        if not self._armed:
+            self._arm(t, softening, meas.tau - out.tau_d)
+            return out
         self._limits_check(t, out, meas)
         if self.mode == Mode.FAULT:
             self.torque = np.zeros_like(self.torque)
