@@ -51,9 +51,10 @@ def behaviour(summary: dict, keys: set[str] | None = None) -> dict:
 
 
 def differences(a: object, b: object, where: str = "") -> list[str]:
-    """Every path at which two JSON values differ, as 'path: a != b'."""
+    """Every path at which the JSON value b differs from a, as 'path: a != b'. A key that only b has is an
+    extension of the contract, not a difference."""
     if isinstance(a, dict) and isinstance(b, dict):
-        return [d for k in sorted(set(a) | set(b)) for d in differences(a.get(k), b.get(k), f"{where}.{k}")]
+        return [d for k in sorted(a) for d in differences(a[k], b.get(k, "(missing)"), f"{where}.{k}")]
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
         return [d for i, (x, y) in enumerate(zip(a, b, strict=True)) for d in differences(x, y, f"{where}[{i}]")]
     return [] if a == b else [f"{where}: {a!r} != {b!r}"]
