@@ -19,7 +19,7 @@ from hil.drivers.endpoints import Rejections, SensorChecks, check_encoder, check
 from hil.evaluation.sweep import evaluate
 from hil.plant.faults import FaultInjector
 from hil.run import run
-from hil.scenario import Fault, Scenario
+from hil.scenario import Collision, Fault, Scenario
 from hil.telemetry.readback import read_recording
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -257,3 +257,19 @@ def test_qp_failures_in_a_row_are_a_protective_stop(cfg, tmp_path, monkeypatch):
     assert stop["reason"] == ("no tension distribution for 20 ticks in a row (primal infeasible): the pose cannot be "
                               "held within the bounds")
     assert out.summary["tension"]["qp_failures"] >= 20
+
+
+def test_a_stop_for_another_cause_keeps_watching_for_people(cfg, tmp_path):
+    """A second talker stops the supervisor at 1 s; a person presses cable 8 at 2 s: the stop does not suspend
+    the pipeline (the tensions are still good), so the press is detected and relieved."""
+    sc = Scenario(name="stop-and-press", seed=3, duration=6.0,
+                  faults=[Fault(kind="foreign_talker", sensor="motor", start=1.0, duration=0.02, magnitude=0.5)],
+                  collisions=[Collision(cable=8, start=2.0, position=0.5, depth=0.12, ramp=0.3, hold=2.0,
+                                        release=0.3)])
+    out = run(cfg, sc, tmp_path, rerun_mode="off")
+    s = out.summary
+    kinds = [(e["kind"], e["t"]) for e in s["events"]]
+    stop_t = next(t for k, t in kinds if k == "protective_stop")
+    assert 1.0 < stop_t < 1.01 and s["supervisor_mode"] == "protective_stop", kinds
+    (col,) = s["collisions"]
+    assert col["t_detected"] is not None and col["t_detected"] > stop_t and col["strategy"] is not None, col

@@ -126,14 +126,18 @@ class Supervisor:
         self._qp_failed = 0
         self.qp_failures_to_stop = cfg.control.qp_failures_to_stop
         self._soft_pending, self._armed, self._settled = False, True, 0
+        self._tensions_trusted = True
         self.soft_start_s = cfg.control.soft_start_s
         self.threshold = cfg.safety.threshold
         self.arm_settle_ticks = max(1, round(cfg.safety.arm_settle_s * cfg.control.rate_hz))
         self.over_tension = self.robot.tau_max + cfg.safety.threshold
         self._missed_in_row = 0
 
-    def _enter(self, t: float, mode: Mode, reason: str) -> None:
+    def _enter(self, t: float, mode: Mode, reason: str, tensions_trusted: bool = True) -> None:
+        """Enter a mode with its event. A protective stop for a cause other than the sensors themselves keeps the
+        collision pipeline running (the tensions can be trusted); one for a stale or rejected sensor suspends it."""
         self.mode = mode
+        self._tensions_trusted = tensions_trusted
         self.events.append({"t": round(t, 4), "kind": mode, "reason": reason})
 
     def request_reset(self) -> None:
@@ -160,13 +164,13 @@ class Supervisor:
         if self.mode == Mode.RUNNING:
             if run >= self.rejects_to_stop:
                 self._enter(t, Mode.PROTECTIVE_STOP, f"{kind} of cable {i + 1}: {run} values in a row rejected "
-                                                  f"({rej.reason[kind][i]})")
+                                                  f"({rej.reason[kind][i]})", tensions_trusted=False)
             elif len(stale_enc) or len(stale_ten):
                 parts = [f"{name} of cables {[int(k) + 1 for k in idx]}" for name, idx in
                          (("encoder", stale_enc), ("dynamometer", stale_ten)) if len(idx)]
                 age = 1e3 * max(meas.encoder_age.max(), meas.tension_age.max())
                 self._enter(t, Mode.PROTECTIVE_STOP, f"stale {' and '.join(parts)} ({age:.1f} ms > "
-                                                  f"{1e3 * self.grace:.1f} ms grace)")
+                                                  f"{1e3 * self.grace:.1f} ms grace)", tensions_trusted=False)
             return
         if self.mode == Mode.PROTECTIVE_STOP:
             # A sensor that keeps failing (stale, or its latest value rejected) while stopped: fault.
@@ -278,6 +282,8 @@ class Supervisor:
             out = self.controller.step(meas.q, replace(self.action, time_scale=0.0), periods)
             self._joint_check(t, out, meas.q)
             self.torque = out.torque if self.mode == Mode.PROTECTIVE_STOP else np.zeros_like(self.torque)
+            if self.mode == Mode.PROTECTIVE_STOP and self._tensions_trusted and self._armed:
+                self._safety_step(t, meas, out)      # a person may still press a cable: watch and relieve
             return out
         if self._soft_pending:
             self._soft_pending = False
@@ -294,12 +300,15 @@ class Supervisor:
         if self.mode == Mode.FAULT:
             self.torque = np.zeros_like(self.torque)
             return out
+        self._safety_step(t, meas, out)
+        return out
+
+    def _safety_step(self, t: float, meas: Measurement, out: ControlOutput) -> None:
         rob = self.robot
         self.action = self.safety.step(SafetyInputs(
             t, meas.tau, out.tau_d, out.geometry.u, out.geometry.w, out.geometry.anchors - out.desired.position,
             rob.l_ref - rob.drum_radius * meas.q, rob.stiffness, rob.drum_radius, out.tension_floor,
             out.least_tension))
-        return out
 
     def _periods(self, t: float) -> int:
         """Loop periods since the last update (1 but after periods the real-time loop lost to a stall)."""
