@@ -92,6 +92,12 @@ def cmd_run(args: argparse.Namespace) -> int:
               "instead", file=sys.stderr)
         args.rerun = "save"
     scenario = _scenario(args, cfg)
+    if args.rerun == "serve":
+        from hil.telemetry.server import SERVE_GRPC_PORT, SERVE_WEB_PORT, taken_ports
+
+        if taken := taken_ports(SERVE_GRPC_PORT, SERVE_WEB_PORT):
+            raise OptionError("--rerun", f"serve needs 127.0.0.1 ports {SERVE_GRPC_PORT} (gRPC) and {SERVE_WEB_PORT} "
+                                         f"(web viewer); taken: {', '.join(map(str, taken))} (another viewer or run?)")
     wall = args.rt or args.plant == "process"
     clock = args.clock or ("realtime" if wall else "lockstep")
     if clock == "lockstep" and wall:

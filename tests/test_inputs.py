@@ -122,3 +122,22 @@ def test_an_earlier_run_is_not_overwritten_without_force(tmp_path):
         "replace it"]
     assert json.loads((out / "summary.json").read_text()) == first           # untouched
     assert subprocess.run([*cmd, "--force"], capture_output=True, timeout=300).returncode == 0
+
+
+def test_serve_with_a_port_taken_says_which_and_writes_nothing(tmp_path, capsys):
+    import socket
+
+    from hil.telemetry.server import SERVE_GRPC_PORT
+
+    with socket.socket() as holder:
+        holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            holder.bind(("127.0.0.1", SERVE_GRPC_PORT))
+        except OSError:
+            pytest.skip(f"127.0.0.1:{SERVE_GRPC_PORT} is already taken by another program")
+        holder.listen(1)
+        code, err = hil("run", "--rerun", "serve", "--duration", "0.1", "--out", str(tmp_path / "run"), capsys=capsys)
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith("error: --rerun: serve needs 127.0.0.1 ports 9877 (gRPC) and 9090") and \
+        f"taken: {SERVE_GRPC_PORT}" in err[0]
+    assert not (tmp_path / "run").exists()

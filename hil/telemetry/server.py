@@ -16,6 +16,18 @@ SERVE_GRPC_PORT, SERVE_WEB_PORT = 9877, 9090
 STOP_GRACE_S = 5.0         # s: SIGTERM's grace for the server's process group, before SIGKILL
 
 
+def taken_ports(*ports: int) -> list[int]:
+    """Those of the ports that cannot be bound on 127.0.0.1 now (another program holds them)."""
+    taken = []
+    for port in ports:
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                taken.append(port)
+    return taken
+
+
 def start_server(grpc_port: int, web_port: int, *files: str) -> subprocess.Popen:
     """`rerun --serve-web` bound to 127.0.0.1 (gRPC proxy and web viewer), optionally with files;
     the CLI's usage analytics switched off first (no traffic leaves 127.0.0.1)."""
