@@ -55,8 +55,8 @@ class Latest:
     def age(self, now: float) -> np.ndarray:
         return now - self.stamp
 
-    def update(self, codec: MessageCodec, values: np.ndarray, now: float, ok: np.ndarray | None = None) -> None:
-        idx = np.array(codec.cables)
+    def update(self, idx: np.ndarray, values: np.ndarray, now: float, ok: np.ndarray | None = None) -> None:
+        """The values of cables idx (0-based), those where `ok` holds, heard at `now`."""
         if ok is not None:
             idx, values = idx[ok], values[ok]
         self.value[idx] = values
@@ -223,15 +223,11 @@ class SupervisorEndpoint(Endpoint):
         self.rejections = Rejections()
         self._same = np.zeros(N, int)
         self._last_tension = np.full(N, np.nan)
-        self.plant_tick = -1
-        self.plant_status_stamp: float | None = None
-        self.sensed_since_status = 0      # reads that brought sensor frames since the last status frame
-        self.plant_tick_stalls = 0        # status frames whose tick did not advance
+        self.sensed_since_status: int | None = None   # reads with sensor frames since the last status frame
         self._torque = layout.of_kind("TORQUE")
         self._torque_index = [list(c.cables) for c in self._torque]
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
         self._tx_ids = frozenset(c.frame_id for c in (*self._torque, *([self._status] if self._status else [])))
-        self._index = {m.frame_id: np.array(m.cables, int) for m in layout.messages.values()}
         # One tick's values per sensor kind before they are checked: plain lists (cheaper than numpy per frame).
         self._batch = {kind: ([0.0] * N, [False] * N) for kind in ("ENCODER", "TENSION")}
 
@@ -255,17 +251,14 @@ class SupervisorEndpoint(Endpoint):
                 for i, v in zip(cables, values, strict=True):
                     vals[i], new[i] = v, True
             elif codec.name == "PLANT_STATUS":
-                tick = int(values[0])
-                self.plant_tick_stalls += tick <= self.plant_tick
-                self.plant_tick, self.plant_status_stamp = tick, now
                 self.sensed_since_status = 0
-        if sensed and self.plant_status_stamp is not None:
+        if sensed and self.sensed_since_status is not None:
             self.sensed_since_status += 1
         for kind, batch in self._batch.items():
             if any(batch[1]):
                 self._check(kind, batch, now)
 
-    def _check(self, kind: str, batch: tuple[np.ndarray, np.ndarray], now: float) -> None:
+    def _check(self, kind: str, batch: tuple[list[float], list[bool]], now: float) -> None:
         """The batch's values checked and the good ones kept; the batch emptied."""
         values_in, new = batch
         idx = np.flatnonzero(new)
@@ -274,22 +267,20 @@ class SupervisorEndpoint(Endpoint):
             since = np.maximum(now - self.encoder.stamp[idx], 1.0 / self.rate_hz)
             bad, why = check_encoder(values, self.encoder.value[idx], since, self.checks)
             self.rejections.mark("encoder", idx, bad, why)
-            keep = idx[~bad]
-            self.encoder.value[keep], self.encoder.stamp[keep] = values[~bad], now
+            self.encoder.update(idx, values, now, ~bad)
         else:
             same = self._same[idx]
             bad, why = check_tension(values, self._last_tension[idx], same, self.checks)
             self._same[idx], self._last_tension[idx] = same, values
             self.rejections.mark("dynamometer", idx, bad, why)
-            keep = idx[~bad]
-            self.tension.value[keep], self.tension.stamp[keep] = values[~bad], now
+            self.tension.update(idx, values, now, ~bad)
         new[:] = [False] * len(new)
 
     def heartbeat_silence(self) -> int | None:
         """Reads that brought sensor frames since the plant's status frame was last heard; None before the first
         one (or without PLANT_STATUS in the layout). Counted in reads, not seconds: a loop that stalled has
         heard nothing either, and a silent bus is the sensor watchdog's."""
-        return None if self.plant_status_stamp is None else self.sensed_since_status
+        return self.sensed_since_status
 
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
         """The torque frames (N m, (m,)), and every cycle of SUPERVISOR_STATUS the tick and the mode's code."""
@@ -308,6 +299,7 @@ class PlantEndpoint(Endpoint):
         self.torque = Latest(value=np.zeros(N))
         self._encoder = layout.of_kind("ENCODER")
         self._tension = layout.of_kind("TENSION")
+        self._cables = {m.frame_id: np.array(m.cables, int) for m in layout.of_kind("TORQUE")}
         self._status = layout.by_name("PLANT_STATUS") if "PLANT_STATUS" in _names(layout) else None
         self._tx_ids = frozenset(c.frame_id for c in (*self._encoder, *self._tension,
                                                       *([self._status] if self._status else [])))
@@ -315,7 +307,7 @@ class PlantEndpoint(Endpoint):
     def read(self, now: float) -> None:
         for codec, values in self._drain(now):
             if codec.kind == "TORQUE":
-                self.torque.update(codec, values, now)
+                self.torque.update(self._cables[codec.frame_id], np.asarray(values), now)
 
     def write(self, q: np.ndarray, tau: np.ndarray, now: float, tick: int, flags: int = 0) -> None:
         """A frame is sent when every value it carries exists (NaN: a dropped sensor, hil.faults)."""

@@ -17,7 +17,6 @@ unless that limit is raised (docs/realtime.md: `sysctl -w net.unix.max_dgram_qle
 from __future__ import annotations
 
 import contextlib
-import errno
 import os
 import socket
 import struct
@@ -117,13 +116,10 @@ class UnixDatagramBus(can.BusABC):
             except BlockingIOError:
                 self.queue_full[peer] += 1
                 full.append(peer)
-            except (ConnectionRefusedError, FileNotFoundError):
+            except (ConnectionRefusedError, FileNotFoundError):     # ECONNREFUSED, ENOENT: nobody there
                 self._forget(peer)
             except OSError as e:
-                if e.errno in (errno.ECONNREFUSED, errno.ENOENT):
-                    self._forget(peer)
-                else:
-                    raise can.CanOperationError(f"{self.folder}: send to {Path(peer).name}: {e.strerror}") from None
+                raise can.CanOperationError(f"{self.folder}: send to {Path(peer).name}: {e.strerror}") from None
         if self.receive_own_messages:
             with contextlib.suppress(BlockingIOError):
                 self._sock.sendto(data, str(self.path))

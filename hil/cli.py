@@ -36,36 +36,25 @@ def packaged(path: str, folder: Path) -> Path:
     return given
 
 
-def _duration(text: str) -> float:
-    """A run length in seconds: finite, above 0, at most a week."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
-    if not (0.0 < value <= MAX_DURATION_S):
-        raise argparse.ArgumentTypeError(f"{text} s: must be above 0 and at most {MAX_DURATION_S:g} s (a week)")
-    return value
+def _checked(cast: type, kind: str, unit: str, ok, rule: str):
+    """An argparse type: `cast(text)` for which ok(value) holds (NaN and inf fail the comparisons), else the one
+    line `TEXT UNIT: RULE`, or `not KIND: 'TEXT'` for text that is no number at all."""
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not {kind}: {text!r}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"{text}{unit}: {rule}")
+        return value
+
+    return parse
 
 
-def _rate(text: str) -> float:
-    """A loop rate in Hz: finite, 1 to 20000."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a rate in Hz: {text!r}") from None
-    if not (1.0 <= value <= 20000.0):
-        raise argparse.ArgumentTypeError(f"{text} Hz: must be from 1 to 20000 Hz")
-    return value
-
-
-def _jobs(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value}: at least 1 worker")
-    return value
+_duration = _checked(float, "a number of seconds", " s", lambda v: 0.0 < v <= MAX_DURATION_S,
+                     f"must be above 0 and at most {MAX_DURATION_S:g} s (a week)")
+_rate = _checked(float, "a rate in Hz", " Hz", lambda v: 1.0 <= v <= 20000.0, "must be from 1 to 20000 Hz")
+_jobs = _checked(int, "a whole number", "", lambda v: v >= 1, "at least 1 worker")
 
 
 def _scenario(args: argparse.Namespace, cfg) -> Scenario:
@@ -206,7 +195,7 @@ def cmd_rt_check(args: argparse.Namespace) -> int:
     rate = args.rate or cfg.control.rate_hz
     state = realtime.enter(cfg.realtime) if args.rt else None
     try:
-        late = rtcheck.measure(rate, args.duration)
+        late = rtcheck.measure(rate, args.duration, cfg.realtime.spin_us * 1e-6)
     finally:
         if state is not None:
             realtime.leave(state)
@@ -340,9 +329,9 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Parse, run one command, and turn every error of hil.errors into its one line and exit code."""
     if signal.getsignal(signal.SIGUSR1) is signal.SIG_DFL:        # `python -m hil.cli`: not through hil.entry
-        from hil.entry import _reset_before_the_loop
+        from hil.entry import reset_before_the_loop
 
-        signal.signal(signal.SIGUSR1, _reset_before_the_loop)
+        signal.signal(signal.SIGUSR1, reset_before_the_loop)
     args = parser().parse_args(argv)
     if getattr(args, "config", None) is not None:
         args.config = str(packaged(args.config, DATA))

@@ -11,13 +11,14 @@ import signal
 import sys
 
 
-def _reset_before_the_loop(_signum: int, _frame: object) -> None:
+def reset_before_the_loop(_signum: int | None = None, _frame: object = None) -> None:
+    """SIGUSR1's handler while no loop runs: one line on stderr, nothing else."""
     print("SIGUSR1 while no loop runs: ignored (the reset is for a protective stop or a fault during a run)",
           file=sys.stderr, flush=True)
 
 
 def main() -> int:
-    signal.signal(signal.SIGUSR1, _reset_before_the_loop)
+    signal.signal(signal.SIGUSR1, reset_before_the_loop)
     from hil.cli import main as cli_main  # the heavy imports, after the handler
 
     return cli_main()

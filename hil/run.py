@@ -29,6 +29,7 @@ from hil.drivers.busload import bus_loads, check_loads
 from hil.drivers.canlog import CanLog
 from hil.drivers.codec import load_layout
 from hil.drivers.endpoints import Endpoint, PlantEndpoint, SupervisorEndpoint
+from hil.entry import reset_before_the_loop
 from hil.errors import ConfigError, RunError
 from hil.evaluation.records import Recorder
 from hil.evaluation.summary import RunFacts, build_summary, write_summary
@@ -81,8 +82,7 @@ class _Signals:
 
     @staticmethod
     def ignore_reset() -> None:
-        print("SIGUSR1 while no loop runs: ignored (the reset is for a protective stop or a fault during a run)",
-              file=sys.stderr, flush=True)
+        reset_before_the_loop()
 
     def _handle(self, signum: int, _frame: object) -> None:
         if signum == signal.SIGUSR1:
@@ -213,16 +213,22 @@ def merge_truth(rec: Recorder, truth_file: Path, period: float) -> int:
     return int(ok.sum())
 
 
+def emulated_plant(cfg: Config, scenario: Scenario, layout) -> tuple[EmulatedPlant, list]:
+    """The emulated plant with the scenario's faults on buses of its own (and a third party's, for a
+    foreign_talker fault); the buses to shut down at the end."""
+    rate = cfg.control.rate_hz
+    faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
+    buses = open_buses(cfg.can.channels)
+    intruder = open_buses(cfg.can.channels) if faults is not None and faults.has_foreign_talker else {}
+    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, buses, rate_hz=rate), faults,
+                          Endpoint(layout, intruder, rate_hz=rate) if intruder else None)
+    return plant, [*buses.values(), *intruder.values()]
+
+
 def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = False,
                   wait_for_supervisor: bool = False, truth: Path | None = None) -> dict:
     """`hil emulate`: the plant on the configured buses in real time until its duration or SIGINT / SIGTERM."""
-    buses = open_buses(cfg.can.channels)
-    faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
-    spoofing = faults is not None and faults.has_foreign_talker
-    intruder_buses = open_buses(cfg.can.channels) if spoofing else {}
-    layout = layout_of(cfg)
-    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, buses, rate_hz=cfg.control.rate_hz),
-                          faults, Endpoint(layout, intruder_buses, rate_hz=cfg.control.rate_hz) if spoofing else None)
+    plant, buses = emulated_plant(cfg, scenario, layout_of(cfg))
     n = round(duration * cfg.control.rate_hz)
     log = TruthLog(n) if truth else None
     state = None
@@ -230,6 +236,8 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
         settings = cfg.realtime.model_copy(update={"cpu": cfg.realtime.plant_cpu,
                                                    "priority": max(1, cfg.realtime.priority - 1)})
         state = realtime.enter(settings)
+        for w in state.warnings:
+            print(f"warning: real time: {w}", file=sys.stderr)
     print(f"emulating {scenario.name} for {n} ticks on {[c.channel for c in cfg.can.channels]}", flush=True)
     report: dict = {}
     try:
@@ -239,7 +247,7 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
     finally:
         if state is not None:
             realtime.leave(state)
-        for b in (*buses.values(), *intruder_buses.values()):
+        for b in buses:
             b.shutdown()
         if log is not None:
             log.save(truth)
@@ -277,17 +285,9 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     n_ticks = round(duration * cfg.control.rate_hz)
     rec = Recorder(n_ticks, shared=rerun_mode != "off")
     log = CanLog(out_dir / "can.log")
-    emulate = plant == "inline"
     sup_buses = open_buses(cfg.can.channels)
-    plant_buses = open_buses(cfg.can.channels) if emulate else {}
-    spoofing = emulate and any(f.kind == "foreign_talker" for f in scenario.faults)
-    intruder_buses = open_buses(cfg.can.channels) if spoofing else {}
-    rate = cfg.control.rate_hz
-    sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, rate), trajectory_of(cfg, scenario))
-    faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
-    peer = (EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses, rate_hz=rate), faults,
-                          Endpoint(layout, intruder_buses, rate_hz=rate) if spoofing else None)
-            if emulate else None)
+    peer, plant_buses = emulated_plant(cfg, scenario, layout) if plant == "inline" else (None, [])
+    sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, cfg.control.rate_hz), trajectory_of(cfg, scenario))
     plant_process = PlantProcess.start(cfg, scenario, out_dir, duration, rt) if plant == "process" else None
     result = LoopResult(0, 0.0, 0, None)
     server, server_url = None, None
@@ -325,7 +325,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
             plant_report = plant_process.stop()
             merge_truth(rec, plant_process.truth, cfg.period)
         log.close()
-        for b in (*sup_buses.values(), *plant_buses.values(), *intruder_buses.values()):
+        for b in (*sup_buses.values(), *plant_buses):
             b.shutdown()
         sigs.on_reset = sigs.ignore_reset
         if telemetry is not None:

@@ -146,17 +146,23 @@ def _outputs_complete(out: Path, summary: dict) -> None:
     assert tab.num_rows == summary["ticks"]
 
 
+def a_run_well_under_way(out: Path, log_bytes: int) -> subprocess.Popen:
+    """`hil run` of the 60 s trajectory with its recording, returned once its CAN log holds log_bytes."""
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "run", "--duration", "60", "--rerun", "save",
+                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out / "can.log").exists() or (out / "can.log").stat().st_size < log_bytes:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    return proc
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_stops_the_run_and_everything_is_written(tmp_path, sig):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "run", "--duration", "60", "--rerun", "save",
-                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while not (out / "can.log").exists() or (out / "can.log").stat().st_size < 2_000_000:
-        assert proc.poll() is None, proc.stderr.read().decode()
-        assert time.monotonic() < deadline
-        time.sleep(0.2)
+    proc = a_run_well_under_way(out, 2_000_000)
     os.kill(proc.pid, sig)
     assert proc.wait(timeout=60) == 128 + sig                       # 130 SIGINT, 143 SIGTERM
     summary = json.loads((out / "summary.json").read_text())
@@ -169,13 +175,7 @@ def test_a_signal_stops_the_run_and_everything_is_written(tmp_path, sig):
 def test_more_signals_while_finishing_hurry_it_never_kill_it(tmp_path):
     """SIGINT, then four more while the run is writing its files: still exit 130 and everything written."""
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "run", "--duration", "60", "--rerun", "save",
-                             "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while not (out / "can.log").exists() or (out / "can.log").stat().st_size < 1_000_000:
-        assert proc.poll() is None, proc.stderr.read().decode()
-        assert time.monotonic() < deadline
-        time.sleep(0.2)
+    proc = a_run_well_under_way(out, 1_000_000)
     os.kill(proc.pid, signal.SIGINT)
     for _ in range(4):
         time.sleep(0.05)

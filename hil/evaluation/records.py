@@ -111,6 +111,6 @@ class Recorder:
         sig = tick.signals
         a["g"][k], a["f_eq"][k], a["safety_state"][k], a["collided"][k] = sig.g, sig.f_eq, sig.state.code, sig.collided
         a["stage_s"][k], a["jitter_s"][k] = stages, jitter
-        a["meas_age"][k] = meas.age
-        a["encoder_age"][k], a["tension_age"][k] = meas.encoder_age.max(), meas.tension_age.max()
+        enc, ten = meas.encoder_age.max(), meas.tension_age.max()
+        a["meas_age"][k], a["encoder_age"][k], a["tension_age"][k] = max(enc, ten), enc, ten
         self.count = k + 1

@@ -16,7 +16,7 @@ from hil.runtime import control_kernel as kernel
 from hil.runtime.joint import JointState, PidGains, motor_command, pid_step
 from hil.runtime.model import CableRobot, Geometry, drum_angle, igem, inverse_dynamics, unstretched_length
 from hil.runtime.tension import TensionDistributor, TensionResult, min_feasible_tension
-from hil.runtime.trajectory import Desired, QuinticTrajectory
+from hil.runtime.trajectory import Desired, QuinticTrajectory, quintic
 from hil.safety.action import Action
 
 
@@ -90,11 +90,8 @@ class SoftStart:
 
     def blend(self, tau_d: np.ndarray) -> tuple[float, float, np.ndarray]:
         """(s, ds/dt, the blended tension) at the current time of the ramp."""
-        x = min(self.elapsed / self.duration, 1.0)
-        x2 = x * x
-        s = x2 * x * (10 - 15 * x + 6 * x2)
-        ds = 30 * x2 * (1 - x) ** 2 / self.duration
-        return s, ds, self.tau0 + s * (tau_d - self.tau0)
+        s, ds, _ = quintic(min(self.elapsed / self.duration, 1.0))
+        return s, ds / self.duration, self.tau0 + s * (tau_d - self.tau0)
 
 
 class Controller:

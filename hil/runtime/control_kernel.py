@@ -3,8 +3,9 @@ scalar loops over small arrays, so that a tick costs microseconds instead of num
 
 Each function writes into arrays it is given and is checked against the numpy functions it stands for
 (tests/test_control_kernel.py): trajectory.QuinticTrajectory.coordinates, pose.rotation and
-angular_velocity_acceleration, model.inverse_dynamics, tension.null_space_split with the basis alignment
-of TensionDistributor, control.joint_reference, joint.pid_step and joint.motor_command. Units as there.
+angular_velocity_acceleration, model.inverse_dynamics, tension.null_space_split (here a Householder QR) with
+the basis alignment of TensionDistributor, control.joint_reference, joint.pid_step and joint.motor_command.
+Units as there.
 """
 
 from __future__ import annotations

@@ -72,6 +72,9 @@ def enter(settings: RealtimeSettings) -> RealtimeState:
     cpu = pick_cpu(settings.cpu)
     os.sched_setaffinity(0, {cpu})
     state.applied.append(f"pinned to CPU {cpu}")
+    if settings.cpu is not None and cpu != settings.cpu:
+        state.warnings.append(f"realtime.cpu {settings.cpu} is not one this process may use "
+                              f"({sorted(state.cpus)}): pinned to CPU {cpu} instead")
     if settings.lock_memory:
         # Before SCHED_FIFO: locking faults every page in, which takes long enough to trip RLIMIT_RTTIME.
         libc = _libc()

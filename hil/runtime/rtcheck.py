@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.runtime.clock import RealtimeClock
+from hil.runtime.clock import SPIN_S, RealtimeClock
 from hil.runtime.realtime import has_cap_sys_nice
 
 
@@ -27,11 +27,12 @@ class Finding:
     fix: str          # what a lab would do about it ("" when ok)
 
 
-def measure(rate_hz: float, duration_s: float) -> np.ndarray:
-    """Wake-up latency (s) of every period of `duration_s` at `rate_hz`, in the calling process's scheduling."""
+def measure(rate_hz: float, duration_s: float, spin_s: float = SPIN_S) -> np.ndarray:
+    """Wake-up latency (s) of every period of `duration_s` at `rate_hz`, with the clock spinning `spin_s` before
+    each deadline as the loop's does, in the calling process's scheduling."""
     period = 1.0 / rate_hz
     n = max(1, round(duration_s * rate_hz))
-    clock = RealtimeClock(period)
+    clock = RealtimeClock(period, spin_s)
     late = np.empty(n)
     clock.start()
     for k in range(n):

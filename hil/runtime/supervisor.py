@@ -9,15 +9,10 @@ finalized. One tick, each part timed separately by the loop:
   write(now, command):                 the motor torques and the status frame (the mode), as CAN frames.
 The supervisor never sees the plant: everything it knows comes through its endpoint.
 
-Modes (the watchdog): running; protective_stop (a sensor's values rejected rejects_to_stop
-times in a row (drivers.endpoints: out of range, frozen, an impossible encoder step), or a
-sensor older than its grace: the trajectory is brought to rest and the pose held on the last good measurements, the
-collision pipeline suspended, since dtau on stale tensions means nothing); fault (still
-stale or rejected on fault_after_ticks ticks after the stop: the measurements are not
-trustworthy; or a drum further than joint_error_max from its reference, which a stuck
-encoder causes: every drum gets zero torque, which a non-backdrivable winch holds where it
-is). Leaving either needs an explicit `reset()` (in a run: SIGUSR1, the operator's
-reset, taken at the next tick); every entry is an event with its reason.
+Modes (`Mode`): running; protective_stop (the trajectory brought to rest and the pose held; the collision
+pipeline suspended only when a sensor is the cause); fault (zero torque: the non-backdrivable winches hold).
+What enters each, and the reset that leaves them (with its soft start), are in docs/fail-safe.md; every
+entry is an event with its reason.
 """
 
 from __future__ import annotations
@@ -30,7 +25,7 @@ import numpy as np
 from hil.config import Config
 from hil.drivers.endpoints import SensorChecks, SupervisorEndpoint
 from hil.runtime.control import Controller, ControlOutput
-from hil.runtime.model import build_robot
+from hil.runtime.model import CableRobot, build_robot
 from hil.runtime.trajectory import QuinticTrajectory
 from hil.safety.action import Action
 from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs, SafetyState, TickSignals
@@ -78,6 +73,15 @@ class Measurement:
     def complete(self) -> bool:
         """Every sensor heard: no NaN among q and tau (a sum is NaN or inf if any of its terms is)."""
         return bool(np.isfinite(self.q.sum() + self.tau.sum()))
+
+
+def safety_inputs(robot: CableRobot, t: float, tau_m: np.ndarray, q: np.ndarray, out: ControlOutput) -> SafetyInputs:
+    """What the collision pipeline is given at time t: the measured tensions (N) and drum angles (rad), and the
+    control output's desired tensions and geometry."""
+    geo = out.geometry
+    return SafetyInputs(t, tau_m, out.tau_d, geo.u, geo.w, geo.anchors - out.desired.position,
+                        robot.l_ref - robot.drum_radius * q, robot.stiffness, robot.drum_radius, out.tension_floor,
+                        out.least_tension)
 
 
 @dataclass(frozen=True)
@@ -304,11 +308,7 @@ class Supervisor:
         return out
 
     def _safety_step(self, t: float, meas: Measurement, out: ControlOutput) -> None:
-        rob = self.robot
-        self.action = self.safety.step(SafetyInputs(
-            t, meas.tau, out.tau_d, out.geometry.u, out.geometry.w, out.geometry.anchors - out.desired.position,
-            rob.l_ref - rob.drum_radius * meas.q, rob.stiffness, rob.drum_radius, out.tension_floor,
-            out.least_tension))
+        self.action = self.safety.step(safety_inputs(self.robot, t, meas.tau, meas.q, out))
 
     def _periods(self, t: float) -> int:
         """Loop periods since the last update (1 but after periods the real-time loop lost to a stall)."""
@@ -327,13 +327,10 @@ class Supervisor:
         safety = CollisionSupervisor(SafetyConfig.from_config(self.cfg.safety), self.robot.tau_min,
                                      self.robot.tau_max, self.cfg.control.rate_hz)
         action, q = Action.nominal(self.robot.tau_max), np.zeros(len(self.robot.l_ref))
-        rob = self.robot
         for k in range(ticks):
             out = ctl.step(q, action)
             q = out.reference.q
-            safety.step(SafetyInputs(k * self.cfg.period, out.tau_d, out.tau_d, out.geometry.u, out.geometry.w,
-                                     out.geometry.anchors - out.desired.position, rob.l_ref - rob.drum_radius * q,
-                                     rob.stiffness, rob.drum_radius, out.tension_floor, out.least_tension))
+            safety.step(safety_inputs(self.robot, k * self.cfg.period, out.tau_d, q, out))
 
     def deadlines(self, t: float, late: bool, skipped: int) -> None:
         """The loop's word on the tick just run: its command late, and how many periods were lost after it.

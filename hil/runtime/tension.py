@@ -51,7 +51,7 @@ class TensionDistributor:
         """compiled: the null-space split and its alignment in hil.runtime.control_kernel; False: numpy's."""
         self.dim = n_cables - dof
         self.compiled = compiled
-        self._tau_p, self._basis = np.empty(n_cables), np.empty((n_cables, self.dim))
+        self._no_basis = np.zeros((n_cables, self.dim))    # what the kernel is given before a first basis exists
         self._prev_basis: np.ndarray | None = None
         pattern = sparse.csc_matrix(np.ones((n_cables, self.dim)))
         self._solver = osqp.OSQP()
@@ -84,7 +84,7 @@ class TensionDistributor:
         # (and keeps its old bounds), so hold such a cable at tau_min exactly.
         tau_max = np.maximum(tau_max, tau_min)
         if self.compiled:
-            prev = self._prev_basis if self._prev_basis is not None else self._basis
+            prev = self._prev_basis if self._prev_basis is not None else self._no_basis
             tau_p, basis = np.empty(w.shape[1]), np.empty((w.shape[1], self.dim))
             code = kernel.tension_split(w, w_ext, tau_min, tau_max, prev, self._prev_basis is not None, tau_p, basis)
             if code == -1:
