@@ -109,3 +109,62 @@ def test_measure_wakes_once_a_period():
     assert late.size == 100 and np.all(late >= 0)
     findings = {f.what: f for f in rtcheck.machine()}
     assert "kernel preemption" in findings and "SCHED_FIFO permission" in findings
+
+
+def test_a_read_that_outlasts_its_period_ticks_in_the_period_under_way(cfg, tmp_path, monkeypatch):
+    """A 6 ms stall inside the read: the tick is done in the period then under way (its reference and its
+    measurement of one time), on a second read, and the lost periods are counted as skipped."""
+    from hil.run import run
+    from hil.runtime.supervisor import Supervisor
+
+    real = Supervisor.read
+    calls = []
+
+    def stall_in_read(self, now):
+        meas = real(self, now)
+        calls.append(now)
+        if len(calls) == 300:
+            time.sleep(0.006)
+        return meas
+
+    monkeypatch.setattr(Supervisor, "read", stall_in_read)
+    out = run(cfg, Scenario(name="read-stall", seed=1, duration=0.6), tmp_path, clock="realtime", rerun_mode="off")
+    t = out.recorder["t"]
+    stalled_at = calls[299]                           # the stamp of the stalled read's tick, never recorded
+    jumps = np.flatnonzero(np.diff(t) >= 0.006 - 1e-9)
+    assert any(abs(t[j] + cfg.period - stalled_at) < 2e-3 for j in jumps), (stalled_at, t[jumps])
+    assert len(calls) >= out.summary["ticks"] + 1        # the stalled tick read twice
+    assert out.summary["timing"]["skipped_periods"] >= 5
+    assert out.summary["ticks"] + out.summary["timing"]["skipped_periods"] == 600
+
+
+def test_a_stalled_plant_catches_up_its_physics_and_publishes_the_present(cfg, monkeypatch):
+    """The emulated plant in real time, stalled 30 ms once: the lost periods are advanced at the next wake-up
+    (its tick count is the wall clock's) with one publication, not 30 frame sets replayed from the past."""
+    from hil.plant.emulated import EmulatedPlant, emulate
+    from hil.plant.physics import Plant
+    from hil.run import emulated_plant, layout_of
+
+    real = Plant.advance
+    calls = []
+
+    def stall_once(self, torque):
+        calls.append(1)
+        if len(calls) == 100:
+            time.sleep(0.030)
+        real(self, torque)
+
+    monkeypatch.setattr(Plant, "advance", stall_once)
+    published = []
+    real_publish = EmulatedPlant.publish
+    monkeypatch.setattr(EmulatedPlant, "publish", lambda self, now: (published.append(now), real_publish(self, now)))
+    plant, buses = emulated_plant(cfg, Scenario(name="plant-stall", seed=1, duration=0.3), layout_of(cfg))
+    try:
+        report = emulate(plant, cfg.period, 300)
+    finally:
+        for b in buses:
+            b.shutdown()
+    assert report["ticks"] == 300 == len(calls)          # every period advanced, none dropped
+    assert report["caught_up"] >= 25                       # ~30 of them at one wake-up
+    assert len(published) == 1 + 300 - report["caught_up"]     # the first state, then one per wake-up
+    assert np.all(np.diff(published) > 0)

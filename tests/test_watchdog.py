@@ -152,3 +152,29 @@ def test_a_reset_starts_softly_from_the_measured_state_and_arms_the_pipeline_onc
     assert np.abs(rec["torque"]).max() < 0.9 * cfg.winch.torque_max
     assert np.abs(rec["q"] - rec["q_d"]).max() < 0.05
     assert np.abs(rec["tau_m"] - rec["tau_d"])[t > armed_at].max() < cfg.safety.threshold
+
+
+def _gap_run(cfg, t0, t1):
+    with silent_run(cfg, t0, t1, 1500) as (sup, _, rec):
+        return sup, {k: rec[k].copy() for k in ("t", "torque", "tau_m", "tau_d")}
+
+
+def test_a_sensor_gap_within_the_grace_holds_the_tracking_error(cfg, monkeypatch):
+    """30 ms without a frame (under the 50 ms grace) while the platform moves: the joint loop holds the error
+    it last saw, so the torques stay those of the same run without the gap and no collision is seen.
+    Reading the stale drums as stopped instead (held_sample the identity) drives the torques to their limit
+    and raises a false collision: the hold is what this test measures."""
+    from hil.runtime.control import Controller
+
+    _, base = _gap_run(cfg, -1.0, -1.0)
+    sup, gap = _gap_run(cfg, 1.0, 1.03)
+    around = (base["t"] > 0.99) & (base["t"] < 1.3)
+    assert sup.events == [] and sup.safety.events == []
+    assert np.abs(gap["torque"] - base["torque"])[around].max() < 0.1 * cfg.winch.torque_max
+    dtau = np.abs(gap["tau_m"] - gap["tau_d"])[around].max()
+    assert dtau < np.abs(base["tau_m"] - base["tau_d"])[around].max() + 0.5 < cfg.safety.threshold
+
+    monkeypatch.setattr(Controller, "held_sample", lambda self, q, age, periods=1: q)
+    sup, stopped = _gap_run(cfg, 1.0, 1.03)
+    assert np.abs(stopped["torque"] - base["torque"])[around].max() > 0.5 * cfg.winch.torque_max
+    assert sup.safety.events, "without the hold the gap raises a false collision"

@@ -37,7 +37,11 @@ class EmulatedPlant:
             q, tau = self.faults.sensors(now, q, tau)
         self.endpoint.write(q, tau, now, self.tick)
 
-    def step(self, now: float) -> None:
+    def step(self, now: float, periods: int = 1, after_each: Callable[[], None] | None = None) -> None:
+        """Read the torques, advance `periods` ticks with them (after_each() after every one), publish once.
+
+        periods > 1 is a real-time plant catching up on periods it lost to a stall of its own process:
+        physical time does not stop, and what it publishes is the state now, not one tick of the past."""
         spoof = None if self.faults is None or self.intruder is None else self.faults.foreign_torque(now)
         if self.intruder is not None:
             for _ in self.intruder._drain(now):      # it hears the bus too: keep its queue empty
@@ -49,8 +53,11 @@ class EmulatedPlant:
             self.endpoint.read(now)
             received = self.endpoint.torque.value
             self.applied = received if self.faults is None else self.faults.torque(now, received, self.applied)
-        self.plant.advance(self.applied)
-        self.tick += 1
+        for _ in range(periods):
+            self.plant.advance(self.applied)
+            self.tick += 1
+            if after_each is not None:
+                after_each()
         self.publish(now + self.plant.dt)
 
 
@@ -94,7 +101,10 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
     With `wait_for_supervisor`, time 0 is the first torque frame heard: until then the plant only
     publishes its measurements every WAITING_PUBLISH_S (a supervisor still starting up is not flooded),
     so that its scenario's times are the supervisor's.
-    Returns its report: ticks, wall_s, late_ticks (a step that ended after its next deadline), frames."""
+    A period lost to a stall is caught up at the next wake-up (the physics advanced with the torques last
+    heard, then one publication of the state at the current time), not replayed frame by frame.
+    Returns its report: ticks, wall_s, late_ticks (a step that ended after its next deadline),
+    caught_up (periods advanced without a publication of their own), frames."""
     clock = RealtimeClock(period, spin)
     clock.start()
     plant.publish(0.0)
@@ -109,13 +119,15 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
                 plant.publish(0.0)
         clock.start()
     t0 = time.perf_counter()
-    for j in range(n_ticks):
-        if should_stop():
-            break
+    caught_up = 0
+    log = None if truth is None else (lambda: truth.add(plant.tick * period, plant.plant))
+    j = 0
+    while j < n_ticks and not should_stop():
         tick = clock.wait(j + 1)
-        plant.step(tick.stamp)
-        if truth is not None:
-            truth.add((j + 1) * period, plant.plant)
+        periods = min(clock.next_period(j) - j, n_ticks - j)
+        plant.step(tick.stamp, periods, log)
+        caught_up += periods - 1
         late += clock.late(tick, 0.0, time.perf_counter())
+        j += periods
     return {"ticks": plant.tick, "wall_s": round(time.perf_counter() - t0, 3), "late_ticks": int(late),
-            "frames": plant.endpoint.counters.as_dict()}
+            "caught_up": caught_up, "frames": plant.endpoint.counters.as_dict()}

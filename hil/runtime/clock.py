@@ -44,6 +44,10 @@ class LockstepClock:
         """The period after k: always k + 1 in simulated time."""
         return k + 1
 
+    def overtaken(self, tick: Tick) -> Tick | None:
+        """Never: simulated time does not pass during a tick."""
+        return None
+
 
 class RealtimeClock:
     """The wall clock: `wait(k)` returns at t0 + k * period (or at once if that has passed), sleeping until
@@ -81,6 +85,14 @@ class RealtimeClock:
         """The period to run after k: k + 1, or the current one if k + 1 is already over (the lost ones skipped)."""
         current = int((time.perf_counter() - self.wall0) / self.period)
         return max(k + 1, current)
+
+    def overtaken(self, tick: Tick) -> Tick | None:
+        """The period now under way if `tick`'s own is already over (a stall within the tick), else None."""
+        now = time.perf_counter() - self.wall0
+        current = int(now / self.period)
+        if current <= tick.k:
+            return None
+        return Tick(current, current * self.period, now, tick.jitter)
 
 
 def clock_for(name: str, period: float, spin: float = SPIN_S) -> LockstepClock | RealtimeClock:

@@ -115,6 +115,8 @@ class Controller:
                                 cfg.control.integral_limit])
         self._state = np.zeros((len(kernel.STATE), m))
         self._started = False
+        self._held_error = np.zeros(m)       # rad: the tracking error at each drum's last fresh sample
+        self._last_ref: tuple[np.ndarray, np.ndarray] | None = None     # the last tick's q_d, qd_d
         self._history: tuple[np.ndarray, np.ndarray] | None = None
         self.last_tau: np.ndarray | None = None
         self.qp_failures = 0
@@ -179,6 +181,20 @@ class Controller:
         self.traj_time = t + rate * self.dt
         return t, rate, rate_dot if abs(target_rate - rate) > 1e-12 else 0.0
 
+    def held_sample(self, q: np.ndarray, age: np.ndarray, periods: int = 1) -> np.ndarray:
+        """The drum angles (m,) rad the joint loop should use now, from samples q (m,) rad that are age (m,) s old,
+        `periods` periods after the last tick. A sample older than half a period is replaced by the reference now
+        (the last tick's, carried forward at its rate) less the tracking error of that drum's last fresh sample:
+        during a sensor gap the loop holds the error it last saw instead of reading a stopped drum (a growing
+        error it would drive into saturation, then a jump back). Fresh samples are returned unchanged."""
+        if self._last_ref is None:
+            return q
+        q_d, qd_d = self._last_ref
+        predicted = q_d + qd_d * (periods * self.dt)
+        stale = age > 0.5 * self.dt
+        self._held_error = np.where(stale, self._held_error, predicted - q)
+        return np.where(stale, predicted - self._held_error, q) if stale.any() else q
+
     def start_soft(self, q: np.ndarray, tau: np.ndarray, duration: float) -> None:
         """Begin a SoftStart from the measured drum angles q (rad) and tensions tau (N): the joint loop's
         integral, velocity and derivative history start again, so that nothing from before carries over."""
@@ -187,6 +203,7 @@ class Controller:
         self._started = False
         self.joint = JointState.zeros(len(self.robot.l_ref))
         self._history = None
+        self._last_ref = None
 
     def _soften(self, q: np.ndarray, geo: Geometry, action: Action, tau_d: np.ndarray, elapsed: float
                 ) -> tuple[Action, np.ndarray]:
@@ -234,6 +251,7 @@ class Controller:
             hold_integral=action.gamma_c_scale < 1.0,
         )
         torque, saturated = motor_command(robot.drum_radius, tau_d, gamma_c, action.gamma_c_scale, robot.torque_max)
+        self._last_ref = (ref.q, ref.qd)
         return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor, least, traj_t)
 
     def _joint_compiled(self, q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t, gains) -> ControlOutput:
@@ -243,5 +261,6 @@ class Controller:
                           action.q_offset_rate, action.gamma_c_scale, self._consts, gains, self._state,
                           self._started, out, saturated)
         self._started = True
+        self._last_ref = (out[0], out[1])
         return ControlOutput(des, geo, w_ext, qp, tau_d, JointReference(out[0], out[1], out[2]), out[3], out[4],
                              saturated, floor, least, traj_t)

@@ -3,7 +3,8 @@
 lockstep: simulated time; the emulated plant (a `Peer`) is advanced exactly one period per tick,
 right after the supervisor wrote its torques; as fast as the CPU allows and deterministic for a seed.
 realtime: wall clock with absolute deadlines t0 + k * period; every tick's wake-up jitter and compute
-time are measured, and a tick that ends after the start of the next period is a missed deadline.
+time are measured, and a tick that ends after the start of the next period is a missed deadline. A tick
+whose read outlasts its period ticks in the period then under way, the lost ones counted as skipped.
 
 Each tick: read, update, write (each timed), the peer's step, then `on_tick` with what the tick
 returned (the caller records it), then the idle part of the period (the CAN log is written there).
@@ -84,6 +85,16 @@ def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clk, on_tick: OnTic
         t, stamp, jitter = tick_time.t, tick_time.stamp, tick_time.jitter
         c0 = perf()
         meas = sup.read(stamp)
+        if (later := clk.overtaken(tick_time)) is not None:
+            # A stall during the read: what was read may be of a later period than k. Tick in the
+            # period now under way, on a second read (the frames that came meanwhile), so that the
+            # reference and the measurement are of one time.
+            if later.k >= n_ticks:
+                break
+            skipped += later.k - k
+            k, tick_time = later.k, later
+            t, stamp = later.t, later.stamp
+            meas = sup.read(stamp)
         c1 = perf()
         tick = sup.update(t, meas)
         c2 = perf()

@@ -71,8 +71,8 @@ class Measurement:
 
     @property
     def complete(self) -> bool:
-        """Every sensor heard: no NaN among q and tau (a sum is NaN or inf if any of its terms is)."""
-        return bool(np.isfinite(self.q.sum() + self.tau.sum()))
+        """Every sensor heard: no NaN among q and tau."""
+        return not (np.isnan(self.q).any() or np.isnan(self.tau).any())
 
 
 def safety_inputs(robot: CableRobot, t: float, tau_m: np.ndarray, q: np.ndarray, out: ControlOutput) -> SafetyInputs:
@@ -283,7 +283,8 @@ class Supervisor:
             self.torque = np.zeros_like(self.torque)
             return None
         if self.mode == Mode.PROTECTIVE_STOP:
-            out = self.controller.step(meas.q, replace(self.action, time_scale=0.0), periods)
+            q = self.controller.held_sample(meas.q, meas.encoder_age, periods)
+            out = self.controller.step(q, replace(self.action, time_scale=0.0), periods)
             self._joint_check(t, out, meas.q)
             self.torque = out.torque if self.mode == Mode.PROTECTIVE_STOP else np.zeros_like(self.torque)
             if self.mode == Mode.PROTECTIVE_STOP and self._tensions_trusted and self._armed:
@@ -292,9 +293,10 @@ class Supervisor:
         if self._soft_pending:
             self._soft_pending = False
             self.controller.start_soft(meas.q, meas.tau, self.soft_start_s)
+        q = self.controller.held_sample(meas.q, meas.encoder_age, periods)
         softening = self.controller.soft is not None
         action = replace(self.action, time_scale=0.0) if softening else self.action
-        out = self.controller.step(meas.q, action, periods)
+        out = self.controller.step(q, action, periods)
         self.torque = out.torque
         self._joint_check(t, out, meas.q)
         if not self._armed:
