@@ -129,6 +129,8 @@ can:
                               # over the longest stall measured on this VM, 39 ms; a PREEMPT_RT rig can take 5)
   fault_after_ticks: 50       # assumption: still stale this many ticks after the stop: fault (drums held at zero torque)
   startup_timeout_s: 2.0      # assumption: s, a sensor never heard this long after the start: fault (nothing to control on)
+  log_max_mb: 200             # can.log begins a new file past this size (the full one: can-001.log, can-002.log, ...)
+  log_keep: 20                # rotated files kept, the oldest deleted (can.log grows about 20 MB a minute)
   checks:                     # a value that fails one is rejected and counted per sensor
     tension_min: -10.0        # assumption: N, below this a dynamometer reading is not a tension (offset drift allowed)
     tension_max: 500.0        # assumption: N, the dynamometer's full scale (plant.tension_range)

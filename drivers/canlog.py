@@ -1,14 +1,23 @@
 """The CAN log of a run: every frame sent or received, stamped with the loop's
 clock, in a format python-can reads back (`can.LogReader`; .log is the canutils
-text format, .blf and .asc work too).
+text format, .blf and .asc work too), in files of a bounded size.
 
 Frames are queued by the endpoints during the tick and written by `write_pending`,
 which the loop calls after the tick's work, in the idle part of the period (about
 1.5 us a frame for .log): no writer thread competes with the tick for the GIL.
+
+The current file is always the path given (`can.log`). With `max_bytes`, python-can's
+`SizedRotatingLogger` starts a new one once it is that large, the full one renamed
+`can-001.log`, `can-002.log`, ... (oldest first); only the newest `keep` of those are kept.
+A write that fails (a full disk, a folder gone) ends the log, not the run: `error` says why,
+`lost` counts the frames not written, and the file is cut back to its last whole line so
+that it still reads back.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 from pathlib import Path
 
 import can
@@ -17,29 +26,93 @@ import can
 class CanLog:
     """Frames queued with `add` during the tick, written by `write_pending`; `count` frames written so far."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, max_bytes: int = 0, keep: int = 10):
+        """max_bytes: the size past which a new file is begun (0: one file, no limit); keep: rotated files kept."""
         self.path = Path(path)
+        self.keep = keep
         self._pending: list[tuple[can.Message, float, str | int | None, bool]] = []
-        self._writer = can.Logger(str(self.path))
-        self.count = 0
+        self.parts: list[Path] = []           # the rotated files kept, oldest first
+        self.deleted = 0                      # rotated files removed to keep `keep`
+        self.count = 0                        # frames in the files (the current one and the parts kept or deleted)
+        self.handed = 0                       # frames given to the log
+        self._in_parts = 0                    # frames in the rotated files
+        self.error: str | None = None
         self.closed = False
+        if max_bytes > 0:
+            self._writer = can.SizedRotatingLogger(str(self.path), max_bytes=max_bytes)
+            self._writer.namer = self._part_name
+            self._writer.rotator = self._rotate
+        else:
+            self._writer = can.Logger(str(self.path))
+
+    def _part_name(self, _default: str) -> str:
+        return str(self.path.with_name(f"{self.path.stem}-{self._writer.rollover_count + 1:03d}{self.path.suffix}"))
+
+    def _rotate(self, source: str, dest: str) -> None:
+        self._in_parts = self.count
+        os.replace(source, dest)
+        self.parts.append(Path(dest))
+        while len(self.parts) > self.keep:
+            self.parts.pop(0).unlink(missing_ok=True)
+            self.deleted += 1
 
     def add(self, msg: can.Message) -> None:
         """Queue a frame as it is now: its time, channel and direction are kept, whoever touches it later (an
         in-process receiver stamps the very object the sender logged)."""
         self._pending.append((msg, msg.timestamp, msg.channel, msg.is_rx))
 
+    @property
+    def lost(self) -> int:
+        """Frames given to the log that are in no file (after a failed write)."""
+        return self.handed - self.count
+
     def write_pending(self) -> None:
+        """Write the queued frames; after a failed write they are only counted (`lost`)."""
         pending, self._pending = self._pending, []
-        for msg, stamp, channel, rx in pending:
-            msg.timestamp, msg.channel, msg.is_rx = stamp, channel, rx
-            self._writer.on_message_received(msg)
-        self.count += len(pending)
+        self.handed += len(pending)
+        if self.error is not None:
+            return
+        try:
+            for msg, stamp, channel, rx in pending:
+                msg.timestamp, msg.channel, msg.is_rx = stamp, channel, rx
+                self._writer.on_message_received(msg)
+                self.count += 1
+        except OSError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: OSError) -> None:
+        """The log ends: the current file cut back to its last whole line, `count` what the files hold."""
+        self.error = f"{self.path}: {exc.strerror or exc}"
+        with contextlib.suppress(OSError, ValueError):
+            self._writer.stop()
+        self.count = self._in_parts + self._cut_to_last_line()
+
+    def _cut_to_last_line(self) -> int:
+        """Truncate the current file after its last newline (a line cut by a full disk does not read back); the
+        number of lines left (frames, in the canutils .log format)."""
+        try:
+            with open(self.path, "rb+") as f:
+                data = f.read()
+                keep = data.rfind(b"\n") + 1
+                f.truncate(keep)
+                return data.count(b"\n", 0, keep)
+        except OSError:
+            return 0
 
     def close(self) -> None:
-        """Write everything still pending and close the file (idempotent)."""
+        """Write everything still pending and close the file (idempotent; a failure is kept in `error`)."""
         if self.closed:
             return
         self.write_pending()
         self.closed = True
-        self._writer.stop()
+        if self.error is None:
+            try:
+                self._writer.stop()
+            except OSError as exc:
+                self._fail(exc)
+
+    def as_dict(self) -> dict:
+        """The summary's view: frames written and lost, the rotated files kept, the error if any."""
+        return {"frames_logged": self.count, "frames_lost": self.lost, "log": self.path.name,
+                "log_parts": [p.name for p in self.parts], "log_parts_deleted": self.deleted,
+                "log_error": self.error}

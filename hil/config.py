@@ -210,6 +210,9 @@ class Can(Strict):
     startup_timeout_s: Annotated[float, Field(gt=0, le=60.0, allow_inf_nan=False)] = 2.0
     heartbeat_timeout_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.1   # the status frame
     checks: Checks = Field(default_factory=Checks)
+    # The CAN log in files of at most log_max_mb (then can-001.log, can-002.log, ...), the newest log_keep of them kept.
+    log_max_mb: Annotated[float, Field(ge=0.001, le=1e6, allow_inf_nan=False)] = 200.0
+    log_keep: Annotated[int, Field(ge=1, le=100000)] = 20
 
     @field_validator("channels")
     @classmethod

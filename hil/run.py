@@ -276,15 +276,38 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
                                                f"{cfg.tension.max:g}] N holds the platform at t = {bad:.2f} s "
                                                "(hil check-trajectory tells more)")
     out_dir.mkdir(parents=True, exist_ok=True)
-    with _Signals() as sigs:          # installed until the last file is closed
-        return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout, warnings, sigs)
+    reserve = reserve_space(out_dir / SUMMARY_RESERVE, SUMMARY_RESERVE_BYTES)
+    try:
+        with _Signals() as sigs:          # installed until the last file is closed
+            return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout, warnings,
+                        sigs)
+    finally:
+        reserve.unlink(missing_ok=True)
+
+
+SUMMARY_RESERVE = ".summary-reserve"
+SUMMARY_RESERVE_BYTES = 1 << 20      # room for summary.json (a run's is 5-50 kB) should the disk fill up
+
+
+def reserve_space(path: Path, size: int) -> Path:
+    """Allocate `size` bytes at path (freed before the summary is written); RunError if the disk has not that much."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            os.posix_fallocate(fd, 0, size)
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        path.unlink(missing_ok=True)
+        raise RunError(f"--out: {path.parent}: no room for the run's summary ({exc.strerror})") from exc
+    return path
 
 
 def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: float, rerun_mode: str, plant: str,
          on_start: Callable[[], None], rt: bool, layout, warnings: list[str], sigs: _Signals) -> RunOutput:
     n_ticks = round(duration * cfg.control.rate_hz)
     rec = Recorder(n_ticks, shared=rerun_mode != "off")
-    log = CanLog(out_dir / "can.log")
+    log = CanLog(out_dir / "can.log", round(cfg.can.log_max_mb * 1e6), cfg.can.log_keep)
     sup_buses = open_buses(cfg.can.channels)
     peer, plant_buses = emulated_plant(cfg, scenario, layout) if plant == "inline" else (None, [])
     sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, cfg.control.rate_hz), trajectory_of(cfg, scenario))
@@ -335,11 +358,12 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
         summary = build_summary(rec, result, clock, scenario, RunFacts(
             cfg.period, sup.controller.qp_failures, sup.missing_measurements,
             sorted(sup.safety.events + sup.events, key=lambda e: e["t"]), sup.mode,
-            {"frames_logged": log.count, "supervisor": sup.endpoint.counters.as_dict(),
-             "rejected": sup.endpoint.rejections.as_dict(), "log": "can.log"},
+            {**log.as_dict(), "supervisor": sup.endpoint.counters.as_dict(),
+             "rejected": sup.endpoint.rejections.as_dict()},
             {"mode": rerun_mode, "batches": batches},
             {"mode": plant, **({"process": plant_report} if plant_process is not None else {})},
             {"applied": rt_state.applied, "warnings": rt_state.warnings} if rt_state is not None else None))
+        (out_dir / SUMMARY_RESERVE).unlink(missing_ok=True)     # the room kept for the summary, should the disk be full
         write_summary(out_dir / "summary.json", summary)
         if server is not None:
             stop_server(server)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -242,6 +243,15 @@ TIMING_KEYS = ("wall_s", "realtime_factor", "timing")
 
 
 def write_summary(path: Path, summary: dict) -> None:
+    """summary.json atomically: a temporary file, fsync'd, renamed over the path, the folder fsync'd."""
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(summary, indent=2))
+    with open(tmp, "w") as f:
+        f.write(json.dumps(summary, indent=2))
+        f.flush()
+        os.fsync(f.fileno())
     tmp.replace(path)
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

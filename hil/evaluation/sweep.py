@@ -51,6 +51,17 @@ class Job:
     keep: str | None = None              # keep the run's directory here
 
 
+
+def logged_frames(out_dir: Path, can_summary: dict) -> int:
+    """Frames in a run's CAN log files, read back by python-can: the rotated parts kept, then the current file."""
+    import can
+
+    total = 0
+    for name in [*can_summary.get("log_parts", []), can_summary.get("log", "can.log")]:
+        with can.LogReader(str(out_dir / name)) as reader:
+            total += sum(1 for _ in reader)
+    return total
+
 def run_job(job: Job) -> dict:
     """One scenario, in a worker: its summary's records (and sweep rows), or its error."""
     from hil.evaluation.plots import run_figure
@@ -83,8 +94,6 @@ def run_job(job: Job) -> dict:
 def fault_check(sc: Scenario, summary: dict, out_dir: Path, rate_hz: float) -> dict:
     """Did the run end as the scenario expects (mode, event, reason), and is nothing lost: the
     summary covers every tick, and the CAN log reads back with python-can, frame for frame."""
-    import can
-
     exp = sc.expect
     events = summary["events"]
     why = []
@@ -94,12 +103,12 @@ def fault_check(sc: Scenario, summary: dict, out_dir: Path, rate_hz: float) -> d
         if exp.event and not any(e["kind"] == exp.event and (exp.reason or "") in e.get("reason", "")
                                  for e in events):
             why.append(f"no {exp.event} event" + (f" with reason '{exp.reason}'" if exp.reason else ""))
-    with can.LogReader(str(out_dir / "can.log")) as reader:
-        frames = sum(1 for _ in reader)
+    frames = logged_frames(out_dir, summary["can"])
     ticks_expected = round(sc.duration * rate_hz)
     lost = []
-    if frames != summary["can"]["frames_logged"]:
-        lost.append(f"can.log has {frames} frames, {summary['can']['frames_logged']} were logged")
+    if frames != summary["can"]["frames_logged"] or summary["can"].get("frames_lost"):
+        lost.append(f"the CAN log has {frames} frames, {summary['can']['frames_logged']} were logged, "
+                    f"{summary['can'].get('frames_lost', 0)} lost")
     if summary["ticks"] != ticks_expected and summary["stopped_by"] is None:
         lost.append(f"{summary['ticks']} ticks recorded of {ticks_expected}")
     return {"expected": exp.model_dump() if exp else None, "mode": summary["supervisor_mode"],

@@ -126,6 +126,7 @@ class Supervisor:
         self.heartbeat_ticks = round(cfg.can.heartbeat_timeout_s * cfg.control.rate_hz)
         self.missed_to_stop = cfg.realtime.missed_deadlines_to_stop
         self._t_updated: float | None = None
+        self._log_failed = False
         self._foreign_seen = self._flood_seen = self._flooded = 0
         self._qp_failed = 0
         self.qp_failures_to_stop = cfg.control.qp_failures_to_stop
@@ -346,9 +347,17 @@ class Supervisor:
                                                  f"(>= {self.missed_to_stop}): the loop cannot hold its rate")
 
     def idle(self) -> None:
-        """Work for the idle part of the period: the CAN log's pending lines."""
-        if self.endpoint.log is not None:
-            self.endpoint.log.write_pending()
+        """Work for the idle part of the period: the CAN log's pending lines. A log that can no longer be written
+        (a full disk) is a protective stop: control goes on, the record is what is lost."""
+        log = self.endpoint.log
+        if log is None:
+            return
+        log.write_pending()
+        if log.error is not None and not self._log_failed:
+            self._log_failed = True
+            if self.mode == Mode.RUNNING:
+                self._enter(self._t_updated or 0.0, Mode.PROTECTIVE_STOP,
+                            f"CAN log not written ({log.error}): the run's record is incomplete")
 
     def finalize(self) -> None:
         self.lifecycle = Lifecycle.FINALIZED

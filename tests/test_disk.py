@@ -1,0 +1,112 @@
+"""The run's files on a disk that fills: the CAN log in rotated files of a bounded size, a full disk as a
+protective stop with a record that reads back, the summary's reserved room."""
+
+from __future__ import annotations
+
+import errno
+import json
+import subprocess
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+import can
+import pytest
+
+from hil.drivers.canlog import CanLog
+
+
+def _frame(i: int) -> can.Message:
+    return can.Message(timestamp=i * 1e-3, arbitration_id=0x200 + i % 4, data=bytes(8), is_extended_id=False,
+                       channel="can0")
+
+
+def _frames_in(path: Path) -> int:
+    with can.LogReader(str(path)) as reader:
+        return sum(1 for _ in reader)
+
+
+def test_the_can_log_rotates_into_numbered_files_and_keeps_the_newest(tmp_path):
+    log = CanLog(tmp_path / "can.log", max_bytes=20_000, keep=3)
+    for i in range(5000):
+        log.add(_frame(i))
+        if i % 100 == 99:
+            log.write_pending()
+    log.close()
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(["can.log", *[p.name for p in log.parts]])
+    assert len(log.parts) == 3 and log.deleted > 0
+    numbers = [int(p.stem.split("-")[1]) for p in log.parts]
+    assert numbers == list(range(numbers[0], numbers[0] + 3))          # consecutive, oldest first
+    assert all(p.stat().st_size <= 20_000 + 200 for p in log.parts)
+    # Every frame is in a file kept or in one deleted, none twice; the kept ones read back in order.
+    kept = sum(_frames_in(p) for p in [*log.parts, log.path])
+    assert kept < log.count == 5000 and log.lost == 0
+    stamps = [m.timestamp for p in [*log.parts, log.path] for m in can.LogReader(str(p))]
+    assert stamps == sorted(stamps) and stamps[-1] == pytest.approx(4.999)
+
+
+def test_a_write_that_fails_ends_the_log_and_what_is_on_disk_reads_back(tmp_path):
+    log = CanLog(tmp_path / "can.log")
+    real = log._writer.on_message_received
+    calls = []
+
+    def full_after_3000(msg):
+        calls.append(1)
+        if len(calls) > 3000:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(msg)
+
+    log._writer.on_message_received = full_after_3000
+    for i in range(4000):
+        log.add(_frame(i))
+        if i % 50 == 49:
+            log.write_pending()
+    log.close()
+    assert log.error == f"{tmp_path / 'can.log'}: No space left on device"
+    assert log.count == _frames_in(log.path) <= 3000
+    assert log.lost == 4000 - log.count > 0
+
+
+def _hil_run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hil.cli", "run", *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+@contextmanager
+def small_disk(path: Path, size: str):
+    path.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+                             capture_output=True, text=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here (needs root and CAP_SYS_ADMIN): {mounted.stderr.strip()}")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", str(path)], check=False)
+
+
+def test_a_full_disk_is_a_protective_stop_with_a_summary_and_a_log_that_reads_back(tmp_path):
+    """A 3 MB disk for a 10 s run (can.log grows 20 MB a minute): the log fills it mid-run; control goes on,
+    the robot comes to a protective stop saying why, and every file left reads back."""
+    with small_disk(tmp_path / "disk", "3m") as disk:
+        out = disk / "run"
+        proc = _hil_run("--duration", "10", "--rerun", "off", "--out", str(out))
+        assert proc.returncode == 3, proc.stderr
+        s = json.loads((out / "summary.json").read_text())
+        (stop,) = [e for e in s["events"] if e["kind"] == "protective_stop"]
+        assert stop["reason"] == (f"CAN log not written ({out / 'can.log'}: No space left on device): "
+                                  "the run's record is incomplete")
+        assert s["supervisor_mode"] == "protective_stop" and s["ticks"] == 10000     # the loop ran to its end
+        assert s["can"]["frames_logged"] == _frames_in(out / "can.log") > 0
+        assert s["can"]["frames_lost"] > 0
+        assert sorted(p.name for p in out.iterdir()) == ["can.log", "summary.json"]   # no reserve, no temp file
+
+
+def test_no_room_for_the_summary_is_refused_before_the_run(tmp_path):
+    with small_disk(tmp_path / "disk", "512k") as disk:
+        proc = _hil_run("--duration", "1", "--rerun", "off", "--out", str(disk / "run"))
+        assert proc.returncode == 1
+        assert proc.stderr.strip().splitlines()[-1] == (f"error: --out: {disk / 'run'}: no room for the run's summary "
+                                                        "(No space left on device)")
+        assert not (disk / "run" / "can.log").exists()
