@@ -3,6 +3,7 @@ and the decoders never raise on frames they cannot use."""
 
 import can
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -28,6 +29,15 @@ def test_the_whole_update_keeps_torques_finite_and_saturated(cfg, q, tau, t):
 
 
 _SUP = {}
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _shut_the_shared_buses():
+    """The module's one supervisor keeps its buses open across tests: shut them once the module is done."""
+    yield
+    if "s" in _SUP:
+        for bus in _SUP.pop("s").endpoint.buses.values():
+            bus.shutdown()
 
 
 def _supervisor(cfg):
