@@ -10,8 +10,8 @@ The current file is always the path given (`can.log`). With `max_bytes`, python-
 `SizedRotatingLogger` starts a new one once it is that large, the full one renamed
 `can-001.log`, `can-002.log`, ... (oldest first); only the newest `keep` of those are kept.
 A write that fails (a full disk, a folder gone) ends the log, not the run: `error` says why,
-`lost` counts the frames not written, and the file is cut back to its last whole line so
-that it still reads back.
+`lost` counts the frames not written, and at `close` the file is cut back to its last whole
+line so that it still reads back.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import can
 class CanLog:
     """Frames queued with `add` during the tick, written by `write_pending`; `count` frames written so far."""
 
-    def __init__(self, path: str | Path, max_bytes: int = 0, keep: int = 10):
+    def __init__(self, path: str | Path, max_bytes: int = 0, keep: int = 20):
         """max_bytes: the size past which a new file is begun (0: one file, no limit); keep: rotated files kept."""
         self.path = Path(path)
         self.keep = keep
@@ -81,26 +81,15 @@ class CanLog:
             self._fail(exc)
 
     def _fail(self, exc: OSError) -> None:
-        """The log ends: the current file cut back to its last whole line, `count` what the files hold."""
+        """The log ends (`error`); its file is mended at `close`, off the loop's periods."""
         self.error = f"{self.path}: {exc.strerror or exc}"
         with contextlib.suppress(OSError, ValueError):
             self._writer.stop()
-        self.count = self._in_parts + self._cut_to_last_line()
-
-    def _cut_to_last_line(self) -> int:
-        """Truncate the current file after its last newline (a line cut by a full disk does not read back); the
-        number of lines left (frames, in the canutils .log format)."""
-        try:
-            with open(self.path, "rb+") as f:
-                data = f.read()
-                keep = data.rfind(b"\n") + 1
-                f.truncate(keep)
-                return data.count(b"\n", 0, keep)
-        except OSError:
-            return 0
 
     def close(self) -> None:
-        """Write everything still pending and close the file (idempotent; a failure is kept in `error`)."""
+        """Write everything still pending and close the file (idempotent). After a failure the current file is
+        cut back to its last whole line (a line cut by a full disk does not read back) and `count` becomes what
+        the files hold."""
         if self.closed:
             return
         self.write_pending()
@@ -110,9 +99,28 @@ class CanLog:
                 self._writer.stop()
             except OSError as exc:
                 self._fail(exc)
+        if self.error is not None:
+            self.count = self._in_parts + cut_to_last_line(self.path)
 
     def as_dict(self) -> dict:
         """The summary's view: frames written and lost, the rotated files kept, the error if any."""
         return {"frames_logged": self.count, "frames_lost": self.lost, "log": self.path.name,
                 "log_parts": [p.name for p in self.parts], "log_parts_deleted": self.deleted,
                 "log_error": self.error}
+
+
+def cut_to_last_line(path: Path, block: int = 1 << 20) -> int:
+    """Truncate the file after its last newline; the number of lines left (frames, in the canutils .log
+    format), counted a block at a time. 0 if the file cannot be opened."""
+    try:
+        with open(path, "rb+") as f:
+            lines = end = pos = 0
+            while chunk := f.read(block):
+                lines += chunk.count(b"\n")
+                if (cut := chunk.rfind(b"\n")) >= 0:
+                    end = pos + cut + 1
+                pos += len(chunk)
+            f.truncate(end)
+            return lines
+    except OSError:
+        return 0

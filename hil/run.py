@@ -254,6 +254,24 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
     return report
 
 
+SUMMARY_RESERVE = ".summary-reserve"
+SUMMARY_RESERVE_BYTES = 1 << 20      # room for summary.json (the demo's: 4.5 kB) should the disk fill up
+
+
+def reserve_space(path: Path, size: int) -> Path:
+    """Allocate `size` bytes at path (freed before the summary is written); RunError if the disk has not that much."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            os.posix_fallocate(fd, 0, size)
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        path.unlink(missing_ok=True)
+        raise RunError(f"--out: {path.parent}: no room for the run's summary ({exc.strerror})") from exc
+    return path
+
+
 def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep", duration: float | None = None,
         rerun_mode: str = "save", plant: str = "inline", identifier: str | None = None,
         on_start: Callable[[], None] = lambda: None, rt: bool = False) -> RunOutput:
@@ -283,24 +301,6 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
                         sigs)
     finally:
         reserve.unlink(missing_ok=True)
-
-
-SUMMARY_RESERVE = ".summary-reserve"
-SUMMARY_RESERVE_BYTES = 1 << 20      # room for summary.json (a run's is 5-50 kB) should the disk fill up
-
-
-def reserve_space(path: Path, size: int) -> Path:
-    """Allocate `size` bytes at path (freed before the summary is written); RunError if the disk has not that much."""
-    try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        try:
-            os.posix_fallocate(fd, 0, size)
-        finally:
-            os.close(fd)
-    except OSError as exc:
-        path.unlink(missing_ok=True)
-        raise RunError(f"--out: {path.parent}: no room for the run's summary ({exc.strerror})") from exc
-    return path
 
 
 def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: float, rerun_mode: str, plant: str,

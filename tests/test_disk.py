@@ -13,7 +13,7 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.drivers.canlog import CanLog
+from hil.drivers.canlog import CanLog, cut_to_last_line
 
 
 def _frame(i: int) -> can.Message:
@@ -66,6 +66,15 @@ def test_a_write_that_fails_ends_the_log_and_what_is_on_disk_reads_back(tmp_path
     assert log.error == f"{tmp_path / 'can.log'}: No space left on device"
     assert log.count == _frames_in(log.path) <= 3000
     assert log.lost == 4000 - log.count > 0
+
+
+@pytest.mark.parametrize("block", [1, 7, 64, 1 << 20])
+def test_a_cut_line_is_removed_whatever_the_block(tmp_path, block):
+    path = tmp_path / "can.log"
+    path.write_bytes(b"(0.1) can0 100#00\n(0.2) can0 101#01\n(0.3) can0 1")
+    assert cut_to_last_line(path, block) == 2
+    assert path.read_bytes() == b"(0.1) can0 100#00\n(0.2) can0 101#01\n"
+    assert cut_to_last_line(path, block) == 2                          # whole lines stay as they are
 
 
 def _hil_run(*args: str) -> subprocess.CompletedProcess:

@@ -51,7 +51,6 @@ class Job:
     keep: str | None = None              # keep the run's directory here
 
 
-
 def logged_frames(out_dir: Path, can_summary: dict) -> int:
     """Frames in a run's CAN log files, read back by python-can: the rotated parts kept, then the current file."""
     import can
@@ -61,6 +60,7 @@ def logged_frames(out_dir: Path, can_summary: dict) -> int:
         with can.LogReader(str(out_dir / name)) as reader:
             total += sum(1 for _ in reader)
     return total
+
 
 def run_job(job: Job) -> dict:
     """One scenario, in a worker: its summary's records (and sweep rows), or its error."""

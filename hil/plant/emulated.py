@@ -120,12 +120,12 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
         clock.start()
     t0 = time.perf_counter()
     caught_up = 0
-    log = None if truth is None else (lambda: truth.add(plant.tick * period, plant.plant))
+    record_truth = None if truth is None else (lambda: truth.add(plant.tick * period, plant.plant))
     j = 0
     while j < n_ticks and not should_stop():
         tick = clock.wait(j + 1)
         periods = min(clock.next_period(j) - j, n_ticks - j)
-        plant.step(tick.stamp, periods, log)
+        plant.step(tick.stamp, periods, record_truth)
         caught_up += periods - 1
         late += clock.late(tick, 0.0, time.perf_counter())
         j += periods

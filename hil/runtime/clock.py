@@ -83,16 +83,17 @@ class RealtimeClock:
 
     def next_period(self, k: int) -> int:
         """The period to run after k: k + 1, or the current one if k + 1 is already over (the lost ones skipped)."""
-        current = int((time.perf_counter() - self.wall0) / self.period)
-        return max(k + 1, current)
+        return max(k + 1, self._current()[0])
 
     def overtaken(self, tick: Tick) -> Tick | None:
         """The period now under way if `tick`'s own is already over (a stall within the tick), else None."""
+        current, now = self._current()
+        return Tick(current, current * self.period, now, tick.jitter) if current > tick.k else None
+
+    def _current(self) -> tuple[int, float]:
+        """The period under way and the time since t0 (s)."""
         now = time.perf_counter() - self.wall0
-        current = int(now / self.period)
-        if current <= tick.k:
-            return None
-        return Tick(current, current * self.period, now, tick.jitter)
+        return int(now / self.period), now
 
 
 def clock_for(name: str, period: float, spin: float = SPIN_S) -> LockstepClock | RealtimeClock:

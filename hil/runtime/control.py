@@ -116,6 +116,7 @@ class Controller:
         self._state = np.zeros((len(kernel.STATE), m))
         self._started = False
         self._held_error = np.zeros(m)       # rad: the tracking error at each drum's last fresh sample
+        self._predicted, self._fresh = np.empty(m), np.empty(m, np.bool_)     # held_sample's buffers
         self._last_ref: tuple[np.ndarray, np.ndarray] | None = None     # the last tick's q_d, qd_d
         self._history: tuple[np.ndarray, np.ndarray] | None = None
         self.last_tau: np.ndarray | None = None
@@ -190,10 +191,12 @@ class Controller:
         if self._last_ref is None:
             return q
         q_d, qd_d = self._last_ref
-        predicted = q_d + qd_d * (periods * self.dt)
-        stale = age > 0.5 * self.dt
-        self._held_error = np.where(stale, self._held_error, predicted - q)
-        return np.where(stale, predicted - self._held_error, q) if stale.any() else q
+        predicted, fresh = self._predicted, self._fresh
+        np.multiply(qd_d, periods * self.dt, out=predicted)
+        predicted += q_d
+        np.less_equal(age, 0.5 * self.dt, out=fresh)
+        np.subtract(predicted, q, out=self._held_error, where=fresh)
+        return q if fresh.all() else np.where(fresh, q, predicted - self._held_error)
 
     def start_soft(self, q: np.ndarray, tau: np.ndarray, duration: float) -> None:
         """Begin a SoftStart from the measured drum angles q (rad) and tensions tau (N): the joint loop's
@@ -218,11 +221,14 @@ class Controller:
         return replace(action, q_offset=action.q_offset + (1.0 - s) * soft.offset,
                        q_offset_rate=action.q_offset_rate - ds * soft.offset), tau_ff
 
-    def step(self, q: np.ndarray, action: Action, periods: int = 1) -> ControlOutput:
+    def step(self, q: np.ndarray, action: Action, periods: int = 1, age: np.ndarray | None = None) -> ControlOutput:
         """One tick on the drum angles q (m,) rad with the previous tick's safety action, `periods` loop
         periods after the last one (more than 1 after a real-time stall: the derivatives, the integral and
-        the trajectory's time use the time that really passed). The trajectory runs on its own clock (the
-        loop's time until the safety pipeline asks for a pause)."""
+        the trajectory's time use the time that really passed). With the samples' ages (m,) s, stale ones are
+        held (`held_sample`). The trajectory runs on its own clock (the loop's time until the safety pipeline
+        asks for a pause)."""
+        if age is not None:
+            q = self.held_sample(q, age, periods)
         robot = self.robot
         elapsed = self.dt if periods == 1 else periods * self.dt
         alpha = self.alpha if periods == 1 else elapsed / (elapsed + self.rc)

@@ -284,8 +284,7 @@ class Supervisor:
             self.torque = np.zeros_like(self.torque)
             return None
         if self.mode == Mode.PROTECTIVE_STOP:
-            q = self.controller.held_sample(meas.q, meas.encoder_age, periods)
-            out = self.controller.step(q, replace(self.action, time_scale=0.0), periods)
+            out = self.controller.step(meas.q, replace(self.action, time_scale=0.0), periods, meas.encoder_age)
             self._joint_check(t, out, meas.q)
             self.torque = out.torque if self.mode == Mode.PROTECTIVE_STOP else np.zeros_like(self.torque)
             if self.mode == Mode.PROTECTIVE_STOP and self._tensions_trusted and self._armed:
@@ -294,10 +293,9 @@ class Supervisor:
         if self._soft_pending:
             self._soft_pending = False
             self.controller.start_soft(meas.q, meas.tau, self.soft_start_s)
-        q = self.controller.held_sample(meas.q, meas.encoder_age, periods)
         softening = self.controller.soft is not None
         action = replace(self.action, time_scale=0.0) if softening else self.action
-        out = self.controller.step(q, action, periods)
+        out = self.controller.step(meas.q, action, periods, meas.encoder_age)
         self.torque = out.torque
         self._joint_check(t, out, meas.q)
         if not self._armed:
