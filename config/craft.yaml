@@ -149,3 +149,9 @@ realtime:                     # `--rt` (hil.runtime.realtime) and the real-time 
   rt_time_limit_s: 0.5        # RLIMIT_RTTIME: the kernel stops a FIFO loop that runs 0.5 s without sleeping
   missed_deadlines_to_stop: 100  # in a row (skipped periods count): protective stop (docs/realtime.md: 2.5x the
                                  # longest stall measured on this VM, 39 ms; libfranka stops at 20 on a RT kernel)
+
+record:                       # the run's record (docs/fail-safe.md, "Runs of any length")
+  ring_s: 30                  # s of ticks kept in memory (about 1 MB a second), for the summary's tail and telemetry
+  chunk_s: 10                 # s of ticks per Parquet part in DIR/record (part-00000.parquet, ...), written as they fill
+  rrd_max_mb: 500             # recording.rrd (--rerun save) begins a new file past this size: recording-001.rrd, ...
+  rrd_keep: 20                # recording files kept, the oldest deleted (recording.rrd grows about 95 MB a minute)

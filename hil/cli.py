@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import sys
 import time
@@ -93,13 +94,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise OptionError("--clock", "lockstep cannot run with --rt or --plant process: both need the wall clock")
     args.clock = clock
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    earlier = [n for n in ("summary.json", "can.log", "recording.rrd") if (out / n).exists()]
+    earlier = [n for n in ("summary.json", "can.log", "recording.rrd", "record") if (out / n).exists()]
     if earlier and not args.force:
         raise OptionError("--out", f"{out} holds an earlier run ({', '.join(earlier)}): give another folder, "
                                    "or --force to replace it")
     if earlier:
-        for n in (*earlier, "plant-truth.npz", "plant-config.yaml", "plant-scenario.yaml"):
-            (out / n).unlink(missing_ok=True)
+        for path in earlier_run_files(out):
+            shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
     # The line on stderr says the loop starts now (a harness waits for it, tools/two_process.py).
     result = run(cfg, scenario, out, clock=args.clock, duration=args.duration, rerun_mode=args.rerun,
                  plant=args.plant, rt=args.rt,
@@ -122,20 +123,38 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"{c['peak_tension_n']} N, relief after {c['time_to_relief_s']} s; end detected "
               f"{c['t_end_detected']} s (true end {c['t_end_true']} s)")
     print(f"  false alarms: {s['false_alarms']}")
+    for error in record_errors(s):
+        print(f"warning: the run's record is incomplete: {error}", file=sys.stderr)
     print(f"  wrote {out}/summary.json, {out}/can.log" + (f", {out}/recording.rrd" if args.rerun == "save" else ""))
     return run_exit_code(s)
 
 
-STOPPED_EXIT = 3      # the run went to its end but finished in a protective stop or a fault
+def earlier_run_files(out: Path) -> list[Path]:
+    """What a run leaves in its folder (docs/decisions.md, "A run's folder"), as far as it is there."""
+    names = ("summary.json", "can.log", "recording.rrd", "record", "plant-truth.npz", "plant-config.yaml",
+             "plant-scenario.yaml")
+    return [out / n for n in names if (out / n).exists()] + sorted(out.glob("can-[0-9]*.log")) + sorted(
+        out.glob("recording-[0-9]*.rrd"))
+
+
+STOPPED_EXIT = 3      # the run went to its end but finished in a protective stop or a fault, or lost some of its record
+
+
+def record_errors(summary: dict) -> list[str]:
+    """What could not be kept of the run's record: the CAN log's, the record writer's, the telemetry's error."""
+    found = [(summary.get("can") or {}).get("log_error"), (summary.get("record") or {}).get("error"),
+             (summary.get("telemetry") or {}).get("error")]
+    return [e for e in found if e]
 
 
 def run_exit_code(summary: dict) -> int:
     """0 complete and running; 128 + the signal's number when a signal ended it (130 SIGINT, 143 SIGTERM,
-    129 SIGHUP); STOPPED_EXIT when it ended in a protective stop or a fault."""
+    129 SIGHUP); STOPPED_EXIT when it ended in a protective stop or a fault, or lost part of its record."""
     by = summary.get("stopped_by") or ""
     if by.startswith("SIG"):
         return 128 + int(getattr(signal.Signals, by, signal.SIGTERM))
-    return STOPPED_EXIT if summary.get("supervisor_mode") in ("protective_stop", "fault") else 0
+    stopped = summary.get("supervisor_mode") in ("protective_stop", "fault")
+    return STOPPED_EXIT if stopped or record_errors(summary) else 0
 
 
 def _floats(text: str) -> list[float]:

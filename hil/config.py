@@ -239,6 +239,24 @@ class Realtime(Strict):
     spin_us: Annotated[float, Field(ge=0.0, le=500.0)] = 200.0   # the real-time clock spins this long before a tick
 
 
+class Record(Strict):
+    """The run's record (hil.evaluation.records, hil.evaluation.chunks): a ring of the last ring_s in memory, written to
+    DIR/record in Parquet parts of chunk_s as it fills; and the Rerun recording's rotation."""
+
+    ring_s: Annotated[float, Field(ge=1.0, le=600.0, allow_inf_nan=False)] = 30.0
+    chunk_s: Annotated[float, Field(ge=0.1, le=300.0, allow_inf_nan=False)] = 10.0
+    # recording.rrd (--rerun save) in files of at most rrd_max_mb (then recording-001.rrd, ...), rrd_keep kept
+    rrd_max_mb: Annotated[float, Field(ge=0.1, le=1e6, allow_inf_nan=False)] = 500.0
+    rrd_keep: Annotated[int, Field(ge=1, le=100000)] = 20
+
+    @model_validator(mode="after")
+    def _fits(self) -> Record:
+        if self.chunk_s > self.ring_s / 2:
+            raise ValueError(f"chunk_s ({self.chunk_s:g}) must be at most half of ring_s ({self.ring_s:g}): "
+                             "the writer takes a chunk while the ring fills the next")
+        return self
+
+
 class Config(Strict):
     robot: Robot
     pulleys: Pulleys
@@ -251,6 +269,7 @@ class Config(Strict):
     plant: Plant
     can: Can
     realtime: Realtime = Field(default_factory=Realtime)
+    record: Record = Field(default_factory=Record)
     source: str = ""      # the file this came from, for messages and relative paths
 
     @model_validator(mode="after")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import errno
 import json
 import os
 import signal
@@ -31,8 +32,9 @@ from hil.drivers.codec import load_layout
 from hil.drivers.endpoints import Endpoint, PlantEndpoint, SupervisorEndpoint
 from hil.entry import reset_before_the_loop
 from hil.errors import ConfigError, RunError
+from hil.evaluation.chunks import FOLDER, ChunkWriter, RunRecord, RunRows, rewrite_parts
 from hil.evaluation.records import Recorder
-from hil.evaluation.summary import RunFacts, build_summary, write_summary
+from hil.evaluation.summary import RunFacts, RunStats, build_summary, write_summary
 from hil.plant.emulated import EmulatedPlant, TruthLog, emulate
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
@@ -50,7 +52,7 @@ from hil.telemetry.server import SERVE_GRPC_PORT, SERVE_WEB_PORT, start_server, 
 @dataclass
 class RunOutput:
     summary: dict
-    recorder: Recorder
+    recorder: RunRows         # every row of the run (from DIR/record, then the ring)
     out_dir: Path
     warnings: list[str]
 
@@ -199,18 +201,29 @@ def private_buses(cfg: Config) -> Config:
     return cfg.model_copy(update={"can": cfg.can.model_copy(update={"channels": chans})})
 
 
-def merge_truth(rec: Recorder, truth_file: Path, period: float) -> int:
-    """The plant process's truth into the record's rows (row at loop time t: the plant's row after its tick
+TRUTH_KEYS = ("p_true", "angles_true", "tension_true", "contact_force", "contact_cable", "contact_point",
+              "contact_dir")
+
+
+def merge_truth(record: RunRecord, truth_file: Path, period: float) -> int:
+    """The plant process's truth into the record's parts on disk (row at loop time t: the plant's row after its tick
     at t); the number of rows merged."""
     if not truth_file.exists():
         return 0
     truth = np.load(truth_file)
-    rows = np.rint(rec["t"] / period).astype(int)
-    ok = rows < len(truth["t"])
-    for key in ("p_true", "angles_true", "tension_true", "contact_force", "contact_cable", "contact_point",
-                "contact_dir"):
-        rec.arrays[key][: rec.count][ok] = truth[key][rows[ok]]
-    return int(ok.sum())
+    merged = 0
+
+    def with_truth(rows):
+        nonlocal merged
+        k = np.rint(rows["t"] / period).astype(int)
+        ok = k < len(truth["t"])
+        for key in TRUTH_KEYS:
+            rows[key][ok] = truth[key][k[ok]]
+        merged += int(ok.sum())
+        return rows
+
+    rewrite_parts(record, with_truth)
+    return merged
 
 
 def emulated_plant(cfg: Config, scenario: Scenario, layout) -> tuple[EmulatedPlant, list]:
@@ -267,8 +280,10 @@ def reserve_space(path: Path, size: int) -> Path:
         finally:
             os.close(fd)
     except OSError as exc:
-        path.unlink(missing_ok=True)
-        raise RunError(f"--out: {path.parent}: no room for the run's summary ({exc.strerror})") from exc
+        with contextlib.suppress(OSError):
+            path.unlink(missing_ok=True)
+        what = "no room for the run's summary" if exc.errno == errno.ENOSPC else "cannot be written"
+        raise RunError(f"--out: {path.parent}: {what} ({exc.strerror})") from None
     return path
 
 
@@ -293,7 +308,10 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
         raise ConfigError(where, "trajectory", f"no tension distribution within [{cfg.tension.min:g}, "
                                                f"{cfg.tension.max:g}] N holds the platform at t = {bad:.2f} s "
                                                "(hil check-trajectory tells more)")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunError(f"--out: {out_dir}: cannot be made ({exc.strerror})") from None
     reserve = reserve_space(out_dir / SUMMARY_RESERVE, SUMMARY_RESERVE_BYTES)
     try:
         with _Signals() as sigs:          # installed until the last file is closed
@@ -305,12 +323,17 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
 
 def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: float, rerun_mode: str, plant: str,
          on_start: Callable[[], None], rt: bool, layout, warnings: list[str], sigs: _Signals) -> RunOutput:
-    n_ticks = round(duration * cfg.control.rate_hz)
-    rec = Recorder(n_ticks, shared=rerun_mode != "off")
+    rate = cfg.control.rate_hz
+    n_ticks = round(duration * rate)
+    rec = Recorder(max(2, round(cfg.record.ring_s * rate)), shared=rerun_mode != "off")
+    # The whole run's figures as the chunks go by; with the plant's truth in another process they come after it.
+    stats = RunStats() if plant != "process" else None
+    writer = ChunkWriter(rec, out_dir / FOLDER, min(round(cfg.record.chunk_s * rate), rec.capacity // 2), stats)
     log = CanLog(out_dir / "can.log", round(cfg.can.log_max_mb * 1e6), cfg.can.log_keep)
     sup_buses = open_buses(cfg.can.channels)
     peer, plant_buses = emulated_plant(cfg, scenario, layout) if plant == "inline" else (None, [])
     sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, cfg.control.rate_hz), trajectory_of(cfg, scenario))
+    sup.watch("the run's record", writer.start())
     plant_process = PlantProcess.start(cfg, scenario, out_dir, duration, rt) if plant == "process" else None
     result = LoopResult(0, 0.0, 0, None)
     server, server_url = None, None
@@ -322,7 +345,8 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     if rerun_mode != "off":
         telemetry = TelemetryProcess(rec, cfg, rerun_mode, out_dir, scenario.name, [sup.safety.events, sup.events],
                                      realtime=clock == "realtime", server_url=server_url).start()
-    batches = 0
+        sup.watch("telemetry", telemetry)
+    telemetry_report = {"batches": 0}
     plant_report: dict = {}
     rt_state = None
     started = time.perf_counter()
@@ -337,34 +361,39 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
         on_start()
         result = run_loop(sup, peer, n_ticks, clock, recording(rec, peer), should_stop=lambda: sigs.received)
     except BaseException as exc:       # written below, then re-raised
-        result = LoopResult(rec.count, time.perf_counter() - started, int(np.nansum(rec["late"])),
+        result = LoopResult(rec.count, time.perf_counter() - started, rec.late_ticks,
                             f"exception: {type(exc).__name__}: {exc}")
         raise
     finally:
         if rt_state is not None:
             realtime.leave(rt_state)
         sup.finalize()
+        writer.close()
         if plant_process is not None:
             plant_report = plant_process.stop()
-            merge_truth(rec, plant_process.truth, cfg.period)
+            merge_truth(RunRecord(out_dir / FOLDER), plant_process.truth, cfg.period)
         log.close()
         for b in (*sup_buses.values(), *plant_buses):
             b.shutdown()
         sigs.on_reset = sigs.ignore_reset
         if telemetry is not None:
             # The last batch: the recording is complete up to the stop (a second signal: hurry).
-            batches = telemetry.close(timeout=HURRIED_CLOSE_S if sigs.count > 1 else 120.0)
+            telemetry.close(timeout=HURRIED_CLOSE_S if sigs.count > 1 else 120.0)
+            telemetry_report = telemetry.as_dict()
         rec.release()
-        summary = build_summary(rec, result, clock, scenario, RunFacts(
+        rows = RunRows(RunRecord(out_dir / FOLDER), rec, writer.written)
+        summary = build_summary(rows, result, clock, scenario, RunFacts(
             cfg.period, sup.controller.qp_failures, sup.missing_measurements,
             sorted(sup.safety.events + sup.events, key=lambda e: e["t"]), sup.mode,
             {**log.as_dict(), "supervisor": sup.endpoint.counters.as_dict(),
+             **({"plant": peer.endpoint.counters.as_dict()} if peer is not None else {}),
              "rejected": sup.endpoint.rejections.as_dict()},
-            {"mode": rerun_mode, "batches": batches},
+            {"mode": rerun_mode, **telemetry_report},
             {"mode": plant, **({"process": plant_report} if plant_process is not None else {})},
-            {"applied": rt_state.applied, "warnings": rt_state.warnings} if rt_state is not None else None))
+            {"applied": rt_state.applied, "warnings": rt_state.warnings} if rt_state is not None else None,
+            writer.as_dict()), stats)
         (out_dir / SUMMARY_RESERVE).unlink(missing_ok=True)     # the room kept for the summary, should the disk be full
         write_summary(out_dir / "summary.json", summary)
         if server is not None:
             stop_server(server)
-    return RunOutput(summary, rec, out_dir, warnings)
+    return RunOutput(summary, rows, out_dir, warnings)

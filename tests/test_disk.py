@@ -109,7 +109,15 @@ def test_a_full_disk_is_a_protective_stop_with_a_summary_and_a_log_that_reads_ba
         assert s["supervisor_mode"] == "protective_stop" and s["ticks"] == 10000     # the loop ran to its end
         assert s["can"]["frames_logged"] == _frames_in(out / "can.log") > 0
         assert s["can"]["frames_lost"] > 0
-        assert sorted(p.name for p in out.iterdir()) == ["can.log", "summary.json"]   # no reserve, no temp file
+        assert sorted(p.name for p in out.iterdir()) == ["can.log", "record", "summary.json"]   # no reserve, no temp
+        # The record's parts could not be written either: said, counted, and the summary's figures still whole
+        # (taken from the ring as the chunks went by).
+        record = s["record"]
+        assert record["error"] == f"{out / 'record' / 'part-00000.parquet'}: No space left on device"
+        assert record["rows_written"] + record["rows_lost"] == 10000 and record["rows_lost"] > 0
+        assert not list((out / "record").glob("*.tmp"))
+        assert s["tracking"]["position_max_mm"] is not None and s["timing"]["tick_p99_us"] is not None
+        assert [e["what"] for e in s["events"] if e["kind"] == "record_failed"] == ["CAN log"]
 
 
 def test_no_room_for_the_summary_is_refused_before_the_run(tmp_path):
@@ -119,3 +127,19 @@ def test_no_room_for_the_summary_is_refused_before_the_run(tmp_path):
         assert proc.stderr.strip().splitlines()[-1] == (f"error: --out: {disk / 'run'}: no room for the run's summary "
                                                         "(No space left on device)")
         assert not (disk / "run" / "can.log").exists()
+
+
+def test_an_out_folder_that_cannot_be_written_is_refused_in_one_line(tmp_path):
+    """A read-only filesystem as --out (root ignores file modes, not a read-only mount)."""
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,ro", "tmpfs", str(ro)], capture_output=True,
+                             text=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a read-only tmpfs here: {mounted.stderr.strip()}")
+    try:
+        for out, why in ((ro / "run", f"{ro / 'run'}: cannot be made (Read-only file system)"),):
+            proc = _hil_run("--duration", "1", "--rerun", "off", "--out", str(out))
+            assert proc.returncode == 1 and proc.stderr.strip().splitlines()[-1] == f"error: --out: {why}"
+    finally:
+        subprocess.run(["umount", str(ro)], check=False)

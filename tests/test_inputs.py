@@ -118,7 +118,7 @@ def test_an_earlier_run_is_not_overwritten_without_force(tmp_path):
     first = json.loads((out / "summary.json").read_text())
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 2 and again.stderr.strip().splitlines() == [
-        f"error: --out: {out} holds an earlier run (summary.json, can.log): give another folder, or --force to "
+        f"error: --out: {out} holds an earlier run (summary.json, can.log, record): give another folder, or --force to "
         "replace it"]
     assert json.loads((out / "summary.json").read_text()) == first           # untouched
     assert subprocess.run([*cmd, "--force"], capture_output=True, timeout=300).returncode == 0

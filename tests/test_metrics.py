@@ -136,7 +136,7 @@ def test_a_cable_pressed_twice_keeps_each_collision_to_its_own_window():
     sc = Scenario(name="twice", seed=1, duration=20.0,
                   collisions=[Collision(start=1.0, **PRESS), Collision(start=10.0, **PRESS)])
     events = [{"t": 10.3, "kind": "detected", "cable": 8}, {"t": 10.3, "kind": "identified", "cable": 8}]
-    (first, second), false = collision_records(rec, sc, events)
+    (first, second), false = collision_records(rec, sc, events, 1e-3)
     assert first["t_detected"] is None and first["t_end_true"] == pytest.approx(2.999)
     assert second["t_detected"] == 10.3 and second["detection_latency_s"] == pytest.approx(0.3)
     assert false == 0
@@ -151,7 +151,7 @@ def test_a_press_soon_after_another_does_not_lend_it_its_peak():
     rec = pressed_record(((1.0, 3.0, 3.0), (3.5, 5.0, 9.0)))
     sc = Scenario(name="close", seed=1, duration=20.0,
                   collisions=[Collision(start=1.0, **PRESS), Collision(start=3.5, **PRESS)])
-    (first, second), _ = collision_records(rec, sc, [])
+    (first, second), _ = collision_records(rec, sc, [], 1e-3)
     assert first["peak_contact_force_n"] == 3.0 and second["peak_contact_force_n"] == 9.0
 
 
@@ -163,7 +163,7 @@ def test_a_collision_scheduled_after_the_run_is_not_reported():
     rec = pressed_record(((1.0, 3.0, 6.0),), n=8000)
     sc = Scenario(name="cut", seed=1, duration=20.0,
                   collisions=[Collision(start=1.0, **PRESS), Collision(start=10.0, **PRESS)])
-    records, false = collision_records(rec, sc, [])
+    records, false = collision_records(rec, sc, [], 1e-3)
     assert [r["t_onset"] for r in records] == [1.0] and false == 0
 
 

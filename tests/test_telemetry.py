@@ -123,3 +123,60 @@ def test_serve_mode_listens_on_loopback_only_and_stops_with_the_run(tmp_path):
         stop_server(proc)
     assert proc.poll() is not None
     assert _listeners(grpc) == set() and _listeners(web) == set()
+
+
+def test_the_recording_rotates_past_its_size_and_every_file_reads_back(tmp_path, cfg):
+    """rrd_max_mb 1 for a 12 s run (recording.rrd grows about 1.6 MB a second): several files, the oldest beyond
+    rrd_keep deleted, each one readable on its own with the static scene, the kept ones covering the run's end."""
+    small = cfg.model_copy(update={"record": cfg.record.model_copy(update={"rrd_max_mb": 1.0, "rrd_keep": 3})})
+    out = tmp_path / "run"
+    result = run(small, Scenario(name="rot", seed=1, duration=12.0), out, rerun_mode="save")
+    files = sorted(out.glob("recording*.rrd"))
+    told = result.summary["telemetry"]
+    assert told["error"] is None and told["recording_files"] > 3 and len(files) == 3
+    assert not (out / "recording.rrd").exists()                      # the oldest went first
+    ends = []
+    for f in files:
+        tab = read_recording(f, ["/signals/dtau/cable_1", "/world/pulleys"])
+        assert "/world/pulleys:Points3D:positions" in tab.column_names, f      # each file stands alone
+        ends.append(_seconds(tab.column("sim_time")).max())
+    assert ends == sorted(ends) and ends[-1] == pytest.approx(result.recorder["t"][-1], abs=1e-6)
+
+
+def test_a_telemetry_process_that_dies_is_an_event_a_stop_and_a_failed_exit(tmp_path):
+    """The telemetry process killed during a 20 s run: the loop goes on, says so, stops the robot, exits 3."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli", "run", "--duration", "20", "--rerun", "save",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    child = None
+    while child is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+        kids = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+        for pid in kids:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+            if b"spawn_main" in cmd and (out / "recording.rrd").exists():      # not the resource tracker
+                child = int(pid)
+    assert child is not None, "no telemetry process seen"
+    os.kill(child, signal.SIGKILL)
+    try:
+        _, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 3, err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["telemetry"]["error"] == "the telemetry process exited with -9"
+    (failed,) = [e for e in s["events"] if e["kind"] == "record_failed"]
+    assert failed["what"] == "telemetry"
+    (stop,) = [e for e in s["events"] if e["kind"] == "protective_stop"]
+    assert stop["reason"] == ("telemetry not written (the telemetry process exited with -9): "
+                              "the run's record is incomplete")
+    assert stop["t"] < 20.0 and s["ticks"] == 20000 and s["record"]["rows_lost"] == 0
+    assert "warning: the run's record is incomplete: the telemetry process exited with -9" in err

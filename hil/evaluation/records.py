@@ -1,12 +1,14 @@
-"""The run's record: every tick's row (what the tick returned, and the plant's truth beside it) in preallocated arrays.
+"""The run's recent record: every tick's row (what the tick returned, and the plant's truth beside it) in a ring of
+preallocated arrays, which the record writer (hil.evaluation.chunks) empties to disk as it fills.
 
-Rows are 0-based ticks; per-cable columns are (n, m) with m = 8 cables, 0-based. With `shared`, the
-arrays live in one block of shared memory (the row count first), so that the telemetry process
-reads them as they are written.
+Rows are 0-based ticks counted over the whole run; row k lives in slot k % capacity, so the ring holds the last
+`capacity` rows. Per-cable columns are (n, m) with m = 8 cables, 0-based. With `shared`, the arrays live in one block
+of shared memory (the row count first), so that the telemetry process reads them as they are written.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -17,14 +19,23 @@ from hil.runtime.pose import angles_of
 from hil.runtime.supervisor import Measurement, TickOutput
 
 
+class Rows(dict):
+    """Some of a record's rows, in order: column name -> array with the rows first; `count` rows."""
+
+    @property
+    def count(self) -> int:
+        return len(self["t"]) if "t" in self else len(next(iter(self.values()), ()))
+
+
 @dataclass
 class Recorder:
-    """Preallocated arrays of n ticks' rows (SHAPES: per-row shape of each column; NaN until written)."""
+    """A ring of `capacity` ticks' rows (SHAPES: per-row shape of each column; NaN until written)."""
 
-    n: int
+    capacity: int
     shared: bool = False
     attach_to: str | None = None
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    late_ticks: int = 0               # rows recorded with a missed deadline (this process's count)
 
     SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {
         "t": (), "q": (8,), "tau_m": (8,), "tau_d": (8,), "q_d": (8,), "gamma_c": (8,), "torque": (8,),
@@ -35,9 +46,10 @@ class Recorder:
         "collided": (), "late": (), "stamp": (), "contact_point": (3,), "contact_dir": (3,),
         "encoder_age": (), "tension_age": (),
     }
+    CONTROL_KEYS: ClassVar[tuple[str, ...]] = ("tau_d", "q_d", "gamma_c", "p_des", "angles_des", "qp_ok")
 
     def __post_init__(self) -> None:
-        sizes = {k: self.n * int(np.prod(s, dtype=int)) for k, s in self.SHAPES.items()}
+        sizes = {k: self.capacity * int(np.prod(s, dtype=int)) for k, s in self.SHAPES.items()}
         total = 1 + sum(sizes.values())
         self._shm = None
         if self.shared or self.attach_to:
@@ -56,7 +68,7 @@ class Recorder:
         self._count = flat[:1]
         self.arrays, pos = {}, 1
         for k, s in self.SHAPES.items():
-            self.arrays[k] = flat[pos:pos + sizes[k]].reshape((self.n, *s))
+            self.arrays[k] = flat[pos:pos + sizes[k]].reshape((self.capacity, *s))
             pos += sizes[k]
 
     @property
@@ -79,22 +91,57 @@ class Recorder:
             with contextlib.suppress(FileNotFoundError):
                 self._shm.unlink()
 
+    @property
+    def oldest(self) -> int:
+        """The first row the ring still holds."""
+        return max(0, self.count - self.capacity)
+
+    def rows(self, k0: int, k1: int, keys: Sequence[str] | None = None) -> Rows:
+        """Copies of rows k0..k1-1 (of `keys`, default all); ValueError if the ring does not hold them."""
+        if not self.oldest <= k0 <= k1 <= self.count:
+            raise ValueError(f"rows {k0}..{k1} are not in the ring (it holds {self.oldest}..{self.count})")
+        s0, s1 = k0 % self.capacity, k0 % self.capacity + (k1 - k0)
+        out = Rows()
+        for key in keys or self.SHAPES:
+            a = self.arrays[key]
+            out[key] = a[s0:s1].copy() if s1 <= self.capacity else np.concatenate((a[s0:], a[: s1 - self.capacity]))
+        return out
+
+    @property
+    def t_end(self) -> float:
+        """The last row's t (NaN with no rows)."""
+        return float(self.arrays["t"][(self.count - 1) % self.capacity]) if self.count else np.nan
+
     def __getitem__(self, key: str) -> np.ndarray:
-        return self.arrays[key][: self.count]
+        """The rows the ring holds of column `key`, oldest first (every row of a run no longer than the ring)."""
+        return self.rows(self.oldest, self.count, (key,))[key]
+
+    def parts(self, keys: Sequence[str]) -> Iterator[Rows]:
+        """The rows held, as one part (the interface of hil.evaluation.chunks.RunRecord)."""
+        yield self.rows(self.oldest, self.count, keys)
+
+    def window(self, t0: float, t1: float, keys: Sequence[str]) -> Rows:
+        """The rows held with t0 <= t <= t1."""
+        rows = self.rows(self.oldest, self.count, ("t", *keys))
+        keep = (rows["t"] >= t0) & (rows["t"] <= t1)
+        return Rows({k: v[keep] for k, v in rows.items()})
 
     def record_truth(self, k: int, state, truth) -> None:
         """Row k's ground truth: the emulated plant's state and contact after tick k (never seen by the supervisor)."""
-        a = self.arrays
+        a, k = self.arrays, k % self.capacity
         a["p_true"][k], a["angles_true"][k] = state.position, angles_of(state.rot)
         a["tension_true"][k], a["contact_force"][k], a["contact_cable"][k] = (
             truth.tension, truth.contact_force, truth.contact_cable)
         if truth.contact_point is not None:
             a["contact_point"][k], a["contact_dir"][k] = truth.contact_point, truth.contact_dir
+        else:
+            a["contact_point"][k] = a["contact_dir"][k] = np.nan
 
     def record(self, k: int, t: float, stamp: float, meas: Measurement, tick: TickOutput, stages: list[float],
                jitter: float, late: bool) -> None:
         """Row k from what tick k measured and returned (t: loop time, stamp: the frames' time, s); then count it."""
-        a = self.arrays
+        a, k = self.arrays, k % self.capacity
+        self.late_ticks += late
         a["t"][k], a["stamp"][k], a["late"][k] = t, stamp, late
         a["q"][k], a["tau_m"][k] = meas.q, meas.tau
         out = tick.control
@@ -102,8 +149,10 @@ class Recorder:
             a["tau_d"][k], a["q_d"][k], a["gamma_c"][k] = out.tau_d, out.reference.q, out.gamma_c
             a["p_des"][k], a["angles_des"][k], a["qp_ok"][k] = out.desired.position, out.desired.angles, out.qp.ok
             a["traj_t"][k] = out.traj_time
-        else:
-            a["traj_t"][k] = a["traj_t"][k - 1] if k else 0.0     # the trajectory's clock stood still
+        else:                # nothing computed (a slot of the ring holds an older row: cleared)
+            for key in self.CONTROL_KEYS:
+                a[key][k] = np.nan
+            a["traj_t"][k] = a["traj_t"][k - 1] if self.count else 0.0     # the trajectory's clock stood still
         a["torque"][k] = tick.command
         # The action as computed this tick (it acts on the next one).
         act = tick.action
@@ -113,4 +162,4 @@ class Recorder:
         a["stage_s"][k], a["jitter_s"][k] = stages, jitter
         enc, ten = meas.encoder_age.max(), meas.tension_age.max()
         a["meas_age"][k], a["encoder_age"][k], a["tension_age"][k] = max(enc, ten), enc, ten
-        self.count = k + 1
+        self.count += 1

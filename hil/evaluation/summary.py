@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.evaluation.records import Recorder
+from hil.evaluation.records import Rows
 from hil.evaluation.terms import (
     RELIEF_FORCE_N,
     TENSION_AFTER_S,
@@ -26,56 +26,155 @@ def _f(x: float | np.floating | None, nd: int = 3) -> float | None:
     return None if x is None or not np.isfinite(x) else round(float(x), nd)
 
 
-def tracking(rec: Recorder, settle_s: float = 0.0) -> dict:
-    """Platform pose error, true (plant) against desired, after `settle_s`."""
-    ok = (rec["t"] >= settle_s) & np.isfinite(rec["p_true"][:, 0]) & np.isfinite(rec["p_des"][:, 0])
-    if not ok.any():
-        return {"position_rms_mm": None, "position_max_mm": None, "orientation_max_deg": None}
-    # p_true is the state after tick k, i.e. at t + dt: compare with the desired pose of tick k + 1.
-    p_true, a_true = rec["p_true"][:-1], rec["angles_true"][:-1]
-    p_des, a_des = rec["p_des"][1:], rec["angles_des"][1:]
-    sel = ok[1:] & ok[:-1]
-    err = np.linalg.norm(p_true[sel] - p_des[sel], axis=1) * 1e3
-    ang = np.degrees(np.abs(wrapped_difference(a_true[sel], a_des[sel]))).max()
-    return {"position_rms_mm": _f(np.sqrt(np.mean(err**2))), "position_max_mm": _f(err.max()),
-            "orientation_max_deg": _f(ang, 4)}
+class Quantiles:
+    """Percentiles of a stream of values (s) to within 0.01 %: counts in log-spaced bins from 10 ns to 10 s (values at
+    or under 10 ns count as 0, over 10 s as the largest), and the exact maximum. Memory does not grow with the run."""
+
+    LO, HI, STEP = 1e-8, 10.0, 2e-4
+    BINS = int(np.ceil(np.log(HI / LO) / np.log1p(STEP)))
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS + 2, np.int64)
+        self.n, self.max = 0, -np.inf
+
+    def add(self, values: np.ndarray) -> None:
+        v = values[np.isfinite(values)]
+        if not v.size:
+            return
+        idx = np.zeros(v.size, np.int64)
+        pos = v > self.LO
+        idx[pos] = np.minimum(np.floor(np.log(v[pos] / self.LO) / np.log1p(self.STEP)).astype(np.int64) + 1,
+                              self.BINS + 1)
+        self.counts += np.bincount(idx, minlength=self.BINS + 2)
+        self.n += v.size
+        self.max = max(self.max, float(v.max()))
+
+    def percentile(self, q: float) -> float | None:
+        """The q-th percentile as numpy's (linear between the two ranks around q), each rank's value its bin's
+        geometric centre; None with no values."""
+        if not self.n:
+            return None
+        if q >= 100.0:
+            return self.max
+        rank = q / 100.0 * (self.n - 1)
+        below = int(np.floor(rank))
+        lo, hi = (self._at_rank(r) for r in (below, min(below + 1, self.n - 1)))
+        return lo + (rank - below) * (hi - lo)
+
+    def _at_rank(self, r: int) -> float:
+        b = int(np.searchsorted(np.cumsum(self.counts), r, side="right"))
+        return 0.0 if b == 0 else min(self.LO * np.exp((b - 0.5) * np.log1p(self.STEP)), self.max)
 
 
-def _pct(values: np.ndarray, q: float, scale: float = 1.0, nd: int = 1) -> float | None:
-    """The q-th percentile of the finite values times scale, rounded; None when there are none."""
-    v = values[np.isfinite(values)]
-    return _f(np.percentile(v, q) * scale, nd) if v.size else None
+def _q(qs: Quantiles, q: float, scale: float = 1.0, nd: int = 1) -> float | None:
+    v = qs.percentile(q)
+    return None if v is None else _f(v * scale, nd)
 
 
-def timing(rec: Recorder, result: LoopResult, clock: str) -> dict:
-    """Tick and stage times (us), missed deadlines and skipped periods, measurement ages (ms) per sensor kind,
-    and in real time the wake-up latency (us); None where nothing was measured."""
-    stages = rec["stage_s"]
-    tick = stages[:, :3].sum(axis=1) * 1e6
-    out = {
-        "tick_p50_us": _pct(tick, 50), "tick_p99_us": _pct(tick, 99), "tick_max_us": _pct(tick, 100),
-        "deadline_misses": int(result.deadline_misses),
-        "deadline_rule": ("the tick's command went out after its period's deadline (the start of the next)"
-                          if clock == "realtime" else "supervisor tick (read+update+write) longer than the period"),
-        "skipped_periods": int(result.skipped_periods),
-        "stage_p50_us": {s: _pct(stages[:, i], 50, 1e6) for i, s in enumerate(STAGES)},
-        "stage_p99_us": {s: _pct(stages[:, i], 99, 1e6) for i, s in enumerate(STAGES)},
-    }
-    age = rec["meas_age"] * 1e3
-    if np.isfinite(age).any():
-        out["measurement_age_p50_ms"] = _pct(age, 50, nd=3)
-        out["measurement_age_p99_ms"] = _pct(age, 99, nd=3)
-        out["measurement_age_max_ms"] = _pct(age, 100, nd=3)
-        for kind, key in (("encoder", "encoder_age"), ("dynamometer", "tension_age")):
-            out[f"{kind}_age_p50_ms"] = _pct(rec[key] * 1e3, 50, nd=3)
-            out[f"{kind}_age_p99_ms"] = _pct(rec[key] * 1e3, 99, nd=3)
-    if clock == "realtime":
-        j = rec["jitter_s"] * 1e6
-        out["wakeup_jitter_p50_us"], out["wakeup_jitter_p99_us"] = _pct(j, 50), _pct(j, 99)
-        out["wakeup_jitter_max_us"] = _pct(j, 100)
-        out["wakeup_latency_p50_us"], out["wakeup_latency_p99_us"] = _pct(j, 50), _pct(j, 99)
-        out["wakeup_latency_max_us"] = _pct(j, 100)
-    return out
+STREAM_KEYS = ("t", "p_true", "angles_true", "p_des", "angles_des", "tau_d", "tau_m", "stage_s", "meas_age",
+               "encoder_age", "tension_age", "jitter_s")
+TIMED = ("tick", *STAGES, "meas_age", "encoder_age", "tension_age", "jitter_s")
+
+
+class RunStats:
+    """What the summary says of the whole run, gathered part by part (bounded memory): tracking, tensions, timing."""
+
+    def __init__(self, settle_s: float = 0.0) -> None:
+        self.settle_s = settle_s
+        self.rows = 0
+        self.t_last: float | None = None
+        self._carry: dict | None = None           # the previous part's last row: its truth meets this part's desire
+        self.err_sq = 0.0
+        self.err_n = 0
+        self.err_max = self.ang_max = -np.inf
+        self.tau_d_min, self.tau_d_max, self.tension_err_max = np.inf, -np.inf, -np.inf
+        self.quantiles = {k: Quantiles() for k in TIMED}
+
+    def add(self, part: dict[str, np.ndarray]) -> None:
+        n = part["t"].shape[0]
+        if not n:
+            return
+        self.rows += n
+        self.t_last = float(part["t"][-1])
+        self._tracking(part)
+        tau_d = part["tau_d"]
+        finite = np.isfinite(tau_d[:, 0])
+        if finite.any():
+            self.tau_d_min = min(self.tau_d_min, float(tau_d[finite].min()))
+            self.tau_d_max = max(self.tau_d_max, float(tau_d[finite].max()))
+            err = np.abs(part["tau_m"] - tau_d)
+            if np.isfinite(err).any():
+                self.tension_err_max = max(self.tension_err_max, float(np.nanmax(err)))
+        stages = part["stage_s"]
+        self.quantiles["tick"].add(stages[:, :3].sum(axis=1))
+        for i, s in enumerate(STAGES):
+            self.quantiles[s].add(stages[:, i])
+        for k in ("meas_age", "encoder_age", "tension_age", "jitter_s"):
+            self.quantiles[k].add(part[k])
+
+    def _tracking(self, part: dict[str, np.ndarray]) -> None:
+        """Platform pose error, true (plant) against desired, after settle_s. p_true of row k is the state after
+        tick k, i.e. at t + dt: it meets the desired pose of row k + 1."""
+        keys = ("t", "p_true", "angles_true", "p_des", "angles_des")
+        rows = {k: part[k] for k in keys}
+        if self._carry is not None:
+            rows = {k: np.concatenate((self._carry[k], rows[k])) for k in keys}
+        self._carry = {k: rows[k][-1:] for k in keys}
+        ok = (rows["t"] >= self.settle_s) & np.isfinite(rows["p_true"][:, 0]) & np.isfinite(rows["p_des"][:, 0])
+        sel = ok[1:] & ok[:-1]
+        if not sel.any():
+            return
+        err = np.linalg.norm(rows["p_true"][:-1][sel] - rows["p_des"][1:][sel], axis=1) * 1e3
+        ang = np.degrees(np.abs(wrapped_difference(rows["angles_true"][:-1][sel], rows["angles_des"][1:][sel])))
+        self.err_sq += float(np.sum(err**2))
+        self.err_n += err.size
+        self.err_max, self.ang_max = max(self.err_max, float(err.max())), max(self.ang_max, float(ang.max()))
+
+    def tracking(self) -> dict:
+        if not self.err_n:
+            return {"position_rms_mm": None, "position_max_mm": None, "orientation_max_deg": None}
+        return {"position_rms_mm": _f(np.sqrt(self.err_sq / self.err_n)), "position_max_mm": _f(self.err_max),
+                "orientation_max_deg": _f(self.ang_max, 4)}
+
+    def tension(self, qp_failures: int) -> dict:
+        return {"desired_min_n": _f(self.tau_d_min), "desired_max_n": _f(self.tau_d_max),
+                "qp_failures": int(qp_failures), "measured_error_max_n": _f(self.tension_err_max)}
+
+    def timing(self, result: LoopResult, clock: str) -> dict:
+        """Tick and stage times (us), missed deadlines and skipped periods, measurement ages (ms) per sensor kind,
+        and in real time the wake-up latency (us); None where nothing was measured."""
+        qs = self.quantiles
+        out = {
+            "tick_p50_us": _q(qs["tick"], 50, 1e6), "tick_p99_us": _q(qs["tick"], 99, 1e6),
+            "tick_max_us": _q(qs["tick"], 100, 1e6),
+            "deadline_misses": int(result.deadline_misses),
+            "deadline_rule": ("the tick's command went out after its period's deadline (the start of the next)"
+                              if clock == "realtime" else "supervisor tick (read+update+write) longer than the period"),
+            "skipped_periods": int(result.skipped_periods),
+            "stage_p50_us": {s: _q(qs[s], 50, 1e6) for s in STAGES},
+            "stage_p99_us": {s: _q(qs[s], 99, 1e6) for s in STAGES},
+        }
+        if qs["meas_age"].n:
+            age = qs["meas_age"]
+            out["measurement_age_p50_ms"], out["measurement_age_p99_ms"] = _q(age, 50, 1e3, 3), _q(age, 99, 1e3, 3)
+            out["measurement_age_max_ms"] = _q(age, 100, 1e3, 3)
+            for name, key in (("encoder", "encoder_age"), ("dynamometer", "tension_age")):
+                out[f"{name}_age_p50_ms"] = _q(qs[key], 50, 1e3, 3)
+                out[f"{name}_age_p99_ms"] = _q(qs[key], 99, 1e3, 3)
+        if clock == "realtime":
+            j = qs["jitter_s"]
+            for name in ("wakeup_jitter", "wakeup_latency"):
+                out[f"{name}_p50_us"], out[f"{name}_p99_us"] = _q(j, 50, 1e6), _q(j, 99, 1e6)
+                out[f"{name}_max_us"] = _q(j, 100, 1e6)
+        return out
+
+
+def run_stats(rec) -> RunStats:
+    """RunStats over every part of a record (a Recorder or a hil.evaluation.chunks.RunRecord)."""
+    stats = RunStats()
+    for part in rec.parts(STREAM_KEYS):
+        stats.add(part)
+    return stats
 
 
 def _first(events: list[dict], kind: str, after: float, before: float = np.inf) -> dict | None:
@@ -110,11 +209,11 @@ class CollisionRecord:
     peak_tension_n: float | None = None
     tension_after_5s_n: float | None = None
 
-    def detected(self, events: list[dict], t_det: float, nxt: float, rec: Recorder) -> None:
+    def detected(self, events: list[dict], t_det: float, nxt: float, rec: Rows) -> None:
         """Fill in what the pipeline did between its detection at t_det and the next detection."""
         ident = _first(events, "identified", t_det, nxt)
         end = _first(events, "end_detected", t_det, nxt)
-        until = end["t"] if end else nxt
+        until = _management_end(events, t_det, nxt)
         sev = [e["severity"] for e in events if e["kind"] in ("classified", "escalated") and t_det <= e["t"] <= until]
         strat = [e["strategy"] for e in events if e["kind"] == "strategy_started" and t_det <= e["t"] <= until]
         self.t_detected, self.detection_latency_s = _f(t_det), _f(t_det - self.t_onset)
@@ -128,44 +227,62 @@ class CollisionRecord:
         self.tracking_max_mm_managing = _managing_error_mm(rec, t_det, until)
 
 
-def collision_records(rec: Recorder, scenario: Scenario, events: list[dict]) -> tuple[list[dict], int]:
-    """One record per injected collision (CollisionRecord, as dicts), and the number of detections
-    that match no collision's window (false alarms)."""
-    t = rec["t"]
-    # Row k holds the plant's truth after tick k: at t[k] + dt, which is when it touched.
-    t_truth = t + (t[1] - t[0] if t.size > 1 else 0.0)
+WINDOW_KEYS = ("contact_cable", "contact_force", "tension_true", "traj_t", "safety_state", "p_true", "p_des")
+CONTACT_TAIL_S = 2.0      # s: how long past its scheduled end a contact is looked for (the hand leaves on schedule)
+
+
+def collision_records(rec, scenario: Scenario, events: list[dict], period: float) -> tuple[list[dict], int]:
+    """One record per injected collision (CollisionRecord, as dicts), and the number of detections that match no
+    collision's window (false alarms). `rec`: a Recorder or a RunRecord, read collision by collision (`window`)."""
     detections = [e for e in events if e["kind"] == "detected"]
     matched: set[int] = set()
     records: list[CollisionRecord] = []
-    # A collision scheduled after the run's end (a run cut short by --duration) did not happen.
-    run_end = float(t_truth[-1]) if t.size else 0.0
+    # Row k holds the plant's truth after tick k: at t[k] + period, which is when it touched. A collision
+    # scheduled after the run's end (a run cut short by --duration) did not happen.
+    run_end = rec.t_end + period if rec.count else 0.0
     ordered = sorted((c for c in scenario.collisions if c.start < run_end), key=lambda c: c.start)
     for n, c in enumerate(ordered):
         i = c.cable - 1
         # This collision's contact only: the same cable may be pressed again later in the run.
         until_next = ordered[n + 1].start if n + 1 < len(ordered) else np.inf
-        touching = (rec["contact_cable"] == c.cable) & (t_truth >= c.start) & (t_truth < until_next)
+        search = min(until_next, c.end + CONTACT_TAIL_S)
+        first = rec.window(c.start - 2 * period, search, ("contact_cable", "traj_t"))
+        t_truth = first["t"] + period
+        touching = (first["contact_cable"] == c.cable) & (t_truth >= c.start) & (t_truth < until_next)
         t_end_true = float(t_truth[touching].max()) if touching.any() else c.end
         window = [collision_window(c.start, t_end_true)]
         det = next((k for k, e in enumerate(detections) if k not in matched and in_any_window(e["t"], window)), None)
-        k0 = min(int(np.searchsorted(t, c.start)), rec.count - 1)
-        record = CollisionRecord(c.cable, _f(c.start), _f(rec["traj_t"][k0]), _f(t_end_true))
-        t_det = None
+        k0 = min(int(np.searchsorted(first["t"], c.start)), first.count - 1)
+        record = CollisionRecord(c.cable, _f(c.start), _f(first["traj_t"][k0]) if first.count else None,
+                                 _f(t_end_true))
+        t_det, hi = None, t_end_true + 1.0
         if det is not None:
             matched.add(det)
             t_det = detections[det]["t"]
-            record.detected(events, t_det, detections[det + 1]["t"] if det + 1 < len(detections) else np.inf, rec)
+            nxt = detections[det + 1]["t"] if det + 1 < len(detections) else np.inf
+            hi = max(hi, t_det + TENSION_AFTER_S + 2 * period, min(_management_end(events, t_det, nxt), run_end))
+            rows = rec.window(c.start - 2 * period, hi, WINDOW_KEYS)
+            record.detected(events, t_det, nxt, rows)
+        else:
+            rows = rec.window(c.start - 2 * period, hi, WINDOW_KEYS)
         # Its contact and what follows for 1 s, on the truth's time, up to the next collision.
+        t_truth = rows["t"] + period
         contact = (t_truth >= c.start) & (t_truth <= t_end_true + 1.0) & (t_truth < until_next)
-        force = rec["contact_force"][contact]
+        force = rows["contact_force"][contact]
         record.peak_contact_force_n = _f(np.nanmax(force) if force.size else 0.0, 2)
         record.time_to_relief_s = _relief_s(t_truth[contact], force, t_det)
-        record.peak_tension_n = _f(np.nanmax(rec["tension_true"][contact, i]) if contact.any() else None, 2)
-        record.tension_after_5s_n = _tension_after(rec, i, t_det, TENSION_AFTER_S)
+        record.peak_tension_n = _f(np.nanmax(rows["tension_true"][contact, i]) if contact.any() else None, 2)
+        record.tension_after_5s_n = _tension_after(rows, i, t_det, TENSION_AFTER_S)
         records.append(record)
     windows = [collision_window(c.start, r.t_end_true) for c, r in zip(ordered, records, strict=True)]
     false = [e for e in detections if not in_any_window(e["t"], windows)]
     return [asdict(r) for r in records], len(false)
+
+
+def _management_end(events: list[dict], t_det: float, nxt: float) -> float:
+    """When the management that began at t_det ended: its end detected, else the next detection (inf: never)."""
+    end = _first(events, "end_detected", t_det, nxt)
+    return end["t"] if end else nxt
 
 
 def _relief_s(t: np.ndarray, force: np.ndarray, t_det: float | None) -> float | None:
@@ -178,7 +295,7 @@ def _relief_s(t: np.ndarray, force: np.ndarray, t_det: float | None) -> float | 
     return _f(max(float(t[later[0]]) - t_det, 0.0)) if later.size else None
 
 
-def _managing_error_mm(rec: Recorder, t0: float, t1: float) -> float | None:
+def _managing_error_mm(rec: Rows, t0: float, t1: float) -> float | None:
     """The platform's largest position error while this collision was managed."""
     t = rec["t"]
     managed = (t >= t0) & (t <= t1) & (rec["safety_state"] == SafetyState.MANAGING.code)
@@ -187,7 +304,7 @@ def _managing_error_mm(rec: Recorder, t0: float, t1: float) -> float | None:
     return _f(1e3 * np.nanmax(np.linalg.norm(rec["p_true"][managed] - rec["p_des"][managed], axis=1)), 3)
 
 
-def _tension_after(rec: Recorder, cable: int, t_det: float | None, delay: float) -> float | None:
+def _tension_after(rec: Rows, cable: int, t_det: float | None, delay: float) -> float | None:
     """The collided cable's true tension `delay` s after detection (Fig. 9 vs Fig. 11)."""
     if t_det is None:
         return None
@@ -208,24 +325,23 @@ class RunFacts:
     telemetry: dict
     plant: dict | None = None          # {"mode": inline | process | none, "process": its report}
     realtime: dict | None = None       # what --rt applied, and what it could not
+    record: dict | None = None         # the record on disk: parts, rows written and lost, the writer's error
 
 
-def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scenario, facts: RunFacts) -> dict:
-    """summary.json of one run, from its record and facts (docs/decisions.md lists the contract's keys)."""
-    tau_d = rec["tau_d"]
-    finite = np.isfinite(tau_d[:, 0])
-    collisions, false_alarms = collision_records(rec, scenario, facts.events)
-    simulated = rec.count * facts.period
+def build_summary(rec, result: LoopResult, clock: str, scenario: Scenario, facts: RunFacts,
+                  stats: RunStats | None = None) -> dict:
+    """summary.json of one run, from its record (a Recorder, or the run's RunRows read part by part), its stats (read
+    from the record when None) and facts (docs/decisions.md lists the contract's keys)."""
+    stats = stats if stats is not None else run_stats(rec)
+    collisions, false_alarms = collision_records(rec, scenario, facts.events, facts.period)
+    simulated = result.ticks * facts.period
     return {
         "scenario": scenario.name, "seed": scenario.seed,
         "duration_s": _f(simulated), "clock": clock, "ticks": result.ticks,
         "wall_s": _f(result.wall_s), "realtime_factor": _f(simulated / result.wall_s, 2) if result.wall_s > 0 else None,
-        "tracking": tracking(rec),
-        "tension": {"desired_min_n": _f(tau_d[finite].min() if finite.any() else None),
-                    "desired_max_n": _f(tau_d[finite].max() if finite.any() else None),
-                    "qp_failures": int(facts.qp_failures),
-                    "measured_error_max_n": _f(np.nanmax(np.abs(rec["tau_m"] - tau_d)) if finite.any() else None)},
-        "timing": timing(rec, result, clock),
+        "tracking": stats.tracking(),
+        "tension": stats.tension(facts.qp_failures),
+        "timing": stats.timing(result, clock),
         "events": facts.events,
         "false_alarms": false_alarms,
         "collisions": collisions,
@@ -236,6 +352,7 @@ def build_summary(rec: Recorder, result: LoopResult, clock: str, scenario: Scena
         "plant": facts.plant,
         "realtime": facts.realtime,
         "missing_measurement_ticks": facts.missing_measurement_ticks,
+        "record": facts.record,
     }
 
 

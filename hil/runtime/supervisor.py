@@ -126,7 +126,8 @@ class Supervisor:
         self.heartbeat_ticks = round(cfg.can.heartbeat_timeout_s * cfg.control.rate_hz)
         self.missed_to_stop = cfg.realtime.missed_deadlines_to_stop
         self._t_updated: float | None = None
-        self._log_failed = False
+        self._recorders: list[tuple[str, object]] = []    # (what it keeps, object with .error): see watch()
+        self._failed: set[str] = set()
         self._foreign_seen = self._flood_seen = self._flooded = 0
         self._qp_failed = 0
         self.qp_failures_to_stop = cfg.control.qp_failures_to_stop
@@ -344,18 +345,28 @@ class Supervisor:
             self._enter(t, Mode.PROTECTIVE_STOP, f"{self._missed_in_row} deadlines missed in a row "
                                                  f"(>= {self.missed_to_stop}): the loop cannot hold its rate")
 
+    def watch(self, what: str, keeper: object) -> None:
+        """Watch a keeper of the run's record (`error`: None, or why it stopped keeping): the day it fails, a
+        protective stop with `what` and the error in its reason (control goes on, the record is what is lost)."""
+        self._recorders.append((what, keeper))
+
     def idle(self) -> None:
-        """Work for the idle part of the period: the CAN log's pending lines. A log that can no longer be written
-        (a full disk) is a protective stop: control goes on, the record is what is lost."""
+        """Work for the idle part of the period: the CAN log's pending lines; then the record's keepers (the CAN log,
+        the record writer, the telemetry) looked at: one that failed (a full disk, a process that died) is a
+        protective stop."""
         log = self.endpoint.log
-        if log is None:
-            return
-        log.write_pending()
-        if log.error is not None and not self._log_failed:
-            self._log_failed = True
+        if log is not None:
+            log.write_pending()
+        for what, keeper in (("CAN log", log), *self._recorders):
+            error = getattr(keeper, "error", None)
+            if error is None or what in self._failed:
+                continue
+            self._failed.add(what)
+            self.events.append({"t": round(self._t_updated or 0.0, 4), "kind": "record_failed", "what": what,
+                                "reason": error})
             if self.mode == Mode.RUNNING:
                 self._enter(self._t_updated or 0.0, Mode.PROTECTIVE_STOP,
-                            f"CAN log not written ({log.error}): the run's record is incomplete")
+                            f"{what} not written ({error}): the run's record is incomplete")
 
     def finalize(self) -> None:
         self.lifecycle = Lifecycle.FINALIZED

@@ -12,8 +12,33 @@ from hil.evaluation.records import Recorder
 from hil.telemetry.stream import Telemetry, open_stream
 
 
-def _flusher_main(shm_name: str, n: int, cfg, mode: str, out_dir: str, name: str, server_url: str | None,
-                  realtime: bool, events, stop, batches) -> None:
+class RecordingFiles:
+    """recording.rrd, then recording-001.rrd, recording-002.rrd, ... each begun when the one before passed max_bytes;
+    the newest `keep` of them kept (the oldest deleted)."""
+
+    def __init__(self, out_dir: Path, max_bytes: int, keep: int):
+        self.out_dir, self.max_bytes, self.keep = out_dir, max_bytes, keep
+        self.paths = [out_dir / "recording.rrd"]
+        self.deleted = 0
+
+    @property
+    def current(self) -> Path:
+        return self.paths[-1]
+
+    def full(self) -> bool:
+        return self.current.exists() and self.current.stat().st_size >= self.max_bytes
+
+    def next(self) -> Path:
+        """The next file's path (the oldest beyond `keep` deleted)."""
+        self.paths.append(self.out_dir / f"recording-{len(self.paths):03d}.rrd")
+        while len(self.paths) - self.deleted > self.keep:
+            self.paths[self.deleted].unlink(missing_ok=True)
+            self.deleted += 1
+        return self.current
+
+
+def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, name: str, server_url: str | None,
+                  realtime: bool, events, stop, batches, parts) -> None:
     """The telemetry process: attach to the run's shared record, stream it until told to stop."""
     import queue
 
@@ -24,11 +49,23 @@ def _flusher_main(shm_name: str, n: int, cfg, mode: str, out_dir: str, name: str
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     parent = os.getppid()
-    rec = Recorder(n, attach_to=shm_name)
-    stream = open_stream(mode, Path(out_dir), name, server_url)
+    rec = Recorder(capacity, attach_to=shm_name)
+    files = RecordingFiles(Path(out_dir), round(cfg.record.rrd_max_mb * 1e6), cfg.record.rrd_keep)
     received: list[dict] = []
-    tel = Telemetry(stream, rec, build_robot(cfg), cfg, [received], realtime)
+    tel = Telemetry(open_stream(mode, Path(out_dir), name, server_url, files.current), rec, build_robot(cfg), cfg,
+                    [received], realtime)
     tel.log_static()
+
+    def rotate() -> None:
+        """Past the size limit: the next file, on a stream of its own (rerun 0.41's SDK holds on to memory for as
+        long as a stream lives, about 0.5 MB a second here: a new stream per file bounds it), which begins with
+        the static scene again."""
+        if mode == "save" and files.full():
+            tel.stream.flush()
+            tel.stream.disconnect()
+            tel.stream = open_stream(mode, Path(out_dir), name, server_url, files.next())
+            tel.log_static()
+            parts.value = len(files.paths)
 
     def drain() -> None:
         while True:
@@ -40,10 +77,11 @@ def _flusher_main(shm_name: str, n: int, cfg, mode: str, out_dir: str, name: str
     while not stop.wait(tel.period_s) and os.getppid() == parent:
         drain()
         tel.flush()
+        rotate()
     drain()
     tel.flush()
-    stream.flush()
-    stream.disconnect()
+    tel.stream.flush()
+    tel.stream.disconnect()
     batches.value = tel.batches
 
 
@@ -56,11 +94,13 @@ class TelemetryProcess:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
-        self.events, self.stop, self.batches = ctx.Queue(), ctx.Event(), ctx.Value("i", 0)
+        self.events, self.stop = ctx.Queue(), ctx.Event()
+        self.batches, self.parts = ctx.Value("i", 0), ctx.Value("i", 1)
+        self.error: str | None = None      # set when the process died before it was told to stop
         self.event_lists, self.sent = event_lists, [0] * len(event_lists)
         self.proc = ctx.Process(target=_flusher_main, name="telemetry", daemon=True,
-                                args=(rec.shared_name, rec.n, cfg, mode, str(out_dir), name, server_url, realtime,
-                                      self.events, self.stop, self.batches))
+                                args=(rec.shared_name, rec.capacity, cfg, mode, str(out_dir), name, server_url,
+                                      realtime, self.events, self.stop, self.batches, self.parts))
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._forward_loop, name="telemetry-events", daemon=True)
 
@@ -78,6 +118,8 @@ class TelemetryProcess:
     def _forward_loop(self) -> None:
         while not self._done.wait(0.2):
             self._forward()
+            if self.error is None and self.proc.exitcode is not None:
+                self.error = f"the telemetry process exited with {self.proc.exitcode}"
 
     def close(self, timeout: float = 120.0) -> int:
         """Last events, then stop and wait for the last batch; the number of batches sent."""
@@ -88,4 +130,10 @@ class TelemetryProcess:
         self.proc.join(timeout)
         if self.proc.is_alive():
             self.proc.terminate()
+        elif self.proc.exitcode != 0 and self.error is None:
+            self.error = f"the telemetry process exited with {self.proc.exitcode}"
         return self.batches.value
+
+    def as_dict(self) -> dict:
+        """What the summary says of it, once closed."""
+        return {"batches": self.batches.value, "recording_files": self.parts.value, "error": self.error}

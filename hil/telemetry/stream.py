@@ -1,8 +1,8 @@
 """What the telemetry process sends to Rerun, batch by batch, from the run's record (and the stream it sends on).
 
-The tick only writes its row into the Recorder's preallocated arrays (hil.evaluation.records), which
-live in shared memory when telemetry is on. A flusher in its own process
-(`TelemetryProcess`, running `Telemetry`) wakes every `period_s` of wall time, takes the
+The tick only writes its row into the Recorder's ring (hil.evaluation.records), which lives in shared
+memory when telemetry is on; rows the ring overwrote before a batch took them are skipped (DIR/record has them).
+A flusher in its own process (`TelemetryProcess`, running `Telemetry`) wakes every `period_s` of wall time, takes the
 rows written since its last batch and sends them with `rr.send_columns` (one call per
 entity per batch); the 3D scene is sent decimated (every `decimate_3d` ticks). In its own
 process, its Python work and Rerun's encoding never hold the loop's GIL (a thread did:
@@ -27,14 +27,15 @@ from hil.runtime.pose import quaternions_xyzw, rotation
 from hil.telemetry.layout import CABLE_COLOURS, EVENT_LEVELS, blueprint, cable_states
 
 
-def open_stream(mode: str, out_dir: Path, name: str, server_url: str | None = None) -> rr.RecordingStream | None:
-    """The recording stream of a run: save (out_dir/recording.rrd), spawn (a local viewer),
+def open_stream(mode: str, out_dir: Path, name: str, server_url: str | None = None,
+                path: Path | None = None) -> rr.RecordingStream | None:
+    """The recording stream of a run: save (to `path`, default out_dir/recording.rrd), spawn (a local viewer),
     serve (to the Rerun server of `start_server`, on 127.0.0.1 only), off."""
     if mode == "off":
         return None
     stream = rr.RecordingStream("cdpr-hil", recording_id=name)
     if mode == "save":
-        stream.save(str(out_dir / "recording.rrd"), default_blueprint=blueprint())
+        stream.save(str(path or out_dir / "recording.rrd"), default_blueprint=blueprint())
     elif mode == "spawn":
         stream.spawn(default_blueprint=blueprint())
     elif mode == "serve":
@@ -61,6 +62,7 @@ class Telemetry:
         self.events_sent = [0] * len(events)
         self.wall0 = time.time()
         self.batches = 0
+        self.rows_skipped = 0
 
     # -- static scene -------------------------------------------------------------------
 
@@ -88,6 +90,9 @@ class Telemetry:
 
     def flush(self) -> None:
         n = self.rec.count
+        if self.sent < self.rec.oldest:       # the ring went round before this batch: those rows are not sent
+            self.rows_skipped += self.rec.oldest - self.sent
+            self.sent = self.rec.oldest
         k0 = self.sent
         if n > k0:
             self._send_rows(k0, n)
@@ -106,7 +111,7 @@ class Telemetry:
                                  columns=rr.Scalars.columns(scalars=values))
 
     def _send_rows(self, k0: int, k1: int) -> None:
-        sl = {k: a[k0:k1] for k, a in self.rec.arrays.items()}
+        sl = self.rec.rows(k0, k1)
         dtau = sl["tau_m"] - sl["tau_d"]
         for i in range(8):
             c = f"cable_{i + 1}"

@@ -1,0 +1,236 @@
+"""The run's full-rate record on disk: the ring's rows written as Parquet parts while the run goes on, read back whole,
+by time window, or part by part.
+
+DIR/record/part-00000.parquet, part-00001.parquet, ...: `chunk_rows` rows each (the last one fewer), one row per tick,
+columns as Recorder.SHAPES with a vector column `key` of d values split into `key_1` .. `key_d` (1-based: cable i is
+`tau_m_i`). `pandas.read_parquet("DIR/record")` reads the whole run. A part is written to a temporary name and renamed,
+so a part that exists is whole.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from hil.evaluation.records import Recorder, Rows
+
+FOLDER = "record"
+COMPRESSION = "zstd"
+
+
+def part_path(folder: Path, index: int) -> Path:
+    return folder / f"part-{index:05d}.parquet"
+
+
+def column_names(key: str) -> list[str]:
+    """The Parquet columns of record column `key`: itself for a scalar, key_1 .. key_d for d values."""
+    shape = Recorder.SHAPES[key]
+    return [key] if not shape else [f"{key}_{i + 1}" for i in range(shape[0])]
+
+
+def to_table(rows: Rows) -> pa.Table:
+    """Rows as an Arrow table of float64 columns (vector columns split)."""
+    cols: dict[str, np.ndarray] = {}
+    for key, a in rows.items():
+        for i, name in enumerate(column_names(key)):
+            cols[name] = a if a.ndim == 1 else np.ascontiguousarray(a[:, i])
+    return pa.table(cols)
+
+
+def from_table(table: pa.Table, keys: Sequence[str]) -> Rows:
+    """The record columns `keys` of an Arrow table written by to_table ((n,) or (n, d) arrays, writable)."""
+    out = Rows()
+    for key in keys:
+        names = column_names(key)
+        cols = [table.column(n).to_numpy() for n in names]
+        out[key] = cols[0].copy() if not Recorder.SHAPES[key] else np.column_stack(cols)     # writable either way
+    return out
+
+
+def write_part(path: Path, rows: Rows) -> None:
+    """One part, whole or not at all (a temporary file renamed); OSError as the disk gives it."""
+    tmp = path.with_suffix(".tmp")
+    try:
+        pq.write_table(to_table(rows), tmp, compression=COMPRESSION)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+class ChunkWriter:
+    """A thread that takes the ring's rows a chunk at a time as they fill (and the rest at close()): each chunk goes
+    into `stats` (the summary's whole-run figures: hil.evaluation.summary.RunStats) and into its part on disk.
+
+    Whatever goes wrong is kept, not raised: `error` (the first failure: a write that failed, or the ring overtaking
+    the writer); after a failed write, chunks still reach `stats` but no more parts are written. `written`: the rows
+    in parts (0..written-1), `taken`: the rows the stats saw. The loop's supervisor reads `error` to stop the robot
+    (hil.runtime.supervisor.Supervisor.idle)."""
+
+    def __init__(self, rec: Recorder, folder: Path, chunk_rows: int, stats=None, poll_s: float = 0.05):
+        if not 0 < chunk_rows <= rec.capacity // 2:
+            raise ValueError(f"chunk_rows {chunk_rows} must be in 1..{rec.capacity // 2} (half the ring)")
+        self.rec, self.folder, self.chunk_rows, self.stats, self.poll_s = rec, folder, chunk_rows, stats, poll_s
+        self.written = self.taken = self.parts = 0
+        self.error: str | None = None
+        self._write_failed = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="record-writer", daemon=True)
+
+    def start(self) -> ChunkWriter:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._thread.start()
+        return self
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.poll_s):
+            self._take_ready(final=False)
+
+    def _take_ready(self, final: bool) -> None:
+        """Every whole chunk the ring holds (at the end, the rest too) into the stats and its part."""
+        while True:
+            count = self.rec.count
+            if count - self.taken < (1 if final else self.chunk_rows):
+                return
+            if self.taken < self.rec.oldest:         # overwritten before taken: the writer fell behind
+                self.error = self.error or f"the record writer fell {count - self.taken} rows behind the loop"
+                self._write_failed = True
+                self.taken = self.rec.oldest
+            k1 = min(count, self.taken + self.chunk_rows)
+            rows = self.rec.rows(self.taken, k1)
+            if self.stats is not None:
+                self.stats.add(rows)
+            self.taken = k1
+            if self._write_failed:
+                continue
+            path = part_path(self.folder, self.parts)
+            try:
+                write_part(path, rows)
+            except OSError as exc:
+                why = os.strerror(exc.errno) if exc.errno else str(exc)    # Arrow's strerror is a sentence
+                self.error, self._write_failed = f"{path}: {why}", True
+                continue
+            self.parts += 1
+            self.written = k1
+
+    def close(self) -> None:
+        """Stop the thread and take what is left."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        self._take_ready(final=True)
+
+    @property
+    def rows_lost(self) -> int:
+        """Rows of the run in no part."""
+        return self.rec.count - self.written
+
+    def as_dict(self) -> dict:
+        return {"folder": FOLDER, "parts": self.parts, "rows_written": self.written, "rows_lost": self.rows_lost,
+                "error": self.error}
+
+
+@dataclass(frozen=True)
+class Part:
+    path: Path
+    rows: int
+    t_min: float
+    t_max: float
+
+
+def _part(path: Path) -> Part:
+    meta = pq.ParquetFile(path).metadata
+    t_col = meta.schema.names.index("t")
+    stats = [meta.row_group(g).column(t_col).statistics for g in range(meta.num_row_groups)]
+    t_min = min((s.min for s in stats if s is not None and s.has_min_max), default=np.nan)
+    t_max = max((s.max for s in stats if s is not None and s.has_min_max), default=np.nan)
+    return Part(path, meta.num_rows, t_min, t_max)
+
+
+class RunRecord:
+    """A run's record read back from DIR/record: column by column (the whole run), by window, or part by part."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.part_files = [_part(p) for p in sorted(folder.glob("part-*.parquet"))]
+        self._cache: dict[str, np.ndarray] = {}
+
+    @property
+    def count(self) -> int:
+        return sum(p.rows for p in self.part_files)
+
+    @property
+    def t_end(self) -> float:
+        """The last row's t (NaN with no rows)."""
+        return self.part_files[-1].t_max if self.part_files else np.nan
+
+    def parts(self, keys: Sequence[str]) -> Iterator[Rows]:
+        """Each part's columns `keys`, in order (one part in memory at a time)."""
+        for p in self.part_files:
+            yield from_table(pq.read_table(p.path, columns=[n for k in keys for n in column_names(k)]), keys)
+
+    def window(self, t0: float, t1: float, keys: Sequence[str]) -> Rows:
+        """The rows with t0 <= t <= t1 (read from the parts that overlap it; `t` always included)."""
+        keys = ("t", *[k for k in keys if k != "t"])
+        names = [n for k in keys for n in column_names(k)]
+        tables = [pq.read_table(p.path, columns=names) for p in self.part_files if p.t_max >= t0 and p.t_min <= t1]
+        if not tables:
+            return Rows({k: np.empty((0, *Recorder.SHAPES[k])) for k in keys})
+        rows = from_table(pa.concat_tables(tables), keys)
+        keep = (rows["t"] >= t0) & (rows["t"] <= t1)
+        return Rows({k: v[keep] for k, v in rows.items()})
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        """Column `key` over the whole run ((n,) or (n, d)): for runs that fit in memory (tests, plots)."""
+        if key not in self._cache:
+            parts = [p[key] for p in self.parts((key,))]
+            self._cache[key] = np.concatenate(parts) if parts else np.empty((0, *Recorder.SHAPES[key]))
+        return self._cache[key]
+
+
+class RunRows:
+    """A run's rows wherever they are: in the parts written (rows 0..written-1), then in the ring; the interface of
+    a Recorder (count, t_end, parts, window, columns by name) for the summary, the tests and the plots."""
+
+    def __init__(self, disk: RunRecord, ring: Recorder, written: int):
+        self.disk, self.ring, self.written = disk, ring, written
+
+    @property
+    def count(self) -> int:
+        return self.ring.count
+
+    @property
+    def t_end(self) -> float:
+        return self.ring.t_end
+
+    def _tail(self, keys: Sequence[str]) -> Rows:
+        return self.ring.rows(max(self.written, self.ring.oldest), self.ring.count, keys)
+
+    def parts(self, keys: Sequence[str]) -> Iterator[Rows]:
+        yield from self.disk.parts(keys)
+        tail = self._tail(keys)
+        if tail.count:
+            yield tail
+
+    def window(self, t0: float, t1: float, keys: Sequence[str]) -> Rows:
+        keys = ("t", *[k for k in keys if k != "t"])
+        head, tail = self.disk.window(t0, t1, keys), self._tail(keys)
+        keep = (tail["t"] >= t0) & (tail["t"] <= t1)
+        return Rows({k: np.concatenate((head[k], tail[k][keep])) for k in keys})
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        """Column `key` over the whole run: for runs that fit in memory (tests, plots)."""
+        return np.concatenate([p[key] for p in self.parts((key,))] or [np.empty((0, *Recorder.SHAPES[key]))])
+
+
+def rewrite_parts(record: RunRecord, update) -> None:
+    """Each part replaced by update(its rows, all columns), one part at a time (the plant process's truth merged)."""
+    keys = tuple(Recorder.SHAPES)
+    for p, rows in zip(record.part_files, record.parts(keys), strict=True):
+        write_part(p.path, update(rows))

@@ -1,0 +1,230 @@
+"""The run's record: the ring in memory, its Parquet parts on disk, the summary computed from either."""
+
+from __future__ import annotations
+
+import errno
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from hil.evaluation import chunks
+from hil.evaluation.chunks import ChunkWriter, RunRecord, RunRows
+from hil.evaluation.records import Recorder
+from hil.evaluation.summary import Quantiles, RunStats, build_summary, collision_records, run_stats
+from hil.runtime.loop import LoopResult
+from hil.scenario import Collision, Scenario
+
+
+def fill(rec: Recorder, k0: int, k1: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Rows k0..k1-1 written into the ring as the loop would (slot k % capacity), t = k ms; what was written."""
+    written = {}
+    for key, shape in Recorder.SHAPES.items():
+        values = rng.normal(size=(k1 - k0, *shape))
+        if key == "t":
+            values = np.arange(k0, k1) * 1e-3
+        for j, k in enumerate(range(k0, k1)):
+            rec.arrays[key][k % rec.capacity] = values[j]
+        written[key] = values
+    rec.count = k1
+    return written
+
+
+def test_the_ring_gives_back_the_rows_it_holds_in_order_and_refuses_the_others():
+    rng = np.random.default_rng(1)
+    rec = Recorder(100)
+    truth = fill(rec, 0, 70, rng)
+    truth2 = fill(rec, 70, 230, rng)          # round the ring more than once
+    full = {k: np.concatenate((truth[k], truth2[k])) for k in truth}
+    assert rec.oldest == 130
+    for k0, k1 in ((130, 230), (150, 199), (199, 201), (229, 230), (180, 180)):
+        rows = rec.rows(k0, k1)
+        for key in Recorder.SHAPES:
+            np.testing.assert_array_equal(rows[key], full[key][k0:k1])
+    np.testing.assert_array_equal(rec["tau_m"], full["tau_m"][130:])
+    assert rec.t_end == pytest.approx(0.229)
+    for k0, k1 in ((129, 140), (200, 231)):
+        with pytest.raises(ValueError, match="not in the ring"):
+            rec.rows(k0, k1)
+
+
+def test_a_row_with_nothing_controlled_clears_what_the_slot_held_before():
+    """A ring slot is reused: a tick without control output must not show the control of capacity ticks ago."""
+    from types import SimpleNamespace
+
+    rec = Recorder(4)
+    rng = np.random.default_rng(2)
+    fill(rec, 0, 4, rng)
+    meas = SimpleNamespace(q=np.zeros(8), tau=np.zeros(8), encoder_age=np.zeros(8), tension_age=np.zeros(8))
+    sig = SimpleNamespace(g=np.zeros(8), f_eq=0.0, state=SimpleNamespace(code=0), collided=0)
+    act = SimpleNamespace(tau_max=np.zeros(8), gamma_c_scale=np.ones(8), q_offset=np.zeros(8))
+    tick = SimpleNamespace(control=None, command=np.zeros(8), action=act, signals=sig)
+    rec.record(4, 0.004, 0.004, meas, tick, [0.0] * 4, 0.0, False)
+    row = rec.rows(4, 5)
+    for key in Recorder.CONTROL_KEYS:
+        assert np.isnan(row[key]).all(), key
+    assert row["traj_t"][0] == rec.rows(3, 4)["traj_t"][0]       # the trajectory's clock stood still
+
+
+def test_parts_on_disk_read_back_bit_for_bit_and_by_pandas(tmp_path):
+    rng = np.random.default_rng(3)
+    rec = Recorder(1000)
+    writer = ChunkWriter(rec, tmp_path / "record", 300, RunStats())
+    writer.folder.mkdir()
+    written = {k: [] for k in Recorder.SHAPES}
+    for k0 in range(0, 2450, 50):                       # the ring goes round twice while the writer keeps up
+        w = fill(rec, k0, k0 + 50, rng)
+        for k in written:
+            written[k].append(w[k])
+        writer._take_ready(final=False)                 # what the writer's thread does every 50 ms
+    writer.close()
+    assert writer.error is None and writer.written == 2450 and writer.parts == 9 and writer.rows_lost == 0
+    full = {k: np.concatenate(v) for k, v in written.items()}
+    disk = RunRecord(tmp_path / "record")
+    assert disk.count == 2450 and [p.rows for p in disk.part_files] == [300] * 8 + [50]
+    for key in Recorder.SHAPES:
+        np.testing.assert_array_equal(disk[key], full[key])
+    win = disk.window(0.6, 1.25, ("tension_true",))
+    keep = (full["t"] >= 0.6) & (full["t"] <= 1.25)
+    np.testing.assert_array_equal(win["tension_true"], full["tension_true"][keep])
+    frame = pd.read_parquet(tmp_path / "record")
+    assert len(frame) == 2450 and "tau_m_8" in frame.columns and "stage_s_4" in frame.columns
+    np.testing.assert_array_equal(frame["tau_m_3"].to_numpy(), full["tau_m"][:, 2])
+
+
+def test_a_part_that_cannot_be_written_is_said_and_the_stats_still_see_every_row(tmp_path, monkeypatch):
+    rng = np.random.default_rng(4)
+    rec = Recorder(1000)
+    stats = RunStats()
+    writer = ChunkWriter(rec, tmp_path / "record", 200, stats)
+    writer.folder.mkdir()
+    real = chunks.write_part
+
+    def second_fails(path, rows):
+        if path.name == "part-00001.parquet":
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(path, rows)
+
+    monkeypatch.setattr(chunks, "write_part", second_fails)
+    fill(rec, 0, 700, rng)
+    writer.close()
+    assert writer.error == f"{tmp_path / 'record' / 'part-00001.parquet'}: No space left on device"
+    assert writer.written == 200 and writer.rows_lost == 500 and stats.rows == 700
+    rows = RunRows(RunRecord(writer.folder), rec, writer.written)       # the rest from the ring
+    np.testing.assert_array_equal(rows["t"], np.arange(700) * 1e-3)
+
+
+def test_a_writer_overtaken_by_the_ring_says_so():
+    rec = Recorder(100)
+    writer = ChunkWriter(rec, None, 50, RunStats())
+    fill(rec, 0, 250, np.random.default_rng(5))
+    writer._write_failed = True                        # (no folder: only the stats take chunks)
+    writer._take_ready(final=True)
+    assert writer.error == "the record writer fell 250 rows behind the loop"
+    assert writer.taken == 250 and writer.stats.rows == 100
+
+
+def test_quantiles_agree_with_numpy_to_their_resolution():
+    rng = np.random.default_rng(6)
+    values = np.concatenate((rng.lognormal(np.log(2e-4), 0.5, 50000), rng.uniform(1e-3, 5e-2, 500), [0.0, 3.0]))
+    qs = Quantiles()
+    for part in np.array_split(values, 7):
+        qs.add(part)
+    for q in (1, 50, 90, 99, 99.9):
+        assert qs.percentile(q) == pytest.approx(np.percentile(values, q), rel=3e-4)
+    assert qs.percentile(100) == 3.0 and Quantiles().percentile(50) is None
+
+
+def summary_of(rec, stats=None) -> dict:
+    from hil.evaluation.summary import RunFacts
+
+    sc = Scenario(name="s", seed=1, duration=2.4, collisions=[
+        Collision(cable=3, start=0.5, position=0.5, depth=0.1, ramp=0.2, hold=0.2, release=0.2)])
+    events = [{"t": 0.61, "kind": "detected", "cable": 3}, {"t": 0.61, "kind": "identified", "cable": 3},
+              {"t": 1.9, "kind": "end_detected", "cable": 3}]
+    facts = RunFacts(1e-3, 0, 0, events, "running", {}, {})
+    return build_summary(rec, LoopResult(rec.count, 1.0, 0), "lockstep", sc, facts, stats)
+
+
+def pressed(rec: Recorder, rng) -> None:
+    """A record with sane values: cable 3 touched from 0.5 s to 1.1 s."""
+    fill(rec, 0, 2400, rng)
+    t = np.arange(2400) * 1e-3
+    on = (t + 1e-3 >= 0.5) & (t + 1e-3 < 1.1)
+    a = rec.arrays
+    a["contact_cable"][:2400] = np.where(on, 3, 0)
+    a["contact_force"][:2400] = np.where(on, 8.0 * np.sin(np.pi * (t - 0.5) / 0.6).clip(0), 0.0)
+    a["safety_state"][:2400] = np.where((t >= 0.61) & (t < 1.9), 2, 0)
+    a["stage_s"][:2400] = np.abs(a["stage_s"][:2400]) * 1e-4
+
+
+def test_the_summary_from_parts_is_the_summary_from_one_record(tmp_path):
+    """One run's rows, once as one record in memory, once as 7 parts on disk plus the ring's tail, and once
+    through the writer's stats: one summary."""
+    rng = np.random.default_rng(7)
+    whole = Recorder(2400)
+    pressed(whole, rng)
+    rec = Recorder(1000)
+    stats = RunStats()
+    writer = ChunkWriter(rec, tmp_path / "record", 350, stats)
+    writer.folder.mkdir()
+    for k0 in range(0, 2400, 350):
+        k1 = min(2400, k0 + 350)
+        rows = whole.rows(k0, k1)
+        for key, v in rows.items():
+            for j, k in enumerate(range(k0, k1)):
+                rec.arrays[key][k % rec.capacity] = v[j]
+        rec.count = k1
+        writer._take_ready(final=False)
+    rows = RunRows(RunRecord(writer.folder), rec, writer.written)       # 6 parts, 300 rows in the ring
+    assert writer.parts == 6 and rec.count - writer.written == 300
+    expected = summary_of(whole)
+    assert expected["collisions"][0]["peak_contact_force_n"] == pytest.approx(8.0, abs=0.01)
+    assert summary_of(rows) == expected
+    writer.close()
+    assert summary_of(rows, stats) == expected == summary_of(RunRows(RunRecord(writer.folder), rec, writer.written))
+    assert run_stats(whole).rows == stats.rows == 2400
+
+
+def test_collision_windows_match_the_whole_record():
+    """collision_records reads windows; on a record of sane presses it gives what a whole-record scan gives."""
+    rng = np.random.default_rng(8)
+    rec = Recorder(2400)
+    pressed(rec, rng)
+    sc = Scenario(name="s", seed=1, duration=2.4, collisions=[
+        Collision(cable=3, start=0.5, position=0.5, depth=0.1, ramp=0.2, hold=0.2, release=0.2)])
+    (c,), false = collision_records(rec, sc, [{"t": 0.61, "kind": "detected", "cable": 3}], 1e-3)
+    t = np.arange(2400) * 1e-3 + 1e-3
+    touching = rec["contact_cable"] == 3
+    assert c["t_end_true"] == pytest.approx(t[touching].max()) and false == 0
+    contact = (t >= 0.5) & (t <= c["t_end_true"] + 1.0)
+    assert c["peak_tension_n"] == pytest.approx(np.nanmax(rec["tension_true"][contact, 2]), abs=0.005)
+    assert c["tension_after_5s_n"] is None                        # the run ended before 5.61 s
+
+
+def test_a_part_that_fails_mid_run_is_a_protective_stop_and_the_summary_is_whole(cfg, tmp_path, monkeypatch):
+    """Parts of 1 s; the second cannot be written: the run goes on to its end in a protective stop that says why,
+    every row is in the summary's figures, and the parts that were written read back."""
+    from hil.run import run
+
+    real = chunks.write_part
+
+    def second_fails(path, rows):
+        if path.name == "part-00001.parquet":
+            raise OSError(errno.EIO, "Input/output error")
+        real(path, rows)
+
+    monkeypatch.setattr(chunks, "write_part", second_fails)
+    small = cfg.model_copy(update={"record": cfg.record.model_copy(update={"ring_s": 3.0, "chunk_s": 1.0})})
+    out = run(small, Scenario(name="eio", seed=1, duration=5.0), tmp_path / "run", rerun_mode="off")
+    s = out.summary
+    part = tmp_path / "run" / "record" / "part-00001.parquet"
+    (stop,) = [e for e in s["events"] if e["kind"] == "protective_stop"]
+    assert stop["reason"] == (f"the run's record not written ({part}: Input/output error): "
+                              "the run's record is incomplete")
+    assert 2.0 <= stop["t"] <= 3.0, stop                  # the thread looks every 50 ms of wall time
+    assert [e["what"] for e in s["events"] if e["kind"] == "record_failed"] == ["the run's record"]
+    assert s["record"] == {"folder": "record", "parts": 1, "rows_written": 1000, "rows_lost": 4000,
+                           "error": f"{part}: Input/output error"}
+    assert s["ticks"] == 5000 and s["duration_s"] == 5.0 and s["tracking"]["position_max_mm"] is not None
+    assert RunRecord(tmp_path / "run" / "record").count == 1000
