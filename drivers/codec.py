@@ -7,7 +7,12 @@ which packs and unpacks a whole frame in one call; any other message falls back
 to cantools. Tests check the two against each other on random values.
 
 Signals are named KIND_<cable> (TORQUE_3, ENCODER_7, TENSION_1); a message maps
-to a kind and the 0-based cable indices of its signals, in signal order.
+to a kind and the 0-based cable indices of its signals, in signal order. A message
+may also carry an end-to-end protection (E2E): a signal named <ANY>_COUNTER (a rolling
+counter) and one named <ANY>_CRC (one whole byte: CRC-8 SAE J1850, the CRC of AUTOSAR's
+E2E profile 1, over the frame id's two bytes and every other byte of the frame). Such a
+message is packed as one little-endian bit field (any signal lengths), still in one call
+per frame.
 """
 
 from __future__ import annotations
@@ -23,6 +28,42 @@ import numpy as np
 from .errors import LayoutError
 
 _CABLE_SIGNAL = re.compile(r"^(TORQUE|ENCODER|TENSION)_([1-8])$")
+_E2E_SIGNAL = re.compile(r"^[A-Z0-9_]*_(COUNTER|CRC)$")
+
+
+def _crc8_table() -> list[int]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return table
+
+
+_CRC8 = _crc8_table()
+
+
+def crc8_sae_j1850(data: bytes) -> int:
+    """CRC-8 SAE J1850 (polynomial 0x1D, initial value and final XOR 0xFF; its check value on b"123456789" is
+    0x4B), the CRC of AUTOSAR's E2E profile 1."""
+    crc = 0xFF
+    for b in data:
+        crc = _CRC8[crc ^ b]
+    return crc ^ 0xFF
+
+
+@dataclass(frozen=True)
+class E2E:
+    """Where a message carries its rolling counter (bit start, length) and its CRC byte."""
+
+    counter_start: int
+    counter_bits: int
+    crc_byte: int
+
+    @property
+    def modulo(self) -> int:
+        return 1 << self.counter_bits
 _FORMATS = {(8, False): "B", (8, True): "b", (16, False): "H", (16, True): "h", (32, False): "I", (32, True): "i"}
 
 
@@ -44,11 +85,15 @@ class MessageCodec:
     cycle_time_ms: int | None
     message: cantools.database.can.Message
     _struct: struct.Struct | None
+    e2e: E2E | None = None
+    _bits: tuple[tuple[int, int, bool], ...] | None = None     # (start, length, signed) per value: the bit-field path
 
     @classmethod
     def from_message(cls, m: cantools.database.can.Message) -> MessageCodec:
-        """Raises ValueError for a message that mixes cable signals with others, or a signal of scale 0."""
-        sigs = sorted(m.signals, key=lambda s: s.start)
+        """Raises ValueError for a message that mixes cable signals with others, a signal of scale 0, or an E2E
+        pair that is not a little-endian counter and one whole byte of CRC."""
+        e2e_sigs = {_E2E_SIGNAL.match(s.name).group(1): s for s in m.signals if _E2E_SIGNAL.match(s.name)}
+        sigs = sorted((s for s in m.signals if not _E2E_SIGNAL.match(s.name)), key=lambda s: s.start)
         zero = [s.name for s in sigs if not s.scale]
         if zero:
             raise ValueError(f"signal {zero[0]} has scale 0: every value would decode the same")
@@ -57,6 +102,7 @@ class MessageCodec:
             raise ValueError(f"{m.name}: mixes cable signals with others")
         kind = kinds.pop()
         cables = tuple(int(_CABLE_SIGNAL.match(s.name).group(2)) - 1 for s in sigs) if kind else ()
+        e2e = _e2e_of(m, e2e_sigs) if e2e_sigs else None
         fmt, pos = "<", 0
         for s in sigs:
             code = _FORMATS.get((s.length, s.is_signed))
@@ -67,12 +113,17 @@ class MessageCodec:
             pos += s.length
         if fmt and pos < 8 * m.length:
             fmt += f"{m.length - pos // 8}x"
+        bits = None
+        if e2e is not None:
+            if any(s.byte_order != "little_endian" for s in sigs):
+                raise ValueError(f"{m.name}: an E2E-protected message must be little-endian throughout")
+            fmt, bits = "", tuple((s.start, s.length, s.is_signed) for s in sigs)
         lo = np.array([-(2 ** (s.length - 1)) if s.is_signed else 0 for s in sigs], float)
         hi = np.array([2 ** (s.length - 1) - 1 if s.is_signed else 2**s.length - 1 for s in sigs], float)
         return cls(
             m.frame_id, m.name, m.length, kind, cables,
             np.array([s.scale for s in sigs], float), np.array([s.offset for s in sigs], float),
-            lo, hi, m.cycle_time, m, struct.Struct(fmt) if fmt else None,
+            lo, hi, m.cycle_time, m, struct.Struct(fmt) if fmt else None, e2e, bits,
         )
 
     def __post_init__(self) -> None:
@@ -81,34 +132,82 @@ class MessageCodec:
 
     @property
     def signal_names(self) -> list[str]:
-        return [s.name for s in sorted(self.message.signals, key=lambda s: s.start)]
+        """The value signals (not the E2E pair), in signal order."""
+        return [s.name for s in sorted(self.message.signals, key=lambda s: s.start) if not _E2E_SIGNAL.match(s.name)]
 
-    def encode(self, values: np.ndarray) -> bytes:
-        """Physical values, in signal order, saturated to the signals' raw range."""
+    def encode(self, values: np.ndarray, counter: int = 0, protect: bool = True) -> bytes:
+        """Physical values, in signal order, saturated to the signals' raw range; with E2E, the rolling counter
+        (taken modulo its range) and the CRC (protect=False: counter and CRC bytes left 0, as a node that does not
+        know the protection would send)."""
         raw = np.clip(np.rint((np.asarray(values, float) - self.offset) / self.scale), self.raw_min, self.raw_max)
         if self._struct is not None:
             return self._struct.pack(*raw.astype(np.int64).tolist())
+        if self._bits is not None:
+            word = 0
+            for r, (start, length, _signed) in zip(raw.astype(np.int64).tolist(), self._bits, strict=True):
+                word |= (r & ((1 << length) - 1)) << start
+            e2e = self.e2e
+            if e2e is not None and protect:
+                word |= (counter % e2e.modulo) << e2e.counter_start
+            data = bytearray(word.to_bytes(self.length, "little"))
+            if e2e is not None and protect:
+                data[e2e.crc_byte] = self.crc_of(data)
+            return bytes(data)
         return self.message.encode(dict(zip(self.signal_names, raw * self.scale + self.offset, strict=True)))
+
+    def crc_of(self, data: bytes | bytearray) -> int:
+        """The E2E CRC of a frame's data: over the frame id (2 bytes, little-endian) and every byte but the CRC's."""
+        k = self.e2e.crc_byte
+        return crc8_sae_j1850(self.frame_id.to_bytes(2, "little") + bytes(data[:k]) + bytes(data[k + 1:]))
+
+    def protection(self, data: bytes | bytearray) -> tuple[int, bool]:
+        """An E2E frame's rolling counter and whether its CRC holds (FrameError on a frame of the wrong length)."""
+        if len(data) != self.length:
+            raise FrameError(f"{self.name}: {len(data)} bytes, expected {self.length}")
+        e2e = self.e2e
+        counter = (int.from_bytes(data, "little") >> e2e.counter_start) & (e2e.modulo - 1)
+        return counter, data[e2e.crc_byte] == self.crc_of(data)
 
     def decode_values(self, data: bytes | bytearray) -> tuple[list[float], bool]:
         """decode as a list of floats, and whether every value is finite for sure (the struct path's integers
         are); the same numbers as `decode`. FrameError on a frame of the wrong length."""
-        if self._struct is None:
+        if self._struct is None and self._bits is None:
             values = self.decode(data)
             return values.tolist(), bool(np.all(np.isfinite(values)))
         if len(data) != self.length:
             raise FrameError(f"{self.name}: {len(data)} bytes, expected {self.length}")
-        return [r * s + o for r, s, o in zip(self._struct.unpack(bytes(data)), self._scale, self._offset,
-                                             strict=True)], True
+        return [r * s + o for r, s, o in zip(self._raw(data), self._scale, self._offset, strict=True)], True
+
+    def _raw(self, data: bytes | bytearray) -> tuple[int, ...] | list[int]:
+        """The raw integers of a frame of the right length (struct or bit-field path)."""
+        if self._struct is not None:
+            return self._struct.unpack(bytes(data))
+        word, out = int.from_bytes(data, "little"), []
+        for start, length, signed in self._bits:
+            v = (word >> start) & ((1 << length) - 1)
+            out.append(v - (1 << length) if signed and v >> (length - 1) else v)
+        return out
 
     def decode(self, data: bytes | bytearray) -> np.ndarray:
         """Physical values in signal order; FrameError on a frame of the wrong length."""
         if len(data) != self.length:
             raise FrameError(f"{self.name}: {len(data)} bytes, expected {self.length}")
-        if self._struct is not None:
-            return np.array(self._struct.unpack(bytes(data)), float) * self.scale + self.offset
+        if self._struct is not None or self._bits is not None:
+            return np.array(self._raw(data), float) * self.scale + self.offset
         d = self.message.decode(bytes(data), decode_choices=False, scaling=True)
         return np.array([float(d[n]) for n in self.signal_names])
+
+
+def _e2e_of(m: cantools.database.can.Message, pair: dict) -> E2E:
+    """The E2E of a message with <ANY>_COUNTER and <ANY>_CRC signals; ValueError if they are not usable."""
+    counter, crc = pair.get("COUNTER"), pair.get("CRC")
+    if counter is None or crc is None:
+        raise ValueError(f"{m.name}: an E2E protection needs both a _COUNTER and a _CRC signal")
+    if (crc.length != 8 or crc.start % 8 or crc.byte_order != "little_endian" or crc.is_signed
+            or counter.byte_order != "little_endian" or counter.is_signed or not 2 <= counter.length <= 8):
+        raise ValueError(f"{m.name}: the E2E CRC must be one whole unsigned byte and the counter 2..8 unsigned "
+                         "little-endian bits")
+    return E2E(counter.start, counter.length, crc.start // 8)
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,9 @@ Supervisor side: the encoder and dynamometer readers (latest value and the time
 of the latest frame per cable, so every sensor's age is known) and the
 motor-torque writer. Plant side: their counterparts (torque reader, encoder and
 dynamometer writers). Frames that cannot be used are counted, never fatal:
-unknown ids, wrong lengths, values that are not finite, error frames. On the
+unknown ids, wrong lengths, values that are not finite, error frames, and for an
+E2E-protected message (the torque frames) a bad CRC or a counter out of sequence:
+such a frame is ignored, as a safety-rated drive does, and the last good one holds. On the
 supervisor side every decoded value is also checked against what its sensor can
 give (`SensorChecks`): a tension outside the dynamometer's range, a tension frozen
 on one value for longer than noise allows, an encoder step faster than the drum can
@@ -25,6 +27,7 @@ from .codec import FrameError, Layout, MessageCodec
 
 N = 8
 MAX_FRAMES_PER_READ = 256     # a read takes at most this many frames (about 30 ticks' worth); the rest waits
+MAX_COUNTER_STEP = 3          # an E2E frame's counter may run 1..3 ahead of the last one taken (2 frames lost)
 
 
 @dataclass
@@ -40,6 +43,8 @@ class FrameCounters:
     extended_id: int = 0          # extended-id frames (the layout's ids are standard: never decoded as ours)
     remote_frames: int = 0
     flooded_reads: int = 0        # reads that stopped at MAX_FRAMES_PER_READ with frames still waiting
+    bad_crc: int = 0              # E2E frames whose CRC does not hold: ignored
+    out_of_sequence: int = 0      # E2E frames repeated, or too far ahead of the last one taken: ignored
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -146,6 +151,8 @@ class Endpoint:
         self._tx = {m.frame_id: (m, buses[layout.channel_of[m.frame_id]]) for m in layout.messages.values()}
         self._tx_ids: frozenset[int] = frozenset()      # the ids this endpoint sends (set by each side)
         self.foreign_last: tuple[int, str] | None = None  # (id, channel) of the last frame a second talker sent
+        self._tx_counter: dict[int, int] = {}     # E2E: the next rolling counter per id sent
+        self._rx_counter: dict[int, int] = {}     # E2E: the counter of the last frame taken per id received
         # A bus's own no-wait receive where it has one (hil.drivers.inprocess), python-can's recv otherwise.
         self._receivers = [(name, getattr(bus, "recv_nowait", None) or (lambda bus=bus: bus.recv(timeout=0.0)))
                            for name, bus in buses.items()]
@@ -154,10 +161,16 @@ class Endpoint:
         """Ticks between two frames of a periodic (status) message."""
         return max(1, round((codec.cycle_time_ms or 0) * self.rate_hz / 1000.0))
 
-    def _send(self, codec: MessageCodec, values: np.ndarray, now: float) -> None:
+    def _send(self, codec: MessageCodec, values: np.ndarray, now: float, protect: bool = True) -> None:
+        """One frame of `codec` with `values`; an E2E message with the next rolling counter and its CRC (protect=False:
+        without them, as a node that does not know the protection)."""
         _, bus = self._tx[codec.frame_id]
+        counter = 0
+        if codec.e2e is not None:
+            counter = self._tx_counter.get(codec.frame_id, 0)
+            self._tx_counter[codec.frame_id] = (counter + 1) % codec.e2e.modulo
         msg = can.Message(
-            arbitration_id=codec.frame_id, data=codec.encode(values), is_extended_id=False,
+            arbitration_id=codec.frame_id, data=codec.encode(values, counter, protect), is_extended_id=False,
             timestamp=now, channel=self.layout.channel_of[codec.frame_id], is_rx=False,
         )
         try:
@@ -200,6 +213,8 @@ class Endpoint:
                     self.counters.unknown_id += 1
                     continue
                 try:
+                    if codec.e2e is not None and not self._in_sequence(codec, msg.data):
+                        continue
                     values, finite = codec.decode_values(msg.data)
                 except FrameError:
                     self.counters.bad_length += 1
@@ -210,6 +225,21 @@ class Endpoint:
                 yield codec, values
         if budget == 0:
             c.flooded_reads += 1
+
+
+    def _in_sequence(self, codec: MessageCodec, data: bytes | bytearray) -> bool:
+        """An E2E frame's check: its CRC holds and its counter is 1..MAX_COUNTER_STEP past the last one taken (any,
+        for the first); counted when not. FrameError on a frame of the wrong length."""
+        counter, crc_ok = codec.protection(data)
+        if not crc_ok:
+            self.counters.bad_crc += 1
+            return False
+        last = self._rx_counter.get(codec.frame_id)
+        if last is not None and not 1 <= (counter - last) % codec.e2e.modulo <= MAX_COUNTER_STEP:
+            self.counters.out_of_sequence += 1
+            return False
+        self._rx_counter[codec.frame_id] = counter
+        return True
 
 
 class SupervisorEndpoint(Endpoint):

@@ -21,18 +21,46 @@ def layout(cfg):
 
 
 def test_every_message_has_the_fast_path(layout):
-    assert all(m._struct is not None for m in layout.messages.values())
+    assert all(m._struct is not None or m._bits is not None for m in layout.messages.values())
+    assert {m.name for m in layout.messages.values() if m.e2e is not None} == {"TORQUE_CMD_1_4", "TORQUE_CMD_5_8"}
+
+
+def crc8_bitwise(data: bytes) -> int:
+    """CRC-8 SAE J1850 bit by bit, straight from its definition (poly 0x1D, init 0xFF, final XOR 0xFF)."""
+    crc = 0xFF
+    for byte in data:
+        for bit in range(7, -1, -1):
+            top = ((crc >> 7) ^ (byte >> bit)) & 1
+            crc = ((crc << 1) & 0xFF) ^ (0x1D if top else 0)
+    return crc ^ 0xFF
+
+
+def test_the_crc_is_sae_j1850():
+    from hil.drivers.codec import crc8_sae_j1850
+
+    assert crc8_bitwise(b"123456789") == crc8_sae_j1850(b"123456789") == 0x4B       # the catalogued check value
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 9, 64):
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        assert crc8_sae_j1850(data) == crc8_bitwise(data)
 
 
 @settings(max_examples=300, deadline=None)
 @given(data=st.data())
 def test_fast_codec_equals_cantools(layout, data):
     for m in layout.messages.values():
-        values = [data.draw(st.floats(s.minimum, s.maximum, allow_nan=False)) for s in
-                  sorted(m.message.signals, key=lambda s: s.start)]
-        fast = m.encode(values)
+        sigs = {s.name: s for s in m.message.signals}
+        values = [data.draw(st.floats(sigs[n].minimum, sigs[n].maximum, allow_nan=False)) for n in m.signal_names]
+        counter = data.draw(st.integers(0, 15))
+        fast = m.encode(values, counter)
         raw = np.clip(np.rint((np.array(values) - m.offset) / m.scale), m.raw_min, m.raw_max)
-        ref = m.message.encode(dict(zip(m.signal_names, raw * m.scale + m.offset, strict=True)))
+        fields = dict(zip(m.signal_names, raw * m.scale + m.offset, strict=True))
+        if m.e2e is not None:
+            fields |= {"CMD_COUNTER": counter, "CMD_CRC": 0}
+            unsealed = m.message.encode(fields)
+            fields["CMD_CRC"] = crc8_bitwise(m.frame_id.to_bytes(2, "little") + unsealed[:7])
+            assert m.protection(fast) == (counter, True)
+        ref = m.message.encode(fields)
         assert fast == ref
         decoded = m.message.decode(ref, decode_choices=False)
         assert np.allclose(m.decode(fast), [decoded[n] for n in m.signal_names], rtol=0, atol=1e-9)
@@ -40,7 +68,48 @@ def test_fast_codec_equals_cantools(layout, data):
 
 def test_out_of_range_values_saturate(layout):
     m = layout.by_name("TORQUE_CMD_1_4")
-    assert np.allclose(m.decode(m.encode([100.0, -100.0, 0.0, 1.0])), [32.767, -32.768, 0.0, 1.0])
+    assert np.allclose(m.decode(m.encode([100.0, -100.0, 0.0, 1.0])), [8.19, -8.192, 0.0, 1.0])
+
+
+def test_the_drives_take_only_torque_frames_in_sequence_with_a_good_crc(cfg, layout):
+    """The plant's endpoint (the drives) against hand-made torque frames: a bad CRC, a repeated counter and one
+    too far ahead are ignored and counted (the last good torque holds); 1..3 ahead (frames lost) is taken."""
+    from hil.drivers.bus import open_buses
+
+    buses = open_buses(cfg.can.channels)
+    try:
+        plant = PlantEndpoint(layout, buses)
+        m = layout.by_name("TORQUE_CMD_1_4")
+        talker = open_buses(cfg.can.channels)
+        sent = []
+
+        def send(torque: float, counter: int, tamper: bool = False) -> np.ndarray:
+            data = bytearray(m.encode([torque] * 4, counter))
+            if tamper:
+                data[0] ^= 0x01
+            talker["can0"].send(can.Message(arbitration_id=m.frame_id, data=bytes(data), is_extended_id=False))
+            plant.read(len(sent) * 1e-3)
+            sent.append(torque)
+            return plant.torque.value[:4].copy()
+
+        assert np.allclose(send(1.0, 5), 1.0)                     # the first frame: any counter
+        assert np.allclose(send(2.0, 6), 2.0)
+        assert np.allclose(send(3.0, 6), 2.0)                     # repeated
+        assert np.allclose(send(3.0, 7, tamper=True), 2.0)        # corrupted
+        assert np.allclose(send(4.0, 11), 2.0)                    # 5 ahead: out of sequence
+        assert np.allclose(send(5.0, 9), 5.0)                     # 3 ahead: two frames lost, taken
+        assert np.allclose(send(6.0, 10 + 16 * 3), 6.0)           # modulo 16
+        unprotected = m.encode([7.0] * 4, 11, protect=False)
+        talker["can0"].send(can.Message(arbitration_id=m.frame_id, data=unprotected, is_extended_id=False))
+        plant.read(0.1)
+        assert np.allclose(plant.torque.value[:4], 6.0)
+        c = plant.counters
+        assert (c.bad_crc, c.out_of_sequence) == (2, 2)
+        for b in talker.values():
+            b.shutdown()
+    finally:
+        for b in buses.values():
+            b.shutdown()
 
 
 def test_wrong_length_is_a_frame_error(layout):

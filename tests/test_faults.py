@@ -101,8 +101,8 @@ def test_every_fault_scenario_ends_as_expected_with_nothing_lost():
 
 def test_a_second_talker_on_the_torque_ids_stops_the_supervisor_at_once(cfg, tmp_path):
     """A third party sends +3 N m on every drum from 2 s: the supervisor, which never hears its own frames,
-    sees frames on its own ids and stops at the next tick, naming the id; the emulated drives obeyed them
-    (they have no rolling counter or checksum to tell)."""
+    sees frames on its own ids and stops at the next tick, naming the id; the emulated drives ignore them (no
+    valid CRC: the torque frames' E2E protection), so the platform does not move off its path."""
     sc = Scenario(name="spoof", seed=2, duration=2.5,
                   faults=[Fault(kind="foreign_talker", sensor="motor", start=2.0, duration=0.4, magnitude=3.0)])
     out = run(cfg, sc, tmp_path, rerun_mode="off")
@@ -112,6 +112,11 @@ def test_a_second_talker_on_the_torque_ids_stops_the_supervisor_at_once(cfg, tmp
     assert re.fullmatch(r"a second talker: frame 0x08[01] \(TORQUE_CMD_[15]_[48]\) on can[01] not sent by the "
                         r"supervisor \(\d+ so far\)", stop["reason"]), stop["reason"]
     assert s["can"]["supervisor"]["foreign_own_id"] >= 2 * 400 - 2   # every foreign frame counted
+    plant = s["can"]["plant"]
+    assert plant["bad_crc"] == s["can"]["supervisor"]["foreign_own_id"] and plant["out_of_sequence"] == 0
+    # Obeyed, +3 N m on every drum for 0.4 s turns drum 1 by about 9 rad (0.3 m of cable): the platform would be
+    # metres off; ignored, it is where the stop brought it.
+    assert s["tracking"]["position_max_mm"] < 10.0, s["tracking"]
     with can.LogReader(str(tmp_path / "can.log")) as reader:
         assert sum(1 for _ in reader) == s["can"]["frames_logged"]
 

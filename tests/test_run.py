@@ -76,4 +76,4 @@ def test_the_can_log_gives_back_the_measurements(cfg, short_runs):
         k = round(t * 1000)
         assert np.allclose([q[k][c] for c in range(1, 9)], rec["q"][i], atol=1e-9)
         assert np.allclose([tau[k][c] for c in range(1, 9)], rec["tau_m"][i], atol=1e-9)
-        assert np.allclose([sent_torque[k][c] for c in range(1, 9)], rec["torque"][i], atol=5e-4)
+        assert np.allclose([sent_torque[k][c] for c in range(1, 9)], rec["torque"][i], atol=1.0001e-3)   # 2 mN m steps

@@ -110,3 +110,25 @@ def test_the_plant_killed_mid_run_the_supervisor_stops_and_writes_everything(tmp
     assert s["supervisor_mode"] == "fault"
     with can.LogReader(str(out / "can.log")) as reader:
         assert sum(1 for _ in reader) == s["can"]["frames_logged"]
+
+
+def test_a_third_talker_on_the_two_process_bus_stops_the_supervisor_and_the_drives_ignore_it(tmp_path):
+    """A third party (in the plant's process, on the same unix-datagram buses) sends +3 N m on every drum from
+    1.5 s for 0.5 s: the supervisor stops within 10 ms naming the id, and the drives, which check the torque
+    frames' CRC and counter, ignore every one of its frames."""
+    cfg = two_process_config(tmp_path)
+    scenario = tmp_path / "spoof.yaml"
+    scenario.write_text("- {name: spoof, seed: 5, duration: 3.0, faults: [{kind: foreign_talker, sensor: motor, "
+                        "start: 1.5, duration: 0.5, magnitude: 3.0}]}\n")
+    proc = hil_run("--config", str(cfg), "--plant", "process", "--scenario", str(scenario), "--rerun", "off",
+                   "--out", str(tmp_path / "run"))
+    _out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 3, err
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    stop = next(e for e in s["events"] if e["kind"] == "protective_stop")
+    assert re.fullmatch(r"a second talker: frame 0x08[01] \(TORQUE_CMD_[15]_[48]\) on can[01] not sent by the "
+                        r"supervisor \(\d+ so far\)", stop["reason"]), stop["reason"]
+    assert 1.5 <= stop["t"] <= 1.5 + 0.010, stop
+    frames = s["plant"]["process"]["frames"]
+    assert frames["bad_crc"] >= 0.9 * 2 * 500 and frames["out_of_sequence"] < 10, frames
+    assert s["supervisor_mode"] == "protective_stop" and s["tracking"]["position_max_mm"] < 10.0, s["tracking"]

@@ -71,4 +71,4 @@
   seed: 24
   duration: 4.0
   faults: [{kind: foreign_talker, sensor: motor, start: 2.0, duration: 2.0, magnitude: 3.0}]
-  expect: {mode: fault, event: protective_stop, reason: a second talker}
+  expect: {mode: protective_stop, event: protective_stop, reason: a second talker}   # the drives ignore its frames (E2E)

@@ -48,7 +48,8 @@ class EmulatedPlant:
                 pass
         if spoof is not None:
             for codec in self._foreign:
-                self.intruder._send(codec, np.full(len(codec.cables), spoof), now)
+                # A node that does not know the torque frames' E2E protection (the drives ignore it).
+                self.intruder._send(codec, np.full(len(codec.cables), spoof), now, protect=False)
         if self.faults is None or not self.faults.crashed(now):
             self.endpoint.read(now)
             received = self.endpoint.torque.value
