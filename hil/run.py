@@ -32,7 +32,7 @@ from hil.drivers.codec import load_layout
 from hil.drivers.endpoints import Endpoint, PlantEndpoint, SupervisorEndpoint
 from hil.entry import reset_before_the_loop
 from hil.errors import ConfigError, RunError
-from hil.evaluation.chunks import FOLDER, ChunkWriter, RunRecord, RunRows, rewrite_parts
+from hil.evaluation.chunks import FOLDER, ChunkWriter, RunRecord, RunRows, WriterProcess, rewrite_parts
 from hil.evaluation.records import Recorder
 from hil.evaluation.summary import RunFacts, RunStats, build_summary, write_summary
 from hil.plant.emulated import EmulatedPlant, TruthLog, emulate
@@ -325,10 +325,15 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
          on_start: Callable[[], None], rt: bool, layout, warnings: list[str], sigs: _Signals) -> RunOutput:
     rate = cfg.control.rate_hz
     n_ticks = round(duration * rate)
-    rec = Recorder(max(2, round(cfg.record.ring_s * rate)), shared=rerun_mode != "off")
+    realtime_clock = clock == "realtime"
+    rec = Recorder(max(2, round(cfg.record.ring_s * rate)), shared=rerun_mode != "off" or realtime_clock)
     # The whole run's figures as the chunks go by; with the plant's truth in another process they come after it.
-    stats = RunStats() if plant != "process" else None
-    writer = ChunkWriter(rec, out_dir / FOLDER, min(round(cfg.record.chunk_s * rate), rec.capacity // 2), stats)
+    # In real time the writer is a process of its own (a thread's Python work would hold the loop's GIL).
+    chunk = min(round(cfg.record.chunk_s * rate), rec.capacity // 2)
+    with_stats = plant != "process"
+    loop_cpu = (cfg.realtime.cpu if cfg.realtime.cpu is not None else max(os.sched_getaffinity(0))) if rt else None
+    writer = (WriterProcess(rec, out_dir / FOLDER, chunk, with_stats, loop_cpu)
+              if realtime_clock else ChunkWriter(rec, out_dir / FOLDER, chunk, RunStats() if with_stats else None))
     log = CanLog(out_dir / "can.log", round(cfg.can.log_max_mb * 1e6), cfg.can.log_keep)
     sup_buses = open_buses(cfg.can.channels)
     peer, plant_buses = emulated_plant(cfg, scenario, layout) if plant == "inline" else (None, [])
@@ -391,7 +396,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
             {"mode": rerun_mode, **telemetry_report},
             {"mode": plant, **({"process": plant_report} if plant_process is not None else {})},
             {"applied": rt_state.applied, "warnings": rt_state.warnings} if rt_state is not None else None,
-            writer.as_dict()), stats)
+            writer.as_dict()), writer.stats)
         (out_dir / SUMMARY_RESERVE).unlink(missing_ok=True)     # the room kept for the summary, should the disk be full
         write_summary(out_dir / "summary.json", summary)
         if server is not None:

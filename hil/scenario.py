@@ -29,6 +29,9 @@ class Collision(Strict):
     hold: NonNegFloat                           # s, held at full depth
     release: PositiveFloat                      # s, withdraw
     direction: Vec3 | Literal["auto"] = "auto"  # push direction; auto: horizontal, across the cable
+    # deg: with direction auto, the push turned about the cable from horizontal-across; +90 up, -90 down (in the
+    # cable's vertical plane), 180 across the other way
+    around: Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)] = 0.0
     max_force: PositiveFloat | None = None      # N: the person gives way beyond this (default: the config's)
 
     @property
@@ -39,6 +42,8 @@ class Collision(Strict):
     def _direction(self) -> Collision:
         if self.direction != "auto" and sum(x * x for x in self.direction) < 1e-12:
             raise ValueError("direction must not be zero")
+        if self.direction != "auto" and self.around:
+            raise ValueError("around turns the auto direction: give one or the other")
         return self
 
 

@@ -142,3 +142,51 @@ def test_measurements_are_quantised_and_noisy():
     assert abs(errs.std() - plant.cfg.plant.tension_noise) < 0.05
     other = plant_with(seed=6)
     assert not np.allclose(other.measure()[1], plant_with(seed=5).measure()[1])
+
+
+def test_a_push_turned_about_the_cable_stays_across_it():
+    """pushed_direction: unit, perpendicular to the cable at every angle; 0 is auto's horizontal push, 180 its
+    opposite, +90 has the larger height and -90 the mirror of it; a turn by a then by b is a turn by a + b."""
+    from hil.plant.physics import auto_direction, pushed_direction
+
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        for a in (-180, -135, -90, -45, 0, 30, 90, 135, 180):
+            d = pushed_direction(u, a)
+            assert np.linalg.norm(d) == pytest.approx(1.0) and abs(d @ u) < 1e-12
+        np.testing.assert_allclose(pushed_direction(u, 0.0), auto_direction(u), atol=1e-12)
+        np.testing.assert_allclose(pushed_direction(u, 180.0), -auto_direction(u), atol=1e-12)
+        up, down = pushed_direction(u, 90.0), pushed_direction(u, -90.0)
+        np.testing.assert_allclose(up, -down, atol=1e-12)
+        assert up[2] >= 0.0 and abs(up @ auto_direction(u)) < 1e-12
+        c, s = np.cos(np.radians(40)), np.sin(np.radians(40))
+        np.testing.assert_allclose(pushed_direction(u, 40.0), c * auto_direction(u) + s * up, atol=1e-12)
+
+
+def test_around_is_for_the_auto_direction_only():
+    from hil.scenario import Collision
+
+    with pytest.raises(ValueError, match="around turns the auto direction"):
+        Collision(cable=1, start=1.0, position=0.5, depth=0.1, ramp=0.3, hold=1.0, release=0.3,
+                  direction=[1.0, 0.0, 0.0], around=45.0)
+    with pytest.raises(ValueError):
+        Collision(cable=1, start=1.0, position=0.5, depth=0.1, ramp=0.3, hold=1.0, release=0.3, around=270.0)
+
+
+def test_an_upward_press_lifts_the_contact_point(cfg):
+    """A press at +90 deg moves the cable's contact point up in the plant: its truth says so (an independent
+    check of the direction the hand really pushed)."""
+    from hil.plant.physics import Plant
+    from hil.scenario import Collision, Scenario
+
+    col = Collision(cable=3, start=0.05, position=0.5, depth=0.08, ramp=0.2, hold=0.5, release=0.2, around=90.0)
+    plant = Plant(cfg, Scenario(name="up", seed=1, duration=1.0, collisions=[col]))
+    torque = np.zeros(8)
+    dirs = []
+    for _ in range(400):
+        plant.advance(torque)
+        if plant.truth.contact_dir is not None and plant.truth.contact_cable == 3:
+            dirs.append(plant.truth.contact_dir)
+    assert dirs and dirs[-1][2] > 0.5          # mostly upwards

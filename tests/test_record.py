@@ -228,3 +228,27 @@ def test_a_part_that_fails_mid_run_is_a_protective_stop_and_the_summary_is_whole
                            "error": f"{part}: Input/output error"}
     assert s["ticks"] == 5000 and s["duration_s"] == 5.0 and s["tracking"]["position_max_mm"] is not None
     assert RunRecord(tmp_path / "run" / "record").count == 1000
+
+
+def test_the_writer_process_writes_what_the_thread_writes(tmp_path):
+    """Real-time runs write the record from a process of its own: the same parts, the same stats, its failure told."""
+    from hil.evaluation.chunks import WriterProcess
+
+    rng = np.random.default_rng(9)
+    rec = Recorder(4000, shared=True)          # (the process takes a second or two to start: the ring holds it all)
+    try:
+        writer = WriterProcess(rec, tmp_path / "record", 200, with_stats=True).start()
+        whole = {k: [] for k in Recorder.SHAPES}
+        for k0 in range(0, 1500, 100):
+            w = fill(rec, k0, k0 + 100, rng)
+            for k in whole:
+                whole[k].append(w[k])
+        writer.close()
+        assert writer.error is None and writer.written == 1500 and writer.parts == 8 and writer.rows_lost == 0
+        disk = RunRecord(tmp_path / "record")
+        np.testing.assert_array_equal(disk["q"], np.concatenate(whole["q"]))
+        assert writer.stats.rows == 1500 and writer.stats.quantiles["tick"].n == 1500
+    finally:
+        rec.release()
+    with pytest.raises(ValueError, match="shared memory"):
+        WriterProcess(Recorder(10), tmp_path / "x", 5, with_stats=False)

@@ -94,10 +94,19 @@ def test_a_vanished_peer_is_forgotten(tmp_path):
     a.shutdown()
 
 
+def _sigint_as_at_a_terminal() -> None:
+    """In the child before exec: SIGINT at its default and unblocked, whatever the test worker left (a child inherits
+    an ignored or blocked SIGINT, and Python then never turns it into KeyboardInterrupt: the logger would not stop;
+    seen twice in full-suite runs, never alone)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def test_python_can_logger_logs_the_traffic(tmp_path):
     bus_dir, log = tmp_path / "bus", tmp_path / "log.asc"
     proc = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "unix_datagram", "-c", str(bus_dir),
-                             "-f", str(log)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                             "-f", str(log)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=_sigint_as_at_a_terminal)
     try:
         sender = None
         deadline = time.monotonic() + 30

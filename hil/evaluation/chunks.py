@@ -19,6 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from hil.errors import RunError
 from hil.evaluation.records import Recorder, Rows
 
 FOLDER = "record"
@@ -234,3 +235,102 @@ def rewrite_parts(record: RunRecord, update) -> None:
     keys = tuple(Recorder.SHAPES)
     for p, rows in zip(record.part_files, record.parts(keys), strict=True):
         write_part(p.path, update(rows))
+
+
+def _writer_main(shm_name: str, capacity: int, folder: str, chunk_rows: int, with_stats: bool, avoid_cpu: int | None,
+                 stop, error, conn) -> None:
+    """The record writer's process: attached to the run's shared ring, a ChunkWriter's work until told to stop; then
+    what it did, sent back on `conn`. SIGINT and SIGTERM are the run's to decide; it ends by itself if the run's
+    process dies."""
+    import signal
+
+    from hil.evaluation.summary import RunStats
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if avoid_cpu is not None and len(os.sched_getaffinity(0) - {avoid_cpu}) > 0:
+        os.sched_setaffinity(0, os.sched_getaffinity(0) - {avoid_cpu})      # off the real-time loop's CPU
+    parent = os.getppid()
+    writer = ChunkWriter(Recorder(capacity, attach_to=shm_name), Path(folder), chunk_rows,
+                         RunStats() if with_stats else None)
+    writer.folder.mkdir(parents=True, exist_ok=True)
+    conn.send("ready")
+    while not stop.wait(writer.poll_s) and os.getppid() == parent:
+        writer._take_ready(final=False)
+        if writer.error and not error.value:
+            error.value = writer.error.encode()[: len(error) - 1]
+    writer._take_ready(final=True)
+    conn.send({"written": writer.written, "taken": writer.taken, "parts": writer.parts, "error": writer.error,
+               "stats": writer.stats})
+
+
+class WriterProcess:
+    """A ChunkWriter in a process of its own, for real-time runs: its Python work (the stats, the tables) then never
+    holds the loop's GIL. Same interface: start, error (while it runs), close, written, parts, stats, rows_lost,
+    as_dict. The ring must be shared (Recorder(shared=True))."""
+
+    CLOSE_TIMEOUT_S = 120.0
+    READY_TIMEOUT_S = 120.0
+
+    def __init__(self, rec: Recorder, folder: Path, chunk_rows: int, with_stats: bool, avoid_cpu: int | None = None):
+        import multiprocessing as mp
+
+        if rec.shared_name is None:
+            raise ValueError("the record writer's process needs the ring in shared memory")
+        ctx = mp.get_context("spawn")
+        self.rec, self.folder = rec, folder
+        self._error, self._stop = ctx.Array("c", 1024), ctx.Event()
+        self._conn, child = ctx.Pipe(duplex=False)
+        self.proc = ctx.Process(target=_writer_main, name="record-writer", daemon=True,
+                                args=(rec.shared_name, rec.capacity, str(folder), chunk_rows, with_stats, avoid_cpu,
+                                      self._stop, self._error, child))
+        self.written = self.parts = 0
+        self.stats = None
+        self._closed_error: str | None = None
+        self._closed = False
+
+    def start(self) -> WriterProcess:
+        """Started, and returns once it is attached and ready (its start-up, a second or two of imports, kept out of
+        the loop's first periods); RunError if it is not ready within READY_TIMEOUT_S."""
+        self.proc.start()
+        try:
+            ready = self._conn.poll(self.READY_TIMEOUT_S) and self._conn.recv() == "ready"
+        except EOFError:                        # it died first
+            ready = False
+        if not ready:
+            self.proc.kill()
+            raise RunError(f"the record writer's process was not ready within {self.READY_TIMEOUT_S:g} s "
+                           f"(exit code {self.proc.exitcode})")
+        return self
+
+    @property
+    def error(self) -> str | None:
+        if self._closed:
+            return self._closed_error
+        if self._error.value:
+            return self._error.value.decode(errors="replace")
+        code = self.proc.exitcode
+        return None if code is None else f"the record writer's process exited with {code}"
+
+    def close(self) -> None:
+        """Stop it, take its report (rows written, parts, stats, error); a process that does not answer is killed
+        and its error says so."""
+        self._stop.set()
+        report = self._conn.recv() if self._conn.poll(self.CLOSE_TIMEOUT_S) else None
+        self.proc.join(5.0)
+        if self.proc.is_alive():
+            self.proc.kill()
+        if report is None:
+            self._closed_error = self.error or "the record writer's process did not answer"
+        else:
+            self.written, self.parts, self.stats = report["written"], report["parts"], report["stats"]
+            self._closed_error = report["error"]
+        self._closed = True
+
+    @property
+    def rows_lost(self) -> int:
+        return self.rec.count - self.written
+
+    def as_dict(self) -> dict:
+        return {"folder": FOLDER, "parts": self.parts, "rows_written": self.written, "rows_lost": self.rows_lost,
+                "error": self.error}

@@ -95,6 +95,16 @@ def auto_direction(u: np.ndarray) -> np.ndarray:
     return d / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
 
 
+def pushed_direction(u: np.ndarray, around_deg: float) -> np.ndarray:
+    """The push direction (unit) for a cable of unit direction u: auto_direction turned by around_deg about the
+    cable, towards up (the side of +z in the plane normal to u) for positive angles."""
+    across = auto_direction(u)
+    up = np.cross(u, across)
+    up = -up if up[2] < 0 else up
+    a = math.radians(around_deg)
+    return math.cos(a) * across + math.sin(a) * up / _norm(up)
+
+
 _ZERO3 = np.zeros(3)
 
 
@@ -176,7 +186,8 @@ class Plant:
                                               rob.pulley_radius[i : i + 1], anchor[None])
             contact.origin = exit_pt[0] + contact.collision.position * free[0] * u[0]
             d = contact.collision.direction
-            contact.direction = auto_direction(u[0]) if d == "auto" else np.asarray(d, float) / _norm(np.asarray(d))
+            contact.direction = (pushed_direction(u[0], contact.collision.around) if d == "auto"
+                                 else np.asarray(d, float) / _norm(np.asarray(d)))
             contact.x = 0.0
         delta, rate = contact.depth(s.t)
         f_max = contact.collision.max_force or self.hand_max_force
