@@ -153,5 +153,5 @@ realtime:                     # `--rt` (hil.runtime.realtime) and the real-time 
 record:                       # the run's record (docs/fail-safe.md, "Runs of any length")
   ring_s: 30                  # s of ticks kept in memory (about 1 MB a second), for the summary's tail and telemetry
   chunk_s: 10                 # s of ticks per Parquet part in DIR/record (part-00000.parquet, ...), written as they fill
-  rrd_max_mb: 500             # recording.rrd (--rerun save) begins a new file past this size: recording-001.rrd, ...
-  rrd_keep: 20                # recording files kept, the oldest deleted (recording.rrd grows about 95 MB a minute)
+  rrd_max_mb: 100             # recording.rrd (--rerun save) begins a new file past this size (about a minute):
+  rrd_keep: 100               # recording-001.rrd, ...; the newest 100 kept (the last 100 minutes, 10 GB)

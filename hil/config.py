@@ -246,8 +246,8 @@ class Record(Strict):
     ring_s: Annotated[float, Field(ge=1.0, le=600.0, allow_inf_nan=False)] = 30.0
     chunk_s: Annotated[float, Field(ge=0.1, le=300.0, allow_inf_nan=False)] = 10.0
     # recording.rrd (--rerun save) in files of at most rrd_max_mb (then recording-001.rrd, ...), rrd_keep kept
-    rrd_max_mb: Annotated[float, Field(ge=0.1, le=1e6, allow_inf_nan=False)] = 500.0
-    rrd_keep: Annotated[int, Field(ge=1, le=100000)] = 20
+    rrd_max_mb: Annotated[float, Field(ge=0.1, le=1e6, allow_inf_nan=False)] = 100.0
+    rrd_keep: Annotated[int, Field(ge=1, le=100000)] = 100
 
     @model_validator(mode="after")
     def _fits(self) -> Record:
