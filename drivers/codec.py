@@ -129,6 +129,7 @@ class MessageCodec:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_scale", self.scale.tolist())
         object.__setattr__(self, "_offset", self.offset.tolist())
+        object.__setattr__(self, "_id_bytes", self.frame_id.to_bytes(2, "little"))     # the E2E CRC's data id
 
     @property
     def signal_names(self) -> list[str]:
@@ -158,7 +159,7 @@ class MessageCodec:
     def crc_of(self, data: bytes | bytearray) -> int:
         """The E2E CRC of a frame's data: over the frame id (2 bytes, little-endian) and every byte but the CRC's."""
         k = self.e2e.crc_byte
-        return crc8_sae_j1850(self.frame_id.to_bytes(2, "little") + bytes(data[:k]) + bytes(data[k + 1:]))
+        return crc8_sae_j1850(self._id_bytes + data[:k] + data[k + 1:])
 
     def protection(self, data: bytes | bytearray) -> tuple[int, bool]:
         """An E2E frame's rolling counter and whether its CRC holds (FrameError on a frame of the wrong length)."""

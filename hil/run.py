@@ -331,7 +331,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     # In real time the writer is a process of its own (a thread's Python work would hold the loop's GIL).
     chunk = min(round(cfg.record.chunk_s * rate), rec.capacity // 2)
     with_stats = plant != "process"
-    loop_cpu = (cfg.realtime.cpu if cfg.realtime.cpu is not None else max(os.sched_getaffinity(0))) if rt else None
+    loop_cpu = realtime.pick_cpu(cfg.realtime.cpu) if rt else None
     writer = (WriterProcess(rec, out_dir / FOLDER, chunk, with_stats, loop_cpu)
               if realtime_clock else ChunkWriter(rec, out_dir / FOLDER, chunk, RunStats() if with_stats else None))
     log = CanLog(out_dir / "can.log", round(cfg.can.log_max_mb * 1e6), cfg.can.log_keep)

@@ -176,17 +176,20 @@ def test_around_is_for_the_auto_direction_only():
 
 
 def test_an_upward_press_lifts_the_contact_point(cfg):
-    """A press at +90 deg moves the cable's contact point up in the plant: its truth says so (an independent
-    check of the direction the hand really pushed)."""
+    """A press at +90 deg moves the cable's contact point up in the plant, one at -90 down, one at 0 sideways: the
+    truth of where the bent cable meets the hand (an independent check that the hand pushed the way `around` says)."""
     from hil.plant.physics import Plant
     from hil.scenario import Collision, Scenario
 
-    col = Collision(cable=3, start=0.05, position=0.5, depth=0.08, ramp=0.2, hold=0.5, release=0.2, around=90.0)
-    plant = Plant(cfg, Scenario(name="up", seed=1, duration=1.0, collisions=[col]))
-    torque = np.zeros(8)
-    dirs = []
-    for _ in range(400):
-        plant.advance(torque)
-        if plant.truth.contact_dir is not None and plant.truth.contact_cable == 3:
-            dirs.append(plant.truth.contact_dir)
-    assert dirs and dirs[-1][2] > 0.5          # mostly upwards
+    rise = {}
+    for around in (90.0, -90.0, 0.0):
+        col = Collision(cable=3, start=0.05, position=0.5, depth=0.08, ramp=0.2, hold=0.5, release=0.2, around=around)
+        plant = Plant(cfg, Scenario(name="up", seed=1, duration=1.0, collisions=[col]))
+        z = []
+        for _ in range(400):
+            plant.advance(np.zeros(8))
+            if plant.truth.contact_cable == 3:
+                z.append(plant.truth.contact_point[2])
+        assert z, around
+        rise[around] = max(z, key=lambda v: abs(v - z[0])) - z[0]
+    assert rise[90.0] > 0.01 and rise[-90.0] < -0.01 and abs(rise[0.0]) < 1e-3, rise     # 0: across, level

@@ -92,20 +92,25 @@ def test_parts_on_disk_read_back_bit_for_bit_and_by_pandas(tmp_path):
     np.testing.assert_array_equal(frame["tau_m_3"].to_numpy(), full["tau_m"][:, 2])
 
 
+def second_part_fails(monkeypatch, code: int, why: str) -> None:
+    """chunks.write_part raising OSError(code, why) for part-00001 only, as a disk that fills or fails would."""
+    real = chunks.write_part
+
+    def failing(path, rows):
+        if path.name == "part-00001.parquet":
+            raise OSError(code, why)
+        real(path, rows)
+
+    monkeypatch.setattr(chunks, "write_part", failing)
+
+
 def test_a_part_that_cannot_be_written_is_said_and_the_stats_still_see_every_row(tmp_path, monkeypatch):
     rng = np.random.default_rng(4)
     rec = Recorder(1000)
     stats = RunStats()
     writer = ChunkWriter(rec, tmp_path / "record", 200, stats)
     writer.folder.mkdir()
-    real = chunks.write_part
-
-    def second_fails(path, rows):
-        if path.name == "part-00001.parquet":
-            raise OSError(errno.ENOSPC, "No space left on device")
-        real(path, rows)
-
-    monkeypatch.setattr(chunks, "write_part", second_fails)
+    second_part_fails(monkeypatch, errno.ENOSPC, "No space left on device")
     fill(rec, 0, 700, rng)
     writer.close()
     assert writer.error == f"{tmp_path / 'record' / 'part-00001.parquet'}: No space left on device"
@@ -207,14 +212,7 @@ def test_a_part_that_fails_mid_run_is_a_protective_stop_and_the_summary_is_whole
     every row is in the summary's figures, and the parts that were written read back."""
     from hil.run import run
 
-    real = chunks.write_part
-
-    def second_fails(path, rows):
-        if path.name == "part-00001.parquet":
-            raise OSError(errno.EIO, "Input/output error")
-        real(path, rows)
-
-    monkeypatch.setattr(chunks, "write_part", second_fails)
+    second_part_fails(monkeypatch, errno.EIO, "Input/output error")
     small = cfg.model_copy(update={"record": cfg.record.model_copy(update={"ring_s": 3.0, "chunk_s": 1.0})})
     out = run(small, Scenario(name="eio", seed=1, duration=5.0), tmp_path / "run", rerun_mode="off")
     s = out.summary

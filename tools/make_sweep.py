@@ -29,10 +29,16 @@ SPACING_S = 16.0
 QUIET_S = 60.0
 
 
+def balanced(values: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n of `values`, each as often as n allows, in an order shuffled by rng."""
+    out = np.tile(values, -(-n // len(values)))[:n]
+    rng.shuffle(out)
+    return out
+
+
 def sweep(seed: int, runs: int, quiet: int, name: str) -> list[dict]:
     rng = np.random.default_rng(seed)
-    cables = np.tile(np.arange(1, 9), -(-runs * PER_RUN // 8))[: runs * PER_RUN]
-    rng.shuffle(cables)
+    cables = balanced(np.arange(1, 9), runs * PER_RUN, rng)
     out = []
     for r in range(runs):
         first = float(rng.uniform(3.0, 13.0))
@@ -64,10 +70,8 @@ def presses(seed: int, runs: int, name: str) -> list[dict]:
     onset; each run its own seed."""
     rng = np.random.default_rng(seed)
     n = runs * PER_RUN
-    cables = np.tile(np.arange(1, 9), -(-n // 8))[:n]
-    around = np.tile(AROUND_DEG, -(-n // len(AROUND_DEG)))[:n]
-    rng.shuffle(cables)
-    rng.shuffle(around)
+    cables = balanced(np.arange(1, 9), n, rng)
+    around = balanced(np.array(AROUND_DEG), n, rng)
     out = []
     for r in range(runs):
         first = float(rng.uniform(3.0, 13.0))

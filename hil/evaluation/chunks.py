@@ -65,7 +65,25 @@ def write_part(path: Path, rows: Rows) -> None:
         tmp.unlink(missing_ok=True)
 
 
-class ChunkWriter:
+class _Written:
+    """What a record writer says of itself (ChunkWriter, WriterProcess): rows in no part, and its summary entry."""
+
+    rec: Recorder
+    written: int
+    parts: int
+    error: str | None
+
+    @property
+    def rows_lost(self) -> int:
+        """Rows of the run in no part."""
+        return self.rec.count - self.written
+
+    def as_dict(self) -> dict:
+        return {"folder": FOLDER, "parts": self.parts, "rows_written": self.written, "rows_lost": self.rows_lost,
+                "error": self.error}
+
+
+class ChunkWriter(_Written):
     """A thread that takes the ring's rows a chunk at a time as they fill (and the rest at close()): each chunk goes
     into `stats` (the summary's whole-run figures: hil.evaluation.summary.RunStats) and into its part on disk.
 
@@ -127,14 +145,10 @@ class ChunkWriter:
             self._thread.join()
         self._take_ready(final=True)
 
-    @property
-    def rows_lost(self) -> int:
-        """Rows of the run in no part."""
-        return self.rec.count - self.written
 
-    def as_dict(self) -> dict:
-        return {"folder": FOLDER, "parts": self.parts, "rows_written": self.written, "rows_lost": self.rows_lost,
-                "error": self.error}
+def whole_column(record, key: str) -> np.ndarray:
+    """Column `key` of every part of a record ((n,) or (n, d)): for runs that fit in memory (tests, plots)."""
+    return np.concatenate([p[key] for p in record.parts((key,))] or [np.empty((0, *Recorder.SHAPES[key]))])
 
 
 @dataclass(frozen=True)
@@ -160,7 +174,6 @@ class RunRecord:
     def __init__(self, folder: Path):
         self.folder = folder
         self.part_files = [_part(p) for p in sorted(folder.glob("part-*.parquet"))]
-        self._cache: dict[str, np.ndarray] = {}
 
     @property
     def count(self) -> int:
@@ -188,11 +201,7 @@ class RunRecord:
         return Rows({k: v[keep] for k, v in rows.items()})
 
     def __getitem__(self, key: str) -> np.ndarray:
-        """Column `key` over the whole run ((n,) or (n, d)): for runs that fit in memory (tests, plots)."""
-        if key not in self._cache:
-            parts = [p[key] for p in self.parts((key,))]
-            self._cache[key] = np.concatenate(parts) if parts else np.empty((0, *Recorder.SHAPES[key]))
-        return self._cache[key]
+        return whole_column(self, key)
 
 
 class RunRows:
@@ -226,8 +235,7 @@ class RunRows:
         return Rows({k: np.concatenate((head[k], tail[k][keep])) for k in keys})
 
     def __getitem__(self, key: str) -> np.ndarray:
-        """Column `key` over the whole run: for runs that fit in memory (tests, plots)."""
-        return np.concatenate([p[key] for p in self.parts((key,))] or [np.empty((0, *Recorder.SHAPES[key]))])
+        return whole_column(self, key)
 
 
 def rewrite_parts(record: RunRecord, update) -> None:
@@ -253,18 +261,17 @@ def _writer_main(shm_name: str, capacity: int, folder: str, chunk_rows: int, wit
     parent = os.getppid()
     writer = ChunkWriter(Recorder(capacity, attach_to=shm_name), Path(folder), chunk_rows,
                          RunStats() if with_stats else None)
-    writer.folder.mkdir(parents=True, exist_ok=True)
+    writer.folder.mkdir(parents=True, exist_ok=True)      # (its thread is not started: this process is the thread)
     conn.send("ready")
     while not stop.wait(writer.poll_s) and os.getppid() == parent:
         writer._take_ready(final=False)
         if writer.error and not error.value:
             error.value = writer.error.encode()[: len(error) - 1]
     writer._take_ready(final=True)
-    conn.send({"written": writer.written, "taken": writer.taken, "parts": writer.parts, "error": writer.error,
-               "stats": writer.stats})
+    conn.send({"written": writer.written, "parts": writer.parts, "error": writer.error, "stats": writer.stats})
 
 
-class WriterProcess:
+class WriterProcess(_Written):
     """A ChunkWriter in a process of its own, for real-time runs: its Python work (the stats, the tables) then never
     holds the loop's GIL. Same interface: start, error (while it runs), close, written, parts, stats, rows_lost,
     as_dict. The ring must be shared (Recorder(shared=True))."""
@@ -326,11 +333,3 @@ class WriterProcess:
             self.written, self.parts, self.stats = report["written"], report["parts"], report["stats"]
             self._closed_error = report["error"]
         self._closed = True
-
-    @property
-    def rows_lost(self) -> int:
-        return self.rec.count - self.written
-
-    def as_dict(self) -> dict:
-        return {"folder": FOLDER, "parts": self.parts, "rows_written": self.written, "rows_lost": self.rows_lost,
-                "error": self.error}

@@ -58,11 +58,12 @@ class Quantiles:
             return self.max
         rank = q / 100.0 * (self.n - 1)
         below = int(np.floor(rank))
-        lo, hi = (self._at_rank(r) for r in (below, min(below + 1, self.n - 1)))
+        cumulative = np.cumsum(self.counts)
+        lo, hi = (self._at_rank(cumulative, r) for r in (below, min(below + 1, self.n - 1)))
         return lo + (rank - below) * (hi - lo)
 
-    def _at_rank(self, r: int) -> float:
-        b = int(np.searchsorted(np.cumsum(self.counts), r, side="right"))
+    def _at_rank(self, cumulative: np.ndarray, r: int) -> float:
+        b = int(np.searchsorted(cumulative, r, side="right"))
         return 0.0 if b == 0 else min(self.LO * np.exp((b - 0.5) * np.log1p(self.STEP)), self.max)
 
 

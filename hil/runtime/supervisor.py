@@ -96,6 +96,9 @@ class TickOutput:
     signals: TickSignals             # dtau, |g|, |f_eq|, the pipeline's state and the handled cable
 
 
+KEEPERS_EVERY_TICKS = 20    # ticks between looks at the record writer and the telemetry (they report every 50-200 ms)
+
+
 class Supervisor:
     def __init__(self, cfg: Config, endpoint: SupervisorEndpoint, trajectory: QuinticTrajectory | None = None):
         self.cfg = cfg
@@ -128,6 +131,7 @@ class Supervisor:
         self._t_updated: float | None = None
         self._recorders: list[tuple[str, object]] = []    # (what it keeps, object with .error): see watch()
         self._failed: set[str] = set()
+        self._idle_ticks = 0
         self._foreign_seen = self._flood_seen = self._flooded = 0
         self._qp_failed = 0
         self.qp_failures_to_stop = cfg.control.qp_failures_to_stop
@@ -351,22 +355,28 @@ class Supervisor:
         self._recorders.append((what, keeper))
 
     def idle(self) -> None:
-        """Work for the idle part of the period: the CAN log's pending lines; then the record's keepers (the CAN log,
-        the record writer, the telemetry) looked at: one that failed (a full disk, a process that died) is a
-        protective stop."""
+        """Work for the idle part of the period: the CAN log's pending lines; then the record's keepers looked at (the
+        CAN log every tick, the record writer and the telemetry every KEEPERS_EVERY_TICKS: theirs may cost a lock and
+        a syscall): one that failed (a full disk, a process that died) is a protective stop."""
         log = self.endpoint.log
         if log is not None:
             log.write_pending()
-        for what, keeper in (("CAN log", log), *self._recorders):
-            error = getattr(keeper, "error", None)
-            if error is None or what in self._failed:
-                continue
-            self._failed.add(what)
-            self.events.append({"t": round(self._t_updated or 0.0, 4), "kind": "record_failed", "what": what,
-                                "reason": error})
-            if self.mode == Mode.RUNNING:
-                self._enter(self._t_updated or 0.0, Mode.PROTECTIVE_STOP,
-                            f"{what} not written ({error}): the run's record is incomplete")
+            self._look_at("CAN log", log.error)
+        self._idle_ticks += 1
+        if self._idle_ticks % KEEPERS_EVERY_TICKS == 0:
+            for what, keeper in self._recorders:
+                self._look_at(what, keeper.error)
+
+    def _look_at(self, what: str, error: str | None) -> None:
+        """A keeper's first failure: a record_failed event, and a protective stop when running."""
+        if error is None or what in self._failed:
+            return
+        self._failed.add(what)
+        self.events.append({"t": round(self._t_updated or 0.0, 4), "kind": "record_failed", "what": what,
+                            "reason": error})
+        if self.mode == Mode.RUNNING:
+            self._enter(self._t_updated or 0.0, Mode.PROTECTIVE_STOP,
+                        f"{what} not written ({error}): the run's record is incomplete")
 
     def finalize(self) -> None:
         self.lifecycle = Lifecycle.FINALIZED
