@@ -87,7 +87,10 @@ safety:
                               # less platform motion); docs/safety.md
   recovery_duration: 3.0      # assumption: s, tau_max, Gamma_c scale and release restored over this
   strategy: auto              # auto | 1 | 2 | none
-  identifier: composite       # largest | gx | composite | wrench
+  identifier: composite       # largest | gx | composite | wrench (docs/safety.md)
+  both_within: 1.1            # ours: when the two largest dtau are twins (a pair a press raises alike) and the
+                              # larger is under 1.1 times the other, both are managed (1: never); chosen on
+                              # presses-tuning.yaml (docs/safety.md)
   identify_window: 0.02       # assumption: s, dtau averaged over this for identification and f_eq (noise down ~4.5x)
   identify_delay: 0.0         # assumption: s from detection to identification (0: at once, as the paper; see docs/safety.md)
   pause: true                 # assumption: the trajectory is brought to rest while a collision is handled (see safety/machine.py)

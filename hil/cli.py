@@ -118,11 +118,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"  {ev['t']:8.3f} s  {ev['kind']:<16} cable {ev.get('cable', '-')}  {extra}")
     for c in s["collisions"]:
         print(f"  collision on cable {c['cable_true']} at {c['t_onset']} s: detected {c['t_detected']} s "
-              f"(latency {c['detection_latency_s']} s), identified cable {c['cable_identified']}, {c['severity']}, "
+              f"(latency {c['detection_latency_s']} s), identified cable {c['cable_identified']}"
+              f"{managed_note(c)}, {c['severity']}, "
               f"strategy {c['strategy']}; peak contact {c['peak_contact_force_n']} N, peak tension "
               f"{c['peak_tension_n']} N, relief after {c['time_to_relief_s']} s; end detected "
               f"{c['t_end_detected']} s (true end {c['t_end_true']} s)")
     print(f"  false alarms: {s['false_alarms']}")
+    for warning in collision_warnings(s):
+        print(f"warning: {warning}", file=sys.stderr)
     for error in record_errors(s):
         print(f"warning: the run's record is incomplete: {error}", file=sys.stderr)
     print(f"  wrote {out}/summary.json, {out}/can.log" + (f", {out}/recording.rrd" if args.rerun == "save" else ""))
@@ -138,6 +141,27 @@ def earlier_run_files(out: Path) -> list[Path]:
 
 
 STOPPED_EXIT = 3      # the run went to its end but finished in a protective stop or a fault, or lost some of its record
+
+
+def managed_note(c: dict) -> str:
+    """ ' (cables 2 and 6 managed)' when a collision's management covered more than the identified cable."""
+    cables = c.get("cables_managed") or []
+    return f" (cables {' and '.join(map(str, cables))} managed)" if len(cables) > 1 else ""
+
+
+def collision_warnings(s: dict) -> list[str]:
+    """What the plant's truth says went wrong with a collision: the touched cable not managed, a press that
+    reached 5 N of contact and was never relieved."""
+    out = []
+    for c in s["collisions"]:
+        managed = c.get("cables_managed") or []
+        if c["t_detected"] is not None and c["cable_true"] not in managed:
+            out.append(f"collision on cable {c['cable_true']} at {c['t_onset']} s: cable {c['cable_true']} was not "
+                       f"managed (managed: {', '.join(map(str, managed)) or 'none'}); the person kept the load")
+        if (c["peak_contact_force_n"] or 0.0) >= 5.0 and c["time_to_relief_s"] is None:
+            out.append(f"collision on cable {c['cable_true']} at {c['t_onset']} s: the contact force reached "
+                       f"{c['peak_contact_force_n']} N and was never brought under 5 N")
+    return out
 
 
 def record_errors(summary: dict) -> list[str]:

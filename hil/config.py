@@ -163,6 +163,10 @@ class Safety(Strict):
     recovery_duration: PositiveFloat
     strategy: Literal["auto", "1", "2", "none"]
     identifier: Literal["largest", "gx", "composite", "wrench"]
+    both_within: Annotated[float, Field(ge=1.0, le=10.0, allow_inf_nan=False)] = 1.0   # 1: never both
+    escalate: bool = True
+    release_ratchet: bool = True
+    end_rule: Literal["ours", "paper"] = "ours"
     identify_window: PositiveFloat = 0.02
     identify_delay: NonNegFloat = 0.0
     pause: bool = True

@@ -26,6 +26,19 @@ import numpy as np
 IDENTIFIERS = ("largest", "gx", "composite", "wrench")
 
 
+def twins(w: np.ndarray) -> np.ndarray:
+    """The twin of every cable at a pose, (m,) 0-based, from the wrench matrix w (6, m), m > 6: the cable whose row of
+    W's null space points nearest the same way (largest cosine). With the drums held, a press lengthens one cable's
+    path and the tensions move along that null space (the K-weighted projection of the press onto it), so the twin
+    is the cable whose tension a press on this one raises alike; on CRAFT, cable i's diagonal partner i +- 4."""
+    _, _, vt = np.linalg.svd(w)
+    rows = vt[w.shape[0]:].T                                   # (m, m - 6): a basis of the null space, per cable
+    unit = rows / np.maximum(np.linalg.norm(rows, axis=1, keepdims=True), 1e-12)
+    cosine = unit @ unit.T
+    np.fill_diagonal(cosine, -np.inf)
+    return np.argmax(cosine, axis=1)
+
+
 def g_values(u: np.ndarray, dtau: np.ndarray) -> np.ndarray:
     """g(x) of eq. (16) for every x, (m,) N; u (m, 3) the desired unit vectors, dtau (m,) N."""
     total = u.T @ dtau                                  # sum_i u_i dtau_i

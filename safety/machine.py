@@ -6,12 +6,18 @@
 
 monitoring: dtau against T_h (eq. 10); on detection the trajectory is held at once (docs/decisions.md, point 6).
 identifying: identify_delay later (point 7), identify on dtau averaged over identify_window, classify (eq. 17),
-    start the strategy.
-managing: the strategy's action; |f_eq| (eq. 17 without the collided cable, same window) above severe_force
+    start the strategy. When the two largest dtau are twins (identification.twins: the cables a press raises
+    alike) within a ratio of both_within, the touched one cannot be told apart: both are managed.
+managing: the strategy's action on every managed cable; |f_eq| (eq. 17 without the managed cables, same window)
+    above severe_force
     makes a minor collision severe (with strategy `auto`, Strategy 2's release starts then). The end:
     |f_eq| < end_force held for end_hold, counted once the management ramp is over (point 10).
-recovering: back to nominal over recovery_duration (point 11); the recovering cable's dtau over T_h
-    sends it back to managing. A collision on another cable is seen once monitoring again (point 12).
+recovering: back to nominal over recovery_duration (point 11); a recovering cable loaded T_h over both its
+    desired tension and the tension it held when the end was declared sends them back to managing (a managed
+    cable's locked drum can hold it a few N over its lowered desired tension: that is not a hand). A collision
+    on another cable is seen once monitoring again (point 12).
+end_rule "paper", escalate False, release_ratchet False: the paper as printed (config/craft-paper-literal.yaml):
+    eq. (17) alone from the strategy's start, classification once, one eq. (19) release.
 Every transition is a time-stamped event (cables 1..m in events); the action computed at tick k is
 applied at tick k + 1 (point 5).
 """
@@ -26,7 +32,7 @@ import numpy as np
 from .action import Action
 from .classification import end_force, equivalent_force, severity
 from .detection import detect, tension_error
-from .identification import IDENTIFIERS, g_values, identify
+from .identification import IDENTIFIERS, g_values, identify, twins
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
 
 
@@ -63,6 +69,10 @@ class SafetyConfig:
     identify_delay: float
     pause: bool
     release_until: str = "pose_floor"    # or "desired" (safety.management.release_floor)
+    both_within: float = 1.0             # manage both twins when the larger dtau is under this times the other
+    escalate: bool = True                # a minor collision whose |f_eq| passes severe_force becomes severe
+    release_ratchet: bool = True         # Strategy 2 releases again while the cable stays loaded (point 9)
+    end_rule: str = "ours"               # "ours" (points 10: shortfall counted, after the ramp) or "paper"
 
     @classmethod
     def from_config(cls, s) -> SafetyConfig:
@@ -83,25 +93,41 @@ class SafetyInputs:
     l_u: np.ndarray          # unstretched lengths (8,)
     stiffness: np.ndarray    # ES (8,)
     drum_radius: np.ndarray  # (8,)
-    tension_floor: tuple[int, float] | None = None
-    least_tension: tuple[int, float] | None = None   # (cable, N) the least the pose allows the lowered cable
+    tension_floor: dict[int, float] = field(default_factory=dict)   # {cable: N} lowered bounds the pose lifted
+    least_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} the least the pose allows the
+    #                                                                 lowered cables
 
 
 @dataclass
-class Collision:
-    """The collision being handled (0-based cable inside; events say 1..8)."""
+class Managed:
+    """One cable under management (0-based): its bound at the start and Strategy 2's release."""
 
     cable: int
     v_col: float
-    severity: str
-    strategy: str
-    t_strategy: float
     t_release: float | None = None
     release_m: float = 0.0           # the release target l_c (ratchet)
     offset: float = 0.0              # the drum offset applied (rad, <= 0), following -l_c / r_d
 
+
+@dataclass
+class Collision:
+    """The collision being handled: the managed cables, the identified one first (events say 1..8)."""
+
+    managed: list[Managed]
+    severity: str
+    strategy: str
+    t_strategy: float
     quiet_since: float | None = None
     floor_reported: bool = False
+    end_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} windowed, when the end was declared
+
+    @property
+    def cable(self) -> int:
+        return self.managed[0].cable
+
+    @property
+    def cables(self) -> list[int]:
+        return [m.cable for m in self.managed]
 
 
 @dataclass
@@ -150,7 +176,12 @@ class CollisionSupervisor:
         sig = self.signals
         sig.dtau, sig.g = dtau, np.abs(g_values(inp.u, dtau))
         c = self.collision
-        force = equivalent_force(inp.u, mean) if c is None else end_force(inp.u, mean, c.cable)
+        if c is None:
+            force = equivalent_force(inp.u, mean)
+        elif self.cfg.end_rule == "paper":               # eq. (17) as printed: without the managed cables' terms
+            force = equivalent_force(inp.u, mean, c.cables)
+        else:
+            force = end_force(inp.u, mean, c.cables)
         sig.f_eq = float(np.linalg.norm(force))
         if self.state == SafetyState.MONITORING and detect(dtau, self.cfg.threshold):
             self._detected(inp)
@@ -159,8 +190,9 @@ class CollisionSupervisor:
         elif self.state == SafetyState.MANAGING:
             self._manage(inp, mean)
         elif self.state == SafetyState.RECOVERING:
-            if dtau[self.collision.cable] > self.cfg.threshold:
-                self._resume(inp, mean)
+            again = [i for i in c.cables if inp.tau_m[i] - max(inp.tau_d[i], c.end_tension[i]) > self.cfg.threshold]
+            if again:
+                self._resume(inp, mean, again[0])
             else:
                 self._recover(inp)
         sig.state = self.state
@@ -192,87 +224,101 @@ class CollisionSupervisor:
         cable, margin = picks[cfg.identifier]
         self._event(t, "identified", cable, identifier=cfg.identifier, margin=margin,
                     all={name: c + 1 for name, (c, _) in picks.items()})
-        f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, cable)))
+        cables = [cable]
+        partner = pair_partner(mean, inp.w, cable, cfg.both_within)
+        if partner is not None:
+            cables.append(partner)
+            ratio = float(max(mean[cable], mean[partner]) / min(mean[cable], mean[partner]))
+            self._event(t, "managing_both", cable, cables=[cable + 1, partner + 1], ratio=ratio,
+                        detail=f"the two largest dtau are twins within {cfg.both_within:g} times: "
+                               "which one is touched is not told apart, both are managed")
+        f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, cables)))
         sev = severity(f_eq, cfg.severe_force)
         self._event(t, "classified", cable, severity=sev, f_eq=f_eq)
         strategy = cfg.strategy if cfg.strategy != "auto" else ("2" if sev == "severe" else "1")
-        current = self._cable_action(cable)
         # v_col: the desired tension at detection, or the bound as it stands if lower (recovery).
-        v_col = float(min(inp.tau_d[cable], current.tau_max))
-        self.collision = Collision(cable, v_col, sev, strategy, t)
+        managed = [Managed(i, float(min(inp.tau_d[i], self._cable_action(i).tau_max))) for i in cables]
+        self.collision = Collision(managed, sev, strategy, t)
         if strategy == "2":
-            self._begin_release(inp, self.collision)
-        self._event(t, "strategy_started", cable, strategy=strategy, v_col=v_col)
+            for m in managed:
+                self._begin_release(inp, m)
+        for m in managed:
+            self._event(t, "strategy_started", m.cable, strategy=strategy, v_col=m.v_col)
         self.state = SafetyState.MANAGING
         self.recovery_start = None
         self._apply(inp, mean)
 
-    def _resume(self, inp: SafetyInputs, mean: np.ndarray) -> None:
-        """The recovering cable is loaded over its desired tension again: the hand is still (or
-        again) on it. Back to managing that cable, from the action as it stands."""
+    def _resume(self, inp: SafetyInputs, mean: np.ndarray, loaded: int) -> None:
+        """A recovering cable (`loaded`) is loaded again: the hand is still (or again) on it. Back to managing the
+        collision's cables, from the action as it stands."""
         c = self.collision
-        self._event(inp.t, "detected", c.cable, dtau_max=float(inp.tau_m[c.cable] - inp.tau_d[c.cable]),
+        self._event(inp.t, "detected", loaded, dtau_max=float(inp.tau_m[loaded] - inp.tau_d[loaded]),
                     during="recovery")
         self._event(inp.t, "identified", c.cable, identifier="recovering cable", margin=0.0)
-        now = self._cable_action(c.cable)
         c.quiet_since, c.t_strategy = None, inp.t
-        c.v_col = float(min(inp.tau_d[c.cable], now.tau_max))
-        if c.strategy == "2":
-            c.offset = now.q_offset
-            c.release_m = -now.q_offset * float(inp.drum_radius[c.cable])
-        self._event(inp.t, "strategy_started", c.cable, strategy=c.strategy, v_col=c.v_col)
+        for m in c.managed:
+            now = self._cable_action(m.cable)
+            m.v_col = float(min(inp.tau_d[m.cable], now.tau_max))
+            if c.strategy == "2":
+                m.offset = now.q_offset
+                m.release_m = -now.q_offset * float(inp.drum_radius[m.cable])
+            self._event(inp.t, "strategy_started", m.cable, strategy=c.strategy, v_col=m.v_col)
         self.state, self.recovery_start = SafetyState.MANAGING, None
         self._apply(inp, mean)
 
-    def _begin_release(self, inp: SafetyInputs, c: Collision) -> None:
-        i = c.cable
-        c.release_m = release_length(self.cfg.release_alpha, float(inp.tau_m[i]), float(inp.l_u[i]),
+    def _begin_release(self, inp: SafetyInputs, m: Managed) -> None:
+        i = m.cable
+        m.release_m = release_length(self.cfg.release_alpha, float(inp.tau_m[i]), float(inp.l_u[i]),
                                      float(inp.stiffness[i]))
-        c.t_release = inp.t
-        self._event(inp.t, "release_started", i, length_m=c.release_m, tau_m=float(inp.tau_m[i]))
+        m.t_release = inp.t
+        self._event(inp.t, "release_started", i, length_m=m.release_m, tau_m=float(inp.tau_m[i]))
 
-    def _follow_release(self, inp: SafetyInputs, mean: np.ndarray) -> tuple[float, float]:
-        """Strategy 2's drum offset and rate: toward -l_c / r_d (see management.next_release, on the
-        windowed tension), no faster than release_speed."""
-        c, cfg = self.collision, self.cfg
-        i = c.cable
+    def _follow_release(self, inp: SafetyInputs, mean: np.ndarray, m: Managed) -> tuple[float, float]:
+        """Strategy 2's drum offset and rate on one managed cable: toward -l_c / r_d (see management.next_release,
+        on the windowed tension), no faster than release_speed."""
+        cfg = self.cfg
+        i = m.cable
         r_d = float(inp.drum_radius[i])
         tau_c = float(inp.tau_d[i] + mean[i])
-        before = c.release_m
-        least = inp.least_tension if cfg.release_until == "pose_floor" else None
+        before = m.release_m
+        least = inp.least_tension if cfg.release_until == "pose_floor" else {}
         floor = release_floor(least, i, float(inp.tau_d[i]))
-        c.release_m = next_release(c.release_m, -c.offset * r_d, tau_c, floor + cfg.threshold,
-                                   cfg.release_alpha, float(inp.l_u[i]), float(inp.stiffness[i]), cfg.release_max)
-        if c.release_m > before:
-            self._event(inp.t, "release_extended", i, length_m=c.release_m, tau_m=tau_c)
-        target = -c.release_m / r_d
+        if cfg.release_ratchet:
+            m.release_m = next_release(m.release_m, -m.offset * r_d, tau_c, floor + cfg.threshold,
+                                       cfg.release_alpha, float(inp.l_u[i]), float(inp.stiffness[i]), cfg.release_max)
+        if m.release_m > before:
+            self._event(inp.t, "release_extended", i, length_m=m.release_m, tau_m=tau_c)
+        target = -m.release_m / r_d
         speed = cfg.release_speed / float(inp.drum_radius[i])
-        step = float(np.clip(target - c.offset, -speed * self.dt, speed * self.dt))
-        c.offset += step
-        return c.offset, step / self.dt
+        step = float(np.clip(target - m.offset, -speed * self.dt, speed * self.dt))
+        m.offset += step
+        return m.offset, step / self.dt
 
     def _manage(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         c, cfg, t = self.collision, self.cfg, inp.t
         f_eq = self.signals.f_eq
-        if c.severity == "minor" and f_eq > cfg.severe_force:
+        if cfg.escalate and c.severity == "minor" and f_eq > cfg.severe_force:
             c.severity = "severe"
             self._event(t, "escalated", c.cable, severity="severe", f_eq=f_eq)
             if cfg.strategy == "auto" and c.strategy == "1":
                 c.strategy = "2"
-                self._begin_release(inp, c)
-                self._event(t, "strategy_started", c.cable, strategy="2", v_col=c.v_col)
-        if inp.tension_floor is not None and not c.floor_reported:
+                for m in c.managed:
+                    self._begin_release(inp, m)
+                    self._event(t, "strategy_started", m.cable, strategy="2", v_col=m.v_col)
+        if inp.tension_floor and not c.floor_reported:
             c.floor_reported = True
-            self._event(t, "infeasible", inp.tension_floor[0], tau_max_floor=inp.tension_floor[1],
-                        detail="pose cannot be held with the cable at tau_min: its bound is kept at the least "
-                               "tension the other cables allow")
-        armed = t - c.t_strategy >= cfg.management_duration
+            for cable, value in inp.tension_floor.items():
+                self._event(t, "infeasible", cable, tau_max_floor=value,
+                            detail="pose cannot be held with the cable at tau_min: its bound is kept at the least "
+                                   "tension the other cables allow")
+        armed = cfg.end_rule == "paper" or t - c.t_strategy >= cfg.management_duration
         if armed and f_eq < cfg.end_force:
             c.quiet_since = t if c.quiet_since is None else c.quiet_since
             if t - c.quiet_since >= cfg.end_hold:
                 self._event(t, "end_detected", c.cable, quiet_since=c.quiet_since)
+                c.end_tension = {i: float(inp.tau_d[i] + mean[i]) for i in c.cables}
                 self.state = SafetyState.RECOVERING
-                self.recovery_start = (t, self._effective_action(inp, c.cable))
+                self.recovery_start = (t, {i: self._effective_action(inp, i) for i in c.cables})
         else:
             c.quiet_since = None
         self._apply(inp, mean)
@@ -281,8 +327,8 @@ class CollisionSupervisor:
         t0, start = self.recovery_start
         c = self.collision
         elapsed = inp.t - t0
-        act = recovery_action(elapsed, start, float(self.tau_max[c.cable]), self.cfg.recovery_duration)
-        self._set(c.cable, act)
+        self._set({i: recovery_action(elapsed, act, float(self.tau_max[i]), self.cfg.recovery_duration)
+                   for i, act in start.items()})
         if elapsed >= self.cfg.recovery_duration:
             self._event(inp.t, "recovered", c.cable)
             self.state, self.collision, self.recovery_start = SafetyState.MONITORING, None, None
@@ -299,27 +345,48 @@ class CollisionSupervisor:
         """The action as the controller applied it: a bound under the pose's floor acted as the floor,
         and the recovery raises it from there (docs/decisions.md, points 4 and 11)."""
         act = self._cable_action(cable)
-        floor = inp.tension_floor
-        if floor is not None and floor[0] == cable and floor[1] > act.tau_max:
-            act = replace(act, tau_max=floor[1])
+        floor = inp.tension_floor.get(cable)
+        if floor is not None and floor > act.tau_max:
+            act = replace(act, tau_max=floor)
         return act
 
     def _apply(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         c, cfg = self.collision, self.cfg
         if c.strategy == "none":
             return
-        act = strategy1_action(inp.t - c.t_strategy, c.v_col, float(self.tau_min[c.cable]), cfg.management_duration)
-        if c.t_release is not None:
-            # Strategy 2 keeps the joint loop at full scale and adds the release to the tension ramp.
-            offset, rate = self._follow_release(inp, mean)
-            act = CableAction(act.tau_max, 1.0, offset, rate)
-        self._set(c.cable, act)
+        acts = {}
+        for m in c.managed:
+            act = strategy1_action(inp.t - c.t_strategy, m.v_col, float(self.tau_min[m.cable]),
+                                   cfg.management_duration)
+            if m.t_release is not None:
+                # Strategy 2 keeps the joint loop at full scale and adds the release to the tension ramp.
+                offset, rate = self._follow_release(inp, mean, m)
+                act = CableAction(act.tau_max, 1.0, offset, rate)
+            acts[m.cable] = act
+        self._set(acts)
 
-    def _set(self, cable: int, act: CableAction) -> None:
+    def _set(self, acts: dict[int, CableAction]) -> None:
+        """The action: nominal but for the given cables' actions."""
         tau_max = self.tau_max.copy()
         scale = np.ones_like(tau_max)
         offset, rate = np.zeros_like(tau_max), np.zeros_like(tau_max)
-        tau_max[cable] = min(act.tau_max, self.tau_max[cable])
-        scale[cable], offset[cable], rate[cable] = act.gamma_scale, act.q_offset, act.q_offset_rate
+        for cable, act in acts.items():
+            tau_max[cable] = min(act.tau_max, self.tau_max[cable])
+            scale[cable], offset[cable], rate[cable] = act.gamma_scale, act.q_offset, act.q_offset_rate
         self.action = Action(tau_max=tau_max, gamma_c_scale=scale, q_offset=offset, q_offset_rate=rate,
                              time_scale=0.0 if self.cfg.pause else 1.0)
+
+
+def pair_partner(dtau: np.ndarray, w: np.ndarray, pick: int, within: float) -> int | None:
+    """The other cable of the pair to manage beside `pick`, or None: when the two largest dtau (N, (m,)) are twins
+    at this pose (w (6, m), identification.twins), `pick` is one of them, and the larger is under `within` times
+    the smaller (both positive): at that ratio the touched one of a twin pair is not told apart. None as well for
+    within <= 1 (never) and for non-finite inputs."""
+    if within <= 1.0 or not (np.all(np.isfinite(w)) and np.all(np.isfinite(dtau))):
+        return None
+    a, b = (int(i) for i in np.argsort(dtau)[::-1][:2])
+    if pick not in (a, b) or dtau[b] <= 0.0 or dtau[a] >= within * dtau[b]:
+        return None
+    if int(twins(w)[a]) != b:
+        return None
+    return b if pick == a else a

@@ -55,10 +55,10 @@ def strategy1_action(t: float, v_col: float, tau_min: float, management_s: float
     return CableAction(tau_min + (max(v_col, tau_min) - tau_min) * s, s, 0.0, 0.0)
 
 
-def release_floor(least: tuple[int, float] | None, cable: int, tau_d_c: float) -> float:
+def release_floor(least: dict[int, float], cable: int, tau_d_c: float) -> float:
     """The tension under which the collided cable is not released further: the least the pose
-    allows it once the controller reports it, the desired tension before (the first tick)."""
-    return least[1] if least is not None and least[0] == cable else tau_d_c
+    allows it ({cable: N}, the controller's report) once known, the desired tension before (the first tick)."""
+    return least.get(cable, tau_d_c)
 
 
 def next_release(current: float, applied: float, tau_c: float, loaded: float, alpha: float, l_u: float,

@@ -11,7 +11,8 @@ from hil.run import run
 from hil.scenario import Scenario, load_scenarios
 
 # Measured misidentifications by `composite` (docs/safety.md): the diagonal pairs the paper
-# warns about. Strict: if one of them starts to pass, the doc and this list must change.
+# warns about; in each the twins rise alike and both are managed (safety.both_within). Strict: if one of them
+# starts to pass, the doc and this list must change.
 KNOWN_MISIDENTIFIED = {(3, 33.0): 7, (4, 28.0): 8, (8, 5.0): 4}
 
 PRESSES = {(s.collisions[0].cable, s.collisions[0].start): s
@@ -32,12 +33,15 @@ def test_minor_collision(cfg, tmp_path, cable, start):
     (col,) = s["collisions"]
     kinds = [e["kind"] for e in s["events"]]
     assert col["t_detected"] is not None and 0.0 < col["detection_latency_s"] < 0.8
+    assert cable in col["cables_managed"]
     if (cable, start) in KNOWN_MISIDENTIFIED:
-        # The measured failure, kept as it is: the wrong cable of the diagonal pair is managed.
+        # The measured failure of the identifier, kept as it is; the pair rule manages the touched cable too.
         assert col["cable_identified"] == KNOWN_MISIDENTIFIED[cable, start]
-        return
-    assert col["cable_identified"] == cable
-    assert col["severity"] == "minor" and col["strategy"] == "1"
+        assert "managing_both" in kinds and len(col["cables_managed"]) == 2
+    else:
+        assert col["cable_identified"] == cable
+    if len(col["cables_managed"]) == 1:
+        assert col["severity"] == "minor" and col["strategy"] == "1"
     # The collided cable's measured tension is brought under 10 N while it is managed.
     managed = rec["safety_state"] == 1
     tau_c = np.convolve(rec["tau_m"][managed, cable - 1], np.ones(20) / 20, "valid")

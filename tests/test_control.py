@@ -85,7 +85,7 @@ def test_the_least_tension_of_the_one_lowered_cable_is_reported(cfg, robot, traj
     from hil.runtime.tension import TensionDistributor
 
     ctl = Controller(cfg, robot, trajectory)
-    assert ctl.step(np.zeros(8), Action.nominal(robot.tau_max)).least_tension is None
+    assert ctl.step(np.zeros(8), Action.nominal(robot.tau_max)).least_tension == {}
     floored = free = 0
     for c in range(8):
         tau_max = robot.tau_max.copy()
@@ -95,9 +95,9 @@ def test_the_least_tension_of_the_one_lowered_cable_is_reported(cfg, robot, traj
             ctl = Controller(cfg, robot, trajectory)
             ctl.traj_time = float(t)
             out = ctl.step(np.zeros(8), act)
-            cable, least = out.least_tension
+            ((cable, least),) = out.least_tension.items()
             assert cable == c and least >= robot.tau_min[c]
-            if out.tension_floor is not None:
+            if out.tension_floor:
                 floored += 1
                 assert out.tension_floor == out.least_tension and abs(out.tau_d[c] - least) < 1e-3
                 under = tau_max.copy()
@@ -126,6 +126,6 @@ def test_the_least_tension_kept_for_a_standing_pose_is_recomputed_when_it_moves(
         fresh = Controller(cfg, robot, trajectory)
         fresh.traj_time = out.traj_time
         other = fresh.step(np.zeros(8), act).least_tension
-        assert out.least_tension[0] == other[0] and abs(out.least_tension[1] - other[1]) < 1e-9
-        values.add(out.least_tension[1])
+        assert out.least_tension.keys() == other.keys() == {3} and abs(out.least_tension[3] - other[3]) < 1e-9
+        values.add(out.least_tension[3])
     assert len(values) > 100                          # the pose moved: the value with it

@@ -188,3 +188,27 @@ def test_off_track_by_position_or_wrapped_angle():
     a_true[2, 0] = 1.5 * OFF_TRACK_RAD
     a_true[3, 1], a_des[3, 1] = np.pi - 0.01, -np.pi + 0.01     # 0.02 rad apart across the wrap
     assert off_track(p_true, p_des, a_true, a_des).tolist() == [False, True, True, False]
+
+
+def test_management_figures_count_the_touched_cable_both_detection_and_relief_against_5_n():
+    """By hand: four detected presses, one missed. Touched cable managed: 8 (alone), 4 (with 8), not 3 (7 was);
+    both: one. Reaching 5 N: the 6 N, 8 N, 9 N and 12 N presses; in time: two (0.7 s after is late, the missed
+    one never); relieved within 1.5 s: the feasible 6 N one (1.0 s), not the feasible 9 N one (2.0 s); the
+    infeasible 8 N one (1.2 s) yes; never relieved: none of the detected."""
+    def press(cable, managed, force, after, relief, infeasible, detected=1.0):
+        c = col(cable, 0.5, 5.0, detected, managed[0] if managed else None, None, "minor", "1", force, relief,
+                tracking=2.0)
+        c.update(cables_managed=managed, detected_after_5n_s=after, infeasible=infeasible)
+        return c
+    runs = [{"duration_s": 60.0, "false_alarms": 0, "collisions": [
+        press(8, [8], 6.0, -0.05, 1.0, False),
+        press(4, [4, 8], 8.0, 0.2, 1.2, True),
+        press(3, [7], 9.0, 0.7, 2.0, False),
+        press(2, [2], 3.0, None, None, False),
+        press(5, [], 12.0, None, None, False, detected=None),
+    ]}]
+    m = metrics.management_metrics(runs)
+    assert (m["detected"], m["touched_managed"], m["managed_both"]) == (4, 2 + 1, 1)
+    assert (m["reached_5n"], m["detected_in_time"]) == (4, 2)
+    assert (m["relieved_feasible"], m["feasible"], m["relieved_infeasible"], m["infeasible"]) == (1, 2, 1, 1)
+    assert m["not_relieved"] == 0 and m["detected_after_5n_s"]["max"] == 0.7

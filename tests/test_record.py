@@ -184,7 +184,13 @@ def test_the_summary_from_parts_is_the_summary_from_one_record(tmp_path):
     rows = RunRows(RunRecord(writer.folder), rec, writer.written)       # 6 parts, 300 rows in the ring
     assert writer.parts == 6 and rec.count - writer.written == 300
     expected = summary_of(whole)
-    assert expected["collisions"][0]["peak_contact_force_n"] == pytest.approx(8.0, abs=0.01)
+    first = expected["collisions"][0]
+    assert first["peak_contact_force_n"] == pytest.approx(8.0, abs=0.01)
+    # 8 sin(pi (t - 0.5) / 0.6) reaches 5 N at t = 0.5 + 0.6 asin(5 / 8) / pi = 0.6290 s: the row of 0.629 s,
+    # which holds the truth at 0.630 s.
+    assert first["t_contact_5n"] == pytest.approx(0.5 + 0.6 * np.arcsin(5 / 8) / np.pi + 1e-3, abs=1.1e-3)
+    if first["t_detected"] is not None:
+        assert first["detected_after_5n_s"] == pytest.approx(first["t_detected"] - first["t_contact_5n"], abs=1e-4)
     assert summary_of(rows) == expected
     writer.close()
     assert summary_of(rows, stats) == expected == summary_of(RunRows(RunRecord(writer.folder), rec, writer.written))

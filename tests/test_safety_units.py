@@ -8,8 +8,18 @@ from hil.runtime.model import igem
 from hil.runtime.pose import rotation
 from hil.safety.classification import end_force, equivalent_force, severity
 from hil.safety.detection import detect, tension_error
-from hil.safety.identification import composite, composite_pick, g_values, gx, identify, largest, wrench, wrench_scores
-from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs
+from hil.safety.identification import (
+    composite,
+    composite_pick,
+    g_values,
+    gx,
+    identify,
+    largest,
+    twins,
+    wrench,
+    wrench_scores,
+)
+from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs, pair_partner
 from hil.safety.management import (
     CableAction,
     next_release,
@@ -280,9 +290,10 @@ def test_strategy_2_releases_only_above_the_desired_tension_and_ends_on_a_slack_
 
 
 def test_release_floor_is_the_least_tension_of_the_pose_once_known():
-    assert release_floor((5, 8.5), 5, 20.0) == 8.5
-    assert release_floor((2, 8.5), 5, 20.0) == 20.0        # another cable's: not this one's
-    assert release_floor(None, 5, 20.0) == 20.0             # not reported yet: the desired tension
+    assert release_floor({5: 8.5}, 5, 20.0) == 8.5
+    assert release_floor({2: 8.5}, 5, 20.0) == 20.0        # another cable's: not this one's
+    assert release_floor({2: 8.5, 5: 9.0}, 5, 20.0) == 9.0  # two lowered: this one's
+    assert release_floor({}, 5, 20.0) == 20.0               # not reported yet: the desired tension
 
 
 def released_extensions(robot, least, **config):
@@ -301,7 +312,7 @@ def released_extensions(robot, least, **config):
         dtau = (np.zeros(8) if t < 0.1 else pressed if t < 0.5 else slack_dtau(geo.u, c, 4.0) if t < 2.0
                 else slack_dtau(geo.u, c, 8.0))
         sup.step(SafetyInputs(t, tau_d + dtau, tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
-                              robot.drum_radius, None, least))
+                              robot.drum_radius, {}, least))
     assert [e["strategy"] for e in sup.events if e["kind"] == "strategy_started"] == ["2"]
     return [e["t"] for e in sup.events if e["kind"] == "release_extended"]
 
@@ -309,11 +320,11 @@ def released_extensions(robot, least, **config):
 def test_strategy_2_releases_down_to_the_least_tension_of_the_pose_plus_t_h(robot):
     """At 16 N, under its desired 20 N + T_h but over the pose's least 8.5 N + T_h, the cable is
     released further: the hand is relieved without waiting for the 5 s ramp. At 12 N, not."""
-    ext = released_extensions(robot, (5, 8.5))
+    ext = released_extensions(robot, {5: 8.5})
     assert any(0.5 < t < 2.0 for t in ext) and max(ext) < 2.0 + 0.03
     # The desired-tension gate (the least not known, or the config's choice) waits: nothing past the press.
-    assert all(t < 0.5 + 0.03 for t in released_extensions(robot, None))
-    assert all(t < 0.5 + 0.03 for t in released_extensions(robot, (5, 8.5), release_until="desired"))
+    assert all(t < 0.5 + 0.03 for t in released_extensions(robot, {}))
+    assert all(t < 0.5 + 0.03 for t in released_extensions(robot, {5: 8.5}, release_until="desired"))
 
 
 def test_recovery_raises_a_floored_bound_from_the_floor(robot):
@@ -329,7 +340,7 @@ def test_recovery_raises_a_floored_bound_from_the_floor(robot):
     bounds = []
     for k in range(11000):
         t = k * 1e-3
-        floor = (5, 12.0) if sup.action.tau_max[5] < 12.0 else None
+        floor = {5: 12.0} if sup.action.tau_max[5] < 12.0 else {}
         inp = SafetyInputs(t, tau_d + (hit if 1.0 <= t < 3.0 else 0.0), tau_d, geo.u, geo.w, lever, np.full(8, 5.0),
                            robot.stiffness, robot.drum_radius, floor)
         act = sup.step(inp)
@@ -342,3 +353,143 @@ def test_recovery_raises_a_floored_bound_from_the_floor(robot):
     # Half-way through the second half, the bound is half-way from the floor to nominal.
     mid = next(b for t, b in recovering if t >= t0 + 2.25 - 1e-9)
     assert mid == pytest.approx(12.0 + 0.5 * (robot.tau_max[5] - 12.0), rel=1e-2)
+
+
+def press_response(w, es, length):
+    """The tensions' change (N per m) when one cable's path is lengthened with the drums held, column c for cable c:
+    K (I - W^T (W K W^T)^-1 W K), K = diag(ES / l); the platform settles where W dtau = 0 (a quasi-static press)."""
+    k = np.diag(es / length)
+    return k - k @ w.T @ np.linalg.solve(w @ k @ w.T, w @ k)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_twin_is_the_cable_a_press_raises_most_beside_the_pressed_one(robot, seed):
+    """twins(W) from the null space's rows against the stiffness response of a press (independent: K-weighted):
+    the other cable whose tension a press raises most is the twin. On CRAFT that is i +- 4; with the cables
+    renumbered, the twins follow the cables (derived from the geometry, not from the numbering)."""
+    geo, _ = pose_geometry(robot, seed)
+    tw = twins(geo.w)
+    assert list(tw) == [(i + 4) % 8 for i in range(8)]
+    resp = press_response(geo.w, robot.stiffness, geo.length)
+    for c in range(8):
+        raised = np.delete(np.arange(8), c)[np.argmax(np.delete(resp[:, c], c))]
+        assert raised == tw[c] and resp[tw[c], c] > 0.5 * resp[c, c]
+    perm = np.random.default_rng(seed).permutation(8)
+    renumbered = twins(geo.w[:, perm])
+    assert [perm[j] for j in renumbered] == [tw[perm[i]] for i in range(8)]
+
+
+def test_equivalent_and_end_force_without_several_cables(robot):
+    geo, _ = pose_geometry(robot, 3)
+    dtau = np.random.default_rng(3).normal(0, 5, 8)
+    both = equivalent_force(geo.u, dtau, [1, 5])
+    assert np.allclose(both, sum(geo.u[i] * dtau[i] for i in range(8) if i not in (1, 5)))
+    assert np.allclose(equivalent_force(geo.u, dtau, [2]), equivalent_force(geo.u, dtau, 2))
+    short = dtau.copy()
+    short[[1, 5]] = [-4.0, 3.0]
+    assert np.allclose(end_force(geo.u, short, [1, 5]), equivalent_force(geo.u, short, [1, 5]) - 4.0 * geo.u[1])
+
+
+def test_pair_partner_only_for_twins_within_the_ratio(robot):
+    geo, _ = pose_geometry(robot, 2)
+    dtau = np.array([6.0, 0.5, 0.2, 0.1, 5.6, 0.3, 0.0, 0.4])     # 1 and 5, twins, 6.0 / 5.6 = 1.07
+    assert pair_partner(dtau, geo.w, 0, 1.1) == 4 and pair_partner(dtau, geo.w, 4, 1.1) == 0
+    assert pair_partner(dtau, geo.w, 0, 1.05) is None               # over the ratio
+    assert pair_partner(dtau, geo.w, 0, 1.0) is None                # 1: never
+    assert pair_partner(dtau, geo.w, 2, 1.1) is None                # the pick is not one of the two
+    neighbours = np.array([6.0, 5.6, 0.2, 0.1, 0.5, 0.3, 0.0, 0.4])   # 1 and 2: not twins
+    assert pair_partner(neighbours, geo.w, 0, 1.5) is None
+    assert pair_partner(dtau, np.full_like(geo.w, np.nan), 0, 1.1) is None    # no geometry: never both (no raise)
+
+
+def test_a_twin_pair_within_the_ratio_is_managed_both_and_recovered_both(robot):
+    """A synthetic press raising cables 2 and 6 nearly alike (the response of a press on 2, the twin's share raised
+    to 0.95 of the pressed one's, as a slow press makes it): both are
+    managed (an event says why), both bounds ramp down while the other cables keep theirs, the end is judged
+    without both, and both come back to nominal."""
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    resp = press_response(geo.w, robot.stiffness, geo.length)[:, 1]
+    hit = 8.0 * resp / resp[1]
+    hit[5] = 0.95 * hit[1]
+    sup = CollisionSupervisor(machine_config(both_within=1.1, identifier="largest"), robot.tau_min, robot.tau_max,
+                              1000.0)
+    actions = drive(sup, robot, geo, lever, lambda t: hit if 1.0 <= t < 3.0 else np.zeros(8), 12000)
+    kinds = [e["kind"] for e in sup.events]
+    assert kinds == ["detected", "identified", "managing_both", "classified", "strategy_started",
+                     "strategy_started", "end_detected", "recovered"]
+    both = next(e for e in sup.events if e["kind"] == "managing_both")
+    assert sorted(both["cables"]) == [2, 6] and "twins" in both["detail"]
+    during = actions[2500]
+    assert during.tau_max[1] < 20.0 and during.tau_max[5] < 20.0
+    assert np.all(np.delete(during.tau_max, [1, 5]) == robot.tau_max[0])
+    final = actions[-1]
+    assert np.all(final.tau_max == robot.tau_max) and np.all(final.gamma_c_scale == 1.0)
+    single = CollisionSupervisor(machine_config(both_within=1.0, identifier="largest"), robot.tau_min,
+                                 robot.tau_max, 1000.0)
+    drive(single, robot, geo, lever, lambda t: hit if 1.0 <= t < 3.0 else np.zeros(8), 3000)
+    assert "managing_both" not in [e["kind"] for e in single.events]
+
+
+def recovery_run(robot, again: float) -> list[dict]:
+    """Cable 6 pressed 8 N from 1 s to 3 s; from then on its locked drum holds it at 5 N however low the bound
+    asks (4 N over a bound lowered to tau_min, 1 N), following the desired tension once that is higher;
+    noise of 0.6 N; from the end's declaration + 0.5 s, `again` N more (a hand)."""
+    rng = np.random.default_rng(9)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
+    sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
+    tau_d = np.full(8, 20.0)
+    t_end = None
+    for k in range(11000):
+        t = k * 1e-3
+        desired = tau_d.copy()
+        desired[5] = min(20.0, float(sup.action.tau_max[5]))
+        tau_m = desired + rng.normal(0.0, 0.6, 8)
+        if 1.0 <= t < 3.0:
+            tau_m += hit
+        elif t >= 3.0:
+            tau_m[5] += max(5.0 - desired[5], 0.0)
+        t_end = t_end or next((e["t"] for e in sup.events if e["kind"] == "end_detected"), None)
+        if t_end is not None and t >= t_end + 0.5:
+            tau_m[5] += again
+        sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
+                              robot.drum_radius))
+    return sup.events
+
+
+def test_recovery_takes_a_locked_drums_offset_for_no_hand_and_a_new_press_for_one(robot):
+    """A managed cable whose drum holds it about 4 N over its lowered desired tension, plus noise, crosses dtau > T_h
+    now and then (a 2.5-sigma event at 1 kHz): not a hand, the recovery goes on. A press of 6 N more during the
+    recovery is a hand: back to managing."""
+    quiet = recovery_run(robot, 0.0)
+    assert "recovered" in [e["kind"] for e in quiet]
+    assert not [e for e in quiet if e.get("during") == "recovery"]
+    pressed = recovery_run(robot, 6.0)
+    again = [e for e in pressed if e.get("during") == "recovery"]
+    end = next(e["t"] for e in pressed if e["kind"] == "end_detected")
+    assert again and end + 0.5 <= again[0]["t"] < end + 0.52
+
+
+def test_the_paper_literal_switches(robot):
+    """escalate False: the growing press of the escalation test stays minor on Strategy 1. release_ratchet False:
+    Strategy 2 releases eq. (19) once, never extended. end_rule paper: the end counted from the strategy's start
+    (1 s after the press stops, not after the 5 s ramp), on eq. (17) alone."""
+    rng = np.random.default_rng(6)
+    geo, p = pose_geometry(robot, 6)
+    lever = geo.anchors - p
+    weak = consistent_dtau(geo.u, 2, bent(geo.u[2], rng, 10), 6.0)
+    growing = lambda t: weak * (1.0 + 2.0 * min(1.0, (t - 0.1) / 0.5)) if t >= 0.1 else np.zeros(8)  # noqa: E731
+    once = CollisionSupervisor(machine_config(escalate=False), robot.tau_min, robot.tau_max, 1000.0)
+    drive(once, robot, geo, lever, growing, 2000)
+    assert "escalated" not in [e["kind"] for e in once.events]
+    assert [e["strategy"] for e in once.events if e["kind"] == "strategy_started"] == ["1"]
+    assert released_extensions(robot, {5: 8.5}, release_ratchet=False) == []
+    assert released_extensions(robot, {5: 8.5})                          # the ratchet, for contrast
+    hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
+    press = lambda t: hit if 1.0 <= t < 3.0 else np.zeros(8)            # noqa: E731
+    paper = CollisionSupervisor(machine_config(end_rule="paper"), robot.tau_min, robot.tau_max, 1000.0)
+    drive(paper, robot, geo, lever, press, 8000)
+    end = next(e["t"] for e in paper.events if e["kind"] == "end_detected")
+    assert end == pytest.approx(4.0, abs=0.05)                         # quiet from 3 s, held 1 s

@@ -140,3 +140,33 @@ def test_a_bound_a_rounding_error_under_tau_min_holds_the_cable_at_tau_min(robot
     assert "Problem data validation" not in capfd.readouterr().out
     res = qp.solve(np.full((6, 8), np.nan), w_ext, robot.tau_min, robot.tau_max)
     assert not res.ok and res.status == "non-finite model"
+
+
+def test_least_tensions_of_two_lowered_cables_against_linprog(robot):
+    """Two cables lowered together (a twin pair managed both): the least sum of their tensions the other cables'
+    bounds allow, from the vertex enumeration, equals scipy's LP over the whole tension vector (W tau = -w_ext,
+    the others within [tau_min, tau_max], the two above tau_min only), and one cable alone is min_feasible_tension."""
+    from scipy.optimize import linprog
+
+    from hil.runtime.tension import least_tensions, min_feasible_tension
+
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(200):
+        geo, w_ext, _ = random_problem(rng, robot)
+        res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
+        a = int(rng.integers(8))
+        pair = (a, (a + 4) % 8)
+        got = least_tensions(res.particular, res.null_basis, robot.tau_min, robot.tau_max, pair)
+        cost = np.zeros(8)
+        cost[list(pair)] = 1.0
+        bounds = [(robot.tau_min[i], None if i in pair else robot.tau_max[i]) for i in range(8)]
+        lp = linprog(cost, A_eq=geo.w, b_eq=-w_ext, bounds=bounds, method="highs")
+        assert (got is not None) == lp.success
+        if got is None:
+            continue
+        assert sum(got.values()) == pytest.approx(lp.fun, abs=1e-6)
+        one = least_tensions(res.particular, res.null_basis, robot.tau_min, robot.tau_max, (a,))
+        assert one == {a: min_feasible_tension(res.particular, res.null_basis, robot.tau_min, robot.tau_max, a)}
+        checked += 1
+    assert checked > 100

@@ -14,7 +14,11 @@ Definitions (docs/paper-reproduction.md repeats them beside the figures):
   against (a push that is no longer relieved), and it separates the paper's minor
   experiment (Fig. 8, a light touch) from its severe ones (Figs. 9 and 11, a firm press)
   as we reproduce them (3.0 N against 6.4 to 7.6 N);
-- time to relief: from detection until the contact force is back under 5 N (summary).
+- time to relief: from detection until the contact force is back under 5 N (summary);
+- management (issue 16's figures): of the detected collisions, the touched cable among the managed ones
+  (`cables_managed`), a twin pair managed both; of those whose contact force reached 5 N, detected within
+  DETECT_WITHIN_S of reaching it, relieved within RELIEF_WITHIN_S of detection, split by whether the pose could
+  do without the cable (no `infeasible` event).
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from hil.evaluation.terms import PRESSED_FORCE_N, TRUE_SEVERE_CONTACT_N, collisi
 
 CABLES = tuple(range(1, 9))
 NONE = "none"
+DETECT_WITHIN_S = 0.5      # s: a press reaching 5 N of contact is detected within this of reaching it
+RELIEF_WITHIN_S = 1.5      # s: and relieved within this of its detection
 
 
 def stats(values: Iterable[float | None]) -> dict:
@@ -88,6 +94,34 @@ def identification_metrics(runs: Sequence[dict], identifiers: Sequence[str]) -> 
     return out
 
 
+def management_metrics(runs: Sequence[dict]) -> dict:
+    """The touched cable managed, both of a pair managed, detection and relief against 5 N of contact (counts)."""
+    cols = [c for r in runs for c in r["collisions"]]
+    detected = [c for c in cols if c["t_detected"] is not None]
+    managed = [c.get("cables_managed") or [] for c in detected]
+    pressed = [c for c in cols if (c["peak_contact_force_n"] or 0.0) >= PRESSED_FORCE_N]
+    in_time = [c for c in pressed if c.get("detected_after_5n_s") is not None
+               and c["detected_after_5n_s"] <= DETECT_WITHIN_S]
+
+    def relieved(cs: list[dict]) -> int:
+        return sum(c["time_to_relief_s"] is not None and c["time_to_relief_s"] <= RELIEF_WITHIN_S for c in cs)
+
+    feasible = [c for c in pressed if c["t_detected"] is not None and not c["infeasible"]]
+    infeasible = [c for c in pressed if c["t_detected"] is not None and c["infeasible"]]
+    return {
+        "detected": len(detected),
+        "touched_managed": sum(c["cable_true"] in m for c, m in zip(detected, managed, strict=True)),
+        "managed_both": sum(len(m) > 1 for m in managed),
+        "reached_5n": len(pressed), "detected_within_s": DETECT_WITHIN_S, "detected_in_time": len(in_time),
+        "detected_after_5n_s": stats(c.get("detected_after_5n_s") for c in pressed),
+        "relief_within_s": RELIEF_WITHIN_S,
+        "relieved_feasible": relieved(feasible), "feasible": len(feasible),
+        "relieved_infeasible": relieved(infeasible), "infeasible": len(infeasible),
+        "not_relieved": sum(c["time_to_relief_s"] is None for c in pressed if c["t_detected"] is not None),
+        "tracking_max_mm_managing": stats(c.get("tracking_max_mm_managing") for c in detected),
+    }
+
+
 def true_severity(peak_contact_force_n: float, threshold: float = TRUE_SEVERE_CONTACT_N) -> str:
     return "severe" if peak_contact_force_n >= threshold else "minor"
 
@@ -131,6 +165,7 @@ def aggregate(runs: Sequence[dict], identifiers: Sequence[str], truth_threshold:
     return {"runs": len(runs), "simulated_s": round(sum(r["duration_s"] for r in runs), 3),
             "detection": detection_metrics(runs),
             "identification": identification_metrics(runs, identifiers),
+            "management": management_metrics(runs),
             "severity": severity_metrics(runs, truth_threshold),
             "strategies": strategy_metrics(runs)}
 

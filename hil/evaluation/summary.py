@@ -200,12 +200,15 @@ class CollisionRecord:
     identified_by: dict | None = None        # every identifier's pick at the identification
     severity: str | None = None
     strategy: str | None = None
+    cables_managed: list[int] | None = None  # every cable its management covered (two: a twin pair managed both)
     t_end_detected: float | None = None
     detection_latency_s: float | None = None
     end_detection_delay_s: float | None = None
     infeasible: bool | None = None
     tracking_max_mm_managing: float | None = None
     peak_contact_force_n: float | None = None
+    t_contact_5n: float | None = None        # when the true contact force first reached 5 N (RELIEF_FORCE_N)
+    detected_after_5n_s: float | None = None  # t_detected - t_contact_5n (negative: detected before)
     time_to_relief_s: float | None = None
     peak_tension_n: float | None = None
     tension_after_5s_n: float | None = None
@@ -216,7 +219,9 @@ class CollisionRecord:
         end = _first(events, "end_detected", t_det, nxt)
         until = _management_end(events, t_det, nxt)
         sev = [e["severity"] for e in events if e["kind"] in ("classified", "escalated") and t_det <= e["t"] <= until]
-        strat = [e["strategy"] for e in events if e["kind"] == "strategy_started" and t_det <= e["t"] <= until]
+        started = [e for e in events if e["kind"] == "strategy_started" and t_det <= e["t"] <= until]
+        strat = [e["strategy"] for e in started]
+        self.cables_managed = sorted({e["cable"] for e in started}) or None
         self.t_detected, self.detection_latency_s = _f(t_det), _f(t_det - self.t_onset)
         if ident:
             self.cable_identified, self.t_identified = ident["cable"], ident["t"]
@@ -271,6 +276,10 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
         contact = (t_truth >= c.start) & (t_truth <= t_end_true + 1.0) & (t_truth < until_next)
         force = rows["contact_force"][contact]
         record.peak_contact_force_n = _f(np.nanmax(force) if force.size else 0.0, 2)
+        pressed = np.flatnonzero(force >= RELIEF_FORCE_N)
+        if pressed.size:
+            record.t_contact_5n = _f(float(t_truth[contact][pressed[0]]))
+            record.detected_after_5n_s = _f(t_det - record.t_contact_5n) if t_det is not None else None
         record.time_to_relief_s = _relief_s(t_truth[contact], force, t_det)
         record.peak_tension_n = _f(np.nanmax(rows["tension_true"][contact, i]) if contact.any() else None, 2)
         record.tension_after_5s_n = _tension_after(rows, i, t_det, TENSION_AFTER_S)

@@ -241,9 +241,10 @@ def scenario_row(r: dict, identifiers: Sequence[str]) -> dict:
                        for name in identifiers},
         "latency_s": metrics.stats(c["detection_latency_s"] for c in cols)["max"],
         "mode": r["supervisor_mode"],
-        "cases": [{k: c.get(k) for k in ("cable_true", "t_onset", "cable_identified", "severity", "strategy",
-                                         "detection_latency_s", "peak_contact_force_n", "time_to_relief_s",
-                                         "end_detection_delay_s")} for c in cols],
+        "cases": [{k: c.get(k) for k in ("cable_true", "t_onset", "cable_identified", "cables_managed", "severity",
+                                         "strategy", "detection_latency_s", "detected_after_5n_s",
+                                         "peak_contact_force_n", "time_to_relief_s", "end_detection_delay_s",
+                                         "tracking_max_mm_managing", "infeasible")} for c in cols],
     }
 
 
@@ -277,6 +278,15 @@ def format_report(rep: dict) -> str:
               "identification (all on the same runs):"]
     for name, m in a["identification"].items():
         lines.append(f"  {name:<10} {m['right']}/{m['of']} ({m['accuracy']})  wrong: {', '.join(m['wrong']) or '-'}")
+    mg = a["management"]
+    lines += [f"the touched cable managed: {mg['touched_managed']}/{mg['detected']} of the detected, both of a twin "
+              f"pair in {mg['managed_both']}",
+              f"reaching 5 N of contact: {mg['reached_5n']}; detected within {mg['detected_within_s']} s of it "
+              f"{mg['detected_in_time']} (detection - 5 N: {_s(mg['detected_after_5n_s'])}); relieved within "
+              f"{mg['relief_within_s']} s of detection: {mg['relieved_feasible']}/{mg['feasible']} where the pose "
+              f"can do without the cable, {mg['relieved_infeasible']}/{mg['infeasible']} where it cannot; "
+              f"never relieved {mg['not_relieved']}",
+              f"tracking error while managed: {_s(mg['tracking_max_mm_managing'], 'mm')}"]
     sv = a["severity"]
     lines.append(f"severity against the truth (severe: peak contact >= {sv['truth_threshold_n']} N): "
                  f"{sv['right']}/{sv['of']} ({sv['accuracy']}); rows truth minor/severe, columns {sv['columns']}: "

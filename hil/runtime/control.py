@@ -7,7 +7,7 @@ release offset) -> joint PID (Gamma_c, scaled per cable) -> sat(r_d tau_d + Gamm
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -15,7 +15,7 @@ from hil.config import Config
 from hil.runtime import control_kernel as kernel
 from hil.runtime.joint import JointState, PidGains, motor_command, pid_step
 from hil.runtime.model import CableRobot, Geometry, drum_angle, igem, inverse_dynamics, unstretched_length
-from hil.runtime.tension import TensionDistributor, TensionResult, min_feasible_tension
+from hil.runtime.tension import TensionDistributor, TensionResult, least_tensions
 from hil.runtime.trajectory import Desired, QuinticTrajectory, quintic
 from hil.safety.action import Action
 
@@ -38,9 +38,10 @@ class ControlOutput:
     gamma_c: np.ndarray       # joint corrector output, before the safety scale
     torque: np.ndarray        # Gamma_mg, saturated
     saturated: np.ndarray     # bool per cable
-    tension_floor: tuple[int, float] | None = None   # (cable, N): a lowered bound lifted to stay feasible
-    least_tension: tuple[int, float] | None = None   # (cable, N): the least tension the pose allows the
-    #                                                  one lowered cable (the floor it would be held at)
+    # {cable: N}: lowered bounds lifted to stay feasible; the least tensions the pose allows the lowered cables
+    # together (the floors they would be held at). Empty when nothing is lowered (or lifted).
+    tension_floor: dict[int, float] = field(default_factory=dict)
+    least_tension: dict[int, float] = field(default_factory=dict)
     traj_time: float = 0.0    # s: the trajectory's own time this tick (it pauses during management)
 
 
@@ -121,32 +122,34 @@ class Controller:
         self._history: tuple[np.ndarray, np.ndarray] | None = None
         self.last_tau: np.ndarray | None = None
         self.qp_failures = 0
-        self._least_key: tuple[int, np.ndarray, np.ndarray, float | None] | None = None
+        self._least_key: tuple[tuple[int, ...], np.ndarray, np.ndarray, dict[int, float] | None] | None = None
         # Trajectory time and its rate: the safety pipeline can bring the motion to rest and resume it.
         self.traj_time, self.rate = 0.0, 1.0
         self.pause_duration = cfg.safety.pause_duration
         self.soft: SoftStart | None = None
 
     def desired_tension(self, geo: Geometry, w_ext: np.ndarray, action: Action
-                        ) -> tuple[TensionResult, np.ndarray, tuple[int, float] | None, tuple[int, float] | None]:
-        """The QP; if it is infeasible because the safety pipeline lowered a bound, that bound is
-        lifted to the smallest tension the other cables allow (plus FLOOR_MARGIN) and the QP
+                        ) -> tuple[TensionResult, np.ndarray, dict[int, float], dict[int, float]]:
+        """The QP; if it is infeasible because the safety pipeline lowered bounds, those bounds are
+        lifted to the least tensions the other cables allow them together (plus FLOOR_MARGIN) and the QP
         solved again (docs/decisions.md, point 4). A failure that remains is counted and the last tensions held.
-        With one bound lowered, that smallest tension is also returned, feasible or not: Strategy 2
-        stops releasing at it (safety.management)."""
+        With bounds lowered, those least tensions are also returned, feasible or not: Strategy 2
+        stops releasing at them (safety.management). Returns (result, tau_d, floor, least), floor and least
+        {cable: N} (empty: nothing lowered, or nothing lifted)."""
         robot = self.robot
         result = self.qp.solve(geo.w, w_ext, robot.tau_min, action.tau_max)
-        floor, least = None, None
-        lowered = np.flatnonzero(action.tau_max < robot.tau_max - 1e-9)
-        if len(lowered) == 1 and result.null_basis is not None:
-            c = int(lowered[0])
-            value = self._least_of(c, geo.w, w_ext, result)
-            if value is not None:
-                least = (c, max(value + FLOOR_MARGIN, float(robot.tau_min[c])))
-            if result.infeasible and least is not None:
-                floor = least
+        floor: dict[int, float] = {}
+        least: dict[int, float] = {}
+        lowered = tuple(int(c) for c in np.flatnonzero(action.tau_max < robot.tau_max - 1e-9))
+        if lowered and result.null_basis is not None:
+            values = self._least_of(lowered, geo.w, w_ext, result)
+            if values is not None:
+                least = {c: max(v + FLOOR_MARGIN, float(robot.tau_min[c])) for c, v in values.items()}
+            if result.infeasible and least:
+                floor = {c: v for c, v in least.items() if v > action.tau_max[c]}
                 tau_max = action.tau_max.copy()
-                tau_max[c] = max(tau_max[c], floor[1])
+                for c, v in floor.items():
+                    tau_max[c] = v
                 result = self.qp.solve(geo.w, w_ext, robot.tau_min, tau_max)
         if result.ok:
             self.last_tau = result.tau
@@ -155,15 +158,16 @@ class Controller:
         held = self.last_tau if self.last_tau is not None else robot.tau_min.copy()
         return result, held, floor, least
 
-    def _least_of(self, c: int, w: np.ndarray, w_ext: np.ndarray, result: TensionResult) -> float | None:
-        """min_feasible_tension for cable c, kept while the pose (w, w_ext) stands: the trajectory is held
+    def _least_of(self, cables: tuple[int, ...], w: np.ndarray, w_ext: np.ndarray,
+                  result: TensionResult) -> dict[int, float] | None:
+        """least_tensions for the lowered cables, kept while the pose (w, w_ext) stands: the trajectory is held
         during management, and the solve costs tens of microseconds (tools/bench_control.py)."""
         key = self._least_key
-        if key is not None and key[0] == c and np.array_equal(key[1], w) and np.array_equal(key[2], w_ext):
+        if key is not None and key[0] == cables and np.array_equal(key[1], w) and np.array_equal(key[2], w_ext):
             return key[3]
         robot = self.robot
-        value = min_feasible_tension(result.particular, result.null_basis, robot.tau_min, robot.tau_max, c)
-        self._least_key = (c, w.copy(), w_ext.copy(), value)
+        value = least_tensions(result.particular, result.null_basis, robot.tau_min, robot.tau_max, cables)
+        self._least_key = (cables, w.copy(), w_ext.copy(), value)
         return value
 
     def advance_time(self, target_rate: float, periods: int = 1) -> tuple[float, float, float]:

@@ -115,11 +115,20 @@ class TensionDistributor:
 def min_feasible_tension(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
                          cable: int) -> float | None:
     """The smallest tension of `cable` that the other cables' bounds allow (docs/decisions.md, point 4):
-    min tau_c over {tau_min <= tau <= tau_max, cable's upper bound lifted}, an LP in the
-    2-D null space solved exactly by its vertices (vectorised; about 105 candidates).
-    None when even an unbounded cable cannot make the pose feasible."""
+    `least_tensions` for that one cable. None when even an unbounded cable cannot make the pose feasible."""
+    least = least_tensions(tau_p, basis, tau_min, tau_max, (cable,))
+    return None if least is None else least[cable]
+
+
+def least_tensions(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
+                   cables: tuple[int, ...]) -> dict[int, float] | None:
+    """The least tensions (N) of the lowered `cables` that the other cables' bounds allow, together: their sum
+    minimised over {tau_min <= tau <= tau_max, the lowered cables' upper bounds lifted}, an LP in the 2-D null
+    space (tau = tau_p + basis lam; basis (m, 2)) solved exactly by its vertices (vectorised; about 105
+    candidates). {cable: N} at that vertex; None when no vertex is feasible."""
     hi = tau_max.copy()
-    hi[cable] = np.inf
+    idx = list(cables)
+    hi[idx] = np.inf
     normals = np.vstack((basis, -basis))
     offsets = np.concatenate((hi - tau_p, -(tau_min - tau_p)))
     keep = np.isfinite(offsets)
@@ -133,5 +142,6 @@ def min_feasible_tension(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarr
     feasible = np.all(lam @ normals.T <= offsets + 1e-9, axis=1)
     if not feasible.any():
         return None
-    values = tau_p[cable] + lam[feasible] @ basis[cable]
-    return float(values.min())
+    values = tau_p[idx] + lam[feasible] @ basis[idx].T          # (vertices, len(cables))
+    best = values[int(np.argmin(values.sum(axis=1)))]
+    return {c: float(v) for c, v in zip(idx, best, strict=True)}

@@ -1,0 +1,13 @@
+# The paper as printed (docs/paper-reproduction.md, "The paper, literally, beside ours"): CRAFT as craft.yaml, the
+# safety pipeline without our additions. Kept: the BRIEF's decisions 1 (eq. 2 in its stable form), 3 (Strategy 2
+# keeps the joint loop) and 5 (an action takes effect the next tick), without which it does not run.
+extends: craft.yaml
+
+safety:
+  pause: false                # no trajectory pause: the trajectory goes on while a collision is handled
+  identify_window: 0.001      # raw dtau: one tick, no 20 ms window
+  identifier: composite       # eq. (16) and the composite criterion (with our rule for its open cases, point 2)
+  both_within: 1.0            # one cable managed, always
+  escalate: false             # classification once, at identification
+  release_ratchet: false      # Strategy 2: a single eq. (19) release
+  end_rule: paper             # |f_eq| of eq. (17) under 5 N for 1 s, from the strategy's start
