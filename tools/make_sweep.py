@@ -13,6 +13,8 @@ whole trajectory with other seeds. threshold.yaml: an eighth of the collision ru
 sixth of the quiet ones, other seeds, for the threshold sweep (which runs every scenario
 twice). presses-tuning.yaml and presses-heldout.yaml: presses of every kind (`presses`), each set
 with seeds of its own: choices are made on the tuning set, figures reported from the held-out one.
+quiet-heldout.yaml: collision-free runs of the whole trajectory with seeds of their own, for the held-out false
+alarm figure (30 of 60 s: half an hour).
 """
 
 from __future__ import annotations
@@ -107,12 +109,17 @@ def main() -> None:
     ap.add_argument("--quiet", type=int, default=12)
     ap.add_argument("--presses", type=int, default=24, help="runs of four presses in each of presses-tuning.yaml "
                                                               "and presses-heldout.yaml")
+    ap.add_argument("--quiet-heldout", type=int, default=30, help="collision-free runs in quiet-heldout.yaml")
     args = ap.parse_args()
     d = ROOT / "config" / "scenarios"
     for name, offset in (("tuning", 3000), ("heldout", 4000)):     # their own seeds: nothing shared
         write(d / f"presses-{name}.yaml", presses(args.seed + offset, args.presses, f"presses-{name}"),
               f"tools/make_sweep.py --seed {args.seed} --presses {args.presses} (presses-{name}.yaml: seed "
               f"{args.seed + offset})")
+    quiet = [{"name": f"quiet-heldout-{q:02d}", "seed": args.seed + 5000 + q, "duration": QUIET_S}
+             for q in range(args.quiet_heldout)]
+    write(d / "quiet-heldout.yaml", quiet, f"tools/make_sweep.py --seed {args.seed} --quiet-heldout "
+          f"{args.quiet_heldout} (quiet-heldout.yaml: seeds {args.seed + 5000}..)")
     write(d / "sweep.yaml", sweep(args.seed, args.runs, args.quiet, "sweep"),
           f"tools/make_sweep.py --seed {args.seed} --runs {args.runs} --quiet {args.quiet}")
     write(d / "threshold.yaml", sweep(args.seed + 7, max(1, args.runs // 8), max(1, args.quiet // 6), "threshold"),

@@ -23,10 +23,12 @@ from hil.scenario import load_scenarios
 SPEED_BINS = ((0.0, 0.2, "0.1-0.2 s"), (0.2, 0.4, "0.2-0.4 s"), (0.4, 0.7, "0.4-0.7 s"), (0.7, 9.0, "0.7-1 s"))
 
 
-def cases(scenarios_path: str, jobs: int) -> list[dict]:
-    """One row per press: its kind (cable, around, ramp, depth) beside what the run's summary says of it."""
+def cases(scenarios_path: str, jobs: int, keep: Path | None = None, identifier: str | None = None) -> list[dict]:
+    """One row per press: its kind (cable, around, ramp, depth) beside what the run's summary says of it; each run's
+    directory kept under `keep` if given; managed with `identifier` (None: the config's)."""
     scenarios = load_scenarios(scenarios_path)
-    work = [Job(str(DEFAULT_CONFIG), s.model_dump(), None, None, (), None) for s in scenarios]
+    work = [Job(str(DEFAULT_CONFIG), s.model_dump(), identifier, None, (), str(keep) if keep else None)
+            for s in scenarios]
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:
         results = pool.map(run_job, work)
     rows = []
@@ -39,6 +41,7 @@ def cases(scenarios_path: str, jobs: int) -> list[dict]:
                          "depth": col.depth, "peak_n": rec["peak_contact_force_n"], "detected": rec["t_detected"],
                          "latency_s": rec["detection_latency_s"], "relief_s": rec["time_to_relief_s"],
                          "picks": rec["identified_by"] or {}, "managed": rec["cable_identified"],
+                         "cables_managed": rec.get("cables_managed") or [],
                          "strategy": rec["strategy"], "infeasible": rec["infeasible"]})
     return rows
 
@@ -49,7 +52,8 @@ def twin(cable: int) -> int:
 
 def table(rows: list[dict], key, labels) -> list[dict]:
     """Per group: presses, reaching 5 N, detected, each identifier's right picks among the detected, composite's
-    twin misses, relief within 1.5 s among the detected that reached 5 N."""
+    twin misses, the touched cable among the managed ones, a pair managed both, relief within 1.5 s among the
+    detected that reached 5 N."""
     groups: dict = defaultdict(list)
     for r in rows:
         groups[key(r)].append(r)
@@ -63,6 +67,8 @@ def table(rows: list[dict], key, labels) -> list[dict]:
         for name in IDENTIFIERS:
             row[name] = sum(r["picks"].get(name) == r["cable"] for r in det)
         row["composite_twin"] = sum(r["picks"].get("composite") == twin(r["cable"]) for r in det)
+        row["touched_managed"] = sum(r["cable"] in r["cables_managed"] for r in det)
+        row["both"] = sum(len(r["cables_managed"]) > 1 for r in det)
         row["relief_1.5s"] = f"{sum(r['relief_s'] is not None and r['relief_s'] <= 1.5 for r in strong)}/{len(strong)}"
         out.append(row)
     return out
@@ -93,8 +99,10 @@ def main() -> None:
     ap.add_argument("scenarios")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--keep", type=Path, help="keep every run's directory (record, summary) under this folder")
+    ap.add_argument("--identifier", help="manage with this identifier (default: the config's)")
     args = ap.parse_args()
-    rows = cases(args.scenarios, args.jobs)
+    rows = cases(args.scenarios, args.jobs, args.keep, args.identifier)
     arounds = sorted({r["around"] for r in rows})
     by_dir = table(rows, lambda r: r["around"], arounds)
     by_speed = table(rows, speed_of, [b[2] for b in SPEED_BINS])

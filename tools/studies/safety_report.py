@@ -3,10 +3,10 @@ of the safety tests: a minor collision on each cable at two trajectory times
 (config/scenarios/presses.yaml), the paper's Fig. 5 sequence and its severe collisions
 (config/scenarios/paper.yaml).
 
-    .venv/bin/python tools/safety_report.py [--jobs 2] [--json OUT] [--records DIR]
+    .venv/bin/python tools/studies/safety_report.py [--jobs 2] [--json OUT] [--records DIR]
 
-Each run is managed with the configured identifier (composite); at every identification
-the pipeline also evaluates the other three on the same signal (event `identified`, key
+Each run is managed with the configured identifier (largest, and both cables of a twin pair within both_within);
+at every identification the pipeline also evaluates the other three on the same signal (event `identified`, key
 `all`), so that all four are compared on the same runs.
 """
 
@@ -71,6 +71,10 @@ def main() -> None:
         wrong = [(r["scenario"], r["cable_true"], r["identified_by"][name]) for r in detected
                  if r["identified_by"][name] != r["cable_true"]]
         print(f"  {name:<10} {ok}/{len(detected)}  wrong: {wrong}")
+    touched = sum(r["cable_true"] in (r["cables_managed"] or []) for r in detected)
+    both = sum(len(r["cables_managed"] or []) > 1 for r in detected)
+    print(f"the touched cable managed (the configured pipeline): {touched}/{len(detected)}, "
+          f"a pair managed both: {both}")
     print("per collision:")
     for r in rows:
         print(f"  {r['scenario']:<24} cable {r['cable_true']} at traj {r['trajectory_time_at_onset']} s: "
