@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from hil.config import DATA
+from hil.config import DATA, DEFAULT_CONFIG, load_config
 from hil.run import run
-from hil.scenario import Scenario, load_scenarios
+from hil.scenario import Collision, Scenario, load_scenarios
 
 # Measured misidentifications by `composite` (docs/safety.md): the diagonal pairs the paper
 # warns about; in each the twins rise alike and both are managed (safety.both_within). Strict: if one of them
@@ -102,3 +102,38 @@ def test_fig5_largest_against_composite(cfg, tmp_path):
 def test_no_false_alarm_along_the_whole_trajectory(cfg, tmp_path, seed):
     _, s = run_case(cfg, tmp_path, Scenario(name=f"quiet-{seed}", seed=seed, duration=60.0))
     assert s["false_alarms"] == 0 and s["events"] == []
+
+
+SEEDS = range(5)
+KINDS = {"across": 0.0, "up": 90.0, "down": -90.0}
+
+
+def press_of(kind: str, seed: int) -> Scenario:
+    """A firm press (15 cm, 0.3 s) on cable 2 at 10 s, pushed `kind` about the cable; seed: the sensor noise."""
+    return Scenario(name=f"press-{kind}-{seed}", seed=seed, duration=22.0, collisions=[
+        Collision(cable=2, start=10.0, position=0.5, depth=0.15, ramp=0.3, hold=1.5, release=0.5,
+                  around=KINDS[kind])])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_one_press_over_five_seeds_and_without_noise(cfg, tmp_path, kind):
+    """The same press with five noise seeds, and once with almost no sensor noise (0.05 N: with none at all the
+    dynamometers read frozen and the supervisor stops, as it should): detected every time (the press is deep enough
+    without noise's help), within 0.5 s of its contact reaching 5 N, the touched cable managed, relieved within
+    1.5 s; the spread is printed."""
+    quiet = load_config(DEFAULT_CONFIG, overrides={"plant": {"tension_noise": 0.05}})
+    rows = []
+    for seed, config in [(s, cfg) for s in SEEDS] + [("no noise", quiet)]:
+        _, s = run_case(config, tmp_path / str(seed), press_of(kind, 0 if seed == "no noise" else seed))
+        (col,) = s["collisions"]
+        rows.append((seed, col))
+        assert col["t_detected"] is not None and col["peak_contact_force_n"] >= 5.0, (seed, col)
+        assert col["detected_after_5n_s"] <= 0.5
+        assert 2 in col["cables_managed"], (seed, col["cables_managed"])
+        assert col["time_to_relief_s"] is not None and col["time_to_relief_s"] <= 1.5
+        assert s["false_alarms"] == 0
+    lat = [c["detection_latency_s"] for _, c in rows]
+    relief = [c["time_to_relief_s"] for _, c in rows]
+    print(f"\n{kind}: latency {min(lat)}..{max(lat)} s, relief {min(relief)}..{max(relief)} s, managed "
+          f"{[c['cables_managed'] for _, c in rows]} (seeds {list(SEEDS)} and no noise)")

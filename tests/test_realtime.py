@@ -168,3 +168,66 @@ def test_a_stalled_plant_catches_up_its_physics_and_publishes_the_present(cfg, m
     assert report["caught_up"] >= 25                       # ~30 of them at one wake-up
     assert len(published) == 1 + 300 - report["caught_up"]     # the first state, then one per wake-up
     assert np.all(np.diff(published) > 0)
+
+
+class ScriptedClock:
+    """A real-time clock whose stalls are scripted: after tick k the period under way is `after[k]` (default k + 1),
+    and during tick k's read it is `during[k]` (default: no stall)."""
+
+    realtime = True
+
+    def __init__(self, after: dict[int, int], during: dict[int, int]):
+        self.period, self.after, self.during = 1e-3, after, during
+
+    def start(self) -> None:
+        pass
+
+    def wait(self, k: int):
+        from hil.runtime.clock import Tick
+
+        return Tick(k, k * self.period, k * self.period, 0.0)
+
+    def overtaken(self, tick):
+        from hil.runtime.clock import Tick
+
+        k = self.during.get(tick.k)
+        return None if k is None else Tick(k, k * self.period, k * self.period, 0.0)
+
+    def late(self, tick, began: float, ended: float) -> bool:
+        return tick.k in self.after
+
+    def next_period(self, k: int) -> int:
+        return self.after.get(k, k + 1)
+
+
+class NullSupervisor:
+    def read(self, now):
+        return None
+
+    def update(self, t, meas):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(command=None)
+
+    def write(self, now, command):
+        pass
+
+    def idle(self):
+        pass
+
+    def deadlines(self, t, late, lost):
+        pass
+
+
+@pytest.mark.parametrize(("after", "during", "ticks"), [
+    ({9: 12}, {}, 10),          # the last tick overran two periods past the run's end
+    ({}, {8: 13}, 8),           # the read of tick 8 stalled past the end: 8 ticks, the last two periods lost
+    ({3: 6}, {}, 8),            # a stall within the run: periods 4 and 5 skipped
+])
+def test_every_period_of_a_run_either_ticks_or_is_skipped_and_none_past_its_end(after, during, ticks):
+    """ticks + skipped == the run's periods, whatever the stalls, also when one reaches past the run's end (a CI
+    run once counted 1501 of 1500)."""
+    from hil.runtime.loop import _ticks
+
+    res = _ticks(NullSupervisor(), None, 10, ScriptedClock(after, during), lambda *a: None, lambda: None)
+    assert res.ticks == ticks and res.ticks + res.skipped_periods == 10

@@ -90,6 +90,7 @@ def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clk, on_tick: OnTic
             # period now under way, on a second read (the frames that came meanwhile), so that the
             # reference and the measurement are of one time.
             if later.k >= n_ticks:
+                skipped += n_ticks - k                   # this period and the rest of the run: none will tick
                 break
             skipped += later.k - k
             k, tick_time = later.k, later
@@ -109,7 +110,7 @@ def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clk, on_tick: OnTic
         row += 1
         sup.idle()                                   # the idle part of the period
         nxt = clk.next_period(k)
-        lost = nxt - k - 1
+        lost = min(nxt, n_ticks) - k - 1             # periods past the run's end are not the run's
         skipped += lost
         sup.deadlines(t, late and clk.realtime, lost)     # in lock-step a slow tick is only counted
         if (stopped := should_stop()) is not None:
