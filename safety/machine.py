@@ -120,14 +120,14 @@ class Collision:
     quiet_since: float | None = None
     floor_reported: bool = False
     end_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} windowed, when the end was declared
+    cables: tuple[int, ...] = field(init=False)
 
     @property
     def cable(self) -> int:
         return self.managed[0].cable
 
-    @property
-    def cables(self) -> list[int]:
-        return [m.cable for m in self.managed]
+    def __post_init__(self) -> None:
+        self.cables = tuple(m.cable for m in self.managed)      # fixed for the collision: read every tick
 
 
 @dataclass
