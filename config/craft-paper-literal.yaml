@@ -11,3 +11,4 @@ safety:
   escalate: false             # classification once, at identification
   release_ratchet: false      # Strategy 2: a single eq. (19) release
   end_rule: paper             # |f_eq| of eq. (17) under 5 N for 1 s, from the strategy's start
+  end_probe: false            # the end declared on |f_eq| alone, a released cable slack or not

@@ -72,6 +72,12 @@ trajectory:               # Section I-C: 60 s, eight quintic phases (data, not c
     - {position: [1.50, 2.00, 1.00], orientation_deg: [-3.0, 0.0, 0.0]}
     - {position: [1.78395, 2.22966, 0.86889], orientation_deg: [-0.025, -0.05, 0.032]}
   durations: [7.5, 7.5, 7.5, 7.5, 7.5, 7.5, 7.5, 7.5]
+  limits:                 # what a trajectory file (hil run --trajectory FILE.csv) may ask; this one: 0.23 m/s,
+    sample_step_max_s: 0.1        # 0.094 m/s^2, 2.3 deg/s, 0.92 deg/s^2 at most
+    speed_max: 0.5                # assumption: m/s, CRAFT next to people
+    accel_max: 1.0                # assumption: m/s^2
+    angular_speed_max_deg: 30.0   # assumption: deg/s
+    angular_accel_max_deg: 60.0   # assumption: deg/s^2
 
 safety:
   threshold: 5.0              # T_h of eq. (9), N (paper)
@@ -85,6 +91,11 @@ safety:
   release_until: pose_floor   # ours: release while the cable carries more than T_h over the least tension
                               # its pose allows (faster relief), or over its desired tension ("desired":
                               # less platform motion); docs/safety.md
+  end_probe: true            # ours: a released cable is wound back slowly before the end is declared (the
+                              # hand may be on it while it hangs slack); felt, it is paid out again
+  probe_speed: 0.01           # assumption: m/s, the probe's wind-back (a felt hand: about 1 N of contact)
+  probe_threshold: 2.0        # ours: N, windowed dtau over the lowered desired tension that is a hand; no hand
+                              # reads up to 1.3 N (p90) while a release is wound back (docs/safety.md)
   recovery_duration: 3.0      # assumption: s, tau_max, Gamma_c scale and release restored over this
   strategy: auto              # auto | 1 | 2 | none
   identifier: composite       # largest | gx | composite | wrench (docs/safety.md)
@@ -158,3 +169,8 @@ record:                       # the run's record (docs/fail-safe.md, "Runs of an
   chunk_s: 10                 # s of ticks per Parquet part in DIR/record (part-00000.parquet, ...), written as they fill
   rrd_max_mb: 100             # recording.rrd (--rerun save) begins a new file past this size (about a minute):
   rrd_keep: 100               # recording-001.rrd, ...; the newest 100 kept (the last 100 minutes, 10 GB)
+
+startup:                      # before anything moves (docs/rig.md)
+  pose_tolerance_mm: 10.0     # the measured start pose (forward kinematics of the encoders) this far from the
+  pose_tolerance_deg: 2.0     # trajectory's first pose, or turned this much: the run is refused
+  home_s: 0.2                 # `hil home`: s of readings averaged before the pose is solved

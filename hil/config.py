@@ -99,6 +99,9 @@ class Winch(Strict):
     friction_coulomb: NonNegFloat
     friction_viscous: NonNegFloat
     torque_max: PositiveFloat
+    # rad, cables 1..m: what each encoder reads over the drum angle of the model (its zero; `hil home --calibrate`
+    # finds them at a known pose); subtracted from every reading
+    encoder_offsets: list[Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)]] | None = None
 
 
 class Cable(Strict):
@@ -136,9 +139,20 @@ class Control(Strict):
         return self
 
 
+class TrajectoryLimits(Strict):
+    """What a trajectory from a file may ask (hil.trajectory_file): sampling and the platform's motion."""
+
+    sample_step_max_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.1
+    speed_max: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.5             # m/s
+    accel_max: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] = 1.0            # m/s^2
+    angular_speed_max_deg: Annotated[float, Field(gt=0, le=3600.0, allow_inf_nan=False)] = 30.0   # deg/s
+    angular_accel_max_deg: Annotated[float, Field(gt=0, le=36000.0, allow_inf_nan=False)] = 60.0  # deg/s^2
+
+
 class Trajectory(Strict):
     waypoints: list[Pose]
     durations: list[PositiveFloat]
+    limits: TrajectoryLimits = Field(default_factory=TrajectoryLimits)
 
     @model_validator(mode="after")
     def _shapes(self) -> Trajectory:
@@ -167,6 +181,9 @@ class Safety(Strict):
     escalate: bool = True
     release_ratchet: bool = True
     end_rule: Literal["ours", "paper"] = "ours"
+    end_probe: bool = True
+    probe_speed: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.01       # m/s
+    probe_threshold: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] = 2.0  # N over the desired
     identify_window: PositiveFloat = 0.02
     identify_delay: NonNegFloat = 0.0
     pause: bool = True
@@ -203,6 +220,7 @@ class Plant(Strict):
     tension_range: PositiveFloat
     encoder_counts_per_rev: Annotated[int, Field(ge=16)]
     hand: Hand
+    drive_timeout_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.05   # no torque frame: 0 torque
 
 
 class Can(Strict):
@@ -261,6 +279,14 @@ class Record(Strict):
         return self
 
 
+class Startup(Strict):
+    """What the run checks before anything moves: the measured start pose against the trajectory's first one."""
+
+    pose_tolerance_mm: Annotated[float, Field(gt=0, le=1000.0, allow_inf_nan=False)] = 10.0
+    pose_tolerance_deg: Annotated[float, Field(gt=0, le=90.0, allow_inf_nan=False)] = 2.0
+    home_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.2     # `hil home`: readings averaged
+
+
 class Config(Strict):
     robot: Robot
     pulleys: Pulleys
@@ -274,10 +300,15 @@ class Config(Strict):
     can: Can
     realtime: Realtime = Field(default_factory=Realtime)
     record: Record = Field(default_factory=Record)
+    startup: Startup = Field(default_factory=Startup)
     source: str = ""      # the file this came from, for messages and relative paths
 
     @model_validator(mode="after")
     def _cross(self) -> Config:
+        offsets = self.winch.encoder_offsets
+        if offsets is not None and len(offsets) != N_CABLES:
+            raise ValueError(f"winch.encoder_offsets must give {N_CABLES} values (cables 1..{N_CABLES}), "
+                             f"not {len(offsets)}")
         if self.winch.torque_max <= self.winch.drum_radius * self.tension.max:
             raise ValueError(
                 "winch.torque_max must exceed drum_radius * tension.max, or tau_max cannot be held"

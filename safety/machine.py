@@ -11,7 +11,11 @@ identifying: identify_delay later (point 7), identify on dtau averaged over iden
 managing: the strategy's action on every managed cable; |f_eq| (eq. 17 without the managed cables, same window)
     above severe_force
     makes a minor collision severe (with strategy `auto`, Strategy 2's release starts then). The end:
-    |f_eq| < end_force held for end_hold, counted once the management ramp is over (point 10).
+    |f_eq| < end_force held for end_hold, counted once the management ramp is over (point 10). With end_probe, a
+    released cable hangs slack and tells nothing of a hand still on it: it is first wound back at probe_speed
+    (the probe), and the end is declared once every release is wound back, |f_eq| quiet, with no managed cable's
+    windowed dtau over probe_threshold; one over it is the hand (event `hand_felt`): paid out again, probed
+    end_hold later. |f_eq| over severe_force stops a probe (`probe_stopped`).
 recovering: back to nominal over recovery_duration (point 11); a recovering cable loaded T_h over both its
     desired tension and the tension it held when the end was declared sends them back to managing (a managed
     cable's locked drum can hold it a few N over its lowered desired tension: that is not a hand). A collision
@@ -34,6 +38,8 @@ from .classification import end_force, equivalent_force, severity
 from .detection import detect, tension_error
 from .identification import IDENTIFIERS, g_values, identify, twins
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
+
+PROBED_M = 5e-4     # m: a release wound back to within this is wound back (the probe is over)
 
 
 class SafetyState(StrEnum):
@@ -73,6 +79,9 @@ class SafetyConfig:
     escalate: bool = True                # a minor collision whose |f_eq| passes severe_force becomes severe
     release_ratchet: bool = True         # Strategy 2 releases again while the cable stays loaded (point 9)
     end_rule: str = "ours"               # "ours" (points 10: shortfall counted, after the ramp) or "paper"
+    end_probe: bool = True               # a released cable wound back slowly before the end is declared
+    probe_speed: float = 0.01            # m/s
+    probe_threshold: float = 2.0         # N of windowed dtau over the desired tension: the hand felt
 
     @classmethod
     def from_config(cls, s) -> SafetyConfig:
@@ -118,6 +127,7 @@ class Collision:
     strategy: str
     t_strategy: float
     quiet_since: float | None = None
+    probing_since: float | None = None   # the probe winding the releases back (end_probe), since when
     floor_reported: bool = False
     end_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} windowed, when the end was declared
     cables: tuple[int, ...] = field(init=False)
@@ -275,7 +285,7 @@ class CollisionSupervisor:
 
     def _follow_release(self, inp: SafetyInputs, mean: np.ndarray, m: Managed) -> tuple[float, float]:
         """Strategy 2's drum offset and rate on one managed cable: toward -l_c / r_d (see management.next_release,
-        on the windowed tension), no faster than release_speed."""
+        on the windowed tension), no faster than release_speed; while probing, toward 0 at probe_speed."""
         cfg = self.cfg
         i = m.cable
         r_d = float(inp.drum_radius[i])
@@ -288,8 +298,9 @@ class CollisionSupervisor:
                                        cfg.release_alpha, float(inp.l_u[i]), float(inp.stiffness[i]), cfg.release_max)
         if m.release_m > before:
             self._event(inp.t, "release_extended", i, length_m=m.release_m, tau_m=tau_c)
-        target = -m.release_m / r_d
-        speed = cfg.release_speed / float(inp.drum_radius[i])
+        probing = self.collision.probing_since is not None
+        target = 0.0 if probing else -m.release_m / r_d
+        speed = (cfg.probe_speed if probing else cfg.release_speed) / r_d
         step = float(np.clip(target - m.offset, -speed * self.dt, speed * self.dt))
         m.offset += step
         return m.offset, step / self.dt
@@ -312,16 +323,62 @@ class CollisionSupervisor:
                             detail="pose cannot be held with the cable at tau_min: its bound is kept at the least "
                                    "tension the other cables allow")
         armed = cfg.end_rule == "paper" or t - c.t_strategy >= cfg.management_duration
-        if armed and f_eq < cfg.end_force:
+        if c.probing_since is not None:
+            if f_eq >= cfg.severe_force:
+                c.probing_since = c.quiet_since = None
+                self._event(t, "probe_stopped", c.cable, f_eq=f_eq, detail="|f_eq| over severe_force while "
+                            "probing: a load elsewhere, the releases paid out again")
+            else:
+                self._probe(inp, mean, f_eq < cfg.end_force)
+        elif armed and f_eq < cfg.end_force:
             c.quiet_since = t if c.quiet_since is None else c.quiet_since
             if t - c.quiet_since >= cfg.end_hold:
-                self._event(t, "end_detected", c.cable, quiet_since=c.quiet_since)
-                c.end_tension = {i: float(inp.tau_d[i] + mean[i]) for i in c.cables}
-                self.state = SafetyState.RECOVERING
-                self.recovery_start = (t, {i: self._effective_action(inp, i) for i in c.cables})
+                self._quiet(inp, mean)
         else:
             c.quiet_since = None
         self._apply(inp, mean)
+
+    def _released(self, inp: SafetyInputs) -> list[Managed]:
+        return [m for m in self.collision.managed if -m.offset * float(inp.drum_radius[m.cable]) > PROBED_M]
+
+    def _quiet(self, inp: SafetyInputs, mean: np.ndarray) -> None:
+        """|f_eq| has been quiet for end_hold: the end, or (end_probe) first the probe of the released cables."""
+        c, t = self.collision, inp.t
+        released = self._released(inp)
+        if self.cfg.end_probe and released:
+            c.probing_since = t
+            self._event(t, "probe_started", c.cable, cables=[m.cable + 1 for m in released],
+                        released_m=[round(float(-m.offset * float(inp.drum_radius[m.cable])), 4) for m in released])
+        else:
+            self._end(inp, mean)
+
+    def _probe(self, inp: SafetyInputs, mean: np.ndarray, quiet: bool) -> None:
+        """One tick of the probe (the releases wound back at probe_speed by _follow_release): a managed cable loaded
+        probe_threshold over its desired tension is the hand, paid out again and probed end_hold later; every
+        release wound back with |f_eq| quiet is the end (the probe's own transient may lift |f_eq| a while: it
+        stops the probe only over severe_force)."""
+        c, cfg, t = self.collision, self.cfg, inp.t
+        felt = [m.cable for m in c.managed if mean[m.cable] > cfg.probe_threshold]
+        if felt:
+            i = max(felt, key=lambda k: mean[k])
+            self._event(t, "hand_felt", i, dtau=float(mean[i]),
+                        released_m=float(-self._managed(i).offset * float(inp.drum_radius[i])),
+                        detail="the cable is loaded before its release is wound back: the hand is still on it; "
+                               "paid out again")
+            c.probing_since, c.quiet_since = None, t
+        elif quiet and not self._released(inp):
+            self._end(inp, mean)
+
+    def _end(self, inp: SafetyInputs, mean: np.ndarray) -> None:
+        c, t = self.collision, inp.t
+        self._event(t, "end_detected", c.cable, quiet_since=c.quiet_since, probed=c.probing_since is not None)
+        c.probing_since = None
+        c.end_tension = {i: float(inp.tau_d[i] + mean[i]) for i in c.cables}
+        self.state = SafetyState.RECOVERING
+        self.recovery_start = (t, {i: self._effective_action(inp, i) for i in c.cables})
+
+    def _managed(self, cable: int) -> Managed:
+        return next(m for m in self.collision.managed if m.cable == cable)
 
     def _recover(self, inp: SafetyInputs) -> None:
         t0, start = self.recovery_start

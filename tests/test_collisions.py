@@ -78,6 +78,10 @@ def test_severe_collision_strategy_1_against_strategy_2(cfg, tmp_path):
     assert rows["1"]["tension_after_5s_n"] > 15.0
     assert rows["2"]["tension_after_5s_n"] < 10.0
     assert rows["2"]["tension_after_5s_n"] < 0.5 * rows["1"]["tension_after_5s_n"]
+    # Fig. 11's hand stays 7 s on the released, slack cable: the probe winds it back before the end is declared,
+    # which comes after the hand has left (without the probe: 1.79 s before, and the recovery felt the hand again).
+    assert rows["2"]["probes"] >= 1 and rows["2"]["end_detection_delay_s"] > 0
+    assert rows["2"]["redetected_in_recovery"] == 0 and rows["2"]["peak_contact_recovering_n"] == 0.0
 
 
 @pytest.mark.slow
@@ -101,7 +105,7 @@ def test_fig5_largest_against_composite(cfg, tmp_path):
 @pytest.mark.parametrize("seed", range(10))
 def test_no_false_alarm_along_the_whole_trajectory(cfg, tmp_path, seed):
     _, s = run_case(cfg, tmp_path, Scenario(name=f"quiet-{seed}", seed=seed, duration=60.0))
-    assert s["false_alarms"] == 0 and s["events"] == []
+    assert s["false_alarms"] == 0 and [e["kind"] for e in s["events"]] == ["start_pose"]
 
 
 SEEDS = range(5)

@@ -116,6 +116,25 @@ def test_sweep_file_covers_what_it_says_and_is_what_the_generator_writes(tmp_pat
     assert recheck and all(s == by_name[s.name] for s in recheck)
 
 
+@pytest.mark.parametrize("name, offset", [("tuning", 8000), ("heldout", 9000)])
+def test_the_long_holds_are_what_the_generator_writes_and_are_held_past_the_ramp(tmp_path, name, offset):
+    """holds-*.yaml: presses of every kind held 4..12 s (past the management's 5 s ramp, so that the end is judged
+    with the hand perhaps still there), every cable and direction, seeds of their own."""
+    from hil.scenario import load_scenarios
+    from tools.make_sweep import LONG_HOLD_S, presses, write
+
+    path = DEFAULT_CONFIG.parent / "scenarios" / f"holds-{name}.yaml"
+    scenarios = load_scenarios(path)
+    cols = [c for s in scenarios for c in s.collisions]
+    assert len(cols) == 36 and sorted({c.cable for c in cols}) == list(range(1, 9))
+    assert all(LONG_HOLD_S[0] <= c.hold <= LONG_HOLD_S[1] for c in cols) and max(c.hold for c in cols) > 10.0
+    assert len({c.around for c in cols}) == 8
+    again = tmp_path / path.name
+    write(again, presses(2026 + offset, 12, f"holds-{name}", hold=LONG_HOLD_S, per_run=3, spacing=30.0),
+          f"tools/make_sweep.py --seed 2026 --holds 12 (holds-{name}.yaml: seed {2026 + offset})")
+    assert again.read_text() == path.read_text()
+
+
 # threshold-003's first press: 15.6 cm, near the platform (0.8 of the way), on cable 4.
 DEEP_NEAR_PLATFORM = {"name": "deep-near-platform", "seed": 2036, "duration": 20.0,
                       "collisions": [{"cable": 4, "start": 9.869, "position": 0.798, "depth": 0.1557,
@@ -126,7 +145,9 @@ DEEP_NEAR_PLATFORM = {"name": "deep-near-platform", "seed": 2036, "duration": 20
 def test_an_unmanaged_deep_press_loses_the_platform_and_the_sweep_cuts_the_run_there(cfg, tmp_path):
     """Unmanaged, the press slackens three cables and tumbles the platform into a pose it
     never leaves: the sweep's unmanaged pass is cut at the first off-track tick after the
-    collision window. Managed (the same press), the platform is back on track by then."""
+    collision window. Managed (the same press), the platform is back on track once the end's probe has wound the
+    paid-out cable back (released length / probe speed after the probe began; the run made 25 s long for it):
+    until then the pose, which needs that cable, sags by up to 3 cm."""
     from hil.evaluation.terms import MATCH_GRACE_S
     from hil.run import run
     from hil.scenario import Scenario
@@ -137,7 +158,10 @@ def test_an_unmanaged_deep_press_loses_the_platform_and_the_sweep_cuts_the_run_t
     sweep = ev._sweep_run(cfg, sc, tmp_path / "unmanaged", [5.0])
     assert window_end - c.release < sweep["lost_track_at_s"] <= window_end
     assert sweep["rows"][0]["latencies_s"][0] is not None and sweep["rows"][0]["false_alarms"] == 0
-    rec = run(cfg, sc, tmp_path / "managed", rerun_mode="off").recorder
+    out = run(cfg, sc.model_copy(update={"duration": 25.0}), tmp_path / "managed", rerun_mode="off")
+    rec = out.recorder
     off = ev.off_track(rec["p_true"], rec["p_des"], rec["angles_true"], rec["angles_des"])
     assert off[rec["t"] < window_end].any()              # the press itself moves it off track
-    assert not off[rec["t"] > window_end].any()
+    probe = next(e for e in out.summary["events"] if e["kind"] == "probe_started")
+    wound = probe["t"] + probe["released_m"][0] / cfg.safety.probe_speed
+    assert wound < 25.0 and not off[rec["t"] > wound].any()

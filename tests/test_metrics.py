@@ -212,3 +212,27 @@ def test_management_figures_count_the_touched_cable_both_detection_and_relief_ag
     assert (m["reached_5n"], m["detected_in_time"]) == (4, 2)
     assert (m["relieved_feasible"], m["feasible"], m["relieved_infeasible"], m["infeasible"]) == (1, 2, 1, 1)
     assert m["not_relieved"] == 0 and m["detected_after_5n_s"]["max"] == 0.7
+
+
+def test_recovery_figures_count_early_ends_recoveries_into_the_hand_redetections_and_probes():
+    """By hand: four ends. One declared 1.8 s before the hand left, with the cable slack (0 N of contact at the end),
+    wound into the hand while recovering (0.9 N) and detected again; one declared with the hand still pressing
+    (2 N); two clean (one after two probes, one of which felt the hand at 0.6 N of contact). One collision never
+    ended: not among the ends."""
+    def ended(delay, at_end, recovering, again, probes=0, felt=0, probing=None):
+        c = col(8, 0.5, 5.0, 1.0, 8, severity="minor", strategy="2", force=6.0, relief=0.5, end_det=5.0 + delay,
+                tracking=2.0)
+        c.update(infeasible=False, end_detection_delay_s=delay, contact_at_end_n=at_end,
+                 peak_contact_recovering_n=recovering, redetected_in_recovery=again, probes=probes, hands_felt=felt,
+                 peak_contact_probing_n=probing)
+        return c
+    never = col(8, 0.5, 5.0, 1.0, 8, severity="minor", strategy="2", force=6.0, relief=0.5, tracking=2.0)
+    never["infeasible"] = False
+    runs = [{"duration_s": 60.0, "false_alarms": 0, "collisions": [
+        ended(-1.8, 0.0, 0.9, 1), ended(-0.5, 2.0, 2.4, 1), ended(0.3, 0.0, 0.0, 0, 2, 1, 0.6), ended(1.0, 0.0, 0.1, 0),
+        never]}]
+    m = metrics.management_metrics(runs)
+    assert (m["ends"], m["ended_before_hand_left"], m["ended_touching"]) == (4, 2, 1)
+    assert (m["recovered_into_hand"], m["redetected_in_recovery"]) == (2, 2)     # 0.1 N is under TOUCH_FORCE_N
+    assert (m["probes"], m["hands_felt"], m["peak_contact_probing_n"]["max"]) == (2, 1, 0.6)
+    assert m["peak_contact_recovering_n"]["max"] == 2.4

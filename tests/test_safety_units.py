@@ -269,7 +269,7 @@ def test_strategy_2_releases_only_above_the_desired_tension_and_ends_on_a_slack_
     pressed 15 N over its desired 20 N until 2 s, then the cable 8 N under its desired tension
     (above tau_min + T_h, but below what the pose needs: no further release), then slack from
     3 s, the others holding the platform. The end is detected 1 s after the ramp, though
-    eq. (17) alone would read 20 N for ever."""
+    eq. (17) alone would read 20 N for ever (without the probe, whose rig this is not: the tensions do not answer)."""
     c = 5
     rng = np.random.default_rng(4)
     geo, p = pose_geometry(robot, 4)
@@ -277,7 +277,8 @@ def test_strategy_2_releases_only_above_the_desired_tension_and_ends_on_a_slack_
     pressed = consistent_dtau(geo.u, c, bent(geo.u[c], rng, 10), 15.0)
     under = slack_dtau(geo.u, c, 8.0)
     slack = slack_dtau(geo.u, c, 20.0)
-    sup = CollisionSupervisor(machine_config(strategy="2", identify_delay=0.0), robot.tau_min, robot.tau_max, 1000.0)
+    sup = CollisionSupervisor(machine_config(strategy="2", identify_delay=0.0, end_probe=False), robot.tau_min,
+                              robot.tau_max, 1000.0)
     drive(sup, robot, geo, lever,
           lambda t: np.zeros(8) if t < 0.1 else pressed if t < 2.0 else under if t < 3.0 else slack, 9500)
     ev = {e["kind"]: e for e in reversed(sup.events)}       # the first of each kind
@@ -493,3 +494,74 @@ def test_the_paper_literal_switches(robot):
     drive(paper, robot, geo, lever, press, 8000)
     end = next(e["t"] for e in paper.events if e["kind"] == "end_detected")
     assert end == pytest.approx(4.0, abs=0.05)                         # quiet from 3 s, held 1 s
+
+
+def probe_run(robot, leaves: float, **config) -> tuple[list[dict], list[tuple[float, float, float]]]:
+    """Strategy 2 on cable 6 against a toy of its physics: the cable carries its desired tension plus
+    K_PROBE N/m of every metre of it the hand's bend takes up past its release (a 12 mm bend: 36 N at no release),
+    none below 0; the other cables balance its load (eq. 13); noise 0.3 N. The hand is on from 1 s to `leaves`.
+    The events, and (t, released m, the load the hand made) at every tick the hand was on."""
+    c, bend = 5, 0.012
+    rng = np.random.default_rng(11)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    pull = consistent_dtau(geo.u, c, bent(geo.u[c], rng, 10), 1.0)
+    sup = CollisionSupervisor(machine_config(strategy="2", identify_delay=0.0, **config), robot.tau_min,
+                              robot.tau_max, 1000.0)
+    base = np.full(8, 20.0)
+    touched = []
+    for k in range(int((leaves + 12.0) * 1000)):
+        t = k * 1e-3
+        desired = base.copy()
+        desired[c] = min(20.0, float(sup.action.tau_max[c]))
+        released = -float(sup.action.q_offset[c]) * float(robot.drum_radius[c])
+        tau_m = desired.copy()
+        if 1.0 <= t < leaves:
+            cable = max(desired[c] + K_PROBE * (bend - released), 0.0)
+            tau_m += pull * (cable - desired[c])
+            touched.append((t, released, max(cable - desired[c], 0.0)))
+        else:
+            tau_m[c] = max(desired[c] - K_PROBE * released, 0.0)
+        tau_m += rng.normal(0.0, 0.3, 8)
+        sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
+                              robot.drum_radius))
+    return sup.events, touched
+
+
+K_PROBE = 3000.0       # N/m: a cable of some metres bent around a soft hand
+
+
+def test_the_probe_feels_a_hand_on_a_slack_released_cable_and_ends_only_once_it_has_left(robot):
+    """A hand held on a released cable for 14 s. Without the probe the end comes while it is still there (the cable
+    hangs slack: nothing tells) and the recovery winds the cable into it: detected again. With the probe: the hand
+    is felt before the release is wound back (at most a few N of load), the cable paid out again, and the end
+    declared only after the hand has left, with no detection during recovery."""
+    leaves = 15.0
+    events, _ = probe_run(robot, leaves, end_probe=False)
+    end = next(e["t"] for e in events if e["kind"] == "end_detected")
+    assert end < leaves
+    assert [e for e in events if e.get("during") == "recovery"]
+    events, touched = probe_run(robot, leaves)
+    kinds = [e["kind"] for e in events]
+    assert "probe_started" in kinds and "hand_felt" in kinds
+    felt = [e for e in events if e["kind"] == "hand_felt"]
+    assert all(e["cable"] == 6 and 2.0 < e["dtau"] < 4.0 for e in felt)
+    assert all(0.010 < e["released_m"] < 0.012 for e in felt)          # the bend's 12 mm less about 1 mm of load
+    first_probe = next(e["t"] for e in events if e["kind"] == "probe_started")
+    while_probing = [load for t, _, load in touched if t > first_probe]
+    assert max(while_probing) < 5.0                                    # the probe's touch: under T_h
+    end = next(e for e in events if e["kind"] == "end_detected")
+    assert end["t"] > leaves and end["probed"] is True
+    assert not [e for e in events if e.get("during") == "recovery"]
+    assert "recovered" in kinds
+
+
+def test_without_a_hand_the_probe_winds_the_release_back_and_the_end_follows(robot):
+    """The hand gone before the management's ramp is over: the probe winds the whole release back at probe_speed,
+    feels nothing, and the end is declared when it is wound back (released length / probe speed after it began)."""
+    events, _ = probe_run(robot, 2.0)
+    start = next(e for e in events if e["kind"] == "probe_started")
+    end = next(e for e in events if e["kind"] == "end_detected")
+    assert "hand_felt" not in [e["kind"] for e in events]
+    assert end["t"] - start["t"] == pytest.approx(start["released_m"][0] / 0.01, abs=0.1)
+    assert end["probed"] is True and "recovered" in [e["kind"] for e in events]

@@ -13,6 +13,8 @@ whole trajectory with other seeds. threshold.yaml: an eighth of the collision ru
 sixth of the quiet ones, other seeds, for the threshold sweep (which runs every scenario
 twice). presses-tuning.yaml and presses-heldout.yaml: presses of every kind (`presses`), each set
 with seeds of its own: choices are made on the tuning set, figures reported from the held-out one.
+holds-tuning.yaml and holds-heldout.yaml: the same kinds of press held 4..12 s, three a run 30 s apart, for the
+end of a collision and the recovery (the hand still there when the management's ramp is over).
 quiet-heldout.yaml: collision-free runs of the whole trajectory with seeds of their own, for the held-out false
 alarm figure (30 of 60 s: half an hour).
 """
@@ -29,6 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PER_RUN = 4
 SPACING_S = 16.0
 QUIET_S = 60.0
+LONG_HOLD_S = (4.0, 12.0)     # held past the management's ramp (5 s): the end is judged with the hand perhaps there
 
 
 def balanced(values: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -64,33 +67,35 @@ def sweep(seed: int, runs: int, quiet: int, name: str) -> list[dict]:
 AROUND_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, -135.0, -90.0, -45.0)   # across, diagonal up, up, ... (hil.scenario)
 
 
-def presses(seed: int, runs: int, name: str) -> list[dict]:
-    """Presses of every kind (docs/safety.md, "Presses of every kind"): `runs` runs of four, every cable and every
-    push direction about the cable (AROUND_DEG) equally often in shuffled order, press times 0.1..1 s (log-uniform),
-    held 0.5..3 s, contact positions 0.15..0.85 of the free cable, depths 8..18 cm (firm enough to pass 5 N without
-    the sensor noise's help at most poses; the summary's peak contact force tells), 16 s apart from a random first
-    onset; each run its own seed."""
+def presses(seed: int, runs: int, name: str, hold: tuple[float, float] = (0.5, 3.0), per_run: int = PER_RUN,
+            spacing: float = SPACING_S) -> list[dict]:
+    """Presses of every kind (docs/safety.md, "Presses of every kind"): `runs` runs of `per_run`, every cable and
+    every push direction about the cable (AROUND_DEG) equally often in shuffled order, press times 0.1..1 s
+    (log-uniform), held `hold` s (uniform), contact positions 0.15..0.85 of the free cable, depths 8..18 cm (firm
+    enough to pass 5 N without the sensor noise's help at most poses; the summary's peak contact force tells),
+    `spacing` s apart from a random first onset; each run its own seed."""
     rng = np.random.default_rng(seed)
-    n = runs * PER_RUN
+    n = runs * per_run
     cables = balanced(np.arange(1, 9), n, rng)
     around = balanced(np.array(AROUND_DEG), n, rng)
     out = []
     for r in range(runs):
         first = float(rng.uniform(3.0, 13.0))
         cols = []
-        for k in range(PER_RUN):
-            j = r * PER_RUN + k
+        for k in range(per_run):
+            j = r * per_run + k
             cols.append({
                 "cable": int(cables[j]),
-                "start": round(first + k * SPACING_S, 3),
+                "start": round(first + k * spacing, 3),
                 "position": round(float(rng.uniform(0.15, 0.85)), 3),
                 "depth": round(float(rng.uniform(0.08, 0.18)), 4),
                 "ramp": round(float(np.exp(rng.uniform(np.log(0.1), np.log(1.0)))), 3),
-                "hold": round(float(rng.uniform(0.5, 3.0)), 3),
+                "hold": round(float(rng.uniform(*hold)), 3),
                 "release": 0.5,
                 "around": float(around[j]),
             })
-        out.append({"name": f"{name}-{r:03d}", "seed": seed + r, "duration": round(cols[-1]["start"] + 14.0, 3),
+        tail = 14.0 + max(0.0, hold[1] - 3.0)            # the last one's management, end and recovery
+        out.append({"name": f"{name}-{r:03d}", "seed": seed + r, "duration": round(cols[-1]["start"] + tail, 3),
                     "collisions": cols})
     return out
 
@@ -109,12 +114,19 @@ def main() -> None:
     ap.add_argument("--quiet", type=int, default=12)
     ap.add_argument("--presses", type=int, default=24, help="runs of four presses in each of presses-tuning.yaml "
                                                               "and presses-heldout.yaml")
+    ap.add_argument("--holds", type=int, default=12, help="runs of three presses held 4..12 s in each of "
+                                                            "holds-tuning.yaml and holds-heldout.yaml")
     ap.add_argument("--quiet-heldout", type=int, default=30, help="collision-free runs in quiet-heldout.yaml")
     args = ap.parse_args()
     d = ROOT / "config" / "scenarios"
     for name, offset in (("tuning", 3000), ("heldout", 4000)):     # their own seeds: nothing shared
         write(d / f"presses-{name}.yaml", presses(args.seed + offset, args.presses, f"presses-{name}"),
               f"tools/make_sweep.py --seed {args.seed} --presses {args.presses} (presses-{name}.yaml: seed "
+              f"{args.seed + offset})")
+    for name, offset in (("tuning", 8000), ("heldout", 9000)):     # held long: the end and the recovery
+        write(d / f"holds-{name}.yaml", presses(args.seed + offset, args.holds, f"holds-{name}", hold=LONG_HOLD_S,
+                                                per_run=3, spacing=30.0),
+              f"tools/make_sweep.py --seed {args.seed} --holds {args.holds} (holds-{name}.yaml: seed "
               f"{args.seed + offset})")
     quiet = [{"name": f"quiet-heldout-{q:02d}", "seed": args.seed + 5000 + q, "duration": QUIET_S}
              for q in range(args.quiet_heldout)]

@@ -18,7 +18,11 @@ Definitions (docs/paper-reproduction.md repeats them beside the figures):
 - management (issue 16's figures): of the detected collisions, the touched cable among the managed ones
   (`cables_managed`), a twin pair managed both; of those whose contact force reached 5 N, detected within
   DETECT_WITHIN_S of reaching it, relieved within RELIEF_WITHIN_S of detection, split by whether the pose could
-  do without the cable (no `infeasible` event).
+  do without the cable (no `infeasible` event);
+- the end and the recovery (issue 16's item 4): of the collisions whose end was detected, those declared before the
+  hand left on its schedule (`end_detection_delay_s` < 0), those whose recovery met the hand (a true contact force
+  over TOUCH_FORCE_N while recovering: the cable wound into it) and the detections during recovery; the probes of
+  released cables before the end (end_probe), those that felt the hand, and the most contact force while probing.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from hil.evaluation.terms import PRESSED_FORCE_N, TRUE_SEVERE_CONTACT_N, collision_window, in_any_window
+from hil.evaluation.terms import PRESSED_FORCE_N, TOUCH_FORCE_N, TRUE_SEVERE_CONTACT_N, collision_window, in_any_window
 
 CABLES = tuple(range(1, 9))
 NONE = "none"
@@ -119,6 +123,24 @@ def management_metrics(runs: Sequence[dict]) -> dict:
         "relieved_infeasible": relieved(infeasible), "infeasible": len(infeasible),
         "not_relieved": sum(c["time_to_relief_s"] is None for c in pressed if c["t_detected"] is not None),
         "tracking_max_mm_managing": stats(c.get("tracking_max_mm_managing") for c in detected),
+        **recovery_metrics(cols),
+    }
+
+
+def recovery_metrics(cols: Sequence[dict]) -> dict:
+    """The ends detected; of them, declared before the hand left, recovered into the hand, detected again."""
+    ended = [c for c in cols if c.get("t_end_detected") is not None and c.get("peak_contact_recovering_n") is not None]
+    return {
+        "ends": len(ended),
+        "ended_before_hand_left": sum((c.get("end_detection_delay_s") or 0.0) < 0.0 for c in ended),
+        "ended_touching": sum((c.get("contact_at_end_n") or 0.0) > TOUCH_FORCE_N for c in ended),
+        "touch_force_n": TOUCH_FORCE_N,
+        "recovered_into_hand": sum(c["peak_contact_recovering_n"] > TOUCH_FORCE_N for c in ended),
+        "redetected_in_recovery": sum(c.get("redetected_in_recovery") or 0 for c in ended),
+        "peak_contact_recovering_n": stats(c["peak_contact_recovering_n"] for c in ended),
+        "probes": sum(c.get("probes") or 0 for c in cols),
+        "hands_felt": sum(c.get("hands_felt") or 0 for c in cols),
+        "peak_contact_probing_n": stats(c.get("peak_contact_probing_n") for c in cols if c.get("probes")),
     }
 
 

@@ -73,7 +73,8 @@ def _q(qs: Quantiles, q: float, scale: float = 1.0, nd: int = 1) -> float | None
 
 
 STREAM_KEYS = ("t", "p_true", "angles_true", "p_des", "angles_des", "tau_d", "tau_m", "stage_s", "meas_age",
-               "encoder_age", "tension_age", "jitter_s")
+               "encoder_age", "tension_age", "jitter_s", "p_meas", "angles_meas")
+TRACK_KEYS = ("t", "p_true", "angles_true", "p_des", "angles_des", "p_meas", "angles_meas")
 TIMED = ("tick", *STAGES, "meas_age", "encoder_age", "tension_age", "jitter_s")
 
 
@@ -88,6 +89,8 @@ class RunStats:
         self.err_sq = 0.0
         self.err_n = 0
         self.err_max = self.ang_max = -np.inf
+        self.meas_sq, self.meas_n, self.meas_max, self.meas_ang_max = 0.0, 0, -np.inf, -np.inf   # measured - desired
+        self.fk_max = self.fk_ang_max = -np.inf                                                   # measured - true
         self.tau_d_min, self.tau_d_max, self.tension_err_max = np.inf, -np.inf, -np.inf
         self.quantiles = {k: Quantiles() for k in TIMED}
 
@@ -114,28 +117,56 @@ class RunStats:
             self.quantiles[k].add(part[k])
 
     def _tracking(self, part: dict[str, np.ndarray]) -> None:
-        """Platform pose error, true (plant) against desired, after settle_s. p_true of row k is the state after
-        tick k, i.e. at t + dt: it meets the desired pose of row k + 1."""
-        keys = ("t", "p_true", "angles_true", "p_des", "angles_des")
-        rows = {k: part[k] for k in keys}
-        if self._carry is not None:
-            rows = {k: np.concatenate((self._carry[k], rows[k])) for k in keys}
-        self._carry = {k: rows[k][-1:] for k in keys}
-        ok = (rows["t"] >= self.settle_s) & np.isfinite(rows["p_true"][:, 0]) & np.isfinite(rows["p_des"][:, 0])
-        sel = ok[1:] & ok[:-1]
-        if not sel.any():
-            return
-        err = np.linalg.norm(rows["p_true"][:-1][sel] - rows["p_des"][1:][sel], axis=1) * 1e3
-        ang = np.degrees(np.abs(wrapped_difference(rows["angles_true"][:-1][sel], rows["angles_des"][1:][sel])))
-        self.err_sq += float(np.sum(err**2))
-        self.err_n += err.size
-        self.err_max, self.ang_max = max(self.err_max, float(err.max())), max(self.ang_max, float(ang.max()))
+        """Platform pose error after settle_s: true (plant) against desired, and measured (the supervisor's forward
+        kinematics) against desired and against true. p_true of row k is the state after tick k, i.e. at t + dt: it
+        meets the desired pose of row k + 1, and the measured pose of row k + 1 (solved from what tick k + 1 read);
+        the measured pose of row k meets the desired one of row k."""
+        rows = {k: part[k] for k in TRACK_KEYS}
+        carried = self._carry is not None
+        if carried:
+            rows = {k: np.concatenate((self._carry[k], rows[k])) for k in TRACK_KEYS}
+        self._carry = {k: rows[k][-1:] for k in TRACK_KEYS}
+        settled = rows["t"] >= self.settle_s
+        true_ok = settled & np.isfinite(rows["p_true"][:, 0])
+        des_ok = settled & np.isfinite(rows["p_des"][:, 0])
+        meas_ok = settled & np.isfinite(rows["p_meas"][:, 0])
+        sel = true_ok[:-1] & des_ok[1:]
+        if sel.any():
+            err = np.linalg.norm(rows["p_true"][:-1][sel] - rows["p_des"][1:][sel], axis=1) * 1e3
+            ang = np.degrees(np.abs(wrapped_difference(rows["angles_true"][:-1][sel], rows["angles_des"][1:][sel])))
+            self.err_sq += float(np.sum(err**2))
+            self.err_n += err.size
+            self.err_max, self.ang_max = max(self.err_max, float(err.max())), max(self.ang_max, float(ang.max()))
+        own = meas_ok & des_ok
+        own[0] &= not carried                              # the previous part's last row: counted with it
+        if own.any():
+            err = np.linalg.norm(rows["p_meas"][own] - rows["p_des"][own], axis=1) * 1e3
+            ang = np.degrees(np.abs(wrapped_difference(rows["angles_meas"][own], rows["angles_des"][own])))
+            self.meas_sq += float(np.sum(err**2))
+            self.meas_n += err.size
+            self.meas_max, self.meas_ang_max = max(self.meas_max, float(err.max())), max(self.meas_ang_max,
+                                                                                         float(ang.max()))
+        fk = true_ok[:-1] & meas_ok[1:]
+        if fk.any():
+            err = np.linalg.norm(rows["p_meas"][1:][fk] - rows["p_true"][:-1][fk], axis=1) * 1e3
+            ang = np.degrees(np.abs(wrapped_difference(rows["angles_meas"][1:][fk], rows["angles_true"][:-1][fk])))
+            self.fk_max, self.fk_ang_max = max(self.fk_max, float(err.max())), max(self.fk_ang_max, float(ang.max()))
 
     def tracking(self) -> dict:
-        if not self.err_n:
-            return {"position_rms_mm": None, "position_max_mm": None, "orientation_max_deg": None}
-        return {"position_rms_mm": _f(np.sqrt(self.err_sq / self.err_n)), "position_max_mm": _f(self.err_max),
-                "orientation_max_deg": _f(self.ang_max, 4)}
+        """True against desired (None on the rig: no truth), measured against desired (what the rig has) and the
+        measured pose's own error against the truth (mm, deg)."""
+        out = {"position_rms_mm": None, "position_max_mm": None, "orientation_max_deg": None}
+        if self.err_n:
+            out = {"position_rms_mm": _f(np.sqrt(self.err_sq / self.err_n)), "position_max_mm": _f(self.err_max),
+                   "orientation_max_deg": _f(self.ang_max, 4)}
+        out["measured"] = {
+            "position_rms_mm": _f(np.sqrt(self.meas_sq / self.meas_n)) if self.meas_n else None,
+            "position_max_mm": _f(self.meas_max) if self.meas_n else None,
+            "orientation_max_deg": _f(self.meas_ang_max, 4) if self.meas_n else None,
+            "estimate_error_max_mm": _f(self.fk_max) if np.isfinite(self.fk_max) else None,
+            "estimate_error_max_deg": _f(self.fk_ang_max, 4) if np.isfinite(self.fk_ang_max) else None,
+        }
+        return out
 
     def tension(self, qp_failures: int) -> dict:
         return {"desired_min_n": _f(self.tau_d_min), "desired_max_n": _f(self.tau_d_max),
@@ -212,6 +243,12 @@ class CollisionRecord:
     time_to_relief_s: float | None = None
     peak_tension_n: float | None = None
     tension_after_5s_n: float | None = None
+    contact_at_end_n: float | None = None     # the true contact force when the end was declared (> 0: hand there)
+    peak_contact_recovering_n: float | None = None   # the most while recovering (> 0: wound into the hand)
+    redetected_in_recovery: int | None = None  # detections during its recovery (the hand felt again)
+    probes: int | None = None                 # probes of its released cables before the end (end_probe)
+    hands_felt: int | None = None             # of them, those that felt the hand
+    peak_contact_probing_n: float | None = None   # the most true contact force while a probe wound back
 
     def detected(self, events: list[dict], t_det: float, nxt: float, rec: Rows) -> None:
         """Fill in what the pipeline did between its detection at t_det and the next detection."""
@@ -283,6 +320,10 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
         record.time_to_relief_s = _relief_s(t_truth[contact], force, t_det)
         record.peak_tension_n = _f(np.nanmax(rows["tension_true"][contact, i]) if contact.any() else None, 2)
         record.tension_after_5s_n = _tension_after(rows, i, t_det, TENSION_AFTER_S)
+        if t_det is not None:
+            _probes(record, rec, events, t_det, min(until_next, run_end), period)
+        if record.t_end_detected is not None:
+            _recovery(record, rec, events, min(until_next, run_end), period)
         records.append(record)
     windows = [collision_window(c.start, r.t_end_true) for c, r in zip(ordered, records, strict=True)]
     false = [e for e in detections if not in_any_window(e["t"], windows)]
@@ -293,6 +334,41 @@ def _management_end(events: list[dict], t_det: float, nxt: float) -> float:
     """When the management that began at t_det ended: its end detected, else the next detection (inf: never)."""
     end = _first(events, "end_detected", t_det, nxt)
     return end["t"] if end else nxt
+
+
+def _recovery(record: CollisionRecord, rec, events: list[dict], until: float, period: float) -> None:
+    """What the collision's end and recovery met of the hand, from its end (detected) until `until` (the next
+    collision or the run's end): the true contact force at the end and its most while recovering, and the
+    detections during recovery."""
+    t_end = record.t_end_detected
+    rows = rec.window(t_end - period, until, ("contact_force", "safety_state"))
+    if not rows.count:
+        return
+    k = min(int(np.searchsorted(rows["t"], t_end)), rows.count - 1)
+    record.contact_at_end_n = _f(rows["contact_force"][k], 2)
+    recovering = rows["safety_state"] == SafetyState.RECOVERING.code
+    record.peak_contact_recovering_n = _f(np.max(rows["contact_force"][recovering]) if recovering.any() else 0.0, 2)
+    record.redetected_in_recovery = sum(e["kind"] == "detected" and e.get("during") == "recovery"
+                                        and t_end <= e["t"] < until for e in events)
+
+
+PROBE_OVER = ("hand_felt", "probe_stopped", "end_detected")
+PROBE_SETTLE_S = 0.2      # s: the contact a felt probe leaves while the release pays out again, counted with it
+
+
+def _probes(record: CollisionRecord, rec, events: list[dict], t_det: float, until: float, period: float) -> None:
+    """The probes between detection and `until`: how many, how many felt the hand, the most contact while probing."""
+    inside = [e for e in events if t_det <= e["t"] < until]
+    starts = [e["t"] for e in inside if e["kind"] == "probe_started"]
+    record.probes = len(starts)
+    record.hands_felt = sum(e["kind"] == "hand_felt" for e in inside)
+    peak = 0.0
+    for t0 in starts:
+        t1 = next((e["t"] for e in inside if e["kind"] in PROBE_OVER and e["t"] >= t0), until)
+        rows = rec.window(t0 - period, min(t1 + PROBE_SETTLE_S, until), ("contact_force",))
+        if rows.count:
+            peak = max(peak, float(np.max(rows["contact_force"])))
+    record.peak_contact_probing_n = _f(peak, 2)
 
 
 def _relief_s(t: np.ndarray, force: np.ndarray, t_det: float | None) -> float | None:

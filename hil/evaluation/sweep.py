@@ -243,8 +243,11 @@ def scenario_row(r: dict, identifiers: Sequence[str]) -> dict:
         "mode": r["supervisor_mode"],
         "cases": [{k: c.get(k) for k in ("cable_true", "t_onset", "cable_identified", "cables_managed", "severity",
                                          "strategy", "detection_latency_s", "detected_after_5n_s",
-                                         "peak_contact_force_n", "time_to_relief_s", "end_detection_delay_s",
-                                         "tracking_max_mm_managing", "infeasible")} for c in cols],
+                                         "peak_contact_force_n", "time_to_relief_s", "t_end_detected",
+                                         "end_detection_delay_s", "tracking_max_mm_managing", "infeasible",
+                                         "contact_at_end_n",
+                                         "peak_contact_recovering_n", "redetected_in_recovery", "probes",
+                                         "hands_felt", "peak_contact_probing_n")} for c in cols],
     }
 
 
@@ -286,7 +289,13 @@ def format_report(rep: dict) -> str:
               f"{mg['relief_within_s']} s of detection: {mg['relieved_feasible']}/{mg['feasible']} where the pose "
               f"can do without the cable, {mg['relieved_infeasible']}/{mg['infeasible']} where it cannot; "
               f"never relieved {mg['not_relieved']}",
-              f"tracking error while managed: {_s(mg['tracking_max_mm_managing'], 'mm')}"]
+              f"tracking error while managed: {_s(mg['tracking_max_mm_managing'], 'mm')}",
+              f"ends detected {mg['ends']}: before the hand left {mg['ended_before_hand_left']}, touching it "
+              f"{mg['ended_touching']}; recovered into the hand (contact over {mg['touch_force_n']} N while "
+              f"recovering) {mg['recovered_into_hand']}, detected again in recovery {mg['redetected_in_recovery']}; "
+              f"contact while recovering {_s(mg['peak_contact_recovering_n'], 'N')}",
+              f"probes of released cables before the end {mg['probes']}, the hand felt {mg['hands_felt']}; "
+              f"contact while probing {_s(mg['peak_contact_probing_n'], 'N')}"]
     sv = a["severity"]
     lines.append(f"severity against the truth (severe: peak contact >= {sv['truth_threshold_n']} N): "
                  f"{sv['right']}/{sv['of']} ({sv['accuracy']}); rows truth minor/severe, columns {sv['columns']}: "

@@ -10,10 +10,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hil.runtime.pose import wrapped
+
 MATCH_GRACE_S = 3.0            # s: a detection this long after a collision's true end still belongs to it
 RELIEF_FORCE_N = 5.0           # N: contact force under which the person counts as relieved
 TRUE_SEVERE_CONTACT_N = 5.0    # N: peak contact force from which a press is severe by the plant's truth
 PRESSED_FORCE_N = 5.0          # N: a press whose peak contact force reaches this counts in the relief figures
+TOUCH_FORCE_N = 0.2            # N: a true contact force over this is the hand on the cable (the plant's truth)
 TENSION_AFTER_S = 5.0          # s after detection: the collided cable's tension then (Fig. 9 against Fig. 11)
 
 Window = tuple[float, float]
@@ -36,4 +39,4 @@ def in_any_window(t: float, windows: Sequence[Window]) -> bool:
 
 def wrapped_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a - b for angles (rad), wrapped into (-pi, pi]; any shape."""
-    return np.angle(np.exp(1j * (np.asarray(a) - np.asarray(b))))
+    return wrapped(np.asarray(a) - np.asarray(b))
