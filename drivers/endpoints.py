@@ -254,6 +254,7 @@ class SupervisorEndpoint(Endpoint):
         self._same = np.zeros(N, int)
         self._last_tension = np.full(N, np.nan)
         self.sensed_since_status: int | None = None   # reads with sensor frames since the last status frame
+        self.plant_flags = 0                           # PLANT_FLAGS of the last status frame (bit 0: drives timed out)
         self._torque = layout.of_kind("TORQUE")
         self._torque_index = [list(c.cables) for c in self._torque]
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
@@ -282,6 +283,7 @@ class SupervisorEndpoint(Endpoint):
                     vals[i], new[i] = v, True
             elif codec.name == "PLANT_STATUS":
                 self.sensed_since_status = 0
+                self.plant_flags = int(values[1])
         if sensed and self.sensed_since_status is not None:
             self.sensed_since_status += 1
         for kind, batch in self._batch.items():

@@ -59,6 +59,21 @@ _jobs = _checked(int, "a whole number", "", lambda v: v >= 1, "at least 1 worker
 
 
 def _scenario(args: argparse.Namespace, cfg) -> Scenario:
+    """The scenario the options name, with --trajectory's file (checked here: a bad file is one line)."""
+    sc = _named_scenario(args, cfg)
+    path = getattr(args, "trajectory", None)
+    if path is None:
+        return sc
+    from hil.trajectory_file import load_trajectory
+
+    traj = load_trajectory(path, cfg.trajectory.limits)
+    changes: dict = {"trajectory_file": str(Path(path).resolve()), "trajectory": None}
+    if args.scenario is None and not args.duration:
+        changes["duration"] = traj.duration
+    return sc.model_copy(update=changes)
+
+
+def _named_scenario(args: argparse.Namespace, cfg) -> Scenario:
     if args.scenario is None:
         return default_scenario(args.duration or sum(cfg.trajectory.durations))
     args.scenario = str(packaged(args.scenario, DATA / "scenarios"))
@@ -111,6 +126,10 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{s['realtime_factor']}x real time, clock {s['clock']}")
     print(f"  tracking: rms {tr['position_rms_mm']} mm, max {tr['position_max_mm']} mm, "
           f"orientation max {tr['orientation_max_deg']} deg")
+    ms = tr["measured"]
+    print(f"  measured pose (forward kinematics): tracking rms {ms['position_rms_mm']} mm, max "
+          f"{ms['position_max_mm']} mm; its error against the truth max {ms['estimate_error_max_mm']} mm, "
+          f"{ms['estimate_error_max_deg']} deg")
     print(f"  desired tension {te['desired_min_n']}..{te['desired_max_n']} N, QP failures {te['qp_failures']}")
     print(f"  tick p50 {tm['tick_p50_us']} us, p99 {tm['tick_p99_us']} us, deadline misses {tm['deadline_misses']}")
     for ev in s["events"]:
@@ -129,6 +148,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     for error in record_errors(s):
         print(f"warning: the run's record is incomplete: {error}", file=sys.stderr)
     print(f"  wrote {out}/summary.json, {out}/can.log" + (f", {out}/recording.rrd" if args.rerun == "save" else ""))
+    if (s.get("stopped_by") or "").startswith("refused:"):
+        print(f"error: {s['stopped_by']}", file=sys.stderr)
     return run_exit_code(s)
 
 
@@ -141,6 +162,7 @@ def earlier_run_files(out: Path) -> list[Path]:
 
 
 STOPPED_EXIT = 3      # the run went to its end but finished in a protective stop or a fault, or lost some of its record
+REFUSED_EXIT = 4      # the run was refused before anything moved (the start pose: hil.runtime.supervisor)
 
 
 def managed_note(c: dict) -> str:
@@ -173,8 +195,11 @@ def record_errors(summary: dict) -> list[str]:
 
 def run_exit_code(summary: dict) -> int:
     """0 complete and running; 128 + the signal's number when a signal ended it (130 SIGINT, 143 SIGTERM,
-    129 SIGHUP); STOPPED_EXIT when it ended in a protective stop or a fault, or lost part of its record."""
+    129 SIGHUP); STOPPED_EXIT when it ended in a protective stop or a fault, or lost part of its record;
+    REFUSED_EXIT when it was refused at the start."""
     by = summary.get("stopped_by") or ""
+    if by.startswith("refused:"):
+        return REFUSED_EXIT
     if by.startswith("SIG"):
         return 128 + int(getattr(signal.Signals, by, signal.SIGTERM))
     stopped = summary.get("supervisor_mode") in ("protective_stop", "fault")
@@ -215,6 +240,25 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.plots:
         print(f"wrote {len(rep['plots'])} plots in {args.plots}")
     return 1 if rep["errors"] else 0
+
+
+def cmd_home(args: argparse.Namespace) -> int:
+    """The measured pose before anything moves (hil.home)."""
+    from hil.home import format_home, home
+
+    cfg = load_config(args.config)
+    h = home(cfg, _scenario(args, cfg), args.plant, calibrate=args.calibrate)
+    print(json.dumps(h) if args.json else format_home(h, cfg))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """A run's record for MATLAB, pandas or a spreadsheet (hil.evaluation.export)."""
+    from hil.evaluation.export import export
+
+    for path in export(Path(args.run_dir), args.format, Path(args.out) if args.out else None):
+        print(f"wrote {path}")
+    return 0
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
@@ -282,7 +326,13 @@ def cmd_check_trajectory(args: argparse.Namespace) -> int:
     from hil.runtime.trajectory import QuinticTrajectory
 
     cfg = load_config(args.config)
-    chk = check_trajectory(cfg, build_robot(cfg), QuinticTrajectory.from_config(cfg.trajectory), args.step)
+    if args.trajectory:
+        from hil.trajectory_file import load_trajectory
+
+        traj = load_trajectory(args.trajectory, cfg.trajectory.limits)
+    else:
+        traj = QuinticTrajectory.from_config(cfg.trajectory)
+    chk = check_trajectory(cfg, build_robot(cfg), traj, args.step)
     print(format_check(chk))
     return 0 if chk.within_margin else 1
 
@@ -307,6 +357,9 @@ def parser() -> argparse.ArgumentParser:
         if scenario:
             sp.add_argument("--scenario", metavar="PATH",
                             help="scenario file, YAML: presses and faults (default: the trajectory, no collision)")
+            sp.add_argument("--trajectory", metavar="FILE.csv",
+                            help="the trajectory from a CSV file: t,x,y,z,roll,pitch,yaw (s, m, deg), checked before "
+                                 "anything moves (default: the scenario's or the config's)")
             sp.add_argument("--name", help="which scenario of the file (default: the first)")
             sp.add_argument("--duration", type=_duration, metavar="S",
                             help="seconds to run, above 0 (default: the scenario's)")
@@ -362,9 +415,25 @@ def parser() -> argparse.ArgumentParser:
                                                      "locked memory)")
     k.add_argument("--json", metavar="PATH", help="write the figures here")
     k.set_defaults(func=cmd_rt_check)
+    h = sub.add_parser("home", help="the platform's pose from the encoders and dynamometers, and each cable's residual")
+    common(h)
+    h.add_argument("--plant", choices=("inline", "none"), default="inline",
+                   help="inline: the emulated plant in this process (default); none: the rig's sensors on the "
+                        "configured buses")
+    h.add_argument("--json", action="store_true", help="print the figures as JSON")
+    h.add_argument("--calibrate", action="store_true",
+                   help="the platform is at the trajectory's first pose (the homing position): find each encoder's "
+                        "offset (winch.encoder_offsets)")
+    h.set_defaults(func=cmd_home)
+    x = sub.add_parser("export", help="a run's record as one table (csv, parquet or mat), its events beside it")
+    x.add_argument("run_dir", metavar="RUN_DIR", help="a run's folder (hil run --out)")
+    x.add_argument("--format", choices=("csv", "parquet", "mat"), default="csv", help="the file's format (csv)")
+    x.add_argument("--out", metavar="PATH", help="the file (default: RUN_DIR/record.FORMAT)")
+    x.set_defaults(func=cmd_export)
     c = sub.add_parser("check-trajectory", help="desired tensions within bounds; Strategy 1 workspace per cable")
     common(c, scenario=False)
     c.add_argument("--step", type=_duration, default=0.01, metavar="S", help="sampling step, seconds (default 0.01)")
+    c.add_argument("--trajectory", metavar="FILE.csv", help="check this trajectory file instead of the config's")
     c.set_defaults(func=cmd_check_trajectory)
     return p
 

@@ -43,10 +43,11 @@ from hil.runtime.feasibility import first_infeasible
 from hil.runtime.loop import LoopResult, run_loop
 from hil.runtime.model import build_robot
 from hil.runtime.supervisor import Supervisor
-from hil.runtime.trajectory import QuinticTrajectory
+from hil.runtime.trajectory import QuinticTrajectory, SampledTrajectory
 from hil.scenario import Scenario
 from hil.telemetry.flusher import TelemetryProcess
 from hil.telemetry.server import SERVE_GRPC_PORT, SERVE_WEB_PORT, start_server, stop_server
+from hil.trajectory_file import load_trajectory
 
 
 @dataclass
@@ -61,7 +62,10 @@ def layout_of(cfg: Config):
     return load_layout(cfg.resolve(cfg.can.dbc), {ch.name: ch.messages for ch in cfg.can.channels})
 
 
-def trajectory_of(cfg: Config, scenario: Scenario) -> QuinticTrajectory:
+def trajectory_of(cfg: Config, scenario: Scenario) -> QuinticTrajectory | SampledTrajectory:
+    """The scenario's trajectory: its file (checked: hil.trajectory_file), its waypoints, or the config's."""
+    if scenario.trajectory_file is not None:
+        return load_trajectory(scenario.trajectory_file, cfg.trajectory.limits)
     return QuinticTrajectory.from_config(scenario.trajectory or cfg.trajectory)
 
 
@@ -304,7 +308,7 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     duration = scenario.duration if duration is None else duration
     bad = first_infeasible(build_robot(cfg), trajectory_of(cfg, scenario))
     if bad is not None:               # before anything is written or moves
-        where = f"scenario {scenario.name}" if scenario.trajectory else cfg.source
+        where = scenario.trajectory_file or (f"scenario {scenario.name}" if scenario.trajectory else cfg.source)
         raise ConfigError(where, "trajectory", f"no tension distribution within [{cfg.tension.min:g}, "
                                                f"{cfg.tension.max:g}] N holds the platform at t = {bad:.2f} s "
                                                "(hil check-trajectory tells more)")
@@ -364,7 +368,8 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
                 print(f"warning: real time: {w}", file=sys.stderr)
         sigs.on_reset = sup.request_reset
         on_start()
-        result = run_loop(sup, peer, n_ticks, clock, recording(rec, peer), should_stop=lambda: sigs.received)
+        result = run_loop(sup, peer, n_ticks, clock, recording(rec, peer),
+                          should_stop=lambda: sigs.received or sup.refusal)
     except BaseException as exc:       # written below, then re-raised
         result = LoopResult(rec.count, time.perf_counter() - started, rec.late_ticks,
                             f"exception: {type(exc).__name__}: {exc}")

@@ -11,6 +11,7 @@ from pydantic import Field, TypeAdapter, ValidationError, field_validator, model
 
 from hil.config import (
     NonNegFloat,
+    Pose,
     PositiveFloat,
     Strict,
     Trajectory,
@@ -81,6 +82,10 @@ class Scenario(Strict):
     note: str = ""
     strategy: Literal["auto", "1", "2", "none"] | None = None     # overrides the config's safety.strategy
     identifier: Literal["largest", "gx", "composite", "wrench"] | None = None
+    plant_start: Pose | None = None      # the emulated platform's true start pose (default: the config's initial pose)
+    trajectory_file: str | None = None   # a trajectory CSV (hil.trajectory_file), instead of `trajectory`
+    # rad, cables 1..m: what the emulated encoders read over the true drum angles (an incremental encoder's zero)
+    encoder_offsets: list[Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)]] | None = None
 
     @field_validator("strategy", mode="before")
     @classmethod
@@ -93,6 +98,10 @@ class Scenario(Strict):
                 for x in xs if x.start >= self.duration]
         if late:
             raise ValueError(f"{late[0]} starts after the run's end (duration {self.duration:g} s)")
+        if self.encoder_offsets is not None and len(self.encoder_offsets) != 8:
+            raise ValueError(f"encoder_offsets must give 8 values (cables 1..8), not {len(self.encoder_offsets)}")
+        if self.trajectory is not None and self.trajectory_file is not None:
+            raise ValueError("give trajectory or trajectory_file, not both")
         spans = sorted((c.start, c.end) for c in self.collisions)
         for (_, end), (start, _) in itertools.pairwise(spans):
             if start < end:

@@ -2,6 +2,7 @@
 and the endpoints' handling of frames they cannot use."""
 
 import can
+import cantools
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -160,8 +161,8 @@ def test_endpoints_count_frames_they_cannot_use(cfg, layout):
         plant = PlantEndpoint(layout, plant_buses)
         plant.write(np.arange(8) * 0.1, np.arange(8) + 10.0, now=0.5, tick=0)
         raw.send(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False))       # unknown
-        raw.send(can.Message(arbitration_id=0x110, data=bytes(5), is_extended_id=False))       # short
-        raw.send(can.Message(arbitration_id=0x110, is_error_frame=True, is_extended_id=False))  # error frame
+        raw.send(can.Message(arbitration_id=0x030, data=bytes(5), is_extended_id=False))       # short
+        raw.send(can.Message(arbitration_id=0x030, is_error_frame=True, is_extended_id=False))  # error frame
         sup.read(now=1.0)
         assert sup.counters.unknown_id == 1 and sup.counters.bad_length == 1 and sup.counters.error_frames == 1
         assert np.allclose(sup.encoder.value, np.arange(8) * 0.1, atol=1e-6)
@@ -176,7 +177,7 @@ def test_endpoints_count_frames_they_cannot_use(cfg, layout):
 
 
 def test_extended_remote_foreign_and_flooding_frames_are_counted_not_used(cfg):
-    """An extended id 0x100 is not ENCODER_1_2; a remote frame carries no value; a frame on the supervisor's own
+    """An extended id 0x020 is not ENCODER_1_2; a remote frame carries no value; a frame on the supervisor's own
     torque id came from another sender; a flood is read in bounded bites."""
     from hil.drivers.endpoints import MAX_FRAMES_PER_READ
 
@@ -186,13 +187,13 @@ def test_extended_remote_foreign_and_flooding_frames_are_counted_not_used(cfg):
     raw = can.Bus(interface="inprocess", channel="t-ext-0")
     try:
         sup = SupervisorEndpoint(layout, sup_buses)
-        raw.send(can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=True))
-        raw.send(can.Message(arbitration_id=0x100, is_remote_frame=True, dlc=8, is_extended_id=False))
-        raw.send(can.Message(arbitration_id=0x080, data=bytes(8), is_extended_id=False))    # TORQUE_CMD_1_4
+        raw.send(can.Message(arbitration_id=0x020, data=bytes(8), is_extended_id=True))
+        raw.send(can.Message(arbitration_id=0x020, is_remote_frame=True, dlc=8, is_extended_id=False))
+        raw.send(can.Message(arbitration_id=0x010, data=bytes(8), is_extended_id=False))    # TORQUE_CMD_1_4
         sup.read(now=0.1)
         c = sup.counters
         assert (c.extended_id, c.remote_frames, c.foreign_own_id) == (1, 1, 1)
-        assert sup.foreign_last == (0x080, "can0") and np.all(np.isnan(sup.encoder.value))
+        assert sup.foreign_last == (0x010, "can0") and np.all(np.isnan(sup.encoder.value))
         for _ in range(MAX_FRAMES_PER_READ + 50):
             raw.send(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False))
         sup.read(now=0.2)
@@ -202,3 +203,27 @@ def test_extended_remote_foreign_and_flooding_frames_are_counted_not_used(cfg):
     finally:
         for b in (*sup_buses.values(), raw):
             b.shutdown()
+
+
+def canopen_predefined_ids() -> set[int]:
+    """CiA 301's predefined connection set for node ids 1..127, from its function codes: NMT 0x000, SYNC 0x080,
+    EMCY 0x080 + node, TIME 0x100, TPDO1-4 and RPDO1-4 (0x180..0x500 + node), SDO 0x580/0x600 + node, heartbeat
+    0x700 + node."""
+    ids = {0x000, 0x080, 0x100}
+    for node in range(1, 128):
+        ids |= {0x080 + node, 0x700 + node, 0x580 + node, 0x600 + node}
+        ids |= {base + node for base in (0x180, 0x200, 0x280, 0x300, 0x380, 0x400, 0x480, 0x500)}
+    return ids
+
+
+def test_the_default_layout_keeps_out_of_canopen_s_predefined_ids_and_torques_win_arbitration(cfg):
+    """So that CANopen devices can share the bus: every frame id outside the predefined connection set (an
+    independent list from the function codes), in 0x001-0x07F or 0x780-0x7DF; the torque frames have the lowest
+    ids (they win arbitration), then encoders, tensions, status."""
+    db = cantools.database.load_file(str(cfg.resolve(cfg.can.dbc)))
+    ids = {m.name: m.frame_id for m in db.messages}
+    assert not set(ids.values()) & canopen_predefined_ids()
+    assert all(0x001 <= i <= 0x07F or 0x780 <= i <= 0x7DF for i in ids.values())
+    by_kind = {k: [i for n, i in ids.items() if n.startswith(k)] for k in ("TORQUE", "ENCODER", "TENSION")}
+    assert max(by_kind["TORQUE"]) < min(by_kind["ENCODER"]) and max(by_kind["ENCODER"]) < min(by_kind["TENSION"])
+    assert max(by_kind["TENSION"]) < min(ids["SUPERVISOR_STATUS"], ids["PLANT_STATUS"])

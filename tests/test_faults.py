@@ -109,7 +109,7 @@ def test_a_second_talker_on_the_torque_ids_stops_the_supervisor_at_once(cfg, tmp
     s = out.summary
     stop = next(e for e in s["events"] if e["kind"] == "protective_stop")
     assert 2.0 < stop["t"] <= 2.0 + 0.010                            # within 10 ms of the first foreign frame
-    assert re.fullmatch(r"a second talker: frame 0x08[01] \(TORQUE_CMD_[15]_[48]\) on can[01] not sent by the "
+    assert re.fullmatch(r"a second talker: frame 0x01[01] \(TORQUE_CMD_[15]_[48]\) on can[01] not sent by the "
                         r"supervisor \(\d+ so far\)", stop["reason"]), stop["reason"]
     assert s["can"]["supervisor"]["foreign_own_id"] >= 2 * 400 - 2   # every foreign frame counted
     plant = s["can"]["plant"]

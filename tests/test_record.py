@@ -58,7 +58,7 @@ def test_a_row_with_nothing_controlled_clears_what_the_slot_held_before():
     meas = SimpleNamespace(q=np.zeros(8), tau=np.zeros(8), encoder_age=np.zeros(8), tension_age=np.zeros(8))
     sig = SimpleNamespace(g=np.zeros(8), f_eq=0.0, state=SimpleNamespace(code=0), collided=0)
     act = SimpleNamespace(tau_max=np.zeros(8), gamma_c_scale=np.ones(8), q_offset=np.zeros(8))
-    tick = SimpleNamespace(control=None, command=np.zeros(8), action=act, signals=sig)
+    tick = SimpleNamespace(control=None, command=np.zeros(8), action=act, signals=sig, pose=None)
     rec.record(4, 0.004, 0.004, meas, tick, [0.0] * 4, 0.0, False)
     row = rec.rows(4, 5)
     for key in Recorder.CONTROL_KEYS:

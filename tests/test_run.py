@@ -24,6 +24,11 @@ def test_the_60s_trajectory_without_collision(cfg, tmp_path):
     assert s["tracking"]["position_max_mm"] < 10.0
     assert cfg.tension.min <= s["tension"]["desired_min_n"] and s["tension"]["desired_max_n"] <= cfg.tension.max
     assert s["tension"]["qp_failures"] == 0
+    # The measured pose (forward kinematics of the encoders) against the truth: 0.1 mm of it is the plant's 1 %
+    # stiffness error, which the model does not know; its tracking figure is the one a rig would print.
+    ms = s["tracking"]["measured"]
+    assert ms["estimate_error_max_mm"] < 0.25 and ms["estimate_error_max_deg"] < 0.05
+    assert abs(ms["position_max_mm"] - s["tracking"]["position_max_mm"]) < 0.3
     # The paper's observation: without collision |dtau| stays within about 4.5 N.
     dtau = out.recorder["tau_m"] - out.recorder["tau_d"]
     assert np.abs(dtau[500:]).max() < 5.0 and 0.4 < dtau.std() < 1.2

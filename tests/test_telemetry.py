@@ -40,7 +40,8 @@ def test_recording_has_the_entities_of_the_contract(recorded):
                      "/signals/corrector", "/signals/motor_torque", "/world/cables"):
             assert f"{base}/cable_{i}" in entities
     for e in ("/signals/dtau/threshold", "/signals/f_eq/value", "/collided/measured", "/world/platform",
-              "/world/platform_desired", "/world/hand", "/timing/tick_us", "/timing/deadline_miss",
+              "/world/platform_desired", "/world/platform_measured", "/tracking/measured_error_mm", "/world/hand",
+              "/timing/tick_us", "/timing/deadline_miss",
               "/events/detected", "/events/identified", "/world/pulleys", "/world/frame"):
         assert e in entities, e
 

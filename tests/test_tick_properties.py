@@ -52,8 +52,8 @@ def _supervisor(cfg):
 
 
 @settings(max_examples=400, deadline=None)
-@given(frames=st.lists(st.tuples(st.sampled_from([0x80, 0x81, 0x100, 0x101, 0x102, 0x103, 0x110, 0x111,
-                                                  0x700, 0x701, 0x123, 0x7FF]),
+@given(frames=st.lists(st.tuples(st.sampled_from([0x10, 0x11, 0x20, 0x21, 0x22, 0x23, 0x30, 0x31,
+                                                  0x780, 0x781, 0x123, 0x7FF]),
                                  st.binary(min_size=0, max_size=8)), min_size=1, max_size=30))
 def test_decoders_never_raise_and_count_what_they_reject(cfg, frames):
     layout = layout_of(cfg)
@@ -66,7 +66,7 @@ def test_decoders_never_raise_and_count_what_they_reject(cfg, frames):
             tx.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
         ep.read(0.0)
         c = ep.counters
-        own = {0x80, 0x81, 0x700}                         # the supervisor's own ids: another sender's frames
+        own = {0x10, 0x11, 0x780}                         # the supervisor's own ids: another sender's frames
         known = [(f, d) for f, d in frames if f in layout.messages and f not in own]
         assert c.received == len(frames)
         assert c.foreign_own_id == sum(f in own for f, _ in frames)

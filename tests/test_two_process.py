@@ -126,7 +126,7 @@ def test_a_third_talker_on_the_two_process_bus_stops_the_supervisor_and_the_driv
     assert proc.returncode == 3, err
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     stop = next(e for e in s["events"] if e["kind"] == "protective_stop")
-    assert re.fullmatch(r"a second talker: frame 0x08[01] \(TORQUE_CMD_[15]_[48]\) on can[01] not sent by the "
+    assert re.fullmatch(r"a second talker: frame 0x01[01] \(TORQUE_CMD_[15]_[48]\) on can[01] not sent by the "
                         r"supervisor \(\d+ so far\)", stop["reason"]), stop["reason"]
     assert 1.5 <= stop["t"] <= 1.5 + 0.010, stop
     frames = s["plant"]["process"]["frames"]

@@ -96,7 +96,7 @@ def test_a_plant_that_comes_up_within_the_startup_timeout_is_not_a_fault(cfg):
     timeout = cfg.can.startup_timeout_s
     with silent_run(cfg, -1.0, 0.5 * timeout, round(1.5 * timeout * cfg.control.rate_hz)) as (sup, _, _):
         pass
-    assert sup.events == [] and sup.mode == "running"
+    assert [e["kind"] for e in sup.events] == ["start_pose"] and sup.mode == "running"
     assert 0 < sup.missing_measurements <= 0.5 * timeout * cfg.control.rate_hz + 1
 
 
@@ -169,7 +169,7 @@ def test_a_sensor_gap_within_the_grace_holds_the_tracking_error(cfg, monkeypatch
     _, base = _gap_run(cfg, -1.0, -1.0)
     sup, gap = _gap_run(cfg, 1.0, 1.03)
     around = (base["t"] > 0.99) & (base["t"] < 1.3)
-    assert sup.events == [] and sup.safety.events == []
+    assert [e["kind"] for e in sup.events] == ["start_pose"] and sup.safety.events == []
     assert np.abs(gap["torque"] - base["torque"])[around].max() < 0.1 * cfg.winch.torque_max
     dtau = np.abs(gap["tau_m"] - gap["tau_d"])[around].max()
     assert dtau < np.abs(base["tau_m"] - base["tau_d"])[around].max() + 0.5 < cfg.safety.threshold
@@ -178,3 +178,74 @@ def test_a_sensor_gap_within_the_grace_holds_the_tracking_error(cfg, monkeypatch
     sup, stopped = _gap_run(cfg, 1.0, 1.03)
     assert np.abs(stopped["torque"] - base["torque"])[around].max() > 0.5 * cfg.winch.torque_max
     assert sup.safety.events, "without the hold the gap raises a false collision"
+
+
+def test_drives_whose_supervisor_goes_silent_hold_at_zero_torque_and_say_so(cfg):
+    """The supervisor runs 1 s, then dies (no frame at all); the plant goes on 0.5 s. After plant.drive_timeout_s
+    its drives apply zero torque and PLANT_FLAGS says so; the drums coast to rest within 0.15 s and the
+    non-backdrivable winches hold them there; the platform stays within a few mm of where it was. With a timeout
+    longer than the silence, the drives keep the last torque (as before the timeout existed)."""
+    from hil.plant.emulated import DRIVES_TIMED_OUT
+
+    layout = layout_of(cfg)
+    outcome = {}
+    for timeout in (cfg.plant.drive_timeout_s, 5.0):
+        c = cfg.model_copy(update={"plant": cfg.plant.model_copy(update={"drive_timeout_s": timeout})})
+        sup_buses, plant_buses = open_buses(c.can.channels), open_buses(c.can.channels)
+        try:
+            sup = Supervisor(c, SupervisorEndpoint(layout, sup_buses))
+            plant = EmulatedPlant(Plant(c, Scenario(name="d", seed=1, duration=3)), PlantEndpoint(layout, plant_buses))
+            run_loop(sup, plant, 1000, "lockstep", Recorder(1000).record)
+            last = plant.applied.copy()
+            q0, p0 = plant.plant.state.q.copy(), plant.plant.state.position.copy()
+            trace = []
+            for k in range(1000, 1500):
+                plant.step(k * c.period)
+                trace.append((k * c.period, plant.flags, plant.applied.copy(), plant.plant.state.q.copy()))
+        finally:
+            for b in (*sup_buses.values(), *plant_buses.values()):
+                b.shutdown()
+        outcome[timeout] = (last, q0, p0, trace, plant)
+    last, q0, p0, trace, plant = outcome[cfg.plant.drive_timeout_s]
+    assert np.abs(last).max() > 0.1                                      # it was driving
+    off = [t for t, flags, applied, _ in trace if flags & DRIVES_TIMED_OUT]
+    assert off and 1.0 + cfg.plant.drive_timeout_s - 0.002 <= off[0] <= 1.0 + cfg.plant.drive_timeout_s + 0.002
+    assert all(np.all(applied == 0.0) for t, _, applied, _ in trace if t >= off[0])
+    # The drums coast to rest on their friction (they were turning at up to 0.95 rad/s), then hold.
+    q_after = np.array([q for t, _, _, q in trace if t >= off[0] + 0.15])
+    assert np.abs(q_after - q_after[0]).max() < 1e-9
+    assert np.linalg.norm(plant.plant.state.position - p0) < 5e-3
+    assert plant.timed_out_ticks == sum(t >= off[0] for t, *_ in trace)
+    last, _, _, trace, _ = outcome[5.0]
+    assert not any(flags for _, flags, _, _ in trace) and np.allclose(trace[-1][2], last)
+
+
+class MutedTorques(Supervisor):
+    """A supervisor whose torque frames stop reaching the drives at t0 (its status frames still go out)."""
+
+    t0 = 0.5
+
+    def write(self, now, command):
+        if now < self.t0:
+            super().write(now, command)
+        else:
+            self.endpoint._send(self.endpoint._status, np.array([self.ticks, self.mode.code], float), now)
+            self.ticks += 1
+
+
+def test_a_supervisor_told_by_the_drives_they_hear_nothing_stops(cfg):
+    """Its torque frames lost from 0.5 s (a broken transmitter, a filter on the bus): the drives time out after
+    plant.drive_timeout_s and their status frame says so; the supervisor goes to a protective stop with the reason
+    within a status cycle more."""
+    layout = layout_of(cfg)
+    sup_buses, plant_buses = open_buses(cfg.can.channels), open_buses(cfg.can.channels)
+    try:
+        sup = MutedTorques(cfg, SupervisorEndpoint(layout, sup_buses))
+        plant = EmulatedPlant(Plant(cfg, Scenario(name="m", seed=1, duration=2)), PlantEndpoint(layout, plant_buses))
+        run_loop(sup, plant, 1000, "lockstep", Recorder(1000).record)
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()
+    (stop,) = [e for e in sup.events if e["kind"] == "protective_stop"]
+    assert "the drives report no torque frame" in stop["reason"]
+    assert 0.5 + cfg.plant.drive_timeout_s - 0.002 <= stop["t"] <= 0.5 + cfg.plant.drive_timeout_s + 0.015

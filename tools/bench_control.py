@@ -8,7 +8,9 @@ exact polygon solver of tools/exact_tension.py, and the production path (osqp on
 when a bound is active). Runs once with nominal bounds and once with cable 8 held at
 tau_min (the safety pipeline's Strategy 1), where osqp has active constraints; and the
 least tension the pose allows cable 8 (hil.tension.min_feasible_tension), which the
-controller computes for a lowered bound whenever the pose moves.
+controller computes for a lowered bound whenever the pose moves; and the measured pose (hil.runtime.forward:
+the supervisor's forward kinematics, one Gauss-Newton step a tick from the last estimate) on the lengths and
+tensions of each tick, with its error against the pose they came from.
 """
 
 from __future__ import annotations
@@ -24,8 +26,9 @@ import numpy as np
 from hil.config import load_config
 from hil.runtime.control import joint_reference
 from hil.runtime.exact_tension import exact_min_norm
+from hil.runtime.forward import PoseTracker
 from hil.runtime.joint import JointState, PidGains, pid_step
-from hil.runtime.model import build_robot, igem, inverse_dynamics
+from hil.runtime.model import build_robot, drum_angle, igem, inverse_dynamics, unstretched_length
 from hil.runtime.tension import TensionDistributor, min_feasible_tension
 from hil.runtime.trajectory import QuinticTrajectory
 
@@ -44,6 +47,9 @@ def quiet_stdout():
             os.close(saved)
 
 
+STAGES: list[str] = []
+
+
 def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
     cfg = load_config()
     robot = build_robot(cfg)
@@ -54,7 +60,10 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
         tau_max[held_cable - 1] = robot.tau_min[0]
     qp_forced, qp_prod = TensionDistributor(), TensionDistributor()
     state, history = JointState.zeros(), None
-    stages = ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint", "least_tension")
+    stages = ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint", "least_tension", "forward")
+    STAGES[:] = stages
+    tracker = PoseTracker(robot, cfg.period, filter_s=1e-12)   # noise-free lengths: no filter, the solver alone
+    fk_error = np.zeros(ticks)
     times = {k: np.zeros(ticks) for k in stages}
     perf = time.perf_counter
     dt = cfg.period
@@ -81,12 +90,21 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
         t6 = perf()
         min_feasible_tension(forced.particular, forced.null_basis, robot.tau_min, robot.tau_max, 7)
         t7 = perf()
+        q = drum_angle(robot, unstretched_length(geo.length, tau, robot.stiffness))
+        if k == 0:
+            tracker.start(q, tau, des.position, des.angles)
+        t8 = perf()
+        est = tracker.update(q, tau)
+        t9 = perf()
+        fk_error[k] = np.linalg.norm(est.position - des.position)
         for key, a, b in (("igem", t0, t1), ("idm", t1, t2), ("osqp_forced", t2, t3), ("exact", t3, t4),
-                          ("tension_production", t4, t5), ("joint", t5, t6), ("least_tension", t6, t7)):
+                          ("tension_production", t4, t5), ("joint", t5, t6), ("least_tension", t6, t7),
+                          ("forward", t8, t9)):
             times[key][k] = b - a
         if lam is not None and forced.ok:
             worst = max(worst, float(np.abs(forced.tau - (forced.particular + forced.null_basis @ lam)).max()))
     times["worst_diff"] = np.array([worst])
+    times["fk_error_max_mm"] = np.array([1e3 * fk_error.max()])
     return times
 
 
@@ -101,11 +119,13 @@ def main() -> None:
     print(f"control stages per tick, {args.ticks} ticks along the CRAFT trajectory (us, p50 / p99)")
     for label, tm in results.items():
         print(f"\n{label}:")
-        for key in ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint", "least_tension"):
+        for key in STAGES:
             us = tm[key] * 1e6
             print(f"  {key:<20} {np.percentile(us, 50):8.1f} / {np.percentile(us, 99):8.1f}")
         ratio = np.median(tm["osqp_forced"]) / np.median(tm["exact"])
         print(f"  osqp / exact solver (medians): {ratio:.3f}   max |osqp - exact| {tm['worst_diff'][0]:.1e} N")
+        print(f"  forward kinematics: max error {tm['fk_error_max_mm'][0]:.2e} mm on exact lengths, one step a "
+              f"tick from the last estimate, the pose moving {60.0 / args.ticks * 1e3:g} ms of trajectory a tick")
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ class Recorder:
         "tau_max": (8,), "gamma_scale": (8,), "meas_age": (),
         "g": (8,), "f_eq": (), "safety_state": (), "q_offset": (8,), "traj_t": (),
         "collided": (), "late": (), "stamp": (), "contact_point": (3,), "contact_dir": (3,),
-        "encoder_age": (), "tension_age": (),
+        "encoder_age": (), "tension_age": (), "p_meas": (3,), "angles_meas": (3,), "pose_residual_mm": (),
     }
     CONTROL_KEYS: ClassVar[tuple[str, ...]] = ("tau_d", "q_d", "gamma_c", "p_des", "angles_des", "qp_ok")
 
@@ -154,6 +154,11 @@ class Recorder:
                 a[key][k] = np.nan
             a["traj_t"][k] = a["traj_t"][k - 1] if self.count else 0.0     # the trajectory's clock stood still
         a["torque"][k] = tick.command
+        pose = tick.pose
+        if pose is not None:
+            a["p_meas"][k], a["angles_meas"][k], a["pose_residual_mm"][k] = pose.position, pose.angles, pose.residual_mm
+        else:
+            a["p_meas"][k], a["angles_meas"][k], a["pose_residual_mm"][k] = np.nan, np.nan, np.nan
         # The action as computed this tick (it acts on the next one).
         act = tick.action
         a["tau_max"][k], a["gamma_scale"][k], a["q_offset"][k] = act.tau_max, act.gamma_c_scale, act.q_offset

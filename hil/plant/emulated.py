@@ -1,7 +1,10 @@
 """The emulated plant as a party on the bus: the physics of hil.plant behind the
 plant-side endpoint. One `step` = read the torque frames, advance one tick,
 publish the encoders and dynamometers stamped with the new time. Faults of the
-scenario (hil.faults) are applied to what is published and to the torques applied."""
+scenario (hil.faults) are applied to what is published and to the torques applied.
+A drive that has heard no torque frame for plant.drive_timeout_s (after a first one) applies zero torque (the
+non-backdrivable winch holds its drum) and says so in the status frame's PLANT_FLAGS (DRIVES_TIMED_OUT), as a
+rig's drives stop when their supervisor goes silent."""
 
 from __future__ import annotations
 
@@ -17,6 +20,8 @@ from hil.plant.physics import Plant
 from hil.runtime.clock import RealtimeClock
 from hil.runtime.pose import angles_of
 
+DRIVES_TIMED_OUT = 1     # PLANT_FLAGS bit: some drive heard no torque frame for plant.drive_timeout_s
+
 
 class EmulatedPlant:
     """The plant behind its endpoint; `publish(now)` sends its measurements, `step(now)` advances one tick."""
@@ -28,6 +33,9 @@ class EmulatedPlant:
         self.tick = 0
         self.applied = np.zeros(8)
         self._foreign = endpoint.layout.of_kind("TORQUE")
+        self.drive_timeout = plant.cfg.plant.drive_timeout_s
+        self.flags = 0
+        self.timed_out_ticks = 0          # ticks some drive spent timed out (the report's)
 
     def publish(self, now: float) -> None:
         q, tau = self.plant.measure()
@@ -35,7 +43,7 @@ class EmulatedPlant:
             if self.faults.crashed(now):
                 return
             q, tau = self.faults.sensors(now, q, tau)
-        self.endpoint.write(q, tau, now, self.tick)
+        self.endpoint.write(q, tau, now, self.tick, self.flags)
 
     def step(self, now: float, periods: int = 1, after_each: Callable[[], None] | None = None) -> None:
         """Read the torques, advance `periods` ticks with them (after_each() after every one), publish once.
@@ -54,6 +62,11 @@ class EmulatedPlant:
             self.endpoint.read(now)
             received = self.endpoint.torque.value
             self.applied = received if self.faults is None else self.faults.torque(now, received, self.applied)
+            silent = np.isfinite(self.endpoint.torque.stamp) & (now - self.endpoint.torque.stamp > self.drive_timeout)
+            self.flags = DRIVES_TIMED_OUT if silent.any() else 0
+            if silent.any():
+                self.applied = np.where(silent, 0.0, self.applied)
+                self.timed_out_ticks += periods
         for _ in range(periods):
             self.plant.advance(self.applied)
             self.tick += 1
@@ -131,4 +144,5 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
         late += clock.late(tick, 0.0, time.perf_counter())
         j += periods
     return {"ticks": plant.tick, "wall_s": round(time.perf_counter() - t0, 3), "late_ticks": int(late),
-            "caught_up": caught_up, "frames": plant.endpoint.counters.as_dict()}
+            "caught_up": caught_up, "frames": plant.endpoint.counters.as_dict(),
+            "drives_timed_out_ticks": plant.timed_out_ticks}

@@ -128,6 +128,8 @@ class Plant:
         self.hang_point = np.array(pc.comm_cable.hang_point)
         self.comm_weight = pc.comm_cable.mass_per_length * cfg.robot.gravity
         self.hand_k, self.hand_c, self.hand_max_force = pc.hand.stiffness, pc.hand.damping, pc.hand.max_force
+        self.scenario = scenario
+        self.encoder_offsets = np.array(scenario.encoder_offsets if scenario.encoder_offsets else np.zeros(8), float)
         self.rng = np.random.default_rng(scenario.seed)
         self.noise = pc.tension_noise
         self.tension_range = pc.tension_range
@@ -145,11 +147,12 @@ class Plant:
     # -- set-up ---------------------------------------------------------------------
 
     def _equilibrium_start(self) -> PlantState:
-        """Homed at the initial pose, at rest, drums set so that the true robot is in
-        static equilibrium there with its minimum-norm tension distribution."""
-        r = self.cfg.robot
-        p0 = np.array(r.initial_pose.position)
-        rot0 = rotation(np.radians(r.initial_pose.orientation_deg))
+        """At rest at the scenario's plant_start (default: the config's initial pose, where the encoders were
+        homed), drums set so that the true robot is in static equilibrium there with its minimum-norm tension
+        distribution."""
+        start = self.scenario.plant_start or self.cfg.robot.initial_pose
+        p0 = np.array(start.position)
+        rot0 = rotation(np.radians(start.orientation_deg))
         geo = igem(self.robot, p0, rot0)
         w_ext = np.zeros(6)
         w_ext[2] = self.robot.mass * self.robot.gravity + self.comm_weight * _norm(self.hang_point - p0)
@@ -232,8 +235,9 @@ class Plant:
         self._tension(self.state)
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
-        """Encoder angles (quantised) and dynamometer tensions (noisy, within range)."""
-        q = np.round(self.state.q * self.counts_per_rad) / self.counts_per_rad
+        """Encoder angles (quantised, offset by the scenario's encoder_offsets) and dynamometer tensions (noisy,
+        within range)."""
+        q = np.round((self.state.q + self.encoder_offsets) * self.counts_per_rad) / self.counts_per_rad
         tau = self.truth.tension + self.noise * self.rng.standard_normal(8)
         return q, np.clip(tau, 0.0, self.tension_range)
 

@@ -86,3 +86,8 @@ def quaternions_xyzw(angles: np.ndarray) -> np.ndarray:
                      cc * sb * ca + sc * cb * sa,
                      sc * cb * ca - cc * sb * sa,
                      cc * cb * ca + sc * sb * sa], axis=1)
+
+
+def wrapped(a: np.ndarray) -> np.ndarray:
+    """Angles (rad) wrapped into (-pi, pi]; any shape."""
+    return np.angle(np.exp(1j * np.asarray(a)))

@@ -7,7 +7,12 @@ finalized. One tick, each part timed separately by the loop:
                                        safety pipeline, which gives the action for the next tick
                                        (docs/decisions.md, point 5);
   write(now, command):                 the motor torques and the status frame (the mode), as CAN frames.
-The supervisor never sees the plant: everything it knows comes through its endpoint.
+The supervisor never sees the plant: everything it knows comes through its endpoint; the platform's pose it
+knows from its encoders and dynamometers (hil.runtime.forward, every tick from the last estimate).
+
+Start-up: on the first tick every sensor was heard, the measured pose is solved from the trajectory's first pose;
+off it by more than the config's startup tolerance, the run is refused before any torque is written (`refusal`,
+event `start_pose`).
 
 Modes (`Mode`): running; protective_stop (the trajectory brought to rest and the pose held; the collision
 pipeline suspended only when a sensor is the cause); fault (zero torque: the non-backdrivable winches hold).
@@ -25,11 +30,15 @@ import numpy as np
 from hil.config import Config
 from hil.drivers.endpoints import SensorChecks, SupervisorEndpoint
 from hil.runtime.control import Controller, ControlOutput
+from hil.runtime.forward import PoseEstimate, PoseTracker
 from hil.runtime.model import CableRobot, build_robot
+from hil.runtime.pose import wrapped
 from hil.runtime.trajectory import QuinticTrajectory
 from hil.safety.action import Action
 from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs, SafetyState, TickSignals
 
+START_ITERATIONS = 30          # Gauss-Newton steps for the first measured pose (from the trajectory's start)
+DRIVES_TIMED_OUT = 1           # PLANT_FLAGS bit: a drive heard no torque frame within its timeout
 FLOODED_READS_TO_STOP = 10     # reads in a row that hit the read bound: a flood, not a backlog
 
 
@@ -94,6 +103,7 @@ class TickOutput:
     action: Action                   # the safety action computed this tick; the controller takes it next tick
     control: ControlOutput | None    # None when nothing was controlled (a sensor never heard, a fault)
     signals: TickSignals             # dtau, |g|, |f_eq|, the pipeline's state and the handled cable
+    pose: PoseEstimate | None = None  # the measured pose (None before every sensor was heard)
 
 
 KEEPERS_EVERY_TICKS = 20    # ticks between looks at the record writer and the telemetry (they report every 50-200 ms)
@@ -142,6 +152,12 @@ class Supervisor:
         self.arm_settle_ticks = max(1, round(cfg.safety.arm_settle_s * cfg.control.rate_hz))
         self.over_tension = self.robot.tau_max + cfg.safety.threshold
         self._missed_in_row = 0
+        self.pose: PoseEstimate | None = None
+        self.pose_tracker = PoseTracker(self.robot, cfg.period)
+        self.refusal: str | None = None     # why the run must not start (the start pose): the loop stops on it
+        self.startup = cfg.startup
+        offsets = cfg.winch.encoder_offsets
+        self.encoder_offsets = np.array(offsets, float) if offsets else None   # rad, taken off every reading
 
     def _enter(self, t: float, mode: Mode, reason: str, tensions_trusted: bool = True) -> None:
         """Enter a mode with its event. A protective stop for a cause other than the sensors themselves keeps the
@@ -260,12 +276,16 @@ class Supervisor:
         if silence is not None and self.mode == Mode.RUNNING and silence > self.heartbeat_ticks:
             self._enter(t, Mode.PROTECTIVE_STOP, f"plant heartbeat silent for {silence} ticks of sensor frames "
                                                  f"(> {self.heartbeat_ticks})")
+        if self.endpoint.plant_flags & DRIVES_TIMED_OUT and self.mode == Mode.RUNNING:
+            self._enter(t, Mode.PROTECTIVE_STOP, "the drives report no torque frame from the supervisor within "
+                                                 "their timeout (PLANT_FLAGS): they hold at zero torque")
 
     def read(self, now: float) -> Measurement:
         """Drain the buses; the latest values (q rad, tau N; NaN before a sensor was heard) and their ages (s)."""
         self.endpoint.read(now)
         enc, ten = self.endpoint.encoder, self.endpoint.tension
-        return Measurement(enc.value.copy(), ten.value.copy(), enc.age(now), ten.age(now))
+        q = enc.value - self.encoder_offsets if self.encoder_offsets is not None else enc.value.copy()
+        return Measurement(q, ten.value.copy(), enc.age(now), ten.age(now))
 
     def update(self, t: float, meas: Measurement) -> TickOutput:
         """One control and safety tick at loop time t (s) on `meas`; the command to write and why."""
@@ -274,13 +294,20 @@ class Supervisor:
             self._reset_requested = False
             self.reset(t)
         out = self._control(t, meas, self._periods(t))
-        return TickOutput(self.torque, self.mode, self.action, out, self.safety.signals)
+        return TickOutput(self.torque, self.mode, self.action, out, self.safety.signals, self.pose)
 
     def _control(self, t: float, meas: Measurement, periods: int) -> ControlOutput | None:
         if not meas.complete:
             # Nothing to control on yet (no frame from some sensor): keep the last command (zero).
             self.missing_measurements += 1
             self._silence_check(t, meas)
+            return None
+        if self.pose is None:
+            self._start_pose(t, meas)
+        else:
+            self.pose = self.pose_tracker.update(meas.q, meas.tau)
+        if self.refusal is not None:
+            self.torque = np.zeros_like(self.torque)
             return None
         self._watchdog(t, meas)
         self._bus_check(t)
@@ -313,6 +340,25 @@ class Supervisor:
         self._safety_step(t, meas, out)
         return out
 
+    def _start_pose(self, t: float, meas: Measurement) -> None:
+        """The first measured pose, solved from the trajectory's first one, and the start-up check against it."""
+        first = self.trajectory(0.0)
+        est = self.pose_tracker.start(meas.q, meas.tau, first.position, first.angles, START_ITERATIONS)
+        self.pose = est
+        off_mm = float(1e3 * np.linalg.norm(est.position - first.position))
+        off_deg = float(np.degrees(np.max(np.abs(wrapped(est.angles - first.angles)))))
+        ok = off_mm <= self.startup.pose_tolerance_mm and off_deg <= self.startup.pose_tolerance_deg
+        self.events.append({"t": round(t, 4), "kind": "start_pose", "ok": ok,
+                            "position": [round(float(x), 5) for x in est.position],
+                            "orientation_deg": [round(float(x), 4) for x in np.degrees(est.angles)],
+                            "off_mm": round(off_mm, 3), "off_deg": round(off_deg, 4),
+                            "residual_mm": round(est.residual_mm, 4), "cables_used": int(est.used.sum())})
+        if not ok:
+            self.refusal = (f"refused: the platform is measured {off_mm:.1f} mm and {off_deg:.2f} deg from the "
+                            f"trajectory's start (tolerance {self.startup.pose_tolerance_mm:g} mm, "
+                            f"{self.startup.pose_tolerance_deg:g} deg): measured at "
+                            f"[{', '.join(f'{x:.4f}' for x in est.position)}] m; `hil home` tells more")
+
     def _safety_step(self, t: float, meas: Measurement, out: ControlOutput) -> None:
         self.action = self.safety.step(safety_inputs(self.robot, t, meas.tau, meas.q, out))
 
@@ -333,10 +379,15 @@ class Supervisor:
         safety = CollisionSupervisor(SafetyConfig.from_config(self.cfg.safety), self.robot.tau_min,
                                      self.robot.tau_max, self.cfg.control.rate_hz)
         action, q = Action.nominal(self.robot.tau_max), np.zeros(len(self.robot.l_ref))
+        tracker = PoseTracker(self.robot, self.cfg.period)
         for k in range(ticks):
             out = ctl.step(q, action)
             q = out.reference.q
             safety.step(safety_inputs(self.robot, k * self.cfg.period, out.tau_d, q, out))
+            if k == 0:
+                tracker.start(q, out.tau_d, out.desired.position, out.desired.angles, START_ITERATIONS)
+            else:
+                tracker.update(q, out.tau_d)
 
     def deadlines(self, t: float, late: bool, skipped: int) -> None:
         """The loop's word on the tick just run: its command late, and how many periods were lost after it.

@@ -1,6 +1,7 @@
-"""The experimental trajectory of Section I-C: phases of fifth-order polynomials
-with zero velocity and acceleration at every boundary, in position and in the
-roll-pitch-yaw angles (see hil.pose), from waypoints and durations in the config."""
+"""Trajectories: the experimental one of Section I-C (phases of fifth-order polynomials with zero velocity and
+acceleration at every boundary, in position and in the roll-pitch-yaw angles (see hil.pose), from waypoints and
+durations in the config), and one sampled in a file (`SampledTrajectory`: a cubic spline through the samples, at
+rest at both ends). Both are called the same way: trajectory(t, rate, rate_dot) -> Desired."""
 
 from __future__ import annotations
 
@@ -70,8 +71,49 @@ class QuinticTrajectory:
             kernel.rotation_into(x[3], x[4], x[5], rot)
             kernel.angular_rates(x[3:], dx[3:], ddx[3:], omega, omega_dot)
             return Desired(x[:3], x[3:], rot, dx[:3], omega, ddx[:3], omega_dot)
-        x, dx, ddx = self.coordinates(t)
-        if rate != 1.0 or rate_dot != 0.0:
-            dx, ddx = dx * rate, ddx * rate * rate + dx * rate_dot
-        omega, omega_dot = angular_velocity_acceleration(x[3:], dx[3:], ddx[3:])
-        return Desired(x[:3], x[3:], rotation(x[3:]), dx[:3], omega, ddx[:3], omega_dot)
+        return desired_from(*self.coordinates(t), rate, rate_dot)
+
+
+def desired_from(x: np.ndarray, dx: np.ndarray, ddx: np.ndarray, rate: float = 1.0, rate_dot: float = 0.0) -> Desired:
+    """The desired motion from pose coordinates (6,) and their derivatives in trajectory time, time-scaled."""
+    if rate != 1.0 or rate_dot != 0.0:
+        dx, ddx = dx * rate, ddx * rate * rate + dx * rate_dot
+    omega, omega_dot = angular_velocity_acceleration(x[3:], dx[3:], ddx[3:])
+    return Desired(x[:3], x[3:], rotation(x[3:]), dx[:3], omega, ddx[:3], omega_dot)
+
+
+@dataclass(frozen=True)
+class SampledTrajectory:
+    """Pose samples (times (n,) s from 0, increasing; poses (n, 6): x, y, z m, roll, pitch, yaw rad) joined by a
+    cubic spline per coordinate with zero velocity at both ends (scipy's "clamped"): continuous velocities and
+    accelerations for the IDM. `coeffs` (4, n-1, 6) are its polynomial pieces, highest power first."""
+
+    times: np.ndarray
+    coeffs: np.ndarray
+
+    @classmethod
+    def from_samples(cls, times: np.ndarray, poses: np.ndarray) -> SampledTrajectory:
+        from scipy.interpolate import CubicSpline
+
+        spline = CubicSpline(times, poses, axis=0, bc_type="clamped")
+        return cls(np.asarray(times, float), np.ascontiguousarray(spline.c))
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+    def coordinates(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pose coordinates (6,) and their first two time derivatives; held at the ends."""
+        c = self.coeffs
+        if t <= 0.0 or t >= self.duration:
+            k, h = (0, 0.0) if t <= 0.0 else (c.shape[1] - 1, float(self.times[-1] - self.times[-2]))
+            x = ((c[0, k] * h + c[1, k]) * h + c[2, k]) * h + c[3, k]
+            return x, np.zeros(6), np.zeros(6)
+        k = min(int(np.searchsorted(self.times, t, side="right")) - 1, c.shape[1] - 1)
+        h = t - float(self.times[k])
+        a, b, d, e = c[0, k], c[1, k], c[2, k], c[3, k]
+        return ((a * h + b) * h + d) * h + e, (3 * a * h + 2 * b) * h + d, 6 * a * h + 2 * b
+
+    def __call__(self, t: float, rate: float = 1.0, rate_dot: float = 0.0, compiled: bool = True) -> Desired:
+        """The desired motion at trajectory time t (s), as QuinticTrajectory's (`compiled` is moot here)."""
+        return desired_from(*self.coordinates(t), rate, rate_dot)

@@ -2,13 +2,15 @@
 
 Entity paths, cables numbered 1..m:
   world/frame, world/pulleys, world/cables/cable_i (coloured by state), world/platform
-  (the plant's true pose), world/platform_desired, world/hand (the plant's ground truth);
+  (the plant's true pose), world/platform_desired, world/platform_measured (forward kinematics of the
+  encoders), world/hand (the plant's ground truth);
   signals/dtau/cable_i and signals/dtau/threshold, signals/g/cable_i, signals/f_eq/{value,
   end_level, severe_level}, signals/tension/{measured,desired}/cable_i, signals/tau_max/
   cable_i, signals/corrector/cable_i, signals/motor_torque/cable_i; collided/{measured,
   desired, tau_max, corrector, contact_force} (the cable being handled, NaN otherwise);
-  safety/state, timing/tick_us, timing/deadline_miss, tracking/position_error_mm,
-  truth/contact_force; events/<kind> (TextLog, one entity per kind of event).
+  safety/state, timing/tick_us, timing/deadline_miss, tracking/position_error_mm (true - desired),
+  tracking/measured_error_mm (measured - desired), truth/contact_force; events/<kind> (TextLog, one entity per
+  kind of event).
 Timelines: sim_time (every run), wall_time (real-time runs).
 """
 
@@ -21,7 +23,7 @@ CABLE_COLOURS = {"normal": (170, 170, 170), "collided": (230, 40, 40), "released
                  "slack": (60, 120, 255)}
 SLACK_N = 0.5
 EVENT_LEVELS = {"detected": "WARN", "protective_stop": "WARN", "fault": "ERROR", "infeasible": "WARN",
-                "escalated": "WARN"}
+                "escalated": "WARN", "hand_felt": "WARN"}
 
 
 def blueprint() -> rrb.Blueprint:

@@ -139,6 +139,7 @@ class Telemetry:
         self._scalars("timing/tick_us", sl, sl["stage_s"][:, :3].sum(axis=1) * 1e6)
         self._scalars("timing/deadline_miss", sl, sl["late"])
         self._scalars("tracking/position_error_mm", sl, np.linalg.norm(sl["p_true"] - sl["p_des"], axis=1) * 1e3)
+        self._scalars("tracking/measured_error_mm", sl, np.linalg.norm(sl["p_meas"] - sl["p_des"], axis=1) * 1e3)
         self._scalars("truth/contact_force", sl, sl["contact_force"])
         self._send_3d(sl, k0)
 
@@ -158,6 +159,11 @@ class Telemetry:
             s.send_columns("world/platform_desired", indexes=self._indexes(sl, rows[ok]),
                            columns=rr.Transform3D.columns(translation=sl["p_des"][rows[ok]],
                                                           quaternion=quaternions_xyzw(sl["angles_des"][rows[ok]])))
+        ok = np.isfinite(sl["p_meas"][rows, 0])
+        if ok.any():
+            s.send_columns("world/platform_measured", indexes=self._indexes(sl, rows[ok]),
+                           columns=rr.Transform3D.columns(translation=sl["p_meas"][rows[ok]],
+                                                          quaternion=quaternions_xyzw(sl["angles_meas"][rows[ok]])))
         states = cable_states(sl)
         names = list(CABLE_COLOURS)
         for r in rows:
