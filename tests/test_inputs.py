@@ -85,7 +85,7 @@ def test_dbc_errors_are_one_line(tmp_path, capsys):
     dbc = DEFAULT_CONFIG.with_name("craft.dbc").read_text()
     cases = {"garbage.dbc": ("this is not a DBC\n", "not a usable DBC"),
              "zero.dbc": (dbc.replace("(0.01,0)", "(0,0)", 1), "has scale 0"),
-             "short.dbc": (dbc.replace("BO_ 273 TENSION_5_8", "BO_ 273 TENSION_X"), "TENSION_5_8 is not in the DBC")}
+             "short.dbc": (dbc.replace("BO_ 49 TENSION_5_8", "BO_ 49 TENSION_X"), "TENSION_5_8 is not in the DBC")}
     for name, (text, said) in cases.items():
         (tmp_path / name).write_text(text)
         path = config_variant(tmp_path, can__dbc=str(tmp_path / name))
