@@ -3,6 +3,7 @@
 The file: CSV with the header `t,x,y,z,roll,pitch,yaw` (s; m; deg, the config's roll-pitch-yaw convention), one
 sample a row, t from 0 and increasing, at most trajectory.limits.sample_step_max_s apart; the platform at rest at
 the first and the last sample (the spline is clamped there). Checked: every value a finite number, the sampling,
+the rest at both ends (the first and last intervals no faster than the acceleration limits allow from rest),
 and the spline's speed, acceleration, angular speed and angular acceleration against trajectory.limits (sampled
 at 1 kHz). A bad file is one ConfigError naming its row (the header is row 1) and the reason. The tension
 feasibility along it is the run's own check (hil.runtime.feasibility), as for any trajectory.
@@ -21,6 +22,16 @@ from hil.runtime.trajectory import SampledTrajectory
 
 COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw")
 CHECK_STEP_S = 1e-3
+REST_SLACK = 1e-3            # m/s and deg/s over what the acceleration limits allow from rest (rounding of the file)
+
+
+def end_rates(t: np.ndarray, poses: np.ndarray) -> list[tuple[float, float]]:
+    """The mean speed (m/s) and fastest mean angle rate (deg/s) over the first and over the last sample interval."""
+    out = []
+    for a, b in ((0, 1), (-2, -1)):
+        rate = (poses[b] - poses[a]) / (t[b] - t[a])
+        out.append((float(np.linalg.norm(rate[:3])), float(np.degrees(np.abs(rate[3:]).max()))))
+    return out
 
 
 def read_samples(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -69,6 +80,15 @@ def check_samples(path: Path, t: np.ndarray, poses: np.ndarray, limits: Trajecto
         k = gap[0] + 1
         raise ConfigError(path, f"row {rows[k]}", f"{t[k] - t[k - 1]:g} s after the sample before: samples at most "
                                                   f"{limits.sample_step_max_s:g} s apart (trajectory.limits)")
+    # From rest, within the acceleration limits, the first (and last) interval's mean speed is at most a h / 2.
+    for end, (speed, turn), h in zip(("first", "last"), end_rates(t, poses), (t[1] - t[0], t[-1] - t[-2]),
+                                     strict=True):
+        fast = speed > 0.5 * limits.accel_max * h + REST_SLACK
+        if fast or turn > 0.5 * limits.angular_accel_max_deg * h + REST_SLACK:
+            row = rows[1] if end == "first" else rows[-1]
+            raise ConfigError(path, f"row {row}", f"the platform must be at rest at the {end} sample: the samples "
+                                                  f"move at {speed:.3g} m/s and {turn:.3g} deg/s over that interval, "
+                                                  "more than the acceleration limits allow from rest")
     traj = SampledTrajectory.from_samples(t, poses)
     checks = (("speed", 0, slice(0, 3), limits.speed_max, "m/s", 1.0),
               ("acceleration", 1, slice(0, 3), limits.accel_max, "m/s^2", 1.0),

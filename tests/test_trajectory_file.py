@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+import hil.trajectory_file as tf
 from hil.errors import ConfigError
 from hil.run import run
 from hil.runtime.trajectory import QuinticTrajectory
@@ -29,6 +30,8 @@ def test_the_spline_through_100_hz_samples_is_the_quintic_trajectory(cfg, sample
     quintic = QuinticTrajectory.from_config(cfg.trajectory)
     traj = load_trajectory(sampled, cfg.trajectory.limits)
     assert traj.duration == pytest.approx(quintic.duration)
+    samples = np.array([quintic.coordinates(t)[0] for t in traj.times])
+    assert all(v < 1e-4 for pair in tf.end_rates(traj.times, samples) for v in pair)       # at rest at both ends
     worst = np.zeros(3)
     for t in np.arange(0.0, quintic.duration, 7e-4):
         for k, (a, b) in enumerate(zip(quintic.coordinates(t), traj.coordinates(t), strict=True)):
@@ -55,6 +58,8 @@ START = "0,1.78395,2.22966,0.86889,-0.025,-0.05,0.032\n"
     (START + "0.01,1.78395,2.22966,0.86889,0,0\n", "row 3", "6 values, 7 expected"),
     ("t,x,y,z\n" + START, "row 1", "the header must be"),
     (START.replace("0,", "0.5,", 1) + START.replace("0,", "0.55,", 1), "row 2", "must be at t = 0"),
+    ("".join(f"{0.05 * k:g},{1.78395 + 0.01 * k:.5f},2.22966,0.86889,-0.025,-0.05,0.032\n" for k in range(6)),
+     "row 3", "at rest at the first sample"),                                 # 0.2 m/s from the start
 ])
 def test_a_bad_trajectory_file_is_one_line_naming_its_row(cfg, tmp_path, body, row, says):
     path = tmp_path / "bad.csv"
