@@ -26,6 +26,7 @@ from .canlog import CanLog
 from .codec import FrameError, Layout, MessageCodec
 
 N = 8
+DRIVES_TIMED_OUT = 1         # PLANT_FLAGS bit 0: a drive heard no torque frame within its timeout (and holds at zero)
 MAX_FRAMES_PER_READ = 256     # a read takes at most this many frames (about 30 ticks' worth); the rest waits
 MAX_COUNTER_STEP = 3          # an E2E frame's counter may run 1..3 ahead of the last one taken (2 frames lost)
 

@@ -3,8 +3,9 @@
 The drives are sent nothing (on CRAFT's non-backdrivable winches a drive without torque holds its drum); the
 supervisor's endpoint reads the sensors for the config's startup.home_s, their means give the cable lengths
 (hil.runtime.forward.measured_lengths), and Gauss-Newton from the trajectory's first pose gives the pose, the RMS
-residual and each cable's residual: a cable whose residual stands out has slipped on its drum, has a wrong drum
-radius or encoder zero, or is touched. With `calibrate`, the platform is taken to be at the trajectory's first pose
+residual and each cable's residual: residuals over a few tenths of a mm say a cable has slipped on its drum, has
+a wrong drum radius or encoder zero, or is touched (the fit spreads one cable's error over the others, CRAFT's
+twins most: docs/rig.md). With `calibrate`, the platform is taken to be at the trajectory's first pose
 (a known pose: the homing position) and each encoder's offset is what it reads over the drum angle that pose and
 the measured tensions give (winch.encoder_offsets, to put in the config).
 """

@@ -103,6 +103,37 @@ def test_the_tracker_follows_a_moving_pose_from_stretched_lengths(robot, traject
     assert np.allclose(measured_lengths(robot, q, tau), geo.length)
 
 
+def test_the_tracker_s_compiled_tick_is_measured_pose_on_the_filtered_tensions(robot):
+    """PoseTracker.update (one compiled call) against measured_pose on the tensions its filter gives: noisy
+    tensions and drums, cable 8 going slack (under MIN_TENSION_N) and then paid out 15 mm (longer than straight):
+    the same pose, residuals, cables used and RMS, tick by tick."""
+    from hil.runtime.forward import STRAIGHT_M, measured_pose
+
+    rng = np.random.default_rng(3)
+    p, a = random_pose(rng)
+    geo = igem(robot, p, rotation(a))
+    tau = np.full(8, 20.0)
+    q = drum_angle(robot, unstretched_length(geo.length, tau, robot.stiffness))
+    tracker = PoseTracker(robot, 1e-3)
+    tracker.start(q, tau, p + 0.001, a)
+    left_out = set()
+    for k in range(400):
+        tau_k, q_k = tau + rng.normal(0, 0.6, 8), q + rng.normal(0, 1e-5, 8)
+        if k > 150:
+            tau_k[7] = 0.1
+        if k > 250:
+            tau_k[7], q_k[7] = 20.0, q_k[7] - 0.5                            # 15 mm paid out, read taut
+        before = tracker.estimate
+        filtered = tracker.tau + tracker.alpha * (tau_k - tracker.tau)
+        want = measured_pose(robot, q_k, filtered, before.position, before.angles, straight_m=STRAIGHT_M)
+        got = tracker.update(q_k, tau_k)
+        assert np.allclose(got.position, want.position, atol=1e-13) and np.allclose(got.angles, want.angles, atol=1e-13)
+        assert np.array_equal(got.used, want.used) and got.residual_mm == pytest.approx(want.residual_mm, abs=1e-9)
+        assert np.allclose(got.residual, want.residual, atol=1e-13, equal_nan=True)
+        left_out |= {int(i) for i in np.flatnonzero(~got.used)}
+    assert left_out == {7}                                                   # the slack and the paid-out cable
+
+
 def scenario_at(position, orientation_deg, name="at"):
     return Scenario(name=name, seed=3, duration=2.0, plant_start=Pose(position=position,
                                                                         orientation_deg=orientation_deg))

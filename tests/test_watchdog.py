@@ -185,7 +185,7 @@ def test_drives_whose_supervisor_goes_silent_hold_at_zero_torque_and_say_so(cfg)
     its drives apply zero torque and PLANT_FLAGS says so; the drums coast to rest within 0.15 s and the
     non-backdrivable winches hold them there; the platform stays within a few mm of where it was. With a timeout
     longer than the silence, the drives keep the last torque (as before the timeout existed)."""
-    from hil.plant.emulated import DRIVES_TIMED_OUT
+    from hil.drivers.endpoints import DRIVES_TIMED_OUT
 
     layout = layout_of(cfg)
     outcome = {}

@@ -47,7 +47,7 @@ def quiet_stdout():
             os.close(saved)
 
 
-STAGES: list[str] = []
+STAGES = ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint", "least_tension", "forward")
 
 
 def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
@@ -60,11 +60,9 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
         tau_max[held_cable - 1] = robot.tau_min[0]
     qp_forced, qp_prod = TensionDistributor(), TensionDistributor()
     state, history = JointState.zeros(), None
-    stages = ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint", "least_tension", "forward")
-    STAGES[:] = stages
     tracker = PoseTracker(robot, cfg.period, filter_s=1e-12)   # noise-free lengths: no filter, the solver alone
     fk_error = np.zeros(ticks)
-    times = {k: np.zeros(ticks) for k in stages}
+    times = {k: np.zeros(ticks) for k in STAGES}
     perf = time.perf_counter
     dt = cfg.period
     step = traj.duration / ticks

@@ -6,8 +6,8 @@ measured and desired tensions and their difference dtau (N), the motor torque (N
 (rad), the true tension (N, emulated); the safety state (SAFETY_STATES), the cable being handled (0: none), the
 true contact force (N). The run's events (summary.json) go beside it: a second table `<name>-events.<ext>` (t_s,
 kind, cable, and the whole event as JSON), or, in a .mat file, the variables events_t_s, events_kind and
-events_json. The record is read part by part and the table written once, in memory (a run of an hour: about 1.5 GB
-of float64 for csv; parquet and mat the same in memory).
+events_json. The record is read part by part and the table written once, in memory (70 float64 columns for
+CRAFT: about 2 GB for an hour at 1 kHz, whatever the format).
 """
 
 from __future__ import annotations

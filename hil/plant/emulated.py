@@ -14,13 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.drivers.endpoints import Endpoint, PlantEndpoint
+from hil.drivers.endpoints import DRIVES_TIMED_OUT, Endpoint, PlantEndpoint
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
 from hil.runtime.clock import RealtimeClock
 from hil.runtime.pose import angles_of
-
-DRIVES_TIMED_OUT = 1     # PLANT_FLAGS bit: some drive heard no torque frame for plant.drive_timeout_s
 
 
 class EmulatedPlant:
@@ -64,7 +62,7 @@ class EmulatedPlant:
             self.applied = received if self.faults is None else self.faults.torque(now, received, self.applied)
             silent = np.isfinite(self.endpoint.torque.stamp) & (now - self.endpoint.torque.stamp > self.drive_timeout)
             self.flags = DRIVES_TIMED_OUT if silent.any() else 0
-            if silent.any():
+            if self.flags:
                 self.applied = np.where(silent, 0.0, self.applied)
                 self.timed_out_ticks += periods
         for _ in range(periods):

@@ -36,12 +36,7 @@ class PoseEstimate:
     residual: np.ndarray
     used: np.ndarray
     iterations: int
-
-    @property
-    def residual_mm(self) -> float:
-        """RMS of the used cables' residuals (mm)."""
-        r = self.residual[self.used]
-        return float(1e3 * np.sqrt(np.mean(r * r))) if r.size else float("nan")
+    residual_mm: float = float("nan")    # RMS of the used cables' residuals (mm)
 
 
 def measured_lengths(robot: CableRobot, q: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -67,14 +62,14 @@ def solve_pose(robot: CableRobot, lengths: np.ndarray, position: np.ndarray, ang
     p, a = np.array(position, float), np.array(angles, float)
     pose = np.concatenate((p, a))
     residual = np.full(len(lengths), np.nan)
-    if not (np.all(np.isfinite(pose))):
+    if not np.all(np.isfinite(pose)):
         return PoseEstimate(p, a, residual, np.zeros(len(lengths), bool), 0)
-    steps = gauss_newton_into(robot.swivel_points, robot.swivel_axes, robot.pulley_radius, robot.post_length,
-                              robot.anchors, np.where(use, lengths, 0.0), use, -1.0 if straight_m is None
-                              else straight_m, iterations, tol_m, pose, residual)
+    steps, rms = gauss_newton_into(robot.swivel_points, robot.swivel_axes, robot.pulley_radius, robot.post_length,
+                                   robot.anchors, np.where(use, lengths, 0.0), use, -1.0 if straight_m is None
+                                   else straight_m, iterations, tol_m, pose, residual)
     if steps < 0:
         return PoseEstimate(p, a, np.full(len(lengths), np.nan), np.zeros(len(lengths), bool), 0)
-    return PoseEstimate(pose[:3].copy(), pose[3:].copy(), residual, use, steps)
+    return PoseEstimate(pose[:3].copy(), pose[3:].copy(), residual, use, steps, rms)
 
 
 def solve_pose_reference(robot: CableRobot, lengths: np.ndarray, position: np.ndarray, angles: np.ndarray,
@@ -108,7 +103,8 @@ def solve_pose_reference(robot: CableRobot, lengths: np.ndarray, position: np.nd
         residual = lengths - model - jac @ step             # to first order at the new estimate (no IGEM more)
         if np.linalg.norm(step) < tol_m:
             break
-    return PoseEstimate(p, a, np.where(use, residual, np.nan), use, steps)
+    r = residual[use]
+    return PoseEstimate(p, a, np.where(use, residual, np.nan), use, steps, float(1e3 * np.sqrt(np.mean(r * r))))
 
 
 def measured_pose(robot: CableRobot, q: np.ndarray, tau: np.ndarray, position: np.ndarray, angles: np.ndarray,
@@ -129,6 +125,10 @@ class PoseTracker:
         self.alpha = dt / (filter_s + dt)
         self.tau: np.ndarray | None = None
         self.estimate: PoseEstimate | None = None
+        m = len(robot.l_ref)
+        # update()'s work arrays (the compiled step writes into them; each estimate gets copies)
+        self._pose, self._lengths = np.empty(6), np.empty(m)
+        self._use, self._residual = np.empty(m, bool), np.empty(m)
 
     def start(self, q: np.ndarray, tau: np.ndarray, position: np.ndarray, angles: np.ndarray,
               iterations: int = 30) -> PoseEstimate:
@@ -138,8 +138,19 @@ class PoseTracker:
         return self.estimate
 
     def update(self, q: np.ndarray, tau: np.ndarray) -> PoseEstimate:
-        """This tick's estimate (drum angles q rad, tensions tau N); `start` first."""
+        """This tick's estimate (drum angles q rad, tensions tau N): measured_pose with one step and STRAIGHT_M, in
+        one compiled call (hil.runtime.forward_kernel.track_into); `start` first."""
+        from hil.runtime.forward_kernel import track_into
+
         self.tau += self.alpha * (tau - self.tau)
-        e = self.estimate
-        self.estimate = measured_pose(self.robot, q, self.tau, e.position, e.angles, straight_m=STRAIGHT_M)
+        e, r, pose = self.estimate, self.robot, self._pose
+        pose[:3], pose[3:] = e.position, e.angles
+        steps, rms = track_into(r.swivel_points, r.swivel_axes, r.pulley_radius, r.post_length, r.anchors, r.l_ref,
+                                r.drum_radius, r.stiffness, q, self.tau, MIN_TENSION_N, STRAIGHT_M, pose,
+                                self._lengths, self._use, self._residual)
+        if steps < 0:
+            self.estimate = PoseEstimate(e.position, e.angles, np.full(len(q), np.nan), np.zeros(len(q), bool), 0)
+        else:
+            self.estimate = PoseEstimate(pose[:3].copy(), pose[3:].copy(), self._residual.copy(), self._use.copy(),
+                                         steps, rms)
         return self.estimate

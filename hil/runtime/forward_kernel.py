@@ -46,8 +46,9 @@ def gauss_newton_into(sw, ax, rad, post, anc_b, lengths, use, straight_m, iterat
     """Up to `iterations` Gauss-Newton steps on pose (6,: p m, roll-pitch-yaw rad; in place) fitting the IGEM
     lengths to `lengths` (m,) over the cables `use` (bool (m,), in place: with straight_m > 0 the cables longer
     than the IGEM's at the start by more than it are cleared, unless fewer than 6 would be left); `residual` (m,)
-    gets lengths - IGEM lengths - J step at the last step (NaN for an unused cable). Returns the steps taken, or
-    -1 for fewer than 6 cables or a singular set (pose untouched then)."""
+    gets lengths - IGEM lengths - J step at the last step (NaN for an unused cable). Returns the steps taken (-1
+    for fewer than 6 cables or a singular set: pose untouched then) and the used cables' RMS residual (mm; NaN
+    with none)."""
     m = anc_b.shape[0]
     rot = np.empty((3, 3))
     anchors, exits, u = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
@@ -69,7 +70,7 @@ def gauss_newton_into(sw, ax, rad, post, anc_b, lengths, use, straight_m, iterat
         for i in range(m):
             used += use[i]
         if used < 6:
-            return -1
+            return -1, np.nan
         b, c = pose[4], pose[5]
         cb, sb, cc, sc = math.cos(b), math.sin(b), math.cos(c), math.sin(c)
         e = ((cb * cc, -sc, 0.0), (cb * sc, cc, 0.0), (-sb, 0.0, 1.0))      # hil.runtime.pose.rate_matrix
@@ -92,7 +93,7 @@ def gauss_newton_into(sw, ax, rad, post, anc_b, lengths, use, straight_m, iterat
             for k in range(r + 1, 6):
                 a[r, k] = a[k, r]
         if not _cholesky_solve(a, g, step):
-            return -1
+            return -1, np.nan
         norm = 0.0
         for k in range(6):
             pose[k] += step[k]
@@ -105,4 +106,28 @@ def gauss_newton_into(sw, ax, rad, post, anc_b, lengths, use, straight_m, iterat
         steps += 1
         if math.sqrt(norm) < tol_m:
             break
-    return steps
+    return steps, _rms_mm(residual, use)
+
+
+@njit(cache=True)
+def _rms_mm(residual, use):
+    total, n = 0.0, 0
+    for i in range(residual.shape[0]):
+        if use[i]:
+            total += residual[i] * residual[i]
+            n += 1
+    return 1e3 * math.sqrt(total / n) if n else np.nan
+
+
+@njit(cache=True)
+def track_into(sw, ax, rad, post, anc_b, l_ref, drum_radius, stiffness, q, tau, min_tension, straight_m, pose,
+               lengths, use, residual):
+    """One tick of the tracker: the measured lengths l_u (1 + tau / ES) of drum angles q and (filtered) tensions
+    tau into `lengths`, the cables reading at least min_tension into `use`, then one gauss_newton_into step on
+    pose (in place). Returns what gauss_newton_into returns."""
+    for i in range(q.shape[0]):
+        lengths[i] = (l_ref[i] - drum_radius[i] * q[i]) * (1.0 + max(tau[i], 0.0) / stiffness[i])
+        use[i] = tau[i] >= min_tension and math.isfinite(lengths[i])
+        if not use[i]:
+            lengths[i] = 0.0
+    return gauss_newton_into(sw, ax, rad, post, anc_b, lengths, use, straight_m, 1, 1e-10, pose, residual)

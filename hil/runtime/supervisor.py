@@ -28,7 +28,7 @@ from enum import StrEnum
 import numpy as np
 
 from hil.config import Config
-from hil.drivers.endpoints import SensorChecks, SupervisorEndpoint
+from hil.drivers.endpoints import DRIVES_TIMED_OUT, SensorChecks, SupervisorEndpoint
 from hil.runtime.control import Controller, ControlOutput
 from hil.runtime.forward import PoseEstimate, PoseTracker
 from hil.runtime.model import CableRobot, build_robot
@@ -38,7 +38,6 @@ from hil.safety.action import Action
 from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs, SafetyState, TickSignals
 
 START_ITERATIONS = 30          # Gauss-Newton steps for the first measured pose (from the trajectory's start)
-DRIVES_TIMED_OUT = 1           # PLANT_FLAGS bit: a drive heard no torque frame within its timeout
 FLOODED_READS_TO_STOP = 10     # reads in a row that hit the read bound: a flood, not a backlog
 
 
