@@ -220,7 +220,10 @@ class Plant(Strict):
     tension_range: PositiveFloat
     encoder_counts_per_rev: Annotated[int, Field(ge=16)]
     hand: Hand
-    drive_timeout_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.05   # no torque frame: 0 torque
+    # s without a torque frame: the emulated drives apply 0 torque. As long as the supervisor's own overrun stop
+    # (realtime.missed_deadlines_to_stop periods, 100 ms): a stall the supervisor rides out, the drives ride out too
+    # (at 50 ms, a 53 ms VM stall stopped a two-process run the supervisor would have carried on).
+    drive_timeout_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.1
 
 
 class Can(Strict):
@@ -259,6 +262,9 @@ class Realtime(Strict):
     rt_time_limit_s: Annotated[float, Field(gt=0.01, le=10.0)] = 0.5
     missed_deadlines_to_stop: Annotated[int, Field(ge=2, le=1000)] = 100   # in a row: protective stop
     spin_us: Annotated[float, Field(ge=0.0, le=500.0)] = 200.0   # the real-time clock spins this long before a tick
+    # us: the CPUs' wake-up latency asked of the kernel (PM QoS, /dev/cpu_dma_latency) while `--rt` holds: 0 keeps an
+    # idle CPU polling rather than halting, so a loop that sleeps between ticks wakes to warm caches; None: not asked
+    idle_latency_us: Annotated[int, Field(ge=0, le=100000)] | None = 0
 
 
 class Record(Strict):

@@ -53,7 +53,8 @@ def test_refused_without_the_privilege_in_one_line(cfg, monkeypatch, capsys):
     with pytest.raises(RealtimeError, match=r"SCHED_FIFO at priority 80 not permitted: RLIMIT_RTPRIO is \d+ "
                                             r"and the process (has|lacks) CAP_SYS_NICE"):
         realtime.enter(cfg.realtime.model_copy(update={"lock_memory": False}))
-    state = realtime.enter(cfg.realtime.model_copy(update={"lock_memory": False, "best_effort": True}))
+    state = realtime.enter(cfg.realtime.model_copy(update={"lock_memory": False, "best_effort": True,
+                                                           "idle_latency_us": None}))
     cpu = realtime.pick_cpu(cfg.realtime.cpu)
     assert any("not permitted" in w for w in state.warnings) and state.applied == [f"pinned to CPU {cpu}"]
     os.sched_setaffinity(0, affinity)
@@ -73,11 +74,11 @@ def test_a_stalled_loop_skips_the_lost_periods_and_stops_after_n_missed(cfg, tmp
     real = EmulatedPlant.step
     stalled = []
 
-    def stall_once(self, now):
+    def stall_once(self, now, periods=1, after_each=None):
         if now >= 0.5 and not stalled:
             stalled.append(now)
             time.sleep(0.150)
-        real(self, now)
+        real(self, now, periods, after_each)
 
     monkeypatch.setattr(EmulatedPlant, "step", stall_once)
     out = run(cfg, Scenario(name="stall", seed=1, duration=1.5), tmp_path, clock="realtime", rerun_mode="off")
@@ -89,6 +90,74 @@ def test_a_stalled_loop_skips_the_lost_periods_and_stops_after_n_missed(cfg, tmp
     assert s["ticks"] + s["timing"]["skipped_periods"] == 1500   # every period either ran or was skipped
     t = out.recorder["t"]
     assert np.diff(t).max() >= 0.14                               # the loop's time jumped over the stall
+
+
+def test_the_inline_plant_lives_through_a_stall_of_the_loop(cfg, tmp_path, monkeypatch):
+    """A 30 ms stall inside one tick's update, the emulated plant in the loop's process: the plant's physics is
+    advanced through every period the loop lost (as a rig's drives hold their torque and the robot moves on), so
+    the platform does not fall behind the reference. It used to advance one period per tick: 3 mm behind after a
+    38 ms stall, the joint loop saturated, and a false collision (a 60 s `hil run --rt`)."""
+    from hil.plant.emulated import EmulatedPlant
+    from hil.run import run
+    from hil.runtime.supervisor import Supervisor
+
+    real_update, real_step = Supervisor.update, EmulatedPlant.step
+    lived, stalled = [], []
+
+    def stall_once(self, t, meas):
+        if t >= 1.5 and not stalled:
+            stalled.append(t)
+            time.sleep(0.030)
+        return real_update(self, t, meas)
+
+    def count(self, now, periods=1, after_each=None):
+        lived.append(periods)
+        real_step(self, now, periods, after_each)
+
+    monkeypatch.setattr(Supervisor, "update", stall_once)
+    monkeypatch.setattr(EmulatedPlant, "step", count)
+    out = run(cfg, Scenario(name="update-stall", seed=1, duration=2.5), tmp_path, clock="realtime", rerun_mode="off")
+    t = out.recorder["t"]
+    assert stalled and np.diff(t).max() >= 0.025                       # the loop's time jumped over the stall
+    assert max(lived) >= 25                                           # the lost periods lived at once
+    assert sum(lived) == round(t[-1] / cfg.period) + 1                # every period up to the last tick's, once
+    err = np.linalg.norm(out.recorder["p_des"] - out.recorder["p_true"], axis=1)
+    after = (t > stalled[0]) & (t < stalled[0] + 0.3)
+    assert err[after].max() < 1.5e-3, err[after].max()               # mm, not 3 mm behind
+    assert out.summary["false_alarms"] == 0
+
+
+def test_a_busy_real_time_loop_still_blocks_now_and_then(monkeypatch):
+    """Ticks that leave no time to sleep: the clock still blocks BLOCK_S once every BLOCK_EVERY_S, so that
+    RLIMIT_RTTIME (a hung FIFO loop) is not tripped by a busy one (it was: SIGXCPU after 3.4 s of `hil run --rt`)."""
+    from hil.runtime import clock as clock_mod
+
+    slept = []
+    real_sleep = time.sleep
+    monkeypatch.setattr(clock_mod.time, "sleep", lambda s: (slept.append(s), real_sleep(s)))
+    clk = clock_mod.RealtimeClock(1e-3)
+    clk.start()
+    began = time.perf_counter()
+    while time.perf_counter() - began < 0.26:
+        clk.wait(0)                          # period 0 is long over: nothing to sleep for
+        busy_until = time.perf_counter() + 0.002
+        while time.perf_counter() < busy_until:
+            pass
+    blocks = [s for s in slept if s == clock_mod.BLOCK_S]
+    assert 4 <= len(blocks) <= 6 and len(blocks) == len(slept), slept     # one every 50 ms, nothing else
+
+
+def test_hold_idle_latency_writes_the_request_and_keeps_it_open(tmp_path):
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    fd = realtime.hold_idle_latency(0, str(device))
+    try:
+        assert device.read_bytes() == (0).to_bytes(4, "little", signed=True)
+        os.fstat(fd)                                          # still open: the request stands
+    finally:
+        os.close(fd)
+    with pytest.raises(OSError):
+        realtime.hold_idle_latency(0, str(tmp_path / "missing"))
 
 
 def test_latency_figures_on_a_known_sample():
@@ -231,3 +300,26 @@ def test_every_period_of_a_run_either_ticks_or_is_skipped_and_none_past_its_end(
 
     res = _ticks(NullSupervisor(), None, 10, ScriptedClock(after, during), lambda *a: None, lambda: None)
     assert res.ticks == ticks and res.ticks + res.skipped_periods == 10
+
+
+def test_a_tick_that_wakes_after_its_period_reads_once_in_the_period_under_way():
+    """Woken 5 periods late for period 3: one read, stamped with period 8's time, and periods 3..7 skipped (a read
+    of period 3's measurements first, then a catch-up, had the encoder check reject a 5-period step as 60 rad/s)."""
+    from hil.runtime.clock import Tick
+    from hil.runtime.loop import _ticks
+
+    class LateWake(ScriptedClock):
+        def overtaken(self, tick):
+            return Tick(8, 8e-3, 8e-3, 0.0) if tick.k == 3 else None
+
+    class Reads(NullSupervisor):
+        def __init__(self):
+            self.stamps = []
+
+        def read(self, now):
+            self.stamps.append(now)
+
+    sup = Reads()
+    res = _ticks(sup, None, 10, LateWake({}, {}), lambda *a: None, lambda: None)
+    assert np.allclose(sup.stamps, [0.0, 1e-3, 2e-3, 8e-3, 9e-3], rtol=0, atol=1e-12)
+    assert res.ticks == 5 and res.skipped_periods == 5

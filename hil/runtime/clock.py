@@ -2,7 +2,9 @@
 
 lockstep: simulated time, tick k at k * period, as fast as the CPU allows.
 realtime: the wall clock, absolute deadlines t0 + k * period (no drift): sleep until shortly before,
-then spin the last SPIN_S, so the wake-up is late by the scheduler's latency only.
+then spin the last SPIN_S, so the wake-up is late by the scheduler's latency only. A loop whose ticks
+leave less than that to sleep still blocks once every BLOCK_EVERY_S: RLIMIT_RTTIME (docs/realtime.md)
+counts the CPU time a FIFO thread runs without blocking, and is meant for a hung loop, not a busy one.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from dataclasses import dataclass
 
 SPIN_S = 2e-4           # s: spun, not slept, before a deadline
 SLEEP_FROM_S = 3e-4     # s: sleep only when the deadline is further than this
+BLOCK_EVERY_S = 0.05    # s: a loop that has not slept for this long sleeps BLOCK_S at its next wait
+BLOCK_S = 1e-4          # s: long enough that the kernel blocks (2e-5 did not always), short enough not to matter
 
 
 @dataclass(frozen=True)
@@ -58,21 +62,26 @@ class RealtimeClock:
     def __init__(self, period: float, spin: float = SPIN_S):
         self.period = period
         self.spin = spin
-        self.wall0 = time.perf_counter()
+        self.wall0 = self.slept = time.perf_counter()
 
     def start(self) -> None:
         """t0 := now."""
-        self.wall0 = time.perf_counter()
+        self.wall0 = self.slept = time.perf_counter()
 
     def wait(self, k: int) -> Tick:
         perf = time.perf_counter
         deadline = self.wall0 + k * self.period
         spin = self.spin
+        if perf() - self.slept > BLOCK_EVERY_S:
+            time.sleep(BLOCK_S)
+            self.slept = perf()
         while (now := perf()) < deadline:
             if spin <= 0.0:
                 time.sleep(deadline - now)
+                self.slept = deadline
             elif deadline - now > spin + SLEEP_FROM_S - SPIN_S:
                 time.sleep(deadline - now - spin)
+                self.slept = deadline
         woke = perf()
         return Tick(k, k * self.period, woke - self.wall0, woke - deadline)
 

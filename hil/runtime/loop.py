@@ -4,7 +4,11 @@ lockstep: simulated time; the emulated plant (a `Peer`) is advanced exactly one 
 right after the supervisor wrote its torques; as fast as the CPU allows and deterministic for a seed.
 realtime: wall clock with absolute deadlines t0 + k * period; every tick's wake-up jitter and compute
 time are measured, and a tick that ends after the start of the next period is a missed deadline. A tick
-whose read outlasts its period ticks in the period then under way, the lost ones counted as skipped.
+that wakes after its period is over ticks in the period then under way; one whose read outlasts its period
+reads again in the period then under way; the lost periods are counted as skipped. An emulated plant in
+the loop's process lives every period, skipped or not: after a stall it is advanced through the lost ones
+with the torques last written (a rig's drives hold theirs), before the next read and before a late tick's
+write, so that it never lags the loop's clock.
 
 Each tick: read, update, write (each timed), the peer's step, then `on_tick` with what the tick
 returned (the caller records it), then the idle part of the period (the CAN log is written there).
@@ -31,7 +35,7 @@ class Peer(Protocol):
 
     def publish(self, now: float) -> None: ...
 
-    def step(self, now: float) -> None: ...
+    def step(self, now: float, periods: int = 1) -> None: ...
 
 
 OnTick = Callable[[int, float, float, Measurement, TickOutput, list[float], float, bool], None]
@@ -79,11 +83,19 @@ def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clk, on_tick: OnTic
     stopped = None
     wall0 = perf()
     clk.start()
-    k = 0
+    k = lived = 0                                    # lived: the periods the peer's physics has advanced
     while k < n_ticks:
         tick_time = clk.wait(k)
-        t, stamp, jitter = tick_time.t, tick_time.stamp, tick_time.jitter
         c0 = perf()
+        if (later := clk.overtaken(tick_time)) is not None:
+            # Woke after the period was over: tick in the one under way, whose measurements are of its time.
+            if later.k >= n_ticks:
+                skipped += n_ticks - k
+                break
+            skipped += later.k - k
+            k, tick_time = later.k, later
+        t, stamp, jitter = tick_time.t, tick_time.stamp, tick_time.jitter
+        lived = _live_until(peer, lived, k, stamp)
         meas = sup.read(stamp)
         if (later := clk.overtaken(tick_time)) is not None:
             # A stall during the read: what was read may be of a later period than k. Tick in the
@@ -95,14 +107,18 @@ def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clk, on_tick: OnTic
             skipped += later.k - k
             k, tick_time = later.k, later
             t, stamp = later.t, later.stamp
+            lived = _live_until(peer, lived, k, stamp)
             meas = sup.read(stamp)
         c1 = perf()
         tick = sup.update(t, meas)
         c2 = perf()
+        if peer is not None and (under_way := clk.overtaken(tick_time)) is not None:
+            lived = _live_until(peer, lived, under_way.k - 1, under_way.stamp)   # the stall, old torques
         sup.write(stamp, tick.command)
         c3 = perf()
         if peer is not None:
             peer.step(stamp)
+            lived += 1
         c4 = perf()
         late = clk.late(tick_time, c0, c3)
         misses += late
@@ -117,3 +133,12 @@ def _ticks(sup: Supervisor, peer: Peer | None, n_ticks: int, clk, on_tick: OnTic
             break
         k = nxt
     return LoopResult(row, perf() - wall0, misses, stopped, skipped)
+
+
+def _live_until(peer: Peer | None, lived: int, period: int, stamp: float) -> int:
+    """Advance the peer from period `lived` to `period` with the torques it last heard (none if it is there
+    or past it, or there is no peer); returns the periods it has now lived."""
+    if peer is None or period <= lived:
+        return lived
+    peer.step(stamp, period - lived)
+    return period

@@ -4,7 +4,8 @@
 with one line naming what is missing (RLIMIT_RTPRIO, CAP_SYS_NICE), or, with `best_effort`, returns
 the warnings and goes on. `leave(state)` goes back to the scheduler the process had. The FIFO loop is
 always pinned and bounded: RLIMIT_RTTIME makes the kernel signal (SIGXCPU) a FIFO thread that runs
-`rt_time_limit_s` without sleeping, and kill it at twice that.
+`rt_time_limit_s` without sleeping, and kill it at twice that. While it holds, the CPUs are asked (PM QoS,
+/dev/cpu_dma_latency, as cyclictest does) not to enter an idle state slower to leave than `idle_latency_us`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import ctypes
 import ctypes.util
 import os
 import resource
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +23,7 @@ from hil.errors import RealtimeError
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 SCHED_RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0x40000000)
+PM_QOS_DEVICE = "/dev/cpu_dma_latency"
 
 
 @dataclass
@@ -34,6 +37,7 @@ class RealtimeState:
     warnings: list[str] = field(default_factory=list)    # what did not (best effort)
     locked: bool = False
     fifo: bool = False
+    qos_fd: int | None = None     # /dev/cpu_dma_latency, held open while the request stands
 
 
 def _libc() -> ctypes.CDLL:
@@ -85,6 +89,14 @@ def enter(settings: RealtimeSettings) -> RealtimeState:
             err = ctypes.get_errno()
             _refuse(settings, state, f"mlockall failed: {os.strerror(err)} (RLIMIT_MEMLOCK "
                                      f"{resource.getrlimit(resource.RLIMIT_MEMLOCK)[0]} bytes)")
+    if settings.idle_latency_us is not None:
+        try:
+            state.qos_fd = hold_idle_latency(settings.idle_latency_us)
+            state.applied.append(f"idle CPUs wake within {settings.idle_latency_us} us ({PM_QOS_DEVICE})")
+        except OSError as e:
+            # Not a privilege the loop needs to be safe, only to be fast: a warning, never a refusal.
+            state.warnings.append(f"cannot ask for idle_latency_us {settings.idle_latency_us} ({PM_QOS_DEVICE}: "
+                                  f"{e.strerror}): idle CPUs may halt, and the loop wake to cold caches")
     limit_us = int(settings.rt_time_limit_s * 1e6)
     try:
         resource.setrlimit(resource.RLIMIT_RTTIME, (limit_us, 2 * limit_us))
@@ -99,6 +111,18 @@ def enter(settings: RealtimeSettings) -> RealtimeState:
     return state
 
 
+def hold_idle_latency(latency_us: int, device: str = PM_QOS_DEVICE) -> int:
+    """Ask the kernel's PM QoS for CPU wake-ups within latency_us (an int32 written to `device`); the request stands
+    while the returned descriptor is open. OSError if the device cannot be opened or written."""
+    fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+    try:
+        os.write(fd, struct.pack("i", latency_us))
+    except OSError:
+        os.close(fd)
+        raise
+    return fd
+
+
 def _refuse(settings: RealtimeSettings, state: RealtimeState, reason: str) -> None:
     if not settings.best_effort:
         leave(state)
@@ -108,6 +132,9 @@ def _refuse(settings: RealtimeSettings, state: RealtimeState, reason: str) -> No
 
 def leave(state: RealtimeState) -> None:
     """Back to the scheduler, priority and CPUs the process had; memory unlocked."""
+    if state.qos_fd is not None:
+        os.close(state.qos_fd)
+        state.qos_fd = None
     if state.locked:
         _libc().munlockall()
         state.locked = False
