@@ -1,4 +1,5 @@
-"""osqp against the exact polygon solver of tools/exact_tension.py."""
+"""The tension distribution (osqp, and the compiled exact solver) against the exact polygon solver of
+hil/runtime/exact_tension.py."""
 
 import numpy as np
 import pytest
@@ -21,9 +22,10 @@ def random_problem(rng, robot):
     return geo, w_ext, tau_max
 
 
-def test_osqp_agrees_with_the_exact_solver_on_1000_feasible_poses(robot):
+@pytest.mark.parametrize("solver", ["osqp", "exact"])
+def test_the_solver_agrees_with_the_exact_reference_on_1000_feasible_poses(robot, solver):
     rng = np.random.default_rng(42)
-    qp = TensionDistributor()
+    qp = TensionDistributor(solver=solver)
     feasible = infeasible = constrained = 0
     worst = 0.0
     while feasible < 1000:
@@ -39,10 +41,42 @@ def test_osqp_agrees_with_the_exact_solver_on_1000_feasible_poses(robot):
         worst = max(worst, np.abs(res.tau - exact).max())
         constrained += bool(np.abs(lam).max() > 0)
         feasible += 1
-    assert worst < 1e-3
+    assert worst < (1e-3 if solver == "osqp" else 1e-9)
     assert constrained > 300 and infeasible > 50       # both kinds of case were exercised
     print(f"max |osqp - exact| = {worst:.2e} N over {feasible} poses ({constrained} with active bounds); "
           f"{infeasible} infeasible detected")
+
+
+def test_the_compiled_exact_solver_is_the_reference_on_degenerate_polygons():
+    """Random 2-D problems, with equal bounds (a segment), parallel lines and empty sets among them: the compiled
+    enumeration finds what the reference finds, infeasible included."""
+    from hil.runtime.control_kernel import min_norm_2d
+
+    rng = np.random.default_rng(7)
+    lam = np.empty(2)
+    kinds = {"empty": 0, "origin": 0, "boundary": 0}
+    for _ in range(3000):
+        basis = rng.normal(size=(8, 2))
+        if rng.random() < 0.3:
+            basis[1] = 2.0 * basis[0]                                # parallel constraint lines
+        kind = rng.integers(3)           # bounds around a feasible point far off, near the origin, or at random
+        if kind < 2:
+            inner = basis @ rng.normal(0, 2.0 if kind == 0 else 0.05, 2)
+            lo, hi = inner - rng.uniform(0, 3, 8), inner + rng.uniform(0, 3, 8)
+        else:
+            lo = rng.uniform(-5, 2, 8)
+            hi = lo + rng.uniform(0, 6, 8)
+        if rng.random() < 0.2:
+            hi[3] = lo[3] = (lo[3] + hi[3]) / 2                      # a cable held at one tension
+        ref = exact_min_norm(basis, lo, hi)
+        found = min_norm_2d(basis, lo, hi, 1e-9, lam)
+        assert found == (ref is not None)
+        if ref is None:
+            kinds["empty"] += 1
+            continue
+        assert np.abs(lam - ref).max() < 1e-9 * (1 + np.abs(ref).max())
+        kinds["origin" if not ref.any() else "boundary"] += 1
+    assert min(kinds.values()) > 100, kinds
 
 
 def test_the_unconstrained_shortcut_is_the_qp_optimum(robot, trajectory):
@@ -119,6 +153,31 @@ def test_min_feasible_tension_against_the_exact_solver(robot):
             assert (lam is not None) == feasible
         checked += 1
     assert checked > 50
+
+
+def test_the_compiled_least_tensions_are_the_numpy_reference(robot):
+    """One lowered cable and the pairs Strategy 2 lowers together: the compiled vertex search gives the numpy
+    enumeration's vertex (the same least tensions), and says infeasible where it does."""
+    from hil.runtime.tension import least_tensions, least_tensions_reference
+
+    rng = np.random.default_rng(11)
+    found = none = 0
+    for _ in range(400):
+        geo, w_ext, _ = random_problem(rng, robot)
+        res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
+        c = int(rng.integers(8))
+        for cables in ((c,), (c % 4, c % 4 + 4)):
+            ref = least_tensions_reference(res.particular, res.null_basis, robot.tau_min, robot.tau_max, cables)
+            got = least_tensions(res.particular, res.null_basis, robot.tau_min, robot.tau_max, cables)
+            assert (got is None) == (ref is None)
+            if ref is None:
+                none += 1
+                continue
+            assert got.keys() == ref.keys()
+            assert abs(sum(got.values()) - sum(ref.values())) < 1e-9
+            assert all(abs(got[k] - ref[k]) < 1e-6 for k in ref), (got, ref)
+            found += 1
+    assert found > 300
 
 
 def test_a_bound_a_rounding_error_under_tau_min_holds_the_cable_at_tau_min(robot, capfd):

@@ -3,8 +3,9 @@
     .venv/bin/python tools/bench_control.py [--ticks N]
 
 Prints p50 / p99 (us) of IGEM, IDM, tension distribution and joint control, and the
-tension distribution three ways in the same run: osqp on every tick (forced), the
-exact polygon solver of tools/exact_tension.py, and the production path (osqp only
+tension distribution four ways in the same run: osqp on every tick (forced), the
+compiled exact solver on every tick (forced), the uncompiled exact polygon solver of
+hil/runtime/exact_tension.py, and the production path (the compiled exact solver only
 when a bound is active). Runs once with nominal bounds and once with cable 8 held at
 tau_min (the safety pipeline's Strategy 1), where osqp has active constraints; and the
 least tension the pose allows cable 8 (hil.tension.min_feasible_tension), which the
@@ -47,7 +48,8 @@ def quiet_stdout():
             os.close(saved)
 
 
-STAGES = ("igem", "idm", "osqp_forced", "exact", "tension_production", "joint", "least_tension", "forward")
+STAGES = ("igem", "idm", "osqp_forced", "exact_compiled_forced", "exact", "tension_production", "joint",
+          "least_tension", "forward")
 
 
 def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
@@ -58,7 +60,8 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
     tau_max = robot.tau_max.copy()
     if held_cable is not None:
         tau_max[held_cable - 1] = robot.tau_min[0]
-    qp_forced, qp_prod = TensionDistributor(), TensionDistributor()
+    qp_forced, qp_prod = TensionDistributor(solver="osqp"), TensionDistributor()
+    exact_forced = TensionDistributor(solver="exact")
     state, history = JointState.zeros(), None
     tracker = PoseTracker(robot, cfg.period, filter_s=1e-12)   # noise-free lengths: no filter, the solver alone
     fk_error = np.zeros(ticks)
@@ -77,6 +80,8 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
         t2 = perf()
         forced = qp_forced.solve(geo.w, w_ext, robot.tau_min, tau_max, force_qp=True)
         t3 = perf()
+        exact_forced.solve(geo.w, w_ext, robot.tau_min, tau_max, force_qp=True)
+        t3b = perf()
         lam = exact_min_norm(forced.null_basis, robot.tau_min - forced.particular, tau_max - forced.particular)
         t4 = perf()
         prod = qp_prod.solve(geo.w, w_ext, robot.tau_min, tau_max)
@@ -95,7 +100,8 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
         est = tracker.update(q, tau)
         t9 = perf()
         fk_error[k] = np.linalg.norm(est.position - des.position)
-        for key, a, b in (("igem", t0, t1), ("idm", t1, t2), ("osqp_forced", t2, t3), ("exact", t3, t4),
+        for key, a, b in (("igem", t0, t1), ("idm", t1, t2), ("osqp_forced", t2, t3),
+                          ("exact_compiled_forced", t3, t3b), ("exact", t3b, t4),
                           ("tension_production", t4, t5), ("joint", t5, t6), ("least_tension", t6, t7),
                           ("forward", t8, t9)):
             times[key][k] = b - a

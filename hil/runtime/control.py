@@ -107,7 +107,7 @@ class Controller:
         self.gains = PidGains.triple_pole(cfg.control.pid_bandwidth)
         self.rc = 1.0 / (2 * np.pi * cfg.control.velocity_filter_hz)
         self.alpha = self.dt / (self.dt + self.rc)
-        self.qp = TensionDistributor(n_cables=len(robot.l_ref), compiled=compiled)
+        self.qp = TensionDistributor(n_cables=len(robot.l_ref), compiled=compiled, solver=cfg.control.tension_solver)
         self.joint = JointState.zeros(len(robot.l_ref))
         m = len(robot.l_ref)
         # The compiled path's constants, gains and state (rows: control_kernel.CONSTS, STATE).

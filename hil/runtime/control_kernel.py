@@ -220,3 +220,113 @@ def tension_split(w, w_ext, tau_min, tau_max, prev, has_prev, tau_p, basis):
             raw = raw @ (u_ @ vt_)
     basis[:, :] = raw
     return 1 if inside else 0
+
+
+@njit(cache=True)
+def min_norm_2d(basis, lo, hi, tol, lam):
+    """argmin ||lam|| s.t. lo <= basis @ lam <= hi (basis (n, 2), N), into lam (2,); False when no lam is
+    feasible (within tol). The feasible set is a convex polygon: the optimum is the origin, the origin's projection
+    on a constraint line, or a vertex (two lines); every candidate is checked against all 2n constraints. The same
+    enumeration as hil.runtime.exact_tension.exact_min_norm, the tests' reference."""
+    n = basis.shape[0]
+    m = 2 * n
+    a0 = np.empty(m)
+    a1 = np.empty(m)
+    b = np.empty(m)
+    for i in range(n):
+        a0[i], a1[i], b[i] = basis[i, 0], basis[i, 1], hi[i]
+        a0[n + i], a1[n + i], b[n + i] = -basis[i, 0], -basis[i, 1], -lo[i]
+    best = np.inf
+    x0 = 0.0
+    x1 = 0.0
+    # The origin, then every line's foot of the perpendicular from it.
+    for k in range(-1, m):
+        if k < 0:
+            c0 = 0.0
+            c1 = 0.0
+        else:
+            nn = a0[k] * a0[k] + a1[k] * a1[k]
+            if nn < 1e-14:
+                continue
+            c0 = a0[k] * b[k] / nn
+            c1 = a1[k] * b[k] / nn
+        norm = c0 * c0 + c1 * c1
+        if norm >= best:
+            continue
+        ok = True
+        for j in range(m):
+            if a0[j] * c0 + a1[j] * c1 > b[j] + tol:
+                ok = False
+                break
+        if ok:
+            best, x0, x1 = norm, c0, c1
+            if k < 0:
+                lam[0] = 0.0
+                lam[1] = 0.0
+                return True
+    for i in range(m):
+        for k in range(i + 1, m):
+            det = a0[i] * a1[k] - a1[i] * a0[k]
+            if abs(det) < 1e-12:
+                continue
+            c0 = (b[i] * a1[k] - a1[i] * b[k]) / det
+            c1 = (a0[i] * b[k] - b[i] * a0[k]) / det
+            norm = c0 * c0 + c1 * c1
+            if norm >= best:
+                continue
+            ok = True
+            for j in range(m):
+                if a0[j] * c0 + a1[j] * c1 > b[j] + tol:
+                    ok = False
+                    break
+            if ok:
+                best, x0, x1 = norm, c0, c1
+    lam[0] = x0
+    lam[1] = x1
+    return best < np.inf
+
+
+@njit(cache=True)
+def least_vertex_2d(basis, tau_p, tau_min, tau_max, lowered, tol, lam):
+    """The vertex of {tau_min <= tau_p + basis lam <= tau_max, the upper bounds of the `lowered` cables (bool (n,))
+    lifted} where the lowered cables' summed tension is least, into lam (2,); False when no vertex is feasible
+    (within tol, N). Vertices in the order of tension.least_tensions_reference, the first of equal ones kept."""
+    n = basis.shape[0]
+    a0 = np.empty(2 * n)
+    a1 = np.empty(2 * n)
+    b = np.empty(2 * n)
+    m = 0
+    c0 = 0.0
+    c1 = 0.0
+    for i in range(n):
+        if lowered[i]:
+            c0 += basis[i, 0]
+            c1 += basis[i, 1]
+        else:
+            a0[m], a1[m], b[m] = basis[i, 0], basis[i, 1], tau_max[i] - tau_p[i]
+            m += 1
+    for i in range(n):
+        a0[m], a1[m], b[m] = -basis[i, 0], -basis[i, 1], tau_p[i] - tau_min[i]
+        m += 1
+    best = np.inf
+    found = False
+    for i in range(m):
+        for k in range(i + 1, m):
+            det = a0[i] * a1[k] - a1[i] * a0[k]
+            if abs(det) <= 1e-12:
+                continue
+            x0 = (b[i] * a1[k] - b[k] * a1[i]) / det
+            x1 = (a0[i] * b[k] - a0[k] * b[i]) / det
+            value = c0 * x0 + c1 * x1
+            if value >= best:
+                continue
+            ok = True
+            for j in range(m):
+                if a0[j] * x0 + a1[j] * x1 > b[j] + tol:
+                    ok = False
+                    break
+            if ok:
+                best, found = value, True
+                lam[0] = x0
+                lam[1] = x1
+    return found

@@ -1,4 +1,4 @@
-"""Tension distribution of eqs. (5)-(6) with osqp.
+"""Tension distribution of eqs. (5)-(6): the QP solved exactly in its 2-D null space (compiled), or with osqp.
 
 tau = tau_p + N lambda, tau_p = -W^+ w_ext, N an orthonormal basis of ker W.
 Since N^T tau_p = 0, ||tau||^2 = ||tau_p||^2 + ||lambda||^2: the QP in lambda
@@ -9,6 +9,11 @@ from the previous solution (the basis is rotated to stay aligned with the
 previous one, so that lambda varies smoothly). When tau_p itself lies within
 the bounds, lambda = 0 is the exact optimum and osqp is not called (its polish
 step would only print that no constraint is active).
+
+With 8 cables and 6 DOF lambda is 2-D and the feasible set a convex polygon: `solver="exact"` (the default)
+enumerates its candidates in hil.runtime.control_kernel.min_norm_2d, exact and about 50 times cheaper per tick
+than osqp's Python interface (docs/performance.md); `solver="osqp"` keeps the library, which any other
+cable count uses. tests/test_tension.py holds both to hil.runtime.exact_tension, the uncompiled reference.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from scipy import sparse
 
 from hil.runtime import control_kernel as kernel
 
+EXACT_TOL_N = 1e-9        # N: a candidate of the exact solver may exceed a bound by this (rounding)
 _INFEASIBLE = {osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE}
 
 
@@ -47,10 +53,16 @@ def null_space_split(w: np.ndarray, w_ext: np.ndarray) -> tuple[np.ndarray, np.n
 class TensionDistributor:
     """One osqp problem, set up once and updated every tick."""
 
-    def __init__(self, n_cables: int = 8, dof: int = 6, eps: float = 1e-6, compiled: bool = True):
-        """compiled: the null-space split and its alignment in hil.runtime.control_kernel; False: numpy's."""
+    def __init__(self, n_cables: int = 8, dof: int = 6, eps: float = 1e-6, compiled: bool = True,
+                 solver: str = "exact"):
+        """compiled: the null-space split and its alignment in hil.runtime.control_kernel; False: numpy's.
+        solver: "exact" (a 2-D null space only; osqp otherwise) or "osqp"; ValueError for another."""
+        if solver not in ("exact", "osqp"):
+            raise ValueError(f"unknown tension solver {solver!r}: exact or osqp")
         self.dim = n_cables - dof
         self.compiled = compiled
+        self.exact = solver == "exact" and self.dim == 2
+        self._lam = np.empty(2)
         self._no_basis = np.zeros((n_cables, self.dim))    # what the kernel is given before a first basis exists
         self._prev_basis: np.ndarray | None = None
         pattern = sparse.csc_matrix(np.ones((n_cables, self.dim)))
@@ -101,6 +113,13 @@ class TensionDistributor:
             inside = bool(np.all(tau_p >= tau_min) and np.all(tau_p <= tau_max))
         if not force_qp and inside:
             return TensionResult(True, False, "unconstrained", tau_p, tau_p, basis)
+        if self.exact:
+            if not kernel.min_norm_2d(basis, tau_min - tau_p, tau_max - tau_p, EXACT_TOL_N, self._lam):
+                return TensionResult(False, True, "primal infeasible", None, tau_p, basis)
+            tau = tau_p + basis @ self._lam
+            if np.all(tau >= tau_min - 1e-4) and np.all(tau <= tau_max + 1e-4):
+                return TensionResult(True, False, "solved", tau, tau_p, basis)
+            return TensionResult(False, False, "solved out of bounds", None, tau_p, basis)
         self._solver.update(Ax=basis.ravel(order="F"), l=tau_min - tau_p, u=tau_max - tau_p)
         res = self._solver.solve(raise_error=False)
         status = osqp.SolverStatus(res.info.status_val)
@@ -124,8 +143,22 @@ def least_tensions(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, ta
                    cables: tuple[int, ...]) -> dict[int, float] | None:
     """The least tensions (N) of the lowered `cables` that the other cables' bounds allow, together: their sum
     minimised over {tau_min <= tau <= tau_max, the lowered cables' upper bounds lifted}, an LP in the 2-D null
-    space (tau = tau_p + basis lam; basis (m, 2)) solved exactly by its vertices (vectorised; about 105
-    candidates). {cable: N} at that vertex; None when no vertex is feasible."""
+    space (tau = tau_p + basis lam; basis (m, 2)) solved exactly at its vertices (compiled:
+    control_kernel.least_vertex_2d; least_tensions_reference is the same in numpy). {cable: N} at that vertex;
+    None when no vertex is feasible."""
+    lowered = np.zeros(len(tau_p), np.bool_)
+    idx = list(cables)
+    lowered[idx] = True
+    lam = np.empty(2)
+    if not kernel.least_vertex_2d(basis, tau_p, tau_min, tau_max, lowered, EXACT_TOL_N, lam):
+        return None
+    values = tau_p[idx] + basis[idx] @ lam
+    return {c: float(v) for c, v in zip(idx, values, strict=True)}
+
+
+def least_tensions_reference(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
+                             cables: tuple[int, ...]) -> dict[int, float] | None:
+    """least_tensions in numpy, vectorised over the vertices (about 105 candidates): the tests' reference."""
     hi = tau_max.copy()
     idx = list(cables)
     hi[idx] = np.inf
