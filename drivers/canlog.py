@@ -72,10 +72,20 @@ class CanLog:
         self.handed += len(pending)
         if self.error is not None:
             return
+        if not pending:
+            return
         try:
+            writer = self._writer
+            if isinstance(writer, can.SizedRotatingLogger):
+                # The size is looked at once a batch (a tick's frames), not once a frame: a file ends at most a
+                # tick's frames past max_bytes, and a tick saves a tell() per frame.
+                if writer.should_rollover(pending[0][0]):
+                    writer.do_rollover()
+                    writer.rollover_count += 1
+                writer = writer.writer
             for msg, stamp, channel, rx in pending:
                 msg.timestamp, msg.channel, msg.is_rx = stamp, channel, rx
-                self._writer.on_message_received(msg)
+                writer.on_message_received(msg)
                 self.count += 1
         except OSError as exc:
             self._fail(exc)

@@ -129,6 +129,8 @@ class MessageCodec:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_scale", self.scale.tolist())
         object.__setattr__(self, "_offset", self.offset.tolist())
+        object.__setattr__(self, "_lo", self.raw_min.tolist())
+        object.__setattr__(self, "_hi", self.raw_max.tolist())
         object.__setattr__(self, "_id_bytes", self.frame_id.to_bytes(2, "little"))     # the E2E CRC's data id
 
     @property
@@ -140,12 +142,15 @@ class MessageCodec:
         """Physical values, in signal order, saturated to the signals' raw range; with E2E, the rolling counter
         (taken modulo its range) and the CRC (protect=False: counter and CRC bytes left 0, as a node that does not
         know the protection would send)."""
-        raw = np.clip(np.rint((np.asarray(values, float) - self.offset) / self.scale), self.raw_min, self.raw_max)
+        if self._struct is not None or self._bits is not None:
+            raw = self._raw_of(values)
+        else:
+            raw = np.clip(np.rint((np.asarray(values, float) - self.offset) / self.scale), self.raw_min, self.raw_max)
         if self._struct is not None:
-            return self._struct.pack(*raw.astype(np.int64).tolist())
+            return self._struct.pack(*raw)
         if self._bits is not None:
             word = 0
-            for r, (start, length, _signed) in zip(raw.astype(np.int64).tolist(), self._bits, strict=True):
+            for r, (start, length, _signed) in zip(raw, self._bits, strict=True):
                 word |= (r & ((1 << length) - 1)) << start
             e2e = self.e2e
             if e2e is not None and protect:
@@ -155,6 +160,19 @@ class MessageCodec:
                 data[e2e.crc_byte] = self.crc_of(data)
             return bytes(data)
         return self.message.encode(dict(zip(self.signal_names, raw * self.scale + self.offset, strict=True)))
+
+    def _raw_of(self, values) -> list[int]:
+        """The raw integers of physical values: (value - offset) / scale saturated to the raw range, then rounded
+        half to even (np.rint's rule), in plain Python: a frame's few values cost less than numpy's calls on them.
+        ValueError for a NaN (no raw value stands for it)."""
+        vals = values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+        out = []
+        for v, sc, off, lo, hi in zip(vals, self._scale, self._offset, self._lo, self._hi, strict=True):
+            x = (v - off) / sc
+            if x != x:
+                raise ValueError(f"{self.name}: NaN has no raw value")
+            out.append(int(lo) if x <= lo else int(hi) if x >= hi else round(x))
+        return out
 
     def crc_of(self, data: bytes | bytearray) -> int:
         """The E2E CRC of a frame's data: over the frame id (2 bytes, little-endian) and every byte but the CRC's."""

@@ -70,6 +70,9 @@ def test_fast_codec_equals_cantools(layout, data):
 def test_out_of_range_values_saturate(layout):
     m = layout.by_name("TORQUE_CMD_1_4")
     assert np.allclose(m.decode(m.encode([100.0, -100.0, 0.0, 1.0])), [8.19, -8.192, 0.0, 1.0])
+    assert np.allclose(m.decode(m.encode([np.inf, -np.inf, 0.0, 1.0])), [8.19, -8.192, 0.0, 1.0])
+    with pytest.raises(ValueError, match="TORQUE_CMD_1_4: NaN has no raw value"):
+        m.encode([np.nan, 0.0, 0.0, 0.0])
 
 
 def test_the_drives_take_only_torque_frames_in_sequence_with_a_good_crc(cfg, layout):

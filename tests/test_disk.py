@@ -38,7 +38,8 @@ def test_the_can_log_rotates_into_numbered_files_and_keeps_the_newest(tmp_path):
     assert len(log.parts) == 3 and log.deleted > 0
     numbers = [int(p.stem.split("-")[1]) for p in log.parts]
     assert numbers == list(range(numbers[0], numbers[0] + 3))          # consecutive, oldest first
-    assert all(p.stat().st_size <= 20_000 + 200 for p in log.parts)
+    line = max(len(x) for x in log.path.read_text().splitlines()) + 1
+    assert all(20_000 <= p.stat().st_size <= 20_000 + 100 * line for p in log.parts)   # at most a batch past
     # Every frame is in a file kept or in one deleted, none twice; the kept ones read back in order.
     kept = sum(_frames_in(p) for p in [*log.parts, log.path])
     assert kept < log.count == 5000 and log.lost == 0
