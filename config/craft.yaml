@@ -133,7 +133,7 @@ can:
       interface: inprocess
       channel: craft0
       bitrate: 1000000
-      messages: [TORQUE_CMD_1_4, ENCODER_1_2, ENCODER_3_4, TENSION_1_4, SUPERVISOR_STATUS, PLANT_STATUS]
+      messages: [ESTOP_STATUS, TORQUE_CMD_1_4, ENCODER_1_2, ENCODER_3_4, TENSION_1_4, SUPERVISOR_STATUS, PLANT_STATUS]
     - name: can1
       interface: inprocess
       channel: craft1

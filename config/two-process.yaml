@@ -11,7 +11,7 @@ can:
       interface: unix_datagram
       channel: /tmp/cdpr-hil/can0
       bitrate: 1000000
-      messages: [TORQUE_CMD_1_4, ENCODER_1_2, ENCODER_3_4, TENSION_1_4, SUPERVISOR_STATUS, PLANT_STATUS]
+      messages: [ESTOP_STATUS, TORQUE_CMD_1_4, ENCODER_1_2, ENCODER_3_4, TENSION_1_4, SUPERVISOR_STATUS, PLANT_STATUS]
     - name: can1
       interface: unix_datagram
       channel: /tmp/cdpr-hil/can1

@@ -256,6 +256,12 @@ class SupervisorEndpoint(Endpoint):
         self._last_tension = np.full(N, np.nan)
         self.sensed_since_status: int | None = None   # reads with sensor frames since the last status frame
         self.plant_flags = 0                           # PLANT_FLAGS of the last status frame (bit 0: drives timed out)
+        # The safety controller's ESTOP_STATUS (absent from the layout: no e-stop input): the button, and when its
+        # counter last moved (its heartbeat; a counter that stays is a controller that stopped, not one alive).
+        self.has_estop = "ESTOP_STATUS" in _names(layout)
+        self.estop_pressed = False
+        self.estop_heard = -np.inf
+        self._estop_counter: int | None = None
         self._torque = layout.of_kind("TORQUE")
         self._torque_index = [list(c.cables) for c in self._torque]
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
@@ -285,6 +291,10 @@ class SupervisorEndpoint(Endpoint):
             elif codec.name == "PLANT_STATUS":
                 self.sensed_since_status = 0
                 self.plant_flags = int(values[1])
+            elif codec.name == "ESTOP_STATUS":
+                self.estop_pressed = values[0] >= 0.5
+                if int(values[1]) != self._estop_counter:
+                    self._estop_counter, self.estop_heard = int(values[1]), now
         if sensed and self.sensed_since_status is not None:
             self.sensed_since_status += 1
         for kind, batch in self._batch.items():
@@ -334,8 +344,11 @@ class PlantEndpoint(Endpoint):
         self._tension = layout.of_kind("TENSION")
         self._cables = {m.frame_id: np.array(m.cables, int) for m in layout.of_kind("TORQUE")}
         self._status = layout.by_name("PLANT_STATUS") if "PLANT_STATUS" in _names(layout) else None
+        self._estop = layout.by_name("ESTOP_STATUS") if "ESTOP_STATUS" in _names(layout) else None
+        self.estop_counter = 0
         self._tx_ids = frozenset(c.frame_id for c in (*self._encoder, *self._tension,
-                                                      *([self._status] if self._status else [])))
+                                                      *([self._status] if self._status else []),
+                                                      *([self._estop] if self._estop else [])))
 
     def read(self, now: float) -> None:
         for codec, values in self._drain(now):
@@ -350,6 +363,13 @@ class PlantEndpoint(Endpoint):
                 self._send(codec, values, now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, flags], float), now)
+
+    def write_estop(self, pressed: bool, now: float, tick: int, advance: bool = True) -> None:
+        """The emulated safety controller's ESTOP_STATUS, every cycle of it: the button, and the counter moved on
+        by one (advance False: it stays, as a controller's that stopped would). Nothing without it in the layout."""
+        if self._estop is not None and tick % self._every(self._estop) == 0:
+            self.estop_counter = (self.estop_counter + advance) % 256
+            self._send(self._estop, np.array([float(pressed), self.estop_counter]), now)
 
 
 def _names(layout: Layout) -> set[str]:

@@ -236,6 +236,9 @@ class Can(Strict):
     fault_after_ticks: Annotated[int, Field(ge=1, le=10000)] = 50
     startup_timeout_s: Annotated[float, Field(gt=0, le=60.0, allow_inf_nan=False)] = 2.0
     heartbeat_timeout_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.1   # the status frame
+    # s: the safety controller's ESTOP_STATUS heartbeat missing this long is a protective stop (with the overrun
+    # stop's 100 ms: a stall of the supervisor is not a silent controller; a PREEMPT_RT rig can take 30 ms)
+    estop_timeout_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.1
     checks: Checks = Field(default_factory=Checks)
     # The CAN log in files of at most log_max_mb (then can-001.log, can-002.log, ...), the newest log_keep of them kept.
     log_max_mb: Annotated[float, Field(ge=0.001, le=1e6, allow_inf_nan=False)] = 200.0

@@ -52,8 +52,10 @@ class Fault(Strict):
     """A fault the emulated plant injects (hil.plant.faults). sensor: what is faulty; for
     `crash` (the plant stops publishing and listening, for good) sensor and cable are moot."""
 
-    kind: Literal["drop", "delay", "stuck", "noise", "crash", "foreign_talker"]
-    sensor: Literal["encoder", "dynamometer", "motor"] = "dynamometer"
+    kind: Literal["drop", "delay", "stuck", "noise", "crash", "foreign_talker", "estop"]
+    # estop: the safety controller's ESTOP_STATUS; kind estop is its button pressed, drop its frames missing, stuck
+    # its heartbeat counter frozen
+    sensor: Literal["encoder", "dynamometer", "motor", "estop"] = "dynamometer"
     cable: Annotated[int, Field(ge=1, le=8)] = 1
     start: NonNegFloat
     duration: PositiveFloat | None = None        # s; none: to the end of the run
@@ -61,6 +63,14 @@ class Fault(Strict):
 
     def active(self, t: float) -> bool:
         return t >= self.start and (self.duration is None or t < self.start + self.duration)
+
+    @model_validator(mode="after")
+    def _estop(self) -> Fault:
+        if self.kind == "estop" and self.sensor != "estop":
+            raise ValueError("an estop fault (the button pressed) is on sensor estop")
+        if self.sensor == "estop" and self.kind not in ("estop", "drop", "stuck"):
+            raise ValueError(f"sensor estop takes kind estop, drop or stuck, not {self.kind}")
+        return self
 
 
 class Expect(Strict):

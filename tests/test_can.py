@@ -133,8 +133,9 @@ def test_layout_must_carry_every_cable_once(cfg):
 def test_bus_load_by_hand(cfg, layout):
     assert classic_frame_bits(8) == 135 and classic_frame_bits(0) == 55     # 47 + 8n + (34 + 8n - 1)//4
     loads = {c.channel: c for c in bus_loads(layout, cfg.can.channels, 1000.0)}
-    # can0: four 8-byte frames per tick plus two 8-byte status frames at 100 Hz.
-    assert np.isclose(loads["can0"].bits_per_s, 4 * 135 * 1000 + 2 * 135 * 100)
+    # can0: four 8-byte frames per tick, two 8-byte status frames at 100 Hz, the 2-byte e-stop frame at 100 Hz.
+    assert classic_frame_bits(2) == 75
+    assert np.isclose(loads["can0"].bits_per_s, 4 * 135 * 1000 + 2 * 135 * 100 + 75 * 100)
     assert np.isclose(loads["can1"].load, 4 * 135 * 1000 / 1e6)
     assert check_loads(list(loads.values())) == []                            # the CRAFT layout fits
 
@@ -149,7 +150,8 @@ def test_one_classic_bus_cannot_carry_craft(tmp_path):
     assert loads[0].load > 1.0
     with pytest.raises(BusLoadError, match="does not fit"):
         check_loads(loads)
-    assert check_loads(bus_loads(layout, one, 700.0))[0].startswith("can0 at 78%")   # (8 x 700 + 2 x 100) x 135 bit
+    # (8 x 700 + 2 x 100) x 135 bit, and the e-stop's 100 x 75 bit
+    assert check_loads(bus_loads(layout, one, 700.0))[0].startswith("can0 at 79%")
     fd = [one[0].model_copy(update={"fd": True, "data_bitrate": 5_000_000})]
     assert bus_loads(layout, fd, 1000.0)[0].load < 0.6                        # CAN FD at 5 Mbit/s data fits
 

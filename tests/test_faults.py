@@ -92,11 +92,11 @@ def test_every_fault_scenario_ends_as_expected_with_nothing_lost():
                    progress=False)
     f = rep["faults"]
     kinds = {(x["kind"], x.get("sensor")) for s in _fault_scenarios() for x in s["faults"]}
-    assert {k for k, _ in kinds} == {"drop", "delay", "stuck", "noise", "crash", "foreign_talker"}
-    assert {s for _, s in kinds} - {None} == {"encoder", "dynamometer", "motor"}
+    assert {k for k, _ in kinds} == {"drop", "delay", "stuck", "noise", "crash", "foreign_talker", "estop"}
+    assert {s for _, s in kinds} - {None} == {"encoder", "dynamometer", "motor", "estop"}
     bad = {n: c["why"] + c["lost"] for n, c in f["runs"].items() if not (c["as_expected"] and c["nothing_lost"])}
     assert not bad, bad
-    assert f["survived"] == f["scenarios"] == 14 and not rep["errors"]
+    assert f["survived"] == f["scenarios"] == 16 and not rep["errors"]
 
 
 def test_a_second_talker_on_the_torque_ids_stops_the_supervisor_at_once(cfg, tmp_path):

@@ -72,3 +72,15 @@
   duration: 4.0
   faults: [{kind: foreign_talker, sensor: motor, start: 2.0, duration: 2.0, magnitude: 3.0}]
   expect: {mode: protective_stop, event: protective_stop, reason: a second talker}   # the drives ignore its frames (E2E)
+- name: estop-pressed
+  seed: 25
+  duration: 4.0
+  note: the safety controller's button (ESTOP_STATUS), pressed at 2 s and kept
+  faults: [{kind: estop, sensor: estop, start: 2.0}]
+  expect: {mode: protective_stop, event: protective_stop, reason: e-stop pressed}
+- name: estop-controller-silent
+  seed: 26
+  duration: 4.0
+  note: the safety controller's frames stop at 2 s (its heartbeat missing past can.estop_timeout_s)
+  faults: [{kind: drop, sensor: estop, start: 2.0}]
+  expect: {mode: protective_stop, event: protective_stop, reason: e-stop controller silent}

@@ -37,11 +37,15 @@ class EmulatedPlant:
 
     def publish(self, now: float) -> None:
         q, tau = self.plant.measure()
+        pressed, sent, moving = False, True, True
         if self.faults is not None:
             if self.faults.crashed(now):
                 return
             q, tau = self.faults.sensors(now, q, tau)
+            pressed, sent, moving = self.faults.estop(now)
         self.endpoint.write(q, tau, now, self.tick, self.flags)
+        if sent:
+            self.endpoint.write_estop(pressed, now, self.tick, moving)
 
     def step(self, now: float, periods: int = 1, after_each: Callable[[], None] | None = None) -> None:
         """Read the torques, advance `periods` ticks with them (after_each() after every one), publish once.

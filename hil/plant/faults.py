@@ -8,6 +8,8 @@ supervisor receives, and what the winches apply, made wrong on purpose.
 - noise: Gaussian noise of std `magnitude` is added (20 N, 0.01 rad, 1 N m by default);
 - crash: the plant stops publishing and listening for good (its process died); its
          physics go on with the last torques, as a rig's would with a dead link;
+- on sensor estop (the safety controller's ESTOP_STATUS): estop, the button pressed; drop, no frame; stuck,
+         the heartbeat counter frozen;
 - foreign_talker: a third party on the bus sends torque frames on the supervisor's own ids,
          `magnitude` N m on every drum (3 by default), every tick; the emulated drives, like
          drives without a rolling counter or a checksum, obey the last frame they got.
@@ -49,6 +51,11 @@ class FaultInjector:
         """The torque (N m, every drum) a foreign talker sends at time t, or None when none is active."""
         return next((magnitude(f) for f in self.faults if f.kind == "foreign_talker" and f.active(t)), None)
 
+    def estop(self, t: float) -> tuple[bool, bool, bool]:
+        """The safety controller at time t: (the button pressed, its frame sent, its counter moving on)."""
+        on = {f.kind for f in self.faults if f.sensor == "estop" and f.active(t)}
+        return "estop" in on, "drop" not in on, "stuck" not in on
+
     @property
     def has_foreign_talker(self) -> bool:
         return any(f.kind == "foreign_talker" for f in self.faults)
@@ -59,7 +66,7 @@ class FaultInjector:
             self.history[k].append(v.copy())
         out = {k: v.copy() for k, v in values.items()}
         for n, f in enumerate(self.faults):
-            if f.sensor not in out or f.kind in ("crash", "foreign_talker"):
+            if f.sensor not in out or f.kind in ("crash", "foreign_talker", "estop"):
                 continue
             i = f.cable - 1
             if not f.active(t):

@@ -136,6 +136,9 @@ class Supervisor:
         self.fault_after_ticks = cfg.can.fault_after_ticks
         self.startup_timeout = cfg.can.startup_timeout_s
         self.heartbeat_ticks = round(cfg.can.heartbeat_timeout_s * cfg.control.rate_hz)
+        self.estop_timeout = cfg.can.estop_timeout_s
+        self._first_read: float | None = None
+        self._estop_silence = 0.0          # s since the safety controller's counter last moved (or the first read)
         self.missed_to_stop = cfg.realtime.missed_deadlines_to_stop
         self._t_updated: float | None = None
         self._recorders: list[tuple[str, object]] = []    # (what it keeps, object with .error): see watch()
@@ -173,6 +176,9 @@ class Supervisor:
         """The explicit reset out of a protective stop or a fault. The controller starts again from the measured
         state (a SoftStart over control.soft_start_s, the trajectory held), and the collision pipeline is armed
         again only once dtau has settled: under T_h for safety.arm_settle_s after the ramp."""
+        if self.mode != Mode.RUNNING and (held := self._estop_holds()) is not None:
+            self.events.append({"t": round(t, 4), "kind": "reset_refused", "reason": f"{held}: release it first"})
+            return
         if self.mode != Mode.RUNNING:
             self._enter(t, Mode.RUNNING, f"reset from {self.mode}")
             self._untrusted_ticks = 0
@@ -279,9 +285,31 @@ class Supervisor:
             self._enter(t, Mode.PROTECTIVE_STOP, "the drives report no torque frame from the supervisor within "
                                                  "their timeout (PLANT_FLAGS): they hold at zero torque")
 
+    def _estop_holds(self) -> str | None:
+        """Why the e-stop input holds the robot (pressed, or its controller silent past can.estop_timeout_s), or None:
+        always None without ESTOP_STATUS in the layout."""
+        if not self.endpoint.has_estop:
+            return None
+        if self.endpoint.estop_pressed:
+            return "e-stop pressed (ESTOP_STATUS)"
+        if self._estop_silence > self.estop_timeout:
+            return (f"e-stop controller silent for {1e3 * self._estop_silence:.0f} ms "
+                    f"(> {1e3 * self.estop_timeout:.0f} ms, ESTOP_STATUS)")
+        return None
+
+    def _estop_check(self, t: float) -> None:
+        """The e-stop input pressed or silent: a protective stop, held until the operator's reset finds it released."""
+        if self.mode == Mode.RUNNING and (held := self._estop_holds()) is not None:
+            self._enter(t, Mode.PROTECTIVE_STOP, f"{held}: held until released and reset")
+
     def read(self, now: float) -> Measurement:
         """Drain the buses; the latest values (q rad, tau N; NaN before a sensor was heard) and their ages (s)."""
         self.endpoint.read(now)
+        if self.endpoint.has_estop:
+            if self._first_read is None and np.isfinite(self.endpoint.encoder.stamp).any():
+                self._first_read = now           # the robot's first frame: the safety controller is due from here
+            anchor = self._first_read if self._first_read is not None else now
+            self._estop_silence = now - max(self.endpoint.estop_heard, anchor)
         enc, ten = self.endpoint.encoder, self.endpoint.tension
         q = enc.value - self.encoder_offsets if self.encoder_offsets is not None else enc.value.copy()
         return Measurement(q, ten.value.copy(), enc.age(now), ten.age(now))
@@ -311,6 +339,7 @@ class Supervisor:
         self._watchdog(t, meas)
         self._bus_check(t)
         self._heartbeat_check(t)
+        self._estop_check(t)
         if self.mode == Mode.FAULT:
             self.torque = np.zeros_like(self.torque)
             return None
