@@ -193,3 +193,23 @@ def test_an_upward_press_lifts_the_contact_point(cfg):
         assert z, around
         rise[around] = max(z, key=lambda v: abs(v - z[0])) - z[0]
     assert rise[90.0] > 0.01 and rise[-90.0] < -0.01 and abs(rise[0.0]) < 1e-3, rise     # 0: across, level
+
+
+def test_a_tick_without_a_hand_in_one_compiled_call_is_the_substep_by_substep_tick(cfg):
+    """Plant.advance with no hand runs its substeps in one compiled call (kernel.advance_free); the same torques
+    through the substeps one by one (the path a tick with a hand takes) reach the same state, bit for bit."""
+    sc = Scenario(name="free", seed=3, duration=3.0)
+    fast, slow = Plant(cfg, sc), Plant(cfg, sc)
+    rng = np.random.default_rng(4)
+    for _ in range(1500):
+        torque = 1.0 + 0.5 * rng.standard_normal(8)
+        fast.advance(torque)
+        slow.torque = np.asarray(torque, float)
+        for _ in range(slow.substeps):
+            slow._substep(slow.state)
+        slow.state.t = round(slow.state.t / slow.dt) * slow.dt
+        slow._tension(slow.state)
+    for name in ("position", "rot", "velocity", "omega", "q", "qd"):
+        assert np.array_equal(getattr(fast.state, name), getattr(slow.state, name)), name
+    assert fast.state.t == slow.state.t and np.array_equal(fast.truth.tension, slow.truth.tension)
+    assert np.ptp(fast.state.q) > 0.1                  # the drums did turn: not a comparison of two rests

@@ -175,3 +175,20 @@ def integrate(tension, pull, lever, mass, gravity, extra_fz, ib, ib_inv, eta, et
             new = 0.0
         qd[j] = new
         q[j] += h * new
+
+
+@njit(cache=True)
+def advance_free(n_sub, sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, hand_k, hand_c, h, zero3, mass, gravity,
+                 comm_weight, hang, ib, ib_inv, eta, eta_back, torque, inertia_w, fc, fv, p, rot, v, w, q, qd,
+                 tension, pull, lever):
+    """n_sub substeps (evaluate, then integrate) with no hand on any cable, then the tensions of the state reached:
+    the same calls in the same order as hil.plant.physics.Plant.advance makes them one by one, in one dispatch."""
+    for _ in range(n_sub):
+        evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q, qd,
+                 -1, zero3, zero3, 0.0, 0.0, 0.0, 1.0, hand_k, hand_c, h, tension, pull, lever)
+        dx, dy, dz = hang[0] - p[0], hang[1] - p[1], hang[2] - p[2]
+        extra = comm_weight * math.sqrt(dx * dx + dy * dy + dz * dz)
+        integrate(tension, pull, lever, mass, gravity, extra, ib, ib_inv, eta, eta_back, torque, drum, inertia_w,
+                  fc, fv, h, p, rot, v, w, q, qd)
+    evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q, qd,
+             -1, zero3, zero3, 0.0, 0.0, 0.0, 1.0, hand_k, hand_c, h, tension, pull, lever)

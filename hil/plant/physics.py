@@ -167,6 +167,14 @@ class Plant:
         scratch = PlantState(s.t, s.position.copy(), s.rot.copy(), s.velocity.copy(), s.omega.copy(), s.q.copy(),
                              s.qd.copy())
         self._substep(scratch)
+        rob = self.robot
+        kernel.advance_free(
+            1, rob.swivel_points, rob.swivel_axes, rob.pulley_radius, rob.post_length, rob.anchors, rob.drum_radius,
+            rob.stiffness, rob.l_ref, self.damping_time, self.hand_k, self.hand_c, self.h, _ZERO3, rob.mass,
+            rob.gravity, self.comm_weight, self.hang_point, self.inertia_body, self.inertia_body_inv, self.eta,
+            self.eta_back, self.torque, rob.winch_inertia, rob.friction_coulomb, rob.friction_viscous,
+            scratch.position, scratch.rot, scratch.velocity, scratch.omega, scratch.q, scratch.qd, self._tau.copy(),
+            self._pull.copy(), self._lever.copy())
 
     # -- one substep ----------------------------------------------------------------
 
@@ -227,12 +235,32 @@ class Plant:
     # -- the tick -------------------------------------------------------------------
 
     def advance(self, torque: np.ndarray) -> None:
-        """Apply the motor torques for one tick."""
+        """Apply the motor torques for one tick (with no hand on a cable during it, the substeps in one compiled
+        call: the same arithmetic, in the same order)."""
         self.torque = np.asarray(torque, float)
-        for _ in range(self.substeps):
-            self._substep(self.state)
-        self.state.t = round(self.state.t / self.dt) * self.dt   # no drift of the clock
-        self._tension(self.state)
+        s = self.state
+        t_end = s.t + self.dt
+        if any(c.collision.start <= t_end and c.collision.end > s.t for c in self.contacts):
+            for _ in range(self.substeps):
+                self._substep(s)
+        else:
+            rob = self.robot
+            kernel.advance_free(
+                self.substeps, rob.swivel_points, rob.swivel_axes, rob.pulley_radius, rob.post_length, rob.anchors,
+                rob.drum_radius, rob.stiffness, rob.l_ref, self.damping_time, self.hand_k, self.hand_c, self.h,
+                _ZERO3, rob.mass, rob.gravity, self.comm_weight, self.hang_point, self.inertia_body,
+                self.inertia_body_inv, self.eta, self.eta_back, self.torque, rob.winch_inertia, rob.friction_coulomb,
+                rob.friction_viscous, s.position, s.rot, s.velocity, s.omega, s.q, s.qd, self._tau, self._pull,
+                self._lever)
+            for _ in range(self.substeps):
+                s.t += self.h
+            s.t = round(s.t / self.dt) * self.dt   # no drift of the clock
+            self.truth.tension = self._tau.copy()
+            self.truth.contact_force, self.truth.contact_cable = 0.0, 0
+            self.truth.contact_point = self.truth.contact_dir = None
+            return
+        s.t = round(s.t / self.dt) * self.dt       # no drift of the clock
+        self._tension(s)
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """Encoder angles (quantised, offset by the scenario's encoder_offsets) and dynamometer tensions (noisy,
