@@ -4,12 +4,14 @@
 with one line naming what is missing (RLIMIT_RTPRIO, CAP_SYS_NICE), or, with `best_effort`, returns
 the warnings and goes on. `leave(state)` goes back to the scheduler the process had. The FIFO loop is
 always pinned and bounded: RLIMIT_RTTIME makes the kernel signal (SIGXCPU) a FIFO thread that runs
-`rt_time_limit_s` without sleeping, and kill it at twice that. While it holds, the CPUs are asked (PM QoS,
-/dev/cpu_dma_latency, as cyclictest does) not to enter an idle state slower to leave than `idle_latency_us`.
+`rt_time_limit_s` without sleeping, and kill it at twice that. While it holds, the loop's CPU is asked (PM QoS, its
+sysfs pm_qos_resume_latency_us; else /dev/cpu_dma_latency for all CPUs, as cyclictest does) not to enter an idle
+state slower to leave than `idle_latency_us`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import os
@@ -24,6 +26,7 @@ from hil.errors import RealtimeError
 MCL_CURRENT, MCL_FUTURE = 1, 2
 SCHED_RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0x40000000)
 PM_QOS_DEVICE = "/dev/cpu_dma_latency"
+CPU_QOS = "/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us"
 
 
 @dataclass
@@ -38,6 +41,7 @@ class RealtimeState:
     locked: bool = False
     fifo: bool = False
     qos_fd: int | None = None     # /dev/cpu_dma_latency, held open while the request stands
+    qos_restore: tuple[str, str] | None = None     # (a CPU's pm_qos_resume_latency_us, the value it had)
 
 
 def _libc() -> ctypes.CDLL:
@@ -90,13 +94,18 @@ def enter(settings: RealtimeSettings) -> RealtimeState:
             _refuse(settings, state, f"mlockall failed: {os.strerror(err)} (RLIMIT_MEMLOCK "
                                      f"{resource.getrlimit(resource.RLIMIT_MEMLOCK)[0]} bytes)")
     if settings.idle_latency_us is not None:
+        # Not a privilege the loop needs to be safe, only to be fast: a warning, never a refusal.
+        where = CPU_QOS.format(cpu=cpu)
         try:
-            state.qos_fd = hold_idle_latency(settings.idle_latency_us)
-            state.applied.append(f"idle CPUs wake within {settings.idle_latency_us} us ({PM_QOS_DEVICE})")
-        except OSError as e:
-            # Not a privilege the loop needs to be safe, only to be fast: a warning, never a refusal.
-            state.warnings.append(f"cannot ask for idle_latency_us {settings.idle_latency_us} ({PM_QOS_DEVICE}: "
-                                  f"{e.strerror}): idle CPUs may halt, and the loop wake to cold caches")
+            state.qos_restore = (where, hold_cpu_idle_latency(settings.idle_latency_us, where))
+            state.applied.append(f"CPU {cpu} idle wakes within {settings.idle_latency_us} us ({where})")
+        except OSError:
+            try:
+                state.qos_fd = hold_idle_latency(settings.idle_latency_us)
+                state.applied.append(f"idle CPUs wake within {settings.idle_latency_us} us ({PM_QOS_DEVICE})")
+            except OSError as e:
+                state.warnings.append(f"cannot ask for idle_latency_us {settings.idle_latency_us} ({where}, "
+                                      f"{PM_QOS_DEVICE}: {e.strerror}): idle CPUs may halt, and the loop wake slow")
     limit_us = int(settings.rt_time_limit_s * 1e6)
     try:
         resource.setrlimit(resource.RLIMIT_RTTIME, (limit_us, 2 * limit_us))
@@ -123,6 +132,15 @@ def hold_idle_latency(latency_us: int, device: str = PM_QOS_DEVICE) -> int:
     return fd
 
 
+def hold_cpu_idle_latency(latency_us: int, path: str) -> str:
+    """Ask one CPU's PM QoS (its sysfs pm_qos_resume_latency_us at `path`) for idle wake-ups within latency_us
+    ("n/a" for 0: no idle state but polling); returns the value it had, for `leave`. OSError if it cannot be read or
+    written."""
+    before = Path(path).read_text().strip()
+    Path(path).write_text("n/a" if latency_us == 0 else str(latency_us))
+    return before
+
+
 def _refuse(settings: RealtimeSettings, state: RealtimeState, reason: str) -> None:
     if not settings.best_effort:
         leave(state)
@@ -135,6 +153,11 @@ def leave(state: RealtimeState) -> None:
     if state.qos_fd is not None:
         os.close(state.qos_fd)
         state.qos_fd = None
+    if state.qos_restore is not None:
+        path, before = state.qos_restore
+        with contextlib.suppress(OSError):
+            Path(path).write_text(before)
+        state.qos_restore = None
     if state.locked:
         _libc().munlockall()
         state.locked = False
