@@ -160,6 +160,21 @@ def test_hold_idle_latency_writes_the_request_and_keeps_it_open(tmp_path):
         realtime.hold_idle_latency(0, str(tmp_path / "missing"))
 
 
+def test_the_loop_cpu_idle_latency_is_asked_and_given_back(tmp_path):
+    """A CPU's pm_qos_resume_latency_us: n/a for 0 (no idle state but polling), a number otherwise; leave puts back
+    what it was."""
+    qos = tmp_path / "pm_qos_resume_latency_us"
+    qos.write_text("0\n")
+    assert realtime.hold_cpu_idle_latency(0, str(qos)) == "0" and qos.read_text() == "n/a"
+    state = realtime.RealtimeState(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority,
+                                   os.sched_getaffinity(0), qos_restore=(str(qos), "0"))
+    realtime.leave(state)
+    assert qos.read_text() == "0" and state.qos_restore is None
+    assert realtime.hold_cpu_idle_latency(20, str(qos)) == "0" and qos.read_text() == "20"
+    with pytest.raises(OSError):
+        realtime.hold_cpu_idle_latency(0, str(tmp_path / "missing"))
+
+
 def test_latency_figures_on_a_known_sample():
     period = 1e-3
     late = np.full(1000, 10e-6)
