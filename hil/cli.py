@@ -1,4 +1,5 @@
-"""The `hil` command: run, evaluate, emulate, rt-check, bus-load, check-trajectory (contracts: docs/decisions.md).
+"""The `hil` command: run, evaluate, emulate, rt-check, bus-load, check-config, check-trajectory, home, export
+(contracts: docs/decisions.md).
 
 Exit codes: 0 done; 1 a run or check that failed (one line of why); 2 bad input, printed as the one
 line `error: FILE: KEY: REASON` (config, scenario, DBC, bus load) or `error: --OPTION: REASON`;
@@ -320,6 +321,19 @@ def cmd_bus_load(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_check_config(args: argparse.Namespace) -> int:
+    from hil.check_config import check, format_findings
+    from hil.run import layout_of
+
+    cfg = load_config(args.config)
+    findings = check(cfg, layout_of(cfg))
+    print(f"{cfg.source} with {cfg.resolve(cfg.can.dbc)}:")
+    print(format_findings(findings))
+    bad = [f.what for f in findings if not f.ok]
+    print(f"{len(findings) - len(bad)} of {len(findings)} ok" + (f"; to fix: {', '.join(bad)}" if bad else ""))
+    return 1 if bad else 0
+
+
 def cmd_check_trajectory(args: argparse.Namespace) -> int:
     from hil.runtime.feasibility import check_trajectory, format_check
     from hil.runtime.model import build_robot
@@ -430,6 +444,10 @@ def parser() -> argparse.ArgumentParser:
     x.add_argument("--format", choices=("csv", "parquet", "mat"), default="csv", help="the file's format (csv)")
     x.add_argument("--out", metavar="PATH", help="the file (default: RUN_DIR/record.FORMAT)")
     x.set_defaults(func=cmd_export)
+    g = sub.add_parser("check-config", help="a config and its DBC together: signal ranges and steps, cycle times, "
+                                            "CANopen ids, bus load (exit 1 if anything is to fix)")
+    common(g, scenario=False)
+    g.set_defaults(func=cmd_check_config)
     c = sub.add_parser("check-trajectory", help="desired tensions within bounds; Strategy 1 workspace per cable")
     common(c, scenario=False)
     c.add_argument("--step", type=_duration, default=0.01, metavar="S", help="sampling step, seconds (default 0.01)")
