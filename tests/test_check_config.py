@@ -9,7 +9,7 @@ from hil.config import DEFAULT_CONFIG
 
 
 def test_the_shipped_configs_pass(capsys):
-    for config in (str(DEFAULT_CONFIG), "two-process", "vcan"):
+    for config in (str(DEFAULT_CONFIG), "two-process", "vcan", "rig-template"):
         assert main(["check-config", "--config", config]) == 0
         out = capsys.readouterr().out
         assert "fix" not in out and out.strip().endswith("of 11 ok"), out
