@@ -76,3 +76,7 @@ realtime:
 startup:
   pose_tolerance_mm: 10.0             # the measured start pose this far from the trajectory's first: refused
   pose_tolerance_deg: 2.0
+  soft_start: true                    # the tensions from the measured to the desired before the trajectory moves
+
+control:
+  soft_start_s: 2.0                   # CHANGE: s of that soft start (and of the one after a reset)

@@ -296,6 +296,10 @@ class Startup(Strict):
     pose_tolerance_mm: Annotated[float, Field(gt=0, le=1000.0, allow_inf_nan=False)] = 10.0
     pose_tolerance_deg: Annotated[float, Field(gt=0, le=90.0, allow_inf_nan=False)] = 2.0
     home_s: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.2     # `hil home`: readings averaged
+    # The start pose accepted: the tensions brought from the measured ones to the desired over control.soft_start_s,
+    # the trajectory held meanwhile (a rig's, at power-on, are what the brakes left). Off for the emulated CRAFT,
+    # which starts in equilibrium: the scenarios' times are the trajectory's.
+    soft_start: bool = False
 
 
 class Config(Strict):

@@ -218,3 +218,32 @@ def test_a_run_with_the_calibrated_offsets_tracks_as_without_offsets(cfg, tmp_pa
     assert start["residual_mm"] > 1.0 and start["off_deg"] > 0.5          # said, though within the tolerance
     slipped = [0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0]                     # 60 mm of cable 5
     assert summary(cfg, "s", encoder_offsets=slipped)["stopped_by"].startswith("refused:")
+
+
+def test_the_first_soft_start_brings_the_tensions_over_before_the_trajectory_moves(cfg, tmp_path):
+    """startup.soft_start (a rig's config): the start pose accepted, the tensions go from the measured to the desired
+    over control.soft_start_s with the trajectory held, then the collision pipeline arms and the trajectory runs;
+    each step an event. Without it (the emulated CRAFT's default) the same start 2 mm off is pulled onto the path at
+    once, and the tension transient is a false collision 0.12 s in."""
+    from hil.config import Pose
+    from hil.run import run
+    from hil.scenario import Scenario
+
+    first = cfg.robot.initial_pose
+    start = Pose(position=[first.position[0] + 0.002, *first.position[1:]], orientation_deg=first.orientation_deg)
+    sc = Scenario(name="soft", seed=2, duration=2.5, plant_start=start)
+    soft_cfg = cfg.model_copy(update={"startup": cfg.startup.model_copy(update={"soft_start": True})})
+    out = run(soft_cfg, sc, tmp_path / "soft", rerun_mode="off")
+    ev = {e["kind"]: e for e in out.summary["events"]}
+    assert ev["start_pose"]["ok"] and ev["soft_start"]["t"] == ev["start_pose"]["t"] < 0.01
+    t, traj_t = out.recorder["t"], out.recorder["traj_t"]
+    held = t < cfg.control.soft_start_s
+    assert np.all(traj_t[held] == 0.0) and traj_t[-1] > 0.5           # held through the ramp, then moving
+    assert cfg.control.soft_start_s <= ev["armed"]["t"] < cfg.control.soft_start_s + 1.0
+    assert out.summary["false_alarms"] == 0 and out.summary["supervisor_mode"] == "running"
+    assert out.summary["tracking"]["position_max_mm"] < 5.0
+    plain = run(cfg, sc, tmp_path / "plain", rerun_mode="off")
+    assert "soft_start" not in {e["kind"] for e in plain.summary["events"]}
+    assert plain.recorder["traj_t"][round(0.1 / cfg.period)] > 0.09             # moving from the first tick
+    detected = [e["t"] for e in plain.summary["events"] if e["kind"] == "detected"]
+    assert plain.summary["false_alarms"] == 1 and detected[0] < 0.2

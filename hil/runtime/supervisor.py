@@ -381,6 +381,12 @@ class Supervisor:
                             "orientation_deg": [round(float(x), 4) for x in np.degrees(est.angles)],
                             "off_mm": round(off_mm, 3), "off_deg": round(off_deg, 4),
                             "residual_mm": round(est.residual_mm, 4), "cables_used": int(est.used.sum())})
+        if ok and self.startup.soft_start:
+            self._soft_pending, self._armed, self._settled = True, False, 0
+            self.controller.rate = 0.0       # the trajectory's clock at rest from the first tick, not ramped down
+            self.events.append({"t": round(t, 4), "kind": "soft_start", "duration_s": self.soft_start_s,
+                                "detail": "the tensions brought from the measured to the desired, the trajectory "
+                                          "held; the collision pipeline armed once they have settled"})
         if not ok:
             self.refusal = (f"refused: the platform is measured {off_mm:.1f} mm and {off_deg:.2f} deg from the "
                             f"trajectory's start (tolerance {self.startup.pose_tolerance_mm:g} mm, "
