@@ -132,3 +132,36 @@ def test_a_third_talker_on_the_two_process_bus_stops_the_supervisor_and_the_driv
     frames = s["plant"]["process"]["frames"]
     assert frames["bad_crc"] >= 0.9 * 2 * 500 and frames["out_of_sequence"] < 10, frames
     assert s["supervisor_mode"] == "protective_stop" and s["tracking"]["position_max_mm"] < 10.0, s["tracking"]
+
+
+def test_the_supervisor_killed_mid_run_the_drives_stop_and_the_winches_hold(tmp_path):
+    """The plant as `hil emulate` and the supervisor as `hil run --plant none`, two processes; SIGKILL to the
+    supervisor at about 2 s: within plant.drive_timeout_s the emulated drives apply zero torque and say so
+    (PLANT_FLAGS), and the non-backdrivable winches hold the platform where it was, as a rig's would."""
+    import numpy as np
+
+    cfg = two_process_config(tmp_path)
+    truth = tmp_path / "truth.npz"
+    plant = subprocess.Popen([sys.executable, "-m", "hil.cli", "emulate", "--config", str(cfg), "--duration", "5",
+                              "--wait-for-supervisor", "--truth", str(truth)], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    sup = hil_run("--config", str(cfg), "--plant", "none", "--duration", "20", "--rerun", "off",
+                  "--out", str(tmp_path / "run"))
+    deadline = time.monotonic() + 300
+    started = None
+    while started is None and time.monotonic() < deadline:
+        line = sup.stderr.readline()
+        assert line or sup.poll() is None, "hil run ended before the loop started"
+        if line.startswith("started:"):
+            started = time.monotonic()
+    time.sleep(2.0)
+    sup.send_signal(signal.SIGKILL)
+    sup.wait(timeout=60)
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    report = json.loads(out.strip().splitlines()[-1])
+    t, p = np.load(truth)["t"], np.load(truth)["p_true"]
+    assert report["drives_timed_out_ticks"] > 1000                   # from the timeout to the plant's end, ~2.9 s
+    held = t > t[-1] - 2.5                                           # well after the kill and the timeout
+    assert np.ptp(p[held], axis=0).max() < 1e-4                      # m: held where it stopped, not falling
+    assert np.ptp(p[t < 1.5], axis=0).max() > 0.01                   # and it did move while supervised (46 mm by 1.9 s)
