@@ -2,6 +2,10 @@
 clock, in a format python-can reads back (`can.LogReader`; .log is the canutils
 text format, .blf and .asc work too), in files of a bounded size.
 
+Timestamps are absolute: `epoch` (Unix time, s; the run sets it to the wall clock at its start) plus the loop's
+time of the frame, so that candump-style tools and pandas show real dates; the summary's `started_unix_s` gives
+the epoch back to whoever wants run time.
+
 Frames are queued by the endpoints during the tick and written by `write_pending`,
 which the loop calls after the tick's work, in the idle part of the period (about
 1.5 us a frame for .log): no writer thread competes with the tick for the GIL.
@@ -38,6 +42,7 @@ class CanLog:
         self._in_parts = 0                    # frames in the rotated files
         self.error: str | None = None
         self.closed = False
+        self.epoch = 0.0                      # s, Unix time of loop time 0: added to every frame's stamp
         if max_bytes > 0:
             self._writer = can.SizedRotatingLogger(str(self.path), max_bytes=max_bytes)
             self._writer.namer = self._part_name
@@ -83,8 +88,9 @@ class CanLog:
                     writer.do_rollover()
                     writer.rollover_count += 1
                 writer = writer.writer
+            epoch = self.epoch
             for msg, stamp, channel, rx in pending:
-                msg.timestamp, msg.channel, msg.is_rx = stamp, channel, rx
+                msg.timestamp, msg.channel, msg.is_rx = epoch + stamp, channel, rx
                 writer.on_message_received(msg)
                 self.count += 1
         except OSError as exc:

@@ -368,6 +368,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
                 print(f"warning: real time: {w}", file=sys.stderr)
         sigs.on_reset = sup.request_reset
         on_start()
+        log.epoch = time.time()                  # the CAN log's timestamps: this instant plus the loop's time
         result = run_loop(sup, peer, n_ticks, clock, recording(rec, peer),
                           should_stop=lambda: sigs.received or sup.refusal)
     except BaseException as exc:       # written below, then re-raised
@@ -401,7 +402,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
             {"mode": rerun_mode, **telemetry_report},
             {"mode": plant, **({"process": plant_report} if plant_process is not None else {})},
             {"applied": rt_state.applied, "warnings": rt_state.warnings} if rt_state is not None else None,
-            writer.as_dict()), writer.stats)
+            writer.as_dict(), log.epoch or None), writer.stats)
         (out_dir / SUMMARY_RESERVE).unlink(missing_ok=True)     # the room kept for the summary, should the disk be full
         write_summary(out_dir / "summary.json", summary)
         if server is not None:

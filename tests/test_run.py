@@ -1,6 +1,7 @@
 """End to end in lock-step against the emulated plant, through the CAN buses."""
 
 import json
+import time
 
 import can
 import cantools
@@ -63,8 +64,10 @@ def test_the_can_log_gives_back_the_measurements(cfg, short_runs):
     q = {}
     tau = {}
     sent_torque = {}
+    epoch = short_runs["a"].summary["started_unix_s"]
+    assert abs(epoch - time.time()) < 3600                         # absolute: the run's start, Unix time
     for msg in can.LogReader(str(short_runs["a"].out_dir / "can.log")):
-        k = round(msg.timestamp * 1000)
+        k = round((msg.timestamp - epoch) * 1000)
         m = db.get_message_by_frame_id(msg.arbitration_id)
         values = m.decode(msg.data)
         for name, v in values.items():

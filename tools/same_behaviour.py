@@ -21,7 +21,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_FILES = ("config/scenarios/demo.yaml", "config/scenarios/paper.yaml")
 # Fields that depend on the machine, not on the behaviour.
-MACHINE_FIELDS = frozenset({"wall_s", "timing", "realtime_factor", "telemetry"})
+MACHINE_FIELDS = frozenset({"wall_s", "timing", "realtime_factor", "telemetry", "started_unix_s"})
 
 
 def scenario_names(path: Path) -> list[str]:

@@ -412,6 +412,7 @@ class RunFacts:
     plant: dict | None = None          # {"mode": inline | process | none, "process": its report}
     realtime: dict | None = None       # what --rt applied, and what it could not
     record: dict | None = None         # the record on disk: parts, rows written and lost, the writer's error
+    started_unix_s: float | None = None    # s, Unix time of loop time 0 (the CAN log's epoch)
 
 
 def build_summary(rec, result: LoopResult, clock: str, scenario: Scenario, facts: RunFacts,
@@ -424,6 +425,7 @@ def build_summary(rec, result: LoopResult, clock: str, scenario: Scenario, facts
     return {
         "scenario": scenario.name, "seed": scenario.seed,
         "duration_s": _f(simulated), "clock": clock, "ticks": result.ticks,
+        "started_unix_s": facts.started_unix_s,
         "wall_s": _f(result.wall_s), "realtime_factor": _f(simulated / result.wall_s, 2) if result.wall_s > 0 else None,
         "tracking": stats.tracking(),
         "tension": stats.tension(facts.qp_failures),
@@ -442,7 +444,7 @@ def build_summary(rec, result: LoopResult, clock: str, scenario: Scenario, facts
     }
 
 
-TIMING_KEYS = ("wall_s", "realtime_factor", "timing")
+TIMING_KEYS = ("wall_s", "realtime_factor", "timing", "started_unix_s")
 
 
 def write_summary(path: Path, summary: dict) -> None:
