@@ -1,4 +1,4 @@
-"""The `hil` command: run, evaluate, emulate, rt-check, bus-load, check-config, check-trajectory, home, export
+"""The `hil` command: run, evaluate, emulate, rt-check, bus-load, check-config, check-trajectory, home, jog, export
 (contracts: docs/decisions.md).
 
 Exit codes: 0 done; 1 a run or check that failed (one line of why); 2 bad input, printed as the one
@@ -321,6 +321,22 @@ def cmd_bus_load(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_jog(args: argparse.Namespace) -> int:
+    """One drum moved slowly on its own, for bring-up."""
+    from hil.jog_cmd import format_jog, jog
+
+    cfg = load_config(args.config)
+    scenario = _scenario(args, cfg)
+    out = Path(args.out) if args.out else Path("runs") / f"jog-{args.cable}"
+    try:
+        report = jog(cfg, scenario, args.cable, args.mm, args.speed, out, args.tension_max, args.plant)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(report) if args.json else format_jog(report))
+    return 0 if report["supervisor_mode"] == "running" else 3
+
+
 def cmd_check_config(args: argparse.Namespace) -> int:
     from hil.check_config import check, format_findings
     from hil.run import layout_of
@@ -444,6 +460,18 @@ def parser() -> argparse.ArgumentParser:
     x.add_argument("--format", choices=("csv", "parquet", "mat"), default="csv", help="the file's format (csv)")
     x.add_argument("--out", metavar="PATH", help="the file (default: RUN_DIR/record.FORMAT)")
     x.set_defaults(func=cmd_export)
+    j = sub.add_parser("jog", help="one drum paid out (MM > 0) or wound in slowly, the trajectory held, under a "
+                                   "tension limit: what its encoder and dynamometer saw (bring-up)")
+    common(j)
+    j.add_argument("cable", type=int, metavar="CABLE", help="the cable, 1..m")
+    j.add_argument("mm", type=float, metavar="MM", help="mm to pay out (> 0) or wind in (< 0)")
+    j.add_argument("--speed", type=float, default=2.0, metavar="MM_S", help="mm/s (default 2)")
+    j.add_argument("--tension-max", type=float, metavar="N", help="stop winding in past this (default tension.max)")
+    j.add_argument("--plant", choices=("inline", "none"), default="inline",
+                   help="inline: the emulated plant, lock-step (default); none: the rig, real time")
+    j.add_argument("--out", metavar="DIR", help="the run's folder (default runs/jog-CABLE)")
+    j.add_argument("--json", action="store_true", help="print the report as JSON")
+    j.set_defaults(func=cmd_jog)
     g = sub.add_parser("check-config", help="a config and its DBC together: signal ranges and steps, cycle times, "
                                             "CANopen ids, bus load (exit 1 if anything is to fix)")
     common(g, scenario=False)

@@ -40,6 +40,7 @@ from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
 from hil.runtime import realtime
 from hil.runtime.feasibility import first_infeasible
+from hil.runtime.jog import Jog
 from hil.runtime.loop import LoopResult, run_loop
 from hil.runtime.model import build_robot
 from hil.runtime.supervisor import Supervisor
@@ -293,11 +294,12 @@ def reserve_space(path: Path, size: int) -> Path:
 
 def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep", duration: float | None = None,
         rerun_mode: str = "save", plant: str = "inline", identifier: str | None = None,
-        on_start: Callable[[], None] = lambda: None, rt: bool = False) -> RunOutput:
+        on_start: Callable[[], None] = lambda: None, rt: bool = False, jog: Jog | None = None) -> RunOutput:
     """One run into out_dir. plant: inline (the emulated plant in this process, stepped by the loop),
     process (a `hil emulate` process on the configured buses, its truth merged afterwards) or none (the rig).
     rt: real-time scheduling for the loop (hil.runtime.realtime; RealtimeError if refused).
-    `on_start` is called once everything is built, just before the first tick."""
+    `on_start` is called once everything is built, just before the first tick; `jog` (hil jog) moves one drum on
+    its own instead of the trajectory."""
     cfg = with_scenario_safety(cfg, scenario, identifier)
     if plant == "process":
         cfg = private_buses(cfg)
@@ -320,13 +322,14 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     try:
         with _Signals() as sigs:          # installed until the last file is closed
             return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout, warnings,
-                        sigs)
+                        sigs, jog)
     finally:
         reserve.unlink(missing_ok=True)
 
 
 def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: float, rerun_mode: str, plant: str,
-         on_start: Callable[[], None], rt: bool, layout, warnings: list[str], sigs: _Signals) -> RunOutput:
+         on_start: Callable[[], None], rt: bool, layout, warnings: list[str], sigs: _Signals,
+         jog: Jog | None = None) -> RunOutput:
     rate = cfg.control.rate_hz
     n_ticks = round(duration * rate)
     realtime_clock = clock == "realtime"
@@ -342,6 +345,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     sup_buses = open_buses(cfg.can.channels)
     peer, plant_buses = emulated_plant(cfg, scenario, layout) if plant == "inline" else (None, [])
     sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, cfg.control.rate_hz), trajectory_of(cfg, scenario))
+    sup.jog = jog
     sup.watch("the run's record", writer.start())
     plant_process = PlantProcess.start(cfg, scenario, out_dir, duration, rt) if plant == "process" else None
     result = LoopResult(0, 0.0, 0, None)

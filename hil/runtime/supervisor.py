@@ -31,6 +31,7 @@ from hil.config import Config
 from hil.drivers.endpoints import DRIVES_TIMED_OUT, SensorChecks, SupervisorEndpoint
 from hil.runtime.control import Controller, ControlOutput
 from hil.runtime.forward import PoseEstimate, PoseTracker
+from hil.runtime.jog import Jog
 from hil.runtime.model import CableRobot, build_robot
 from hil.runtime.pose import wrapped
 from hil.runtime.trajectory import QuinticTrajectory
@@ -160,6 +161,7 @@ class Supervisor:
         self.startup = cfg.startup
         offsets = cfg.winch.encoder_offsets
         self.encoder_offsets = np.array(offsets, float) if offsets else None   # rad, taken off every reading
+        self.jog: Jog | None = None          # `hil jog`: one drum moved on its own, the trajectory held
 
     def _enter(self, t: float, mode: Mode, reason: str, tensions_trusted: bool = True) -> None:
         """Enter a mode with its event. A protective stop for a cause other than the sensors themselves keeps the
@@ -355,9 +357,15 @@ class Supervisor:
             self.controller.start_soft(meas.q, meas.tau, self.soft_start_s)
         softening = self.controller.soft is not None
         action = replace(self.action, time_scale=0.0) if softening else self.action
+        if self.jog is not None:
+            i = self.jog.cable
+            action = self.jog.action(action, t, float(meas.tau[i]), float(self.robot.drum_radius[i]), self.cfg.period)
         out = self.controller.step(meas.q, action, periods, meas.encoder_age)
         self.torque = out.torque
         self._joint_check(t, out, meas.q)
+        if self.jog is not None:          # the jog's own tension change is not a person: no collision pipeline
+            self._limits_check(t, out, meas)
+            return out
         if not self._armed:
             self._arm(t, softening, meas.tau - out.tau_d)
             return out
