@@ -78,5 +78,9 @@ startup:
   pose_tolerance_deg: 2.0
   soft_start: true                    # the tensions from the measured to the desired before the trajectory moves
 
+shutdown:
+  rest: true                          # the trajectory brought to rest before the run's end, and held
+  hold_s: 0.5
+
 control:
   soft_start_s: 2.0                   # CHANGE: s of that soft start (and of the one after a reset)

@@ -302,6 +302,15 @@ class Startup(Strict):
     soft_start: bool = False
 
 
+class Shutdown(Strict):
+    """How a run ends: with `rest`, the trajectory brought to rest (the pause ramp, safety.pause_duration) so that the
+    platform is at rest hold_s before the run's end, and held there (a rig's; off for the emulated CRAFT, whose
+    scenarios end where their durations say)."""
+
+    rest: bool = False
+    hold_s: Annotated[float, Field(ge=0, le=60.0, allow_inf_nan=False)] = 0.5
+
+
 class Config(Strict):
     robot: Robot
     pulleys: Pulleys
@@ -316,6 +325,7 @@ class Config(Strict):
     realtime: Realtime = Field(default_factory=Realtime)
     record: Record = Field(default_factory=Record)
     startup: Startup = Field(default_factory=Startup)
+    shutdown: Shutdown = Field(default_factory=Shutdown)
     source: str = ""      # the file this came from, for messages and relative paths
 
     @model_validator(mode="after")

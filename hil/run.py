@@ -346,6 +346,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     peer, plant_buses = emulated_plant(cfg, scenario, layout) if plant == "inline" else (None, [])
     sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, cfg.control.rate_hz), trajectory_of(cfg, scenario))
     sup.jog = jog
+    sup.end_t = n_ticks * cfg.period
     sup.watch("the run's record", writer.start())
     plant_process = PlantProcess.start(cfg, scenario, out_dir, duration, rt) if plant == "process" else None
     result = LoopResult(0, 0.0, 0, None)

@@ -247,3 +247,25 @@ def test_the_first_soft_start_brings_the_tensions_over_before_the_trajectory_mov
     assert plain.recorder["traj_t"][round(0.1 / cfg.period)] > 0.09             # moving from the first tick
     detected = [e["t"] for e in plain.summary["events"] if e["kind"] == "detected"]
     assert plain.summary["false_alarms"] == 1 and detected[0] < 0.2
+
+
+def test_with_shutdown_rest_a_run_cut_mid_trajectory_ends_at_rest(cfg, tmp_path):
+    """shutdown.rest (a rig's): a 6 s run of the 60 s trajectory is brought to rest pause_duration + hold_s before
+    its end and held (events bringing_to_rest, at_rest); without it the platform is still moving at the last tick."""
+    from hil.run import run
+    from hil.scenario import Scenario
+
+    sc = Scenario(name="cut", seed=2, duration=6.0)
+    rest_cfg = cfg.model_copy(update={"shutdown": cfg.shutdown.model_copy(update={"rest": True})})
+    out = run(rest_cfg, sc, tmp_path / "rest", rerun_mode="off")
+    ev = {e["kind"]: e["t"] for e in out.summary["events"]}
+    begin = 6.0 - cfg.safety.pause_duration - cfg.shutdown.hold_s
+    assert begin <= ev["bringing_to_rest"] < begin + 0.002
+    assert ev["at_rest"] <= 6.0 - cfg.shutdown.hold_s + 0.002
+    t, p = out.recorder["t"], out.recorder["p_true"]
+    held = t >= ev["at_rest"] + 0.2
+    assert np.ptp(p[held], axis=0).max() < 2e-4                      # m: still, not moving on
+    assert out.summary["false_alarms"] == 0 and out.summary["tracking"]["position_max_mm"] < 2.0
+    plain = run(cfg, sc, tmp_path / "plain", rerun_mode="off")
+    p2, t2 = plain.recorder["p_true"], plain.recorder["t"]
+    assert np.ptp(p2[t2 >= t2[-1] - 0.3], axis=0).max() > 1e-3      # still moving at the end without it

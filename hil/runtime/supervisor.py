@@ -162,6 +162,8 @@ class Supervisor:
         offsets = cfg.winch.encoder_offsets
         self.encoder_offsets = np.array(offsets, float) if offsets else None   # rad, taken off every reading
         self.jog: Jog | None = None          # `hil jog`: one drum moved on its own, the trajectory held
+        self.end_t: float | None = None      # s, the run's end (set by the run), for shutdown.rest
+        self._resting = self._rested = False
 
     def _enter(self, t: float, mode: Mode, reason: str, tensions_trusted: bool = True) -> None:
         """Enter a mode with its event. A protective stop for a cause other than the sensors themselves keeps the
@@ -356,7 +358,7 @@ class Supervisor:
             self._soft_pending = False
             self.controller.start_soft(meas.q, meas.tau, self.soft_start_s)
         softening = self.controller.soft is not None
-        action = replace(self.action, time_scale=0.0) if softening else self.action
+        action = replace(self.action, time_scale=0.0) if softening or self._rest_due(t) else self.action
         if self.jog is not None:
             i = self.jog.cable
             action = self.jog.action(action, t, float(meas.tau[i]), float(self.robot.drum_radius[i]), self.cfg.period)
@@ -375,6 +377,20 @@ class Supervisor:
             return out
         self._safety_step(t, meas, out)
         return out
+
+    def _rest_due(self, t: float) -> bool:
+        """shutdown.rest: from pause_duration + hold_s before the run's end the trajectory is brought to rest and held
+        (events bringing_to_rest, then at_rest once its clock has stopped)."""
+        if not self.cfg.shutdown.rest or self.end_t is None:
+            return False
+        if not self._resting and t >= self.end_t - self.cfg.safety.pause_duration - self.cfg.shutdown.hold_s:
+            self._resting = True
+            self.events.append({"t": round(t, 4), "kind": "bringing_to_rest", "end_s": self.end_t})
+        if self._resting and not self._rested and self.controller.rate <= 0.0:
+            self._rested = True
+            self.events.append({"t": round(t, 4), "kind": "at_rest", "trajectory_t": round(self.controller.traj_time,
+                                                                                           4)})
+        return self._resting
 
     def _start_pose(self, t: float, meas: Measurement) -> None:
         """The first measured pose, solved from the trajectory's first one, and the start-up check against it."""
