@@ -59,6 +59,18 @@ _rate = _checked(float, "a rate in Hz", " Hz", lambda v: 1.0 <= v <= 20000.0, "m
 _jobs = _checked(int, "a whole number", "", lambda v: v >= 1, "at least 1 worker")
 
 
+def _scheduler(text: str) -> str:
+    """--scheduler: local:N (N >= 1 workers here) or a scheduler's address (tcp://host:port, host:port)."""
+    if text.startswith("local:"):
+        n = text.removeprefix("local:")
+        if not n.isdigit() or int(n) < 1:
+            raise argparse.ArgumentTypeError(f"{text}: local:N with N a whole number of workers, at least 1")
+        return text
+    if ":" not in text:
+        raise argparse.ArgumentTypeError(f"{text}: a scheduler's address (tcp://host:8786) or local:N")
+    return text
+
+
 def _scenario(args: argparse.Namespace, cfg) -> Scenario:
     """The scenario the options name, with --trajectory's file (checked here: a bad file is one line)."""
     sc = _named_scenario(args, cfg)
@@ -231,9 +243,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from hil.evaluation.sweep import evaluate, format_report, write_json
 
     args.scenarios = str(packaged(args.scenarios, DATA / "scenarios"))
+    if args.executor == "dask" and args.scheduler is None:
+        print("error: --scheduler: --executor dask needs a scheduler's address or local:N", file=sys.stderr)
+        return 2
     rep = evaluate(args.config, args.scenarios, identifier=args.identifier, jobs=args.jobs,
                    plots=Path(args.plots) if args.plots else None, thresholds=args.thresholds or (),
-                   keep=Path(args.keep_runs) if args.keep_runs else None, progress=not args.no_progress)
+                   keep=Path(args.keep_runs) if args.keep_runs else None, progress=not args.no_progress,
+                   executor=args.executor, scheduler=args.scheduler)
     print(format_report(rep))
     if args.json:
         write_json(Path(args.json), rep)
@@ -425,6 +441,10 @@ def parser() -> argparse.ArgumentParser:
                    help="detection thresholds to sweep, N: 3,4,5 or 2:10:0.5 (start:stop:step); one more run each")
     v.add_argument("--keep-runs", metavar="DIR", help="keep every run's folder (summary.json, can.log) here")
     v.add_argument("--no-progress", action="store_true", help="no progress bar")
+    v.add_argument("--executor", choices=("process", "dask"), default="process",
+                   help="process: a pool on this machine (default); dask: Dask distributed on --scheduler")
+    v.add_argument("--scheduler", type=_scheduler, metavar="ADDRESS",
+                   help="with --executor dask: a running scheduler (tcp://host:8786), or local:N for N workers here")
     v.set_defaults(func=cmd_evaluate)
     e = sub.add_parser("emulate", help="the emulated plant alone on the configured buses, in real time")
     common(e)

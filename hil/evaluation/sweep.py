@@ -2,8 +2,12 @@
 cores, reduced to the metrics of hil.evaluation.metrics (per scenario and in aggregate), with
 the paper-style plots and an optional threshold sweep.
 
-Each scenario is one job in a worker process: a run against the emulated plant (its CAN
-log and summary in a temporary directory, or under --keep-runs), its plot if asked,
+Each scenario is one job in a worker, through a concurrent.futures executor: the local process pool (spawn), or
+Dask distributed (`executor="dask"`, a running scheduler's address or `local:N` for a cluster of N workers on this
+machine, its scheduler and dashboard on 127.0.0.1 only). A job carries its config and DBC as text, not paths, so
+that a worker on another machine runs it; identical jobs are never merged (Dask's pure=False); results come back as
+data, plots are drawn in the worker into --plots (a path every worker must see). A job is a run against the
+emulated plant (its CAN log and summary in a temporary directory, or under --keep-runs), its plot if asked,
 and, for the threshold sweep, a second run of the same scenario with the pipeline
 watching but never firing (T_h out of reach), so that the unmanaged dtau can be cut at
 any threshold afterwards (metrics.threshold_sweep). A scenario that fails is reported
@@ -12,6 +16,8 @@ with its error; the others go on.
 
 from __future__ import annotations
 
+import concurrent.futures
+import contextlib
 import json
 import multiprocessing
 import os
@@ -25,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from hil.config import ConfigError, load_config
+from hil.config import ConfigError, load_config, read_config_data
 from hil.evaluation import metrics
 from hil.evaluation.terms import windows_of, wrapped_difference
 from hil.scenario import Scenario, load_scenarios
@@ -43,12 +49,14 @@ RECORD_KEYS = ("scenario", "seed", "duration_s", "false_alarms", "collisions", "
 
 @dataclass(frozen=True)
 class Job:
-    config: str
+    config: str                          # the config's file name (in `files`), or a path when `files` is empty
     scenario: dict
     identifier: str | None = None        # manage with this one (None: the scenario's or the config's)
     plots: str | None = None             # directory for the run's PNG
     thresholds: tuple[float, ...] = ()   # the sweep's thresholds (empty: no sweep run)
     keep: str | None = None              # keep the run's directory here
+    files: tuple[tuple[str, str], ...] = ()   # (name, text): the config (extends merged) and its DBC, written by
+    #                                           the worker into a folder of its own
 
 
 def logged_frames(out_dir: Path, can_summary: dict) -> int:
@@ -69,9 +77,11 @@ def run_job(job: Job) -> dict:
 
     name = job.scenario.get("name", "?")
     try:
-        cfg = load_config(job.config)
-        sc = Scenario(**job.scenario)
         with tempfile.TemporaryDirectory() as tmp:
+            for file_name, text in job.files:
+                (Path(tmp) / file_name).write_text(text)
+            cfg = load_config(Path(tmp) / job.config if job.files else job.config)
+            sc = Scenario(**job.scenario)
             out_dir = Path(job.keep) / sc.name if job.keep else Path(tmp) / "run"
             out = run(cfg, sc, out_dir, rerun_mode="off", identifier=job.identifier)
             record = {k: out.summary[k] for k in RECORD_KEYS}
@@ -148,13 +158,61 @@ def off_track(p_true: np.ndarray, p_des: np.ndarray, angles_true: np.ndarray, an
     return (np.linalg.norm(p_true - p_des, axis=1) > OFF_TRACK_M) | (np.abs(dang).max(axis=1) > OFF_TRACK_RAD)
 
 
+def job_files(config: str | Path) -> tuple[str, tuple[tuple[str, str], ...]]:
+    """The config as a job carries it: its YAML with the extends chain merged and the DBC named by file name, and
+    the DBC's text: (config file name, ((name, text), ...)). ConfigError as load_config raises it."""
+    import yaml
+
+    cfg = load_config(config)
+    data = read_config_data(config)
+    dbc = Path(cfg.resolve(cfg.can.dbc))
+    data.setdefault("can", {})["dbc"] = dbc.name
+    return "config.yaml", (("config.yaml", yaml.safe_dump(data, sort_keys=False)), (dbc.name, dbc.read_text()))
+
+
+@contextlib.contextmanager
+def executor_for(kind: str, jobs: int, scheduler: str | None):
+    """A concurrent.futures executor and the number of jobs it runs at once: kind "process" (a spawn pool of `jobs`),
+    or "dask" on `scheduler` (an address, or "local:N": a LocalCluster of N single-threaded worker processes,
+    scheduler and dashboard on 127.0.0.1). ValueError for another kind or a malformed scheduler."""
+    if kind == "process":
+        # spawn: no fork of a parent holding numba's and osqp's state, the same on every OS.
+        with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as ex:
+            yield ex, jobs
+        return
+    if kind != "dask":
+        raise ValueError(f"unknown executor {kind!r}: process or dask")
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is None:
+        raise ValueError("--executor dask needs --scheduler ADDRESS or local:N")
+    cluster = None
+    if scheduler.startswith("local:"):
+        n = int(scheduler.removeprefix("local:") or 0)
+        if n < 1:
+            raise ValueError(f"--scheduler {scheduler}: local:N with N >= 1 workers")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address="127.0.0.1:0")
+        address = cluster.scheduler_address
+    else:
+        address = scheduler
+    client = Client(address)
+    try:
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        yield client.get_executor(pure=False), workers
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def default_jobs() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
 def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "all", jobs: int | None = None,
              plots: Path | None = None, thresholds: Sequence[float] = (), keep: Path | None = None,
-             progress: bool = True) -> dict:
+             progress: bool = True, executor: str = "process", scheduler: str | None = None) -> dict:
     from hil.safety.identification import IDENTIFIERS
 
     cfg = load_config(config)
@@ -173,21 +231,25 @@ def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "
             d.mkdir(parents=True, exist_ok=True)
     # Longest first: the pool's last jobs are then short ones.
     order = sorted(scenarios, key=lambda s: -s.duration)
-    work = [Job(str(Path(config).resolve()), s.model_dump(), None if identifier == "all" else identifier,
-                str(plots) if plots else None, tuple(thresholds), str(keep) if keep else None) for s in order]
+    name, files = job_files(config)
+    work = [Job(name, s.model_dump(), None if identifier == "all" else identifier, str(plots) if plots else None,
+                tuple(thresholds), str(keep) if keep else None, files) for s in order]
     jobs = jobs or default_jobs()
     t0 = time.perf_counter()
     results: list[dict] = []
     bar = tqdm(total=len(work), desc="scenarios", unit="run", disable=not progress)
-    if jobs == 1:
+    if jobs == 1 and executor == "process":
         for j in work:
             results.append(run_job(j))
             bar.update()
     else:
-        # spawn: no fork of a parent holding numba's and osqp's state, the same on every OS.
-        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
-            for r in pool.imap_unordered(run_job, work):
-                results.append(r)
+        with executor_for(executor, jobs, scheduler) as (ex, jobs):
+            futures = {ex.submit(run_job, j): j.scenario.get("name", "?") for j in work}
+            for f in concurrent.futures.as_completed(futures):
+                try:
+                    results.append(f.result())
+                except Exception as exc:          # the worker itself failed (killed, lost): named, the rest go on
+                    results.append({"scenario": futures[f], "error": f"{type(exc).__name__}: {exc}"})
                 bar.update()
     bar.close()
     wall = time.perf_counter() - t0
