@@ -10,6 +10,7 @@ import pytest
 
 from hil.config import load_config
 from hil.drivers.inprocess import InProcessBus
+from hil.evaluation.summary import TIMING_KEYS
 from hil.run import run
 from hil.scenario import Collision, Scenario
 
@@ -59,8 +60,11 @@ def test_a_lock_step_run_is_the_same_over_the_virtual_bus(tmp_path):
         cfg = base.model_copy(update={"can": base.can.model_copy(update={"channels": chans})})
         run(cfg, sc, tmp_path / interface, rerun_mode="off")
         s = json.loads((tmp_path / interface / "summary.json").read_text())
-        outs[interface] = ({k: v for k, v in s.items() if k not in ("wall_s", "realtime_factor", "timing")},
-                           (tmp_path / interface / "can.log").read_text())
+        # The log's stamps are absolute (the run's start plus its time, to 1 us): compared in run time.
+        with can.LogReader(str(tmp_path / interface / "can.log")) as reader:
+            frames = [(round(m.timestamp - s["started_unix_s"], 4), m.arbitration_id, bytes(m.data), m.channel,
+                       m.is_rx) for m in reader]
+        outs[interface] = ({k: v for k, v in s.items() if k not in TIMING_KEYS}, frames)
     assert outs["inprocess"][0] == outs["virtual"][0]
     assert outs["inprocess"][0]["events"], "the press was detected: the comparison covers the pipeline"
-    assert outs["inprocess"][1] == outs["virtual"][1]
+    assert len(outs["inprocess"][1]) > 4000 and outs["inprocess"][1] == outs["virtual"][1]
