@@ -57,6 +57,9 @@ _duration = _checked(float, "a number of seconds", " s", lambda v: 0.0 < v <= MA
                      f"must be above 0 and at most {MAX_DURATION_S:g} s (a week)")
 _rate = _checked(float, "a rate in Hz", " Hz", lambda v: 1.0 <= v <= 20000.0, "must be from 1 to 20000 Hz")
 _jobs = _checked(int, "a whole number", "", lambda v: v >= 1, "at least 1 worker")
+_jog_mm = _checked(float, "a length in mm", " mm", lambda v: v != 0 and abs(v) <= 1000.0, "not 0, at most 1000 mm")
+_jog_speed = _checked(float, "a speed in mm/s", " mm/s", lambda v: 0.0 < v <= 100.0, "above 0, at most 100 mm/s")
+_tension = _checked(float, "a tension in N", " N", lambda v: 0.0 < v <= 1e4, "above 0, at most 10000 N")
 
 
 def _scheduler(text: str) -> str:
@@ -339,16 +342,15 @@ def cmd_bus_load(args: argparse.Namespace) -> int:
 
 def cmd_jog(args: argparse.Namespace) -> int:
     """One drum moved slowly on its own, for bring-up."""
-    from hil.jog_cmd import format_jog, jog
+    from hil.jog_cmd import check_jog, format_jog, jog
 
     cfg = load_config(args.config)
     scenario = _scenario(args, cfg)
     out = Path(args.out) if args.out else Path("runs") / f"jog-{args.cable}"
-    try:
-        report = jog(cfg, scenario, args.cable, args.mm, args.speed, out, args.tension_max, args.plant)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
+    if (bad := check_jog(cfg, args.cable)) is not None:
+        print(f"error: {bad}", file=sys.stderr)
         return 2
+    report = jog(cfg, scenario, args.cable, args.mm, args.speed, out, args.tension_max, args.plant)
     print(json.dumps(report) if args.json else format_jog(report))
     return 0 if report["supervisor_mode"] == "running" else 3
 
@@ -484,9 +486,9 @@ def parser() -> argparse.ArgumentParser:
                                    "tension limit: what its encoder and dynamometer saw (bring-up)")
     common(j)
     j.add_argument("cable", type=int, metavar="CABLE", help="the cable, 1..m")
-    j.add_argument("mm", type=float, metavar="MM", help="mm to pay out (> 0) or wind in (< 0)")
-    j.add_argument("--speed", type=float, default=2.0, metavar="MM_S", help="mm/s (default 2)")
-    j.add_argument("--tension-max", type=float, metavar="N", help="stop winding in past this (default tension.max)")
+    j.add_argument("mm", type=_jog_mm, metavar="MM", help="mm to pay out (> 0) or wind in (< 0), at most 1000")
+    j.add_argument("--speed", type=_jog_speed, default=2.0, metavar="MM_S", help="mm/s, above 0, at most 100 (2)")
+    j.add_argument("--tension-max", type=_tension, metavar="N", help="stop winding in past this (default tension.max)")
     j.add_argument("--plant", choices=("inline", "none"), default="inline",
                    help="inline: the emulated plant, lock-step (default); none: the rig, real time")
     j.add_argument("--out", metavar="DIR", help="the run's folder (default runs/jog-CABLE)")

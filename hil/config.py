@@ -267,8 +267,9 @@ class Realtime(Strict):
     rt_time_limit_s: Annotated[float, Field(gt=0.01, le=10.0)] = 0.5
     missed_deadlines_to_stop: Annotated[int, Field(ge=2, le=1000)] = 100   # in a row: protective stop
     spin_us: Annotated[float, Field(ge=0.0, le=500.0)] = 200.0   # the real-time clock spins this long before a tick
-    # us: the CPUs' wake-up latency asked of the kernel (PM QoS, /dev/cpu_dma_latency) while `--rt` holds: 0 keeps an
-    # idle CPU polling rather than halting, so a loop that sleeps between ticks wakes to warm caches; None: not asked
+    # us: the loop CPU's wake-up latency asked of the kernel while `--rt` holds (its PM QoS in sysfs; else
+    # /dev/cpu_dma_latency): 0 keeps it polling when idle rather than halting, so a loop that sleeps between ticks
+    # comes back fast; None: not asked
     idle_latency_us: Annotated[int, Field(ge=0, le=100000)] | None = 0
 
 

@@ -20,17 +20,22 @@ from hil.scenario import Scenario
 HOLD_S = 0.5     # s: the drum held at its offset after the move, before the run ends
 
 
+def check_jog(cfg: Config, cable: int) -> str | None:
+    """Why cable (1..m) cannot be jogged on this robot, in one line, or None."""
+    m = len(cfg.robot.exit_points)
+    return None if 1 <= cable <= m else f"cable {cable}: the robot has cables 1..{m}"
+
+
 def jog(cfg: Config, scenario: Scenario, cable: int, mm: float, speed_mm_s: float, out_dir: Path,
         tension_max: float | None = None, plant: str = "inline") -> dict:
     """Move cable (1..m) by mm at speed_mm_s; the report: commanded and measured travel (mm, the encoder's angle
     times the drum radius), the cable's tension before and after (N), the largest change of another cable's (N),
-    why the move ended (reached, or a tension limit), and the run's folder. ValueError for a cable out of range, a
-    zero length or a speed not above 0."""
-    m = len(cfg.robot.exit_points)
-    if not 1 <= cable <= m:
-        raise ValueError(f"cable {cable}: the robot has cables 1..{m}")
-    if mm == 0 or speed_mm_s <= 0:
-        raise ValueError("jog: a length other than 0 mm and a speed above 0 mm/s")
+    why the move ended (reached, or a tension limit), and the run's folder. ValueError for what check_jog refuses, or
+    a length that is 0 or not finite or a speed not above 0."""
+    if (bad := check_jog(cfg, cable)) is not None:
+        raise ValueError(bad)
+    if not (np.isfinite(mm) and mm != 0 and np.isfinite(speed_mm_s) and speed_mm_s > 0):
+        raise ValueError("jog: a finite length other than 0 mm and a finite speed above 0 mm/s")
     move = Jog(cable - 1, mm * 1e-3, speed_mm_s * 1e-3, cfg.tension.min,
                cfg.tension.max if tension_max is None else tension_max)
     duration = abs(mm) / speed_mm_s + HOLD_S + 0.1

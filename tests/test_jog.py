@@ -34,8 +34,14 @@ def test_winding_in_stops_at_the_tension_limit(capsys, tmp_path):
 
 
 @pytest.mark.parametrize(("args", "message"), [(["9", "5"], "cable 9: the robot has cables 1..8"),
-                                                (["2", "0"], "a length other than 0 mm")])
+                                                (["2", "0"], "0 mm: not 0, at most 1000 mm"),
+                                                (["2", "nan"], "nan mm: not 0, at most 1000 mm"),
+                                                (["2", "5", "--speed", "-1"], "-1 mm/s: above 0")])
 def test_a_bad_jog_is_one_line(capsys, tmp_path, args, message):
-    assert main(["jog", *args, "--out", str(tmp_path / "j")]) == 2
+    try:
+        code = main(["jog", *args, "--out", str(tmp_path / "j")])
+    except SystemExit as e:                            # argparse's one line exits 2 itself
+        code = e.code
+    assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]

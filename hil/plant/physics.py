@@ -167,14 +167,7 @@ class Plant:
         scratch = PlantState(s.t, s.position.copy(), s.rot.copy(), s.velocity.copy(), s.omega.copy(), s.q.copy(),
                              s.qd.copy())
         self._substep(scratch)
-        rob = self.robot
-        kernel.advance_free(
-            1, rob.swivel_points, rob.swivel_axes, rob.pulley_radius, rob.post_length, rob.anchors, rob.drum_radius,
-            rob.stiffness, rob.l_ref, self.damping_time, self.hand_k, self.hand_c, self.h, _ZERO3, rob.mass,
-            rob.gravity, self.comm_weight, self.hang_point, self.inertia_body, self.inertia_body_inv, self.eta,
-            self.eta_back, self.torque, rob.winch_inertia, rob.friction_coulomb, rob.friction_viscous,
-            scratch.position, scratch.rot, scratch.velocity, scratch.omega, scratch.q, scratch.qd, self._tau.copy(),
-            self._pull.copy(), self._lever.copy())
+        self._advance_free(scratch, 1, self._tau.copy(), self._pull.copy(), self._lever.copy())
 
     # -- one substep ----------------------------------------------------------------
 
@@ -219,8 +212,22 @@ class Plant:
             self.truth.contact_force, self.truth.contact_cable = force, contact.collision.cable
             self.truth.contact_point, self.truth.contact_dir = np.array([bx, by, bz]), contact.direction
         else:
-            self.truth.contact_force, self.truth.contact_cable = 0.0, 0
-            self.truth.contact_point = self.truth.contact_dir = None
+            self._no_contact()
+
+    def _no_contact(self) -> None:
+        self.truth.contact_force, self.truth.contact_cable = 0.0, 0
+        self.truth.contact_point = self.truth.contact_dir = None
+
+    def _advance_free(self, s: PlantState, n_sub: int, tau: np.ndarray, pull: np.ndarray, lever: np.ndarray) -> None:
+        """n_sub substeps of s with no hand (kernel.advance_free), the tensions, pulls and levers into tau, pull,
+        lever."""
+        rob = self.robot
+        kernel.advance_free(
+            n_sub, rob.swivel_points, rob.swivel_axes, rob.pulley_radius, rob.post_length, rob.anchors,
+            rob.drum_radius, rob.stiffness, rob.l_ref, self.damping_time, self.hand_k, self.hand_c, self.h, _ZERO3,
+            rob.mass, rob.gravity, self.comm_weight, self.hang_point, self.inertia_body, self.inertia_body_inv,
+            self.eta, self.eta_back, self.torque, rob.winch_inertia, rob.friction_coulomb, rob.friction_viscous,
+            s.position, s.rot, s.velocity, s.omega, s.q, s.qd, tau, pull, lever)
 
     def _substep(self, s: PlantState) -> None:
         rob = self.robot
@@ -244,20 +251,12 @@ class Plant:
             for _ in range(self.substeps):
                 self._substep(s)
         else:
-            rob = self.robot
-            kernel.advance_free(
-                self.substeps, rob.swivel_points, rob.swivel_axes, rob.pulley_radius, rob.post_length, rob.anchors,
-                rob.drum_radius, rob.stiffness, rob.l_ref, self.damping_time, self.hand_k, self.hand_c, self.h,
-                _ZERO3, rob.mass, rob.gravity, self.comm_weight, self.hang_point, self.inertia_body,
-                self.inertia_body_inv, self.eta, self.eta_back, self.torque, rob.winch_inertia, rob.friction_coulomb,
-                rob.friction_viscous, s.position, s.rot, s.velocity, s.omega, s.q, s.qd, self._tau, self._pull,
-                self._lever)
+            self._advance_free(s, self.substeps, self._tau, self._pull, self._lever)
             for _ in range(self.substeps):
                 s.t += self.h
             s.t = round(s.t / self.dt) * self.dt   # no drift of the clock
             self.truth.tension = self._tau.copy()
-            self.truth.contact_force, self.truth.contact_cable = 0.0, 0
-            self.truth.contact_point = self.truth.contact_dir = None
+            self._no_contact()
             return
         s.t = round(s.t / self.dt) * self.dt       # no drift of the clock
         self._tension(s)

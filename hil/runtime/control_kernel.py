@@ -223,6 +223,15 @@ def tension_split(w, w_ext, tau_min, tau_max, prev, has_prev, tau_p, basis):
 
 
 @njit(cache=True)
+def _within(a0, a1, b, m, x0, x1, tol):
+    """(x0, x1) meets the first m half-planes a0 x0 + a1 x1 <= b + tol."""
+    for j in range(m):  # noqa: SIM110 (a loop numba compiles to a loop)
+        if a0[j] * x0 + a1[j] * x1 > b[j] + tol:
+            return False
+    return True
+
+
+@njit(cache=True)
 def min_norm_2d(basis, lo, hi, tol, lam):
     """argmin ||lam|| s.t. lo <= basis @ lam <= hi (basis (n, 2), N), into lam (2,); False when no lam is
     feasible (within tol). The feasible set is a convex polygon: the optimum is the origin, the origin's projection
@@ -253,12 +262,7 @@ def min_norm_2d(basis, lo, hi, tol, lam):
         norm = c0 * c0 + c1 * c1
         if norm >= best:
             continue
-        ok = True
-        for j in range(m):
-            if a0[j] * c0 + a1[j] * c1 > b[j] + tol:
-                ok = False
-                break
-        if ok:
+        if _within(a0, a1, b, m, c0, c1, tol):
             best, x0, x1 = norm, c0, c1
             if k < 0:
                 lam[0] = 0.0
@@ -274,12 +278,7 @@ def min_norm_2d(basis, lo, hi, tol, lam):
             norm = c0 * c0 + c1 * c1
             if norm >= best:
                 continue
-            ok = True
-            for j in range(m):
-                if a0[j] * c0 + a1[j] * c1 > b[j] + tol:
-                    ok = False
-                    break
-            if ok:
+            if _within(a0, a1, b, m, c0, c1, tol):
                 best, x0, x1 = norm, c0, c1
     lam[0] = x0
     lam[1] = x1
@@ -320,12 +319,7 @@ def least_vertex_2d(basis, tau_p, tau_min, tau_max, lowered, tol, lam):
             value = c0 * x0 + c1 * x1
             if value >= best:
                 continue
-            ok = True
-            for j in range(m):
-                if a0[j] * x0 + a1[j] * x1 > b[j] + tol:
-                    ok = False
-                    break
-            if ok:
+            if _within(a0, a1, b, m, x0, x1, tol):
                 best, found = value, True
                 lam[0] = x0
                 lam[1] = x1
