@@ -27,7 +27,7 @@ import numpy as np
 
 from .errors import LayoutError
 
-_CABLE_SIGNAL = re.compile(r"^(TORQUE|ENCODER|TENSION)_([1-8])$")
+_CABLE_SIGNAL = re.compile(r"^(TORQUE|ENCODER|TENSION)_([1-9][0-9]?)$")    # cables 1..99
 _E2E_SIGNAL = re.compile(r"^[A-Z0-9_]*_(COUNTER|CRC)$")
 
 
@@ -237,6 +237,11 @@ class Layout:
     channel_of: dict[int, str]                 # frame id -> channel name
     database: cantools.database.can.Database
 
+    @property
+    def n_cables(self) -> int:
+        """m: the cables the layout carries (load_layout checked each kind carries 1..m once each)."""
+        return sum(len(c.cables) for c in self.of_kind("TORQUE"))
+
     def by_name(self, name: str) -> MessageCodec:
         for m in self.messages.values():
             if m.name == name:
@@ -247,8 +252,9 @@ class Layout:
         return [m for m in self.messages.values() if m.kind == kind]
 
 
-def load_layout(dbc: str | Path, channel_messages: dict[str, list[str]]) -> Layout:
-    """Compile a DBC and check that the channels carry each cable signal exactly once.
+def load_layout(dbc: str | Path, channel_messages: dict[str, list[str]], n_cables: int | None = None) -> Layout:
+    """Compile a DBC and check that the channels carry each cable signal (TORQUE_i, ENCODER_i, TENSION_i) of
+    cables 1..m exactly once, m = n_cables (None: as many as the torque signals).
 
     Raises LayoutError (file, key, reason) for a DBC that is missing, unreadable or not a DBC, a
     message the channels name that it lacks, or cable signals not carried exactly once."""
@@ -273,9 +279,11 @@ def load_layout(dbc: str | Path, channel_messages: dict[str, list[str]]) -> Layo
                 raise LayoutError(path, name, str(e)) from None
             messages[codec.frame_id] = codec
             channel_of[codec.frame_id] = channel
+    m = sum(len(c.cables) for c in messages.values() if c.kind == "TORQUE")
     for kind in ("TORQUE", "ENCODER", "TENSION"):
-        cables = sorted(c for m in messages.values() if m.kind == kind for c in m.cables)
-        if cables != list(range(8)):
+        cables = sorted(c for msg in messages.values() if msg.kind == kind for c in msg.cables)
+        if cables != list(range(m)) or (n_cables is not None and m != n_cables):
+            want = n_cables if n_cables is not None else m
             raise LayoutError(path, "channels", f"the channels carry {kind} for cables {[c + 1 for c in cables]}, "
-                                                "need 1..8 once each")
+                                                f"need 1..{want} once each")
     return Layout(messages, channel_of, db)

@@ -17,7 +17,7 @@ turns into a protective stop.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import can
 import numpy as np
@@ -25,8 +25,10 @@ import numpy as np
 from .canlog import CanLog
 from .codec import FrameError, Layout, MessageCodec
 
-N = 8
 DRIVES_TIMED_OUT = 1         # PLANT_FLAGS bit 0: a drive heard no torque frame within its timeout (and holds at zero)
+DRIVES_HOLDING = 2           # PLANT_FLAGS bit 1: the drives are in their holding state (asked by HOLD_STATE)
+HOLD_STATE = 3               # SUP_STATE: the supervisor's end-of-run command, drives to their holding state (zero
+#                              torque, brake; torque frames ignored until SUP_STATE says running, 0, again)
 MAX_FRAMES_PER_READ = 256     # a read takes at most this many frames (about 30 ticks' worth); the rest waits
 MAX_COUNTER_STEP = 3          # an E2E frame's counter may run 1..3 ahead of the last one taken (2 frames lost)
 
@@ -55,8 +57,13 @@ class FrameCounters:
 class Latest:
     """Latest decoded value per cable and when it came (the loop's clock), NaN/-inf before any."""
 
-    value: np.ndarray = field(default_factory=lambda: np.full(N, np.nan))
-    stamp: np.ndarray = field(default_factory=lambda: np.full(N, -np.inf))
+    value: np.ndarray     # (m,)
+    stamp: np.ndarray     # (m,) s
+
+    @classmethod
+    def empty(cls, m: int, value: float = np.nan) -> Latest:
+        """Nothing heard yet from m cables (each value `value`)."""
+        return cls(np.full(m, value), np.full(m, -np.inf))
 
     def age(self, now: float) -> np.ndarray:
         return now - self.stamp
@@ -82,10 +89,16 @@ class SensorChecks:
 class Rejections:
     """Rejected values per sensor kind and cable; `run` is the current run of rejections in a row."""
 
-    count: dict[str, np.ndarray] = field(default_factory=lambda: {k: np.zeros(N, int) for k in SENSORS})
-    run: dict[str, np.ndarray] = field(default_factory=lambda: {k: np.zeros(N, int) for k in SENSORS})
-    reason: dict[str, list[str]] = field(default_factory=lambda: {k: [""] * N for k in SENSORS})
+    count: dict[str, np.ndarray]      # (m,) per sensor kind
+    run: dict[str, np.ndarray]        # (m,) per sensor kind
+    reason: dict[str, list[str]]      # m strings per sensor kind
     in_run: bool = False              # some sensor's latest value was rejected (its run is not zero)
+
+    @classmethod
+    def none(cls, m: int) -> Rejections:
+        """No rejection yet on m cables."""
+        return cls({k: np.zeros(m, int) for k in SENSORS}, {k: np.zeros(m, int) for k in SENSORS},
+                   {k: [""] * m for k in SENSORS})
 
     def mark(self, kind: str, cables: np.ndarray, bad: np.ndarray, why: list[str]) -> None:
         if not bad.any():                 # the 1 kHz case: no Python loop, no strings
@@ -249,11 +262,12 @@ class SupervisorEndpoint(Endpoint):
     def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None,
                  rate_hz: float = 1000.0, checks: SensorChecks | None = None):
         super().__init__(layout, buses, log, rate_hz)
-        self.encoder, self.tension = Latest(), Latest()
+        m = layout.n_cables
+        self.encoder, self.tension = Latest.empty(m), Latest.empty(m)
         self.checks = checks or SensorChecks()
-        self.rejections = Rejections()
-        self._same = np.zeros(N, int)
-        self._last_tension = np.full(N, np.nan)
+        self.rejections = Rejections.none(m)
+        self._same = np.zeros(m, int)
+        self._last_tension = np.full(m, np.nan)
         self.sensed_since_status: int | None = None   # reads with sensor frames since the last status frame
         self.plant_flags = 0                           # PLANT_FLAGS of the last status frame (bit 0: drives timed out)
         # The safety controller's ESTOP_STATUS (absent from the layout: no e-stop input): the button, and when its
@@ -267,7 +281,7 @@ class SupervisorEndpoint(Endpoint):
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
         self._tx_ids = frozenset(c.frame_id for c in (*self._torque, *([self._status] if self._status else [])))
         # One tick's values per sensor kind before they are checked: plain lists (cheaper than numpy per frame).
-        self._batch = {kind: ([0.0] * N, [False] * N) for kind in ("ENCODER", "TENSION")}
+        self._batch = {kind: ([0.0] * m, [False] * m) for kind in ("ENCODER", "TENSION")}
 
     def read(self, now: float) -> None:
         """Every waiting frame: the encoder and dynamometer values checked and kept (`encoder`, `tension`).
@@ -332,6 +346,16 @@ class SupervisorEndpoint(Endpoint):
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, state], float), now)
 
+    def write_hold(self, now: float, tick: int) -> bool:
+        """Zero torque frames, then SUPERVISOR_STATUS with HOLD_STATE at once: the drives to their holding state.
+        False (only the zero torques sent) without SUPERVISOR_STATUS in the layout."""
+        for codec in self._torque:
+            self._send(codec, np.zeros(len(codec.cables)), now)
+        if self._status is None:
+            return False
+        self._send(self._status, np.array([tick, HOLD_STATE], float), now)
+        return True
+
 
 class PlantEndpoint(Endpoint):
     """Reads motor torques, writes encoders, dynamometers and the plant heartbeat."""
@@ -339,7 +363,8 @@ class PlantEndpoint(Endpoint):
     def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None,
                  rate_hz: float = 1000.0):
         super().__init__(layout, buses, log, rate_hz)
-        self.torque = Latest(value=np.zeros(N))
+        self.torque = Latest.empty(layout.n_cables, value=0.0)
+        self.supervisor_state: int | None = None       # SUP_STATE of the supervisor's last status frame
         self._encoder = layout.of_kind("ENCODER")
         self._tension = layout.of_kind("TENSION")
         self._cables = {m.frame_id: np.array(m.cables, int) for m in layout.of_kind("TORQUE")}
@@ -351,9 +376,12 @@ class PlantEndpoint(Endpoint):
                                                       *([self._estop] if self._estop else [])))
 
     def read(self, now: float) -> None:
+        """Every waiting frame: the torques kept (`torque`), the supervisor's state from its status frame."""
         for codec, values in self._drain(now):
             if codec.kind == "TORQUE":
                 self.torque.update(self._cables[codec.frame_id], np.asarray(values), now)
+            elif codec.name == "SUPERVISOR_STATUS":
+                self.supervisor_state = int(values[1])
 
     def write(self, q: np.ndarray, tau: np.ndarray, now: float, tick: int, flags: int = 0) -> None:
         """A frame is sent when every value it carries exists (NaN: a dropped sensor, hil.faults)."""

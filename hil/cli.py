@@ -93,7 +93,7 @@ def _named_scenario(args: argparse.Namespace, cfg) -> Scenario:
     if args.scenario is None:
         return default_scenario(args.duration or sum(cfg.trajectory.durations))
     args.scenario = str(packaged(args.scenario, DATA / "scenarios"))
-    scenarios = load_scenarios(args.scenario)
+    scenarios = load_scenarios(args.scenario, cfg.n_cables)
     if not scenarios:
         raise ConfigError(args.scenario, "(top level)", "no scenario in the file")
     if args.name:

@@ -18,7 +18,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from hil.drivers.config import Channel, Checks
 from hil.errors import ConfigError
 
-N_CABLES = 8
+MIN_CABLES = 7       # a 6-DoF robot fully constrained by cables needs at least m = 7 (n + 1)
+MAX_CABLES = 32
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -31,11 +32,17 @@ class Strict(BaseModel):
 
 
 def _cable_map(value: dict) -> dict:
+    """A mapping of cable number 1..m (MIN_CABLES <= m <= MAX_CABLES) to [x, y, z]; ValueError otherwise."""
     if not isinstance(value, dict):
-        raise ValueError("must be a mapping of cable number 1..8 to [x, y, z]")
-    keys = sorted(int(k) for k in value)
-    if keys != list(range(1, N_CABLES + 1)):
-        raise ValueError(f"must name cables 1..{N_CABLES} exactly once, got {keys}")
+        raise ValueError("must be a mapping of cable number 1..m to [x, y, z]")
+    try:
+        keys = sorted(int(k) for k in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"cable numbers must be integers, got {sorted(map(str, value))}") from None
+    if keys != list(range(1, len(keys) + 1)):
+        raise ValueError(f"must name cables 1..m once each, got {keys}")
+    if not MIN_CABLES <= len(keys) <= MAX_CABLES:
+        raise ValueError(f"a 6-DoF robot needs {MIN_CABLES} to {MAX_CABLES} cables, got {len(keys)}")
     return {int(k): v for k, v in value.items()}
 
 
@@ -67,6 +74,18 @@ class Robot(Strict):
     platform_inertia_diag: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)]
 
     _cables = field_validator("exit_points", "platform_anchors", mode="before")(_cable_map)
+
+    @model_validator(mode="after")
+    def _same_cables(self) -> Robot:
+        if sorted(self.exit_points) != sorted(self.platform_anchors):
+            raise ValueError(f"exit_points name cables 1..{len(self.exit_points)}, platform_anchors "
+                             f"1..{len(self.platform_anchors)}: give both for every cable")
+        return self
+
+    @property
+    def n_cables(self) -> int:
+        """m, the cable count: cables are 1..m in configs, scenarios, events and logs, 0..m-1 in arrays."""
+        return len(self.exit_points)
 
     @field_validator("exit_points")
     @classmethod
@@ -129,7 +148,8 @@ class Control(Strict):
     integral_limit: PositiveFloat
     qp_failures_to_stop: Annotated[int, Field(ge=1, le=10000)] = 20   # in a row, outside management: protective stop
     soft_start_s: Annotated[float, Field(gt=0, le=30.0, allow_inf_nan=False)] = 1.0   # after a reset: measured -> own
-    # The QP of eqs. (5)-(6): exact (the 2-D null space of 8 cables and 6 DOF, compiled) or osqp (hil.runtime.tension)
+    # The QP of eqs. (5)-(6): exact (the 2-D null space of 8 cables and 6 DOF, compiled; osqp for another cable
+    # count) or osqp (hil.runtime.tension)
     tension_solver: Literal["exact", "osqp"] = "exact"
 
     @model_validator(mode="after")
@@ -306,10 +326,12 @@ class Startup(Strict):
 class Shutdown(Strict):
     """How a run ends: with `rest`, the trajectory brought to rest (the pause ramp, safety.pause_duration) so that the
     platform is at rest hold_s before the run's end, and held there (a rig's; off for the emulated CRAFT, whose
-    scenarios end where their durations say)."""
+    scenarios end where their durations say). With `hold_drives`, after the last tick: zero torque frames and the
+    status frame's HOLD_STATE, the drives to their holding state (hil.drivers.endpoints)."""
 
     rest: bool = False
     hold_s: Annotated[float, Field(ge=0, le=60.0, allow_inf_nan=False)] = 0.5
+    hold_drives: bool = True
 
 
 class Config(Strict):
@@ -331,10 +353,9 @@ class Config(Strict):
 
     @model_validator(mode="after")
     def _cross(self) -> Config:
-        offsets = self.winch.encoder_offsets
-        if offsets is not None and len(offsets) != N_CABLES:
-            raise ValueError(f"winch.encoder_offsets must give {N_CABLES} values (cables 1..{N_CABLES}), "
-                             f"not {len(offsets)}")
+        offsets, m = self.winch.encoder_offsets, self.n_cables
+        if offsets is not None and len(offsets) != m:
+            raise ValueError(f"winch.encoder_offsets must give {m} values (cables 1..{m}), not {len(offsets)}")
         if self.winch.torque_max <= self.winch.drum_radius * self.tension.max:
             raise ValueError(
                 "winch.torque_max must exceed drum_radius * tension.max, or tau_max cannot be held"
@@ -344,6 +365,11 @@ class Config(Strict):
     @property
     def period(self) -> float:
         return 1.0 / self.control.rate_hz
+
+    @property
+    def n_cables(self) -> int:
+        """m, the robot's cable count (robot.exit_points)."""
+        return self.robot.n_cables
 
     def resolve(self, relative: str) -> Path:
         """A path named in the config, relative to the config file."""
@@ -438,8 +464,13 @@ def load_config(path: str | Path = DEFAULT_CONFIG, overrides: dict | None = None
         raise ConfigError(path, "(top level)", str(e)) from None
 
 
+WHOLE_MAPS = ("exit_points", "platform_anchors")   # per-cable maps a variant replaces whole (its own cable count)
+
+
 def _merge(base: dict, extra: dict) -> dict:
+    """`extra` over `base`, mapping by mapping; lists, scalars and the WHOLE_MAPS replace what they meet."""
     out = dict(base)
     for k, v in extra.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        nested = isinstance(v, dict) and isinstance(out.get(k), dict) and k not in WHOLE_MAPS
+        out[k] = _merge(out[k], v) if nested else v
     return out

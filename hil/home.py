@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from hil.config import N_CABLES, Config
+from hil.config import Config
 from hil.drivers.bus import open_buses
 from hil.drivers.endpoints import SupervisorEndpoint
 from hil.errors import RunError
@@ -41,7 +41,7 @@ def read_sensors(cfg: Config, scenario: Scenario, plant: str) -> tuple[np.ndarra
     peer, plant_buses = emulated_plant(cfg, scenario, layout) if plant == "inline" else (None, [])
     endpoint = SupervisorEndpoint(layout, buses, None, rate)
     wanted, limit = max(1, round(cfg.startup.home_s * rate)), round(cfg.can.startup_timeout_s * rate)
-    offsets = np.array(cfg.winch.encoder_offsets or np.zeros(N_CABLES), float)     # rad, taken off every reading
+    offsets = np.array(cfg.winch.encoder_offsets or np.zeros(cfg.n_cables), float)     # rad, taken off every reading
     qs, taus = [], []
     try:
         if peer is not None:
@@ -116,5 +116,5 @@ def format_home(h: dict, cfg: Config) -> str:
              f"{cfg.startup.pose_tolerance_mm:g} mm or {cfg.startup.pose_tolerance_deg:g} deg)"]
     if "encoder_offsets_rad" in h:
         lines += ["  calibrated at the trajectory's first pose: put in the config",
-                  f"    winch:\n      encoder_offsets: {h['encoder_offsets_rad']}   # rad, cables 1..8"]
+                  f"    winch:\n      encoder_offsets: {h['encoder_offsets_rad']}   # rad, cables 1..{cfg.n_cables}"]
     return "\n".join(lines)

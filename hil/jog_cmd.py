@@ -22,7 +22,7 @@ HOLD_S = 0.5     # s: the drum held at its offset after the move, before the run
 
 def check_jog(cfg: Config, cable: int) -> str | None:
     """Why cable (1..m) cannot be jogged on this robot, in one line, or None."""
-    m = len(cfg.robot.exit_points)
+    m = cfg.n_cables
     return None if 1 <= cable <= m else f"cable {cable}: the robot has cables 1..{m}"
 
 

@@ -45,7 +45,7 @@ from hil.runtime.loop import LoopResult, run_loop
 from hil.runtime.model import build_robot
 from hil.runtime.supervisor import Supervisor
 from hil.runtime.trajectory import QuinticTrajectory, SampledTrajectory
-from hil.scenario import Scenario
+from hil.scenario import Scenario, for_robot
 from hil.telemetry.flusher import TelemetryProcess
 from hil.telemetry.server import SERVE_GRPC_PORT, SERVE_WEB_PORT, start_server, stop_server
 from hil.trajectory_file import load_trajectory
@@ -60,7 +60,7 @@ class RunOutput:
 
 
 def layout_of(cfg: Config):
-    return load_layout(cfg.resolve(cfg.can.dbc), {ch.name: ch.messages for ch in cfg.can.channels})
+    return load_layout(cfg.resolve(cfg.can.dbc), {ch.name: ch.messages for ch in cfg.can.channels}, cfg.n_cables)
 
 
 def trajectory_of(cfg: Config, scenario: Scenario) -> QuinticTrajectory | SampledTrajectory:
@@ -189,6 +189,9 @@ class PlantProcess:
         return json.loads(lines[-1]) if lines else {}
 
 
+HOLD_SETTLE_S = 0.02      # s: given to the plant process after the hold command, before it is told to stop
+
+
 def _end_with_parent() -> None:
     """In the plant process, before it runs: SIGTERM when the process that started it dies (no orphan plant
     left publishing on the bus)."""
@@ -246,9 +249,10 @@ def emulated_plant(cfg: Config, scenario: Scenario, layout) -> tuple[EmulatedPla
 def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = False,
                   wait_for_supervisor: bool = False, truth: Path | None = None) -> dict:
     """`hil emulate`: the plant on the configured buses in real time until its duration or SIGINT / SIGTERM."""
+    scenario = for_robot(scenario, cfg.n_cables)
     plant, buses = emulated_plant(cfg, scenario, layout_of(cfg))
     n = round(duration * cfg.control.rate_hz)
-    log = TruthLog(n) if truth else None
+    log = TruthLog(n, cfg.n_cables) if truth else None
     state = None
     if rt:
         settings = cfg.realtime.model_copy(update={"cpu": cfg.realtime.plant_cpu,
@@ -300,6 +304,7 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     rt: real-time scheduling for the loop (hil.runtime.realtime; RealtimeError if refused).
     `on_start` is called once everything is built, just before the first tick; `jog` (hil jog) moves one drum on
     its own instead of the trajectory."""
+    scenario = for_robot(scenario, cfg.n_cables)
     cfg = with_scenario_safety(cfg, scenario, identifier)
     if plant == "process":
         cfg = private_buses(cfg)
@@ -333,7 +338,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     rate = cfg.control.rate_hz
     n_ticks = round(duration * rate)
     realtime_clock = clock == "realtime"
-    rec = Recorder(max(2, round(cfg.record.ring_s * rate)), shared=rerun_mode != "off" or realtime_clock)
+    rec = Recorder(max(2, round(cfg.record.ring_s * rate)), cfg.n_cables, shared=rerun_mode != "off" or realtime_clock)
     # The whole run's figures as the chunks go by; with the plant's truth in another process they come after it.
     # In real time the writer is a process of its own (a thread's Python work would hold the loop's GIL).
     chunk = min(round(cfg.record.chunk_s * rate), rec.capacity // 2)
@@ -383,9 +388,16 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     finally:
         if rt_state is not None:
             realtime.leave(rt_state)
+        if cfg.shutdown.hold_drives:
+            sup.hold_drives()
+            if peer is not None:
+                peer.step(sup.events[-1]["t"])           # the inline plant's drives take it
+                plant_report["drives_holding"] = peer.holding
         sup.finalize()
         writer.close()
         if plant_process is not None:
+            if cfg.shutdown.hold_drives:
+                time.sleep(HOLD_SETTLE_S)                # the plant process's drives take the hold command
             plant_report = plant_process.stop()
             merge_truth(RunRecord(out_dir / FOLDER), plant_process.truth, cfg.period)
         log.close()
@@ -405,7 +417,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
              **({"plant": peer.endpoint.counters.as_dict()} if peer is not None else {}),
              "rejected": sup.endpoint.rejections.as_dict()},
             {"mode": rerun_mode, **telemetry_report},
-            {"mode": plant, **({"process": plant_report} if plant_process is not None else {})},
+            {"mode": plant, **({"process": plant_report} if plant_process is not None else plant_report)},
             {"applied": rt_state.applied, "warnings": rt_state.warnings} if rt_state is not None else None,
             writer.as_dict(), log.epoch or None), writer.stats)
         (out_dir / SUMMARY_RESERVE).unlink(missing_ok=True)     # the room kept for the summary, should the disk be full

@@ -7,7 +7,7 @@ import itertools
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, TypeAdapter, ValidationError, field_validator, model_validator
+from pydantic import Field, TypeAdapter, ValidationError, ValidationInfo, field_validator, model_validator
 
 from hil.config import (
     NonNegFloat,
@@ -21,8 +21,16 @@ from hil.config import (
 )
 
 
+def _robot_cable(cable: int, info: ValidationInfo) -> int:
+    """A cable number 1..m, m the robot's cable count given as the validation context's n_cables."""
+    m = (info.context or {}).get("n_cables")
+    if m is not None and cable > m:
+        raise ValueError(f"cable {cable}: the robot has cables 1..{m}")
+    return cable
+
+
 class Collision(Strict):
-    cable: Annotated[int, Field(ge=1, le=8)]
+    cable: Annotated[int, Field(ge=1)]
     start: NonNegFloat                          # s, contact onset (simulated time)
     position: Annotated[float, Field(ge=0.05, le=0.95)]   # fraction of the free length from the pulley exit
     depth: PositiveFloat                        # m, hand indentation at full press
@@ -34,6 +42,8 @@ class Collision(Strict):
     # cable's vertical plane), 180 across the other way
     around: Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)] = 0.0
     max_force: PositiveFloat | None = None      # N: the person gives way beyond this (default: the config's)
+
+    _cable = field_validator("cable")(_robot_cable)
 
     @property
     def end(self) -> float:
@@ -56,10 +66,12 @@ class Fault(Strict):
     # estop: the safety controller's ESTOP_STATUS; kind estop is its button pressed, drop its frames missing, stuck
     # its heartbeat counter frozen
     sensor: Literal["encoder", "dynamometer", "motor", "estop"] = "dynamometer"
-    cable: Annotated[int, Field(ge=1, le=8)] = 1
+    cable: Annotated[int, Field(ge=1)] = 1
     start: NonNegFloat
     duration: PositiveFloat | None = None        # s; none: to the end of the run
     magnitude: PositiveFloat | None = None       # delay: s (0.02); noise: std, N / rad / N m (20 / 0.01 / 1)
+
+    _cable = field_validator("cable")(_robot_cable)
 
     def active(self, t: float) -> bool:
         return t >= self.start and (self.duration is None or t < self.start + self.duration)
@@ -102,14 +114,20 @@ class Scenario(Strict):
     def _str(cls, v: object) -> object:
         return str(v) if isinstance(v, int) else v
 
+    @field_validator("encoder_offsets")
+    @classmethod
+    def _offsets(cls, v: list[float] | None, info: ValidationInfo) -> list[float] | None:
+        m = (info.context or {}).get("n_cables")
+        if v is not None and m is not None and len(v) != m:
+            raise ValueError(f"must give {m} values (cables 1..{m}), not {len(v)}")
+        return v
+
     @model_validator(mode="after")
     def _ordered(self) -> Scenario:
         late = [f"{kind} at {x.start:g} s" for kind, xs in (("a collision", self.collisions), ("a fault", self.faults))
                 for x in xs if x.start >= self.duration]
         if late:
             raise ValueError(f"{late[0]} starts after the run's end (duration {self.duration:g} s)")
-        if self.encoder_offsets is not None and len(self.encoder_offsets) != 8:
-            raise ValueError(f"encoder_offsets must give 8 values (cables 1..8), not {len(self.encoder_offsets)}")
         if self.trajectory is not None and self.trajectory_file is not None:
             raise ValueError("give trajectory or trajectory_file, not both")
         spans = sorted((c.start, c.end) for c in self.collisions)
@@ -122,12 +140,22 @@ class Scenario(Strict):
 _SCENARIOS = TypeAdapter(list[Scenario])
 
 
-def load_scenarios(path: str | Path) -> list[Scenario]:
+def load_scenarios(path: str | Path, n_cables: int) -> list[Scenario]:
+    """The scenarios of a file for a robot of n_cables cables (1..m); ConfigError (one line) otherwise."""
     data = read_yaml(path)
     try:
-        return _SCENARIOS.validate_python(data)
+        return _SCENARIOS.validate_python(data, context={"n_cables": n_cables})
     except ValidationError as e:
         raise validation_error(path, e) from None
+
+
+def for_robot(scenario: Scenario, n_cables: int) -> Scenario:
+    """The scenario checked against a robot of n_cables cables (its cable numbers, its encoder offsets); ConfigError
+    (`scenario NAME: key: reason`) when it does not fit."""
+    try:
+        return Scenario.model_validate(scenario.model_dump(), context={"n_cables": n_cables})
+    except ValidationError as e:
+        raise validation_error(f"scenario {scenario.name}", e) from None
 
 
 def default_scenario(duration: float, seed: int = 0) -> Scenario:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -13,11 +13,12 @@ class Action:
 
     tau_max: np.ndarray                                   # per-cable upper bound of the QP (N)
     gamma_c_scale: np.ndarray                             # per-cable factor on Gamma_c (0..1)
-    q_offset: np.ndarray = field(default_factory=lambda: np.zeros(8))      # added to q_d (rad), release
-    q_offset_rate: np.ndarray = field(default_factory=lambda: np.zeros(8))  # its time derivative
+    q_offset: np.ndarray                                  # added to q_d (rad), release
+    q_offset_rate: np.ndarray                             # its time derivative (rad/s)
     time_scale: float = 1.0                               # target rate of the trajectory's time (0: hold)
 
     @classmethod
     def nominal(cls, tau_max: np.ndarray) -> Action:
         """No safety action: the bounds tau_max (m,) N, the corrector at full scale, no offset."""
-        return cls(tau_max=tau_max.copy(), gamma_c_scale=np.ones_like(tau_max))
+        return cls(tau_max=tau_max.copy(), gamma_c_scale=np.ones_like(tau_max), q_offset=np.zeros_like(tau_max),
+                   q_offset_rate=np.zeros_like(tau_max))

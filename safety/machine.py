@@ -96,12 +96,12 @@ class SafetyInputs:
     t: float
     tau_m: np.ndarray
     tau_d: np.ndarray
-    u: np.ndarray            # U_d^T (8, 3)
-    w: np.ndarray            # W_d (6, 8)
-    lever: np.ndarray        # anchors relative to the platform origin (8, 3)
-    l_u: np.ndarray          # unstretched lengths (8,)
-    stiffness: np.ndarray    # ES (8,)
-    drum_radius: np.ndarray  # (8,)
+    u: np.ndarray            # U_d^T (m, 3)
+    w: np.ndarray            # W_d (6, m)
+    lever: np.ndarray        # anchors relative to the platform origin (m, 3)
+    l_u: np.ndarray          # unstretched lengths (m,)
+    stiffness: np.ndarray    # ES (m,)
+    drum_radius: np.ndarray  # (m,)
     tension_floor: dict[int, float] = field(default_factory=dict)   # {cable: N} lowered bounds the pose lifted
     least_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} the least the pose allows the
     #                                                                 lowered cables
@@ -120,7 +120,7 @@ class Managed:
 
 @dataclass
 class Collision:
-    """The collision being handled: the managed cables, the identified one first (events say 1..8)."""
+    """The collision being handled: the managed cables, the identified one first (events say 1..m)."""
 
     managed: list[Managed]
     severity: str
@@ -145,8 +145,8 @@ class TickSignals:
     """What the tick computed, for telemetry: dtau, |g|, |f_eq| (without the collided cable, its
     shortfall under its desired tension counted back: classification.end_force)."""
 
-    dtau: np.ndarray = field(default_factory=lambda: np.zeros(8))
-    g: np.ndarray = field(default_factory=lambda: np.zeros(8))
+    dtau: np.ndarray           # (m,) N
+    g: np.ndarray              # (m,) N
     f_eq: float = 0.0
     state: SafetyState = SafetyState.MONITORING
     collided: int = 0          # the cable being handled, 1..m; 0: none
@@ -165,7 +165,7 @@ class CollisionSupervisor:
         self.collision: Collision | None = None
         self.recovery_start: tuple[float, CableAction] | None = None
         self.events: list[dict] = []
-        self.signals = TickSignals()
+        self.signals = TickSignals(np.zeros(len(tau_min)), np.zeros(len(tau_min)))
         self.action = Action.nominal(tau_max)
 
     # -- events -----------------------------------------------------------------------

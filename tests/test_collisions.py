@@ -16,7 +16,7 @@ from hil.scenario import Collision, Scenario, load_scenarios
 KNOWN_MISIDENTIFIED = {(3, 33.0): 7, (4, 28.0): 8, (8, 5.0): 4}
 
 PRESSES = {(s.collisions[0].cable, s.collisions[0].start): s
-           for s in load_scenarios(DATA / "scenarios" / "presses.yaml")}
+           for s in load_scenarios(DATA / "scenarios" / "presses.yaml", 8)}
 CASES = sorted(PRESSES)
 
 
@@ -59,7 +59,7 @@ def test_severe_collision_strategy_1_against_strategy_2(cfg, tmp_path):
     """Fig. 9 against Fig. 11: with Strategy 1 the tension stays high after 5 s (the winch
     cannot be back-driven); with Strategy 2 it is relieved."""
     rows = {}
-    paper = {s.name: s for s in load_scenarios(cfg.resolve("scenarios/paper.yaml"))}
+    paper = {s.name: s for s in load_scenarios(cfg.resolve("scenarios/paper.yaml"), 8)}
     for strategy, name in (("1", "fig9-severe-strategy1"), ("2", "fig11-severe-strategy2")):
         d = tmp_path / strategy
         _, s = run_case(cfg, d, paper[name])
@@ -88,7 +88,7 @@ def test_severe_collision_strategy_1_against_strategy_2(cfg, tmp_path):
 def test_fig5_largest_against_composite(cfg, tmp_path):
     """The paper's Fig. 5 / Table I: pushes on cable 8, then 4, then 7. The largest-dtau
     heuristic misidentifies the diagonal pair; the composite criterion gets all three."""
-    sc = next(s for s in load_scenarios(cfg.resolve("scenarios/paper.yaml")) if s.name == "fig5-sequence-8-4-7")
+    sc = next(s for s in load_scenarios(cfg.resolve("scenarios/paper.yaml"), 8) if s.name == "fig5-sequence-8-4-7")
     got = {}
     for ident in ("largest", "composite"):
         _, s = run_case(cfg, tmp_path / ident, sc, identifier=ident)

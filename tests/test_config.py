@@ -45,7 +45,13 @@ CASES = [
     ("nan", variant(cable__axial_stiffness=float("nan")), "cable.axial_stiffness", "finite"),
     ("vector of 2", variant(pulleys__swivel_axis=[0, 1]), "pulleys.swivel_axis", "at least 3"),
     ("zero swivel axis", variant(pulleys__swivel_axis=[0, 0, 0]), "pulleys.swivel_axis", "must not be zero"),
-    ("7 cables", variant(robot__exit_points={i: [i, 0, 2] for i in range(1, 8)}), "robot.exit_points", "1..8"),
+    ("7 exit points, 8 anchors", variant(robot__exit_points={i: [i, 0, 2] for i in range(1, 8)}), "robot",
+     "give both for every cable"),
+    ("6 cables", variant(robot__exit_points={i: [i, 0, 2] for i in range(1, 7)},
+                         robot__platform_anchors={i: [0.1 * i, 0, 0] for i in range(1, 7)}), "robot.exit_points",
+     "needs 7 to 32 cables, got 6"),
+    ("cable 9 without 8", variant(robot__exit_points={i: [i, 0, 2] for i in (*range(1, 8), 9)}), "robot.exit_points",
+     "1..m once each"),
     ("coinciding exit points", variant(robot__exit_points={i: [0.1 * min(i, 7), 0, 2.7] for i in range(1, 9)}),
      "robot.exit_points", "cables 7 and 8 coincide"),
     ("unknown key", variant(winch__gear_ratio=10), "winch.gear_ratio", "Extra inputs"),
@@ -114,19 +120,19 @@ def test_scenario_errors(tmp_path):
                           "collisions": [{"cable": 9, "start": 1, "position": 0.5, "depth": 0.1,
                                           "ramp": 0.5, "hold": 1, "release": 0.5}]}])
     with pytest.raises(ConfigError) as err:
-        load_scenarios(p)
+        load_scenarios(p, 8)
     assert err.value.key == "0.collisions.0.cable"
     c = {"cable": 1, "position": 0.5, "depth": 0.1, "ramp": 0.5, "hold": 1, "release": 0.5}
     p = write(tmp_path, [{"name": "x", "seed": 1, "duration": 5, "collisions": [{**c, "start": 1}, {**c, "start": 2}]}])
     with pytest.raises(ConfigError, match="overlap"):
-        load_scenarios(p)
+        load_scenarios(p, 8)
     p = write(tmp_path, [{"name": "x", "seed": 1, "duration": 5, "faults": [{"kind": "meltdown", "start": 1}]}])
     with pytest.raises(ConfigError) as err:
-        load_scenarios(p)
+        load_scenarios(p, 8)
     assert err.value.key == "0.faults.0.kind" and "drop" in str(err.value)
     p = write(tmp_path, [{"name": "x", "seed": 1, "duration": 5, "expect": {"mode": "asleep"}}])
     with pytest.raises(ConfigError) as err:
-        load_scenarios(p)
+        load_scenarios(p, 8)
     assert err.value.key == "0.expect.mode"
 
 

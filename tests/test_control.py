@@ -19,7 +19,7 @@ def test_pid_drives_an_inertia_to_its_reference():
     inertia, dt = np.full(8, 0.02), 1e-3
     gains = PidGains.triple_pole(40.0)
     for sign, converges in ((1.0, True), (-1.0, False)):
-        q, qd, state = np.zeros(8), np.zeros(8), JointState.zeros()
+        q, qd, state = np.zeros(8), np.zeros(8), JointState.zeros(8)
         target = np.linspace(0.1, 0.8, 8)
         for _ in range(1500):
             g = gains if sign > 0 else PidGains(-gains.kp, -gains.ki, -gains.kd)
@@ -31,7 +31,7 @@ def test_pid_drives_an_inertia_to_its_reference():
 
 
 def test_friction_compensation_follows_the_desired_velocity():
-    state = JointState.zeros()
+    state = JointState.zeros(8)
     gamma, _ = pid_step(state, PidGains(0, 0, 0), np.ones(8), np.full(8, 0.2), np.full(8, 0.1), np.zeros(8),
                         np.linspace(-1, 1, 8), np.zeros(8), np.zeros(8), 1e-3, 1.0, 1.0)
     qd_d = np.linspace(-1, 1, 8)
@@ -102,7 +102,7 @@ def test_the_least_tension_of_the_one_lowered_cable_is_reported(cfg, robot, traj
                 assert out.tension_floor == out.least_tension and abs(out.tau_d[c] - least) < 1e-3
                 under = tau_max.copy()
                 under[c] = least - FLOOR_MARGIN - 0.05
-                res = TensionDistributor().solve(out.geometry.w, out.w_ext, robot.tau_min, under, force_qp=True)
+                res = TensionDistributor(8).solve(out.geometry.w, out.w_ext, robot.tau_min, under, force_qp=True)
                 assert res.infeasible
             else:                                   # held at tau_min: the least is at most that + the margin
                 free += 1

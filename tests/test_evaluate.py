@@ -97,7 +97,7 @@ def test_sweep_file_covers_what_it_says_and_is_what_the_generator_writes(tmp_pat
     from tools.make_sweep import sweep, write
 
     root = DEFAULT_CONFIG.parent / "scenarios"
-    scenarios = load_scenarios(root / "sweep.yaml")
+    scenarios = load_scenarios(root / "sweep.yaml", 8)
     cols = [c for s in scenarios for c in s.collisions]
     assert len(cols) >= 200
     assert sorted({c.cable for c in cols}) == list(range(1, 9))
@@ -111,7 +111,7 @@ def test_sweep_file_covers_what_it_says_and_is_what_the_generator_writes(tmp_pat
     write(again, sweep(2026, 50, 12, "sweep"), "tools/make_sweep.py --seed 2026 --runs 50 --quiet 12")
     assert again.read_text() == (root / "sweep.yaml").read_text()
     # The recheck file holds some of its runs, unchanged.
-    recheck = load_scenarios(root / "sweep-recheck.yaml")
+    recheck = load_scenarios(root / "sweep-recheck.yaml", 8)
     by_name = {s.name: s for s in scenarios}
     assert recheck and all(s == by_name[s.name] for s in recheck)
 
@@ -124,7 +124,7 @@ def test_the_long_holds_are_what_the_generator_writes_and_are_held_past_the_ramp
     from tools.make_sweep import LONG_HOLD_S, presses, write
 
     path = DEFAULT_CONFIG.parent / "scenarios" / f"holds-{name}.yaml"
-    scenarios = load_scenarios(path)
+    scenarios = load_scenarios(path, 8)
     cols = [c for s in scenarios for c in s.collisions]
     assert len(cols) == 36 and sorted({c.cable for c in cols}) == list(range(1, 9))
     assert all(LONG_HOLD_S[0] <= c.hold <= LONG_HOLD_S[1] for c in cols) and max(c.hold for c in cols) > 10.0

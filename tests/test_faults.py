@@ -51,7 +51,7 @@ def test_encoder_check_is_the_drum_speed_bound():
 
 
 def test_rejections_count_runs_per_sensor():
-    r = Rejections()
+    r = Rejections.none(8)
     idx = np.array([0, 1, 2, 3])
     for k in range(3):
         r.mark("dynamometer", idx, np.array([k < 2, True, False, False]), ["a", "b", "", ""])

@@ -103,7 +103,7 @@ def pressed_record(presses, n=20000, force=6.0):
     """A hand-made record: cable 8 touched over each (t0, t1, force) of `presses`."""
     from hil.evaluation.records import Recorder
 
-    rec = Recorder(n)
+    rec = Recorder(n, 8)
     t = np.arange(n) * 1e-3
     a = rec.arrays
     a["t"][:] = t

@@ -125,7 +125,7 @@ def test_desired_tensions_balance_the_wrench(robot, trajectory, t):
     des = trajectory(float(t))
     geo = igem(robot, des.position, des.rot)
     w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
-    res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, robot.tau_max)
+    res = TensionDistributor(8).solve(geo.w, w_ext, robot.tau_min, robot.tau_max)
     assert res.ok
     assert np.abs(geo.w @ res.tau + w_ext).max() < 1e-8
 

@@ -10,7 +10,7 @@ import pytest
 
 from hil.evaluation import chunks
 from hil.evaluation.chunks import ChunkWriter, RunRecord, RunRows
-from hil.evaluation.records import Recorder
+from hil.evaluation.records import CONTROL_KEYS, Recorder, shapes
 from hil.evaluation.summary import Quantiles, RunStats, build_summary, collision_records, run_stats
 from hil.runtime.loop import LoopResult
 from hil.scenario import Collision, Scenario
@@ -19,7 +19,7 @@ from hil.scenario import Collision, Scenario
 def fill(rec: Recorder, k0: int, k1: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
     """Rows k0..k1-1 written into the ring as the loop would (slot k % capacity), t = k ms; what was written."""
     written = {}
-    for key, shape in Recorder.SHAPES.items():
+    for key, shape in shapes(8).items():
         values = rng.normal(size=(k1 - k0, *shape))
         if key == "t":
             values = np.arange(k0, k1) * 1e-3
@@ -32,14 +32,14 @@ def fill(rec: Recorder, k0: int, k1: int, rng: np.random.Generator) -> dict[str,
 
 def test_the_ring_gives_back_the_rows_it_holds_in_order_and_refuses_the_others():
     rng = np.random.default_rng(1)
-    rec = Recorder(100)
+    rec = Recorder(100, 8)
     truth = fill(rec, 0, 70, rng)
     truth2 = fill(rec, 70, 230, rng)          # round the ring more than once
     full = {k: np.concatenate((truth[k], truth2[k])) for k in truth}
     assert rec.oldest == 130
     for k0, k1 in ((130, 230), (150, 199), (199, 201), (229, 230), (180, 180)):
         rows = rec.rows(k0, k1)
-        for key in Recorder.SHAPES:
+        for key in shapes(8):
             np.testing.assert_array_equal(rows[key], full[key][k0:k1])
     np.testing.assert_array_equal(rec["tau_m"], full["tau_m"][130:])
     assert rec.t_end == pytest.approx(0.229)
@@ -52,7 +52,7 @@ def test_a_row_with_nothing_controlled_clears_what_the_slot_held_before():
     """A ring slot is reused: a tick without control output must not show the control of capacity ticks ago."""
     from types import SimpleNamespace
 
-    rec = Recorder(4)
+    rec = Recorder(4, 8)
     rng = np.random.default_rng(2)
     fill(rec, 0, 4, rng)
     meas = SimpleNamespace(q=np.zeros(8), tau=np.zeros(8), encoder_age=np.zeros(8), tension_age=np.zeros(8))
@@ -61,17 +61,17 @@ def test_a_row_with_nothing_controlled_clears_what_the_slot_held_before():
     tick = SimpleNamespace(control=None, command=np.zeros(8), action=act, signals=sig, pose=None)
     rec.record(4, 0.004, 0.004, meas, tick, [0.0] * 4, 0.0, False)
     row = rec.rows(4, 5)
-    for key in Recorder.CONTROL_KEYS:
+    for key in CONTROL_KEYS:
         assert np.isnan(row[key]).all(), key
     assert row["traj_t"][0] == rec.rows(3, 4)["traj_t"][0]       # the trajectory's clock stood still
 
 
 def test_parts_on_disk_read_back_bit_for_bit_and_by_pandas(tmp_path):
     rng = np.random.default_rng(3)
-    rec = Recorder(1000)
+    rec = Recorder(1000, 8)
     writer = ChunkWriter(rec, tmp_path / "record", 300, RunStats())
     writer.folder.mkdir()
-    written = {k: [] for k in Recorder.SHAPES}
+    written = {k: [] for k in shapes(8)}
     for k0 in range(0, 2450, 50):                       # the ring goes round twice while the writer keeps up
         w = fill(rec, k0, k0 + 50, rng)
         for k in written:
@@ -82,7 +82,7 @@ def test_parts_on_disk_read_back_bit_for_bit_and_by_pandas(tmp_path):
     full = {k: np.concatenate(v) for k, v in written.items()}
     disk = RunRecord(tmp_path / "record")
     assert disk.count == 2450 and [p.rows for p in disk.part_files] == [300] * 8 + [50]
-    for key in Recorder.SHAPES:
+    for key in shapes(8):
         np.testing.assert_array_equal(disk[key], full[key])
     win = disk.window(0.6, 1.25, ("tension_true",))
     keep = (full["t"] >= 0.6) & (full["t"] <= 1.25)
@@ -106,7 +106,7 @@ def second_part_fails(monkeypatch, code: int, why: str) -> None:
 
 def test_a_part_that_cannot_be_written_is_said_and_the_stats_still_see_every_row(tmp_path, monkeypatch):
     rng = np.random.default_rng(4)
-    rec = Recorder(1000)
+    rec = Recorder(1000, 8)
     stats = RunStats()
     writer = ChunkWriter(rec, tmp_path / "record", 200, stats)
     writer.folder.mkdir()
@@ -120,7 +120,7 @@ def test_a_part_that_cannot_be_written_is_said_and_the_stats_still_see_every_row
 
 
 def test_a_writer_overtaken_by_the_ring_says_so():
-    rec = Recorder(100)
+    rec = Recorder(100, 8)
     writer = ChunkWriter(rec, None, 50, RunStats())
     fill(rec, 0, 250, np.random.default_rng(5))
     writer._write_failed = True                        # (no folder: only the stats take chunks)
@@ -167,9 +167,9 @@ def test_the_summary_from_parts_is_the_summary_from_one_record(tmp_path):
     """One run's rows, once as one record in memory, once as 7 parts on disk plus the ring's tail, and once
     through the writer's stats: one summary."""
     rng = np.random.default_rng(7)
-    whole = Recorder(2400)
+    whole = Recorder(2400, 8)
     pressed(whole, rng)
-    rec = Recorder(1000)
+    rec = Recorder(1000, 8)
     stats = RunStats()
     writer = ChunkWriter(rec, tmp_path / "record", 350, stats)
     writer.folder.mkdir()
@@ -200,7 +200,7 @@ def test_the_summary_from_parts_is_the_summary_from_one_record(tmp_path):
 def test_collision_windows_match_the_whole_record():
     """collision_records reads windows; on a record of sane presses it gives what a whole-record scan gives."""
     rng = np.random.default_rng(8)
-    rec = Recorder(2400)
+    rec = Recorder(2400, 8)
     pressed(rec, rng)
     sc = Scenario(name="s", seed=1, duration=2.4, collisions=[
         Collision(cable=3, start=0.5, position=0.5, depth=0.1, ramp=0.2, hold=0.2, release=0.2)])
@@ -239,10 +239,10 @@ def test_the_writer_process_writes_what_the_thread_writes(tmp_path):
     from hil.evaluation.chunks import WriterProcess
 
     rng = np.random.default_rng(9)
-    rec = Recorder(4000, shared=True)          # (the process takes a second or two to start: the ring holds it all)
+    rec = Recorder(4000, 8, shared=True)          # (the process takes a second or two to start: the ring holds it all)
     try:
         writer = WriterProcess(rec, tmp_path / "record", 200, with_stats=True).start()
-        whole = {k: [] for k in Recorder.SHAPES}
+        whole = {k: [] for k in shapes(8)}
         for k0 in range(0, 1500, 100):
             w = fill(rec, k0, k0 + 100, rng)
             for k in whole:
@@ -255,4 +255,4 @@ def test_the_writer_process_writes_what_the_thread_writes(tmp_path):
     finally:
         rec.release()
     with pytest.raises(ValueError, match="shared memory"):
-        WriterProcess(Recorder(10), tmp_path / "x", 5, with_stats=False)
+        WriterProcess(Recorder(10, 8), tmp_path / "x", 5, with_stats=False)

@@ -25,7 +25,7 @@ def random_problem(rng, robot):
 @pytest.mark.parametrize("solver", ["osqp", "exact"])
 def test_the_solver_agrees_with_the_exact_reference_on_1000_feasible_poses(robot, solver):
     rng = np.random.default_rng(42)
-    qp = TensionDistributor(solver=solver)
+    qp = TensionDistributor(8, solver=solver)
     feasible = infeasible = constrained = 0
     worst = 0.0
     while feasible < 1000:
@@ -80,7 +80,7 @@ def test_the_compiled_exact_solver_is_the_reference_on_degenerate_polygons():
 
 
 def test_the_unconstrained_shortcut_is_the_qp_optimum(robot, trajectory):
-    qp = TensionDistributor()
+    qp = TensionDistributor(8)
     for t in np.linspace(0, 60, 31):
         des = trajectory(float(t))
         geo = igem(robot, des.position, des.rot)
@@ -93,14 +93,14 @@ def test_the_unconstrained_shortcut_is_the_qp_optimum(robot, trajectory):
 def test_infeasible_is_reported_never_clipped(robot):
     geo = igem(robot, np.array([1.78, 2.23, 0.87]), np.eye(3))
     w_ext = inverse_dynamics(robot, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))
-    res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, np.full(8, 5.0))   # 8 x 5 N cannot hold 98 N
+    res = TensionDistributor(8).solve(geo.w, w_ext, robot.tau_min, np.full(8, 5.0))   # 8 x 5 N cannot hold 98 N
     assert not res.ok and res.infeasible and res.tau is None
 
 
 def test_per_cable_upper_bound_is_honoured(robot):
     geo = igem(robot, np.array([1.5, 2.0, 0.9]), np.eye(3))
     w_ext = inverse_dynamics(robot, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))
-    qp = TensionDistributor()
+    qp = TensionDistributor(8)
     solved = 0
     for c in range(8):
         tau_max = robot.tau_max.copy()
@@ -141,7 +141,7 @@ def test_min_feasible_tension_against_the_exact_solver(robot):
     checked = 0
     for _ in range(300):
         geo, w_ext, _ = random_problem(rng, robot)
-        res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
+        res = TensionDistributor(8).solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
         c = int(rng.integers(8))
         least = min_feasible_tension(res.particular, res.null_basis, robot.tau_min, robot.tau_max, c)
         if least is None or least < robot.tau_min[c] + 0.1:
@@ -164,7 +164,7 @@ def test_the_compiled_least_tensions_are_the_numpy_reference(robot):
     found = none = 0
     for _ in range(400):
         geo, w_ext, _ = random_problem(rng, robot)
-        res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
+        res = TensionDistributor(8).solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
         c = int(rng.integers(8))
         for cables in ((c,), (c % 4, c % 4 + 4)):
             ref = least_tensions_reference(res.particular, res.null_basis, robot.tau_min, robot.tau_max, cables)
@@ -185,7 +185,7 @@ def test_a_bound_a_rounding_error_under_tau_min_holds_the_cable_at_tau_min(robot
     its previous bounds. The cable is held at tau_min instead, and osqp says nothing."""
     geo = igem(robot, np.array([1.5, 2.0, 0.9]), np.eye(3))
     w_ext = inverse_dynamics(robot, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))
-    qp = TensionDistributor()
+    qp = TensionDistributor(8)
     solved = 0
     for c in range(8):
         tau_max = robot.tau_max.copy()
@@ -213,7 +213,7 @@ def test_least_tensions_of_two_lowered_cables_against_linprog(robot):
     checked = 0
     for _ in range(200):
         geo, w_ext, _ = random_problem(rng, robot)
-        res = TensionDistributor().solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
+        res = TensionDistributor(8).solve(geo.w, w_ext, robot.tau_min, robot.tau_max, force_qp=True)
         a = int(rng.integers(8))
         pair = (a, (a + 4) % 8)
         got = least_tensions(res.particular, res.null_basis, robot.tau_min, robot.tau_max, pair)

@@ -52,6 +52,7 @@ def test_two_processes_over_unix_datagram(tmp_path):
     assert s["can"]["supervisor"]["received"] > 0.9 * s["plant"]["process"]["frames"]["sent"]
     assert s["tracking"]["position_max_mm"] is not None and s["tracking"]["position_max_mm"] < 5.0
     assert s["timing"]["encoder_age_p50_ms"] < 2.0 and s["timing"]["dynamometer_age_p50_ms"] < 2.0
+    assert s["plant"]["process"]["drives_holding"], err     # the end's hold command crossed to the other process
     assert proc.returncode in (0, 3), err
 
 

@@ -38,7 +38,7 @@ def silent_run(cfg, t0, t1, ticks):
         sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses))
         plant = SilentAfter(Plant(cfg, Scenario(name="w", seed=1, duration=3)), PlantEndpoint(layout, plant_buses),
                             t0, t1)
-        rec = Recorder(ticks)
+        rec = Recorder(ticks, 8)
         run_loop(sup, plant, ticks, "lockstep", rec.record)
         yield sup, plant, rec
     finally:
@@ -73,7 +73,7 @@ def test_the_operator_reset_is_taken_at_the_next_tick():
         assert sup.mode == "fault"
         sup.request_reset()
         assert sup.mode == "fault"                      # not before the next tick
-        run_loop(sup, plant, 1, "lockstep", Recorder(1).record)
+        run_loop(sup, plant, 1, "lockstep", Recorder(1, 8).record)
     assert sup.mode == "running" and sup.events[-1]["reason"] == "reset from fault"
 
 
@@ -120,7 +120,7 @@ def test_a_silent_heartbeat_with_live_sensors_is_a_protective_stop(cfg):
         sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses))
         plant = MutedHeartbeat(Plant(cfg, Scenario(name="hb", seed=1, duration=2)), PlantEndpoint(layout, plant_buses),
                                t0=0.5)
-        run_loop(sup, plant, 1000, "lockstep", Recorder(1000).record)
+        run_loop(sup, plant, 1000, "lockstep", Recorder(1000, 8).record)
     finally:
         for b in (*sup_buses.values(), *plant_buses.values()):
             b.shutdown()
@@ -138,7 +138,7 @@ def test_a_reset_starts_softly_from_the_measured_state_and_arms_the_pipeline_onc
         assert sup.mode == "fault"
         sup.request_reset()
         plant.t0 = plant.t1 = -1.0                        # the second loop's clock starts at 0 again: no silence
-        rec = Recorder(2500)
+        rec = Recorder(2500, 8)
         run_loop(sup, plant, 2500, "lockstep", rec.record)
     after = [e for e in sup.events if e["t"] >= 0.0 and e.get("reason", "").startswith("reset from")]
     assert after, sup.events
@@ -195,7 +195,7 @@ def test_drives_whose_supervisor_goes_silent_hold_at_zero_torque_and_say_so(cfg)
         try:
             sup = Supervisor(c, SupervisorEndpoint(layout, sup_buses))
             plant = EmulatedPlant(Plant(c, Scenario(name="d", seed=1, duration=3)), PlantEndpoint(layout, plant_buses))
-            run_loop(sup, plant, 1000, "lockstep", Recorder(1000).record)
+            run_loop(sup, plant, 1000, "lockstep", Recorder(1000, 8).record)
             last = plant.applied.copy()
             q0, p0 = plant.plant.state.q.copy(), plant.plant.state.position.copy()
             trace = []
@@ -242,7 +242,7 @@ def test_a_supervisor_told_by_the_drives_they_hear_nothing_stops(cfg):
     try:
         sup = MutedTorques(cfg, SupervisorEndpoint(layout, sup_buses))
         plant = EmulatedPlant(Plant(cfg, Scenario(name="m", seed=1, duration=2)), PlantEndpoint(layout, plant_buses))
-        run_loop(sup, plant, 1000, "lockstep", Recorder(1000).record)
+        run_loop(sup, plant, 1000, "lockstep", Recorder(1000, 8).record)
     finally:
         for b in (*sup_buses.values(), *plant_buses.values()):
             b.shutdown()

@@ -60,9 +60,9 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
     tau_max = robot.tau_max.copy()
     if held_cable is not None:
         tau_max[held_cable - 1] = robot.tau_min[0]
-    qp_forced, qp_prod = TensionDistributor(solver="osqp"), TensionDistributor()
-    exact_forced = TensionDistributor(solver="exact")
-    state, history = JointState.zeros(), None
+    qp_forced, qp_prod = TensionDistributor(8, solver="osqp"), TensionDistributor(8)
+    exact_forced = TensionDistributor(8, solver="exact")
+    state, history = JointState.zeros(8), None
     tracker = PoseTracker(robot, cfg.period, filter_s=1e-12)   # noise-free lengths: no filter, the solver alone
     fk_error = np.zeros(ticks)
     times = {k: np.zeros(ticks) for k in STAGES}

@@ -2,7 +2,7 @@
 by time window, or part by part.
 
 DIR/record/part-00000.parquet, part-00001.parquet, ...: `chunk_rows` rows each (the last one fewer), one row per tick,
-columns as Recorder.SHAPES with a vector column `key` of d values split into `key_1` .. `key_d` (1-based: cable i is
+columns as records.shapes(m) with a vector column `key` of d values split into `key_1` .. `key_d` (1-based: cable i is
 `tau_m_i`). `pandas.read_parquet("DIR/record")` reads the whole run. A part is written to a temporary name and renamed,
 so a part that exists is whole.
 """
@@ -20,7 +20,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from hil.errors import RunError
-from hil.evaluation.records import Recorder, Rows
+from hil.evaluation.records import PER_CABLE, Recorder, Rows, shapes
 
 FOLDER = "record"
 COMPRESSION = "zstd"
@@ -30,9 +30,8 @@ def part_path(folder: Path, index: int) -> Path:
     return folder / f"part-{index:05d}.parquet"
 
 
-def column_names(key: str) -> list[str]:
-    """The Parquet columns of record column `key`: itself for a scalar, key_1 .. key_d for d values."""
-    shape = Recorder.SHAPES[key]
+def column_names(key: str, shape: tuple[int, ...]) -> list[str]:
+    """The Parquet columns of record column `key` of per-row `shape`: itself for a scalar, key_1 .. key_d for d."""
     return [key] if not shape else [f"{key}_{i + 1}" for i in range(shape[0])]
 
 
@@ -40,18 +39,18 @@ def to_table(rows: Rows) -> pa.Table:
     """Rows as an Arrow table of float64 columns (vector columns split)."""
     cols: dict[str, np.ndarray] = {}
     for key, a in rows.items():
-        for i, name in enumerate(column_names(key)):
+        for i, name in enumerate(column_names(key, a.shape[1:])):
             cols[name] = a if a.ndim == 1 else np.ascontiguousarray(a[:, i])
     return pa.table(cols)
 
 
-def from_table(table: pa.Table, keys: Sequence[str]) -> Rows:
-    """The record columns `keys` of an Arrow table written by to_table ((n,) or (n, d) arrays, writable)."""
+def from_table(table: pa.Table, keys: Sequence[str], shape_of: dict[str, tuple[int, ...]]) -> Rows:
+    """The record columns `keys` of an Arrow table written by to_table ((n,) or (n, d) arrays, writable), each of
+    per-row shape shape_of[key]."""
     out = Rows()
     for key in keys:
-        names = column_names(key)
-        cols = [table.column(n).to_numpy() for n in names]
-        out[key] = cols[0].copy() if not Recorder.SHAPES[key] else np.column_stack(cols)     # writable either way
+        cols = [table.column(n).to_numpy() for n in column_names(key, shape_of[key])]
+        out[key] = cols[0].copy() if not shape_of[key] else np.column_stack(cols)     # writable either way
     return out
 
 
@@ -148,7 +147,7 @@ class ChunkWriter(_Written):
 
 def whole_column(record, key: str) -> np.ndarray:
     """Column `key` of every part of a record ((n,) or (n, d)): for runs that fit in memory (tests, plots)."""
-    return np.concatenate([p[key] for p in record.parts((key,))] or [np.empty((0, *Recorder.SHAPES[key]))])
+    return np.concatenate([p[key] for p in record.parts((key,))] or [np.empty((0, *record.shapes[key]))])
 
 
 @dataclass(frozen=True)
@@ -168,12 +167,25 @@ def _part(path: Path) -> Part:
     return Part(path, meta.num_rows, t_min, t_max)
 
 
-class RunRecord:
-    """A run's record read back from DIR/record: column by column (the whole run), by window, or part by part."""
+def cables_of(path: Path) -> int:
+    """m, the cable count of a record part (its q_1 .. q_m columns)."""
+    names = set(pq.ParquetFile(path).schema_arrow.names)
+    m = 0
+    while f"{PER_CABLE[0]}_{m + 1}" in names:
+        m += 1
+    return m
 
-    def __init__(self, folder: Path):
+
+class RunRecord:
+    """A run's record read back from DIR/record: column by column (the whole run), by window, or part by part.
+    `m`: the robot's cable count (None: read from the first part; 8 with no part)."""
+
+    def __init__(self, folder: Path, m: int | None = None):
         self.folder = folder
         self.part_files = [_part(p) for p in sorted(folder.glob("part-*.parquet"))]
+        if m is None:
+            m = cables_of(self.part_files[0].path) if self.part_files else 8
+        self.shapes = shapes(m)
 
     @property
     def count(self) -> int:
@@ -187,16 +199,17 @@ class RunRecord:
     def parts(self, keys: Sequence[str]) -> Iterator[Rows]:
         """Each part's columns `keys`, in order (one part in memory at a time)."""
         for p in self.part_files:
-            yield from_table(pq.read_table(p.path, columns=[n for k in keys for n in column_names(k)]), keys)
+            names = [n for k in keys for n in column_names(k, self.shapes[k])]
+            yield from_table(pq.read_table(p.path, columns=names), keys, self.shapes)
 
     def window(self, t0: float, t1: float, keys: Sequence[str]) -> Rows:
         """The rows with t0 <= t <= t1 (read from the parts that overlap it; `t` always included)."""
         keys = ("t", *[k for k in keys if k != "t"])
-        names = [n for k in keys for n in column_names(k)]
+        names = [n for k in keys for n in column_names(k, self.shapes[k])]
         tables = [pq.read_table(p.path, columns=names) for p in self.part_files if p.t_max >= t0 and p.t_min <= t1]
         if not tables:
-            return Rows({k: np.empty((0, *Recorder.SHAPES[k])) for k in keys})
-        rows = from_table(pa.concat_tables(tables), keys)
+            return Rows({k: np.empty((0, *self.shapes[k])) for k in keys})
+        rows = from_table(pa.concat_tables(tables), keys, self.shapes)
         keep = (rows["t"] >= t0) & (rows["t"] <= t1)
         return Rows({k: v[keep] for k, v in rows.items()})
 
@@ -210,6 +223,7 @@ class RunRows:
 
     def __init__(self, disk: RunRecord, ring: Recorder, written: int):
         self.disk, self.ring, self.written = disk, ring, written
+        self.shapes = ring.shapes
 
     @property
     def count(self) -> int:
@@ -240,13 +254,13 @@ class RunRows:
 
 def rewrite_parts(record: RunRecord, update) -> None:
     """Each part replaced by update(its rows, all columns), one part at a time (the plant process's truth merged)."""
-    keys = tuple(Recorder.SHAPES)
+    keys = tuple(record.shapes)
     for p, rows in zip(record.part_files, record.parts(keys), strict=True):
         write_part(p.path, update(rows))
 
 
-def _writer_main(shm_name: str, capacity: int, folder: str, chunk_rows: int, with_stats: bool, avoid_cpu: int | None,
-                 stop, error, conn) -> None:
+def _writer_main(shm_name: str, capacity: int, m: int, folder: str, chunk_rows: int, with_stats: bool,
+                 avoid_cpu: int | None, stop, error, conn) -> None:
     """The record writer's process: attached to the run's shared ring, a ChunkWriter's work until told to stop; then
     what it did, sent back on `conn`. SIGINT and SIGTERM are the run's to decide; it ends by itself if the run's
     process dies."""
@@ -259,7 +273,7 @@ def _writer_main(shm_name: str, capacity: int, folder: str, chunk_rows: int, wit
     if avoid_cpu is not None and len(os.sched_getaffinity(0) - {avoid_cpu}) > 0:
         os.sched_setaffinity(0, os.sched_getaffinity(0) - {avoid_cpu})      # off the real-time loop's CPU
     parent = os.getppid()
-    writer = ChunkWriter(Recorder(capacity, attach_to=shm_name), Path(folder), chunk_rows,
+    writer = ChunkWriter(Recorder(capacity, m, attach_to=shm_name), Path(folder), chunk_rows,
                          RunStats() if with_stats else None)
     writer.folder.mkdir(parents=True, exist_ok=True)      # (its thread is not started: this process is the thread)
     conn.send("ready")
@@ -289,8 +303,8 @@ class WriterProcess(_Written):
         self._error, self._stop = ctx.Array("c", 1024), ctx.Event()
         self._conn, child = ctx.Pipe(duplex=False)
         self.proc = ctx.Process(target=_writer_main, name="record-writer", daemon=True,
-                                args=(rec.shared_name, rec.capacity, str(folder), chunk_rows, with_stats, avoid_cpu,
-                                      self._stop, self._error, child))
+                                args=(rec.shared_name, rec.capacity, rec.m, str(folder), chunk_rows, with_stats,
+                                      avoid_cpu, self._stop, self._error, child))
         self.written = self.parts = 0
         self.stats = None
         self._closed_error: str | None = None

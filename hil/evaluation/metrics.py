@@ -33,7 +33,6 @@ import numpy as np
 
 from hil.evaluation.terms import PRESSED_FORCE_N, TOUCH_FORCE_N, TRUE_SEVERE_CONTACT_N, collision_window, in_any_window
 
-CABLES = tuple(range(1, 9))
 NONE = "none"
 DETECT_WITHIN_S = 0.5      # s: a press reaching 5 N of contact is detected within this of reaching it
 RELIEF_WITHIN_S = 1.5      # s: and relieved within this of its detection
@@ -69,13 +68,14 @@ def detection_metrics(runs: Sequence[dict]) -> dict:
     }
 
 
-def confusion(pairs: Iterable[tuple[int, int | None]]) -> dict:
-    """Rows: the collided cable 1..8; columns: the identified one 1..8 and "none"."""
-    columns = [*CABLES, NONE]
-    m = np.zeros((len(CABLES), len(columns)), int)
+def confusion(pairs: Iterable[tuple[int, int | None]], m: int) -> dict:
+    """Rows: the collided cable 1..m; columns: the identified one 1..m and "none"."""
+    cables = list(range(1, m + 1))
+    columns = [*cables, NONE]
+    counts = np.zeros((m, len(columns)), int)
     for true, picked in pairs:
-        m[true - 1, columns.index(NONE if picked is None else picked)] += 1
-    return {"rows": list(CABLES), "columns": columns, "counts": m.tolist()}
+        counts[true - 1, columns.index(NONE if picked is None else picked)] += 1
+    return {"rows": cables, "columns": columns, "counts": counts.tolist()}
 
 
 def identified_by(c: dict, identifier: str) -> int | None:
@@ -87,14 +87,17 @@ def identified_by(c: dict, identifier: str) -> int | None:
 
 
 def identification_metrics(runs: Sequence[dict], identifiers: Sequence[str]) -> dict:
+    """Per identifier: right of all collisions, the wrong pairs, the confusion matrix (over the runs' most cables,
+    summary key `cables`; 8 in summaries without it)."""
     cols = [c for r in runs for c in r["collisions"]]
+    m = max((r.get("cables", 8) for r in runs), default=8)
     out = {}
     for name in identifiers:
         pairs = [(c["cable_true"], identified_by(c, name)) for c in cols]
         right = sum(t == p for t, p in pairs)
         out[name] = {"right": right, "of": len(pairs), "accuracy": round(right / len(pairs), 4) if pairs else None,
                      "wrong": sorted({f"{t}->{NONE if p is None else p}" for t, p in pairs if t != p}),
-                     "confusion": confusion(pairs)}
+                     "confusion": confusion(pairs, m)}
     return out
 
 

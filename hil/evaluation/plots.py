@@ -21,6 +21,11 @@ EVENT_STYLE = {"detected": ("tab:red", "-"), "identified": ("tab:purple", "--"),
 CABLE_COLOURS = [c for k, c in enumerate(plt.get_cmap("tab10").colors) if k not in (7, 8)]
 
 
+def cable_colour(i: int) -> tuple[float, float, float]:
+    """The colour of 0-based cable i (the eight repeat past cable 8)."""
+    return CABLE_COLOURS[i % len(CABLE_COLOURS)]
+
+
 def _events(ax, events: Sequence[dict]) -> None:
     for ev in events:
         style = EVENT_STYLE.get(ev["kind"])
@@ -41,21 +46,21 @@ def run_figure(path: Path, arrays: dict[str, np.ndarray], summary: dict, thresho
     focus = [c["cable_identified"] or c["cable_true"] for c in cols] or [int(np.nanargmax(np.nanmax(dtau, axis=0))) + 1]
     fig, axes = plt.subplots(4, 1, figsize=(11, 11), sharex=True, constrained_layout=True)
     ax = axes[0]
-    for i in range(8):
-        ax.plot(t, dtau[:, i], lw=0.6, color=CABLE_COLOURS[i], label=f"cable {i + 1}")
+    for i in range(dtau.shape[1]):
+        ax.plot(t, dtau[:, i], lw=0.6, color=cable_colour(i), label=f"cable {i + 1}")
     ax.axhline(threshold, color="k", ls="--", lw=0.8, label=f"T_h = {threshold:g} N")
     ax.set_ylabel("dtau = tau_m - tau_d (N)")
     ax.legend(ncol=5, fontsize=7, loc="upper right")
     ax.set_title(f"{summary['scenario']}: tension errors (Figs. 4, 5)")
     ax = axes[1]
-    for i in range(8):
-        ax.plot(t, _smooth(arrays["g"][:, i], 20), lw=0.7, color=CABLE_COLOURS[i])
+    for i in range(dtau.shape[1]):
+        ax.plot(t, _smooth(arrays["g"][:, i], 20), lw=0.7, color=cable_colour(i))
     ax.set_ylabel("|g(x)| (N)")
     ax.set_title("|g(x)| of eq. (16), 20-tick moving mean (Fig. 7)")
     ax = axes[2]
     for c in sorted(set(focus)):
         i = c - 1
-        ax.plot(t, arrays["tau_m"][:, i], lw=0.6, color=CABLE_COLOURS[i], label=f"tau_m cable {c}")
+        ax.plot(t, arrays["tau_m"][:, i], lw=0.6, color=cable_colour(i), label=f"tau_m cable {c}")
         ax.plot(t, arrays["tau_d"][:, i], lw=1.0, color="k", ls="--", label=f"tau_d cable {c}")
         ax.plot(t, arrays["tau_max"][:, i], lw=1.0, color="tab:red", ls=":", label=f"tau_max cable {c}")
     if np.nanmax(arrays["contact_force"], initial=0.0) > 0:

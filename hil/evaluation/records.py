@@ -2,15 +2,14 @@
 preallocated arrays, which the record writer (hil.evaluation.chunks) empties to disk as it fills.
 
 Rows are 0-based ticks counted over the whole run; row k lives in slot k % capacity, so the ring holds the last
-`capacity` rows. Per-cable columns are (n, m) with m = 8 cables, 0-based. With `shared`, the arrays live in one block
-of shared memory (the row count first), so that the telemetry process reads them as they are written.
+`capacity` rows. Per-cable columns are (n, m) for the robot's m cables, 0-based. With `shared`, the arrays live in one
+block of shared memory (the row count first), so that the telemetry process reads them as they are written.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import ClassVar
 
 import numpy as np
 
@@ -27,29 +26,40 @@ class Rows(dict):
         return len(self["t"]) if "t" in self else len(next(iter(self.values()), ()))
 
 
+PER_CABLE = ("q", "tau_m", "tau_d", "q_d", "gamma_c", "torque", "tension_true", "tau_max", "gamma_scale", "g",
+             "q_offset")
+CONTROL_KEYS = ("tau_d", "q_d", "gamma_c", "p_des", "angles_des", "qp_ok")
+
+
+def shapes(m: int) -> dict[str, tuple[int, ...]]:
+    """Each record column's per-row shape for a robot of m cables (the PER_CABLE columns (m,)), in record order."""
+    c = (m,)
+    return {
+        "t": (), "q": c, "tau_m": c, "tau_d": c, "q_d": c, "gamma_c": c, "torque": c,
+        "p_des": (3,), "angles_des": (3,), "p_true": (3,), "angles_true": (3,), "tension_true": c,
+        "contact_force": (), "contact_cable": (), "qp_ok": (), "stage_s": (len(STAGES),), "jitter_s": (),
+        "tau_max": c, "gamma_scale": c, "meas_age": (),
+        "g": c, "f_eq": (), "safety_state": (), "q_offset": c, "traj_t": (),
+        "collided": (), "late": (), "stamp": (), "contact_point": (3,), "contact_dir": (3,),
+        "encoder_age": (), "tension_age": (), "p_meas": (3,), "angles_meas": (3,), "pose_residual_mm": (),
+    }
+
+
 @dataclass
 class Recorder:
-    """A ring of `capacity` ticks' rows (SHAPES: per-row shape of each column; NaN until written)."""
+    """A ring of `capacity` ticks' rows of a robot of m cables (`shapes`: per-row shape of each column; NaN until
+    written)."""
 
     capacity: int
+    m: int
     shared: bool = False
     attach_to: str | None = None
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
     late_ticks: int = 0               # rows recorded with a missed deadline (this process's count)
 
-    SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {
-        "t": (), "q": (8,), "tau_m": (8,), "tau_d": (8,), "q_d": (8,), "gamma_c": (8,), "torque": (8,),
-        "p_des": (3,), "angles_des": (3,), "p_true": (3,), "angles_true": (3,), "tension_true": (8,),
-        "contact_force": (), "contact_cable": (), "qp_ok": (), "stage_s": (len(STAGES),), "jitter_s": (),
-        "tau_max": (8,), "gamma_scale": (8,), "meas_age": (),
-        "g": (8,), "f_eq": (), "safety_state": (), "q_offset": (8,), "traj_t": (),
-        "collided": (), "late": (), "stamp": (), "contact_point": (3,), "contact_dir": (3,),
-        "encoder_age": (), "tension_age": (), "p_meas": (3,), "angles_meas": (3,), "pose_residual_mm": (),
-    }
-    CONTROL_KEYS: ClassVar[tuple[str, ...]] = ("tau_d", "q_d", "gamma_c", "p_des", "angles_des", "qp_ok")
-
     def __post_init__(self) -> None:
-        sizes = {k: self.capacity * int(np.prod(s, dtype=int)) for k, s in self.SHAPES.items()}
+        self.shapes = shapes(self.m)
+        sizes = {k: self.capacity * int(np.prod(s, dtype=int)) for k, s in self.shapes.items()}
         total = 1 + sum(sizes.values())
         self._shm = None
         if self.shared or self.attach_to:
@@ -67,7 +77,7 @@ class Recorder:
             flat[1:] = np.nan
         self._count = flat[:1]
         self.arrays, pos = {}, 1
-        for k, s in self.SHAPES.items():
+        for k, s in self.shapes.items():
             self.arrays[k] = flat[pos:pos + sizes[k]].reshape((self.capacity, *s))
             pos += sizes[k]
 
@@ -102,7 +112,7 @@ class Recorder:
             raise ValueError(f"rows {k0}..{k1} are not in the ring (it holds {self.oldest}..{self.count})")
         s0, s1 = k0 % self.capacity, k0 % self.capacity + (k1 - k0)
         out = Rows()
-        for key in keys or self.SHAPES:
+        for key in keys or self.shapes:
             a = self.arrays[key]
             out[key] = a[s0:s1].copy() if s1 <= self.capacity else np.concatenate((a[s0:], a[: s1 - self.capacity]))
         return out
@@ -150,7 +160,7 @@ class Recorder:
             a["p_des"][k], a["angles_des"][k], a["qp_ok"][k] = out.desired.position, out.desired.angles, out.qp.ok
             a["traj_t"][k] = out.traj_time
         else:                # nothing computed (a slot of the ring holds an older row: cleared)
-            for key in self.CONTROL_KEYS:
+            for key in CONTROL_KEYS:
                 a[key][k] = np.nan
             a["traj_t"][k] = a["traj_t"][k - 1] if self.count else 0.0     # the trajectory's clock stood still
         a["torque"][k] = tick.command

@@ -423,7 +423,7 @@ def build_summary(rec, result: LoopResult, clock: str, scenario: Scenario, facts
     collisions, false_alarms = collision_records(rec, scenario, facts.events, facts.period)
     simulated = result.ticks * facts.period
     return {
-        "scenario": scenario.name, "seed": scenario.seed,
+        "scenario": scenario.name, "seed": scenario.seed, "cables": rec.shapes["q"][0],
         "duration_s": _f(simulated), "clock": clock, "ticks": result.ticks,
         "started_unix_s": facts.started_unix_s,
         "wall_s": _f(result.wall_s), "realtime_factor": _f(simulated / result.wall_s, 2) if result.wall_s > 0 else None,

@@ -216,7 +216,7 @@ def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "
     from hil.safety.identification import IDENTIFIERS
 
     cfg = load_config(config)
-    scenarios = load_scenarios(scenarios_path)
+    scenarios = load_scenarios(scenarios_path, cfg.n_cables)
     if not scenarios:
         raise ConfigError(scenarios_path, "(top level)", "no scenario in the file")
     names = [s.name for s in scenarios]

@@ -4,7 +4,9 @@ publish the encoders and dynamometers stamped with the new time. Faults of the
 scenario (hil.faults) are applied to what is published and to the torques applied.
 A drive that has heard no torque frame for plant.drive_timeout_s (after a first one) applies zero torque (the
 non-backdrivable winch holds its drum) and says so in the status frame's PLANT_FLAGS (DRIVES_TIMED_OUT), as a
-rig's drives stop when their supervisor goes silent."""
+rig's drives stop when their supervisor goes silent. Told HOLD_STATE by the supervisor's status frame (the end of a
+run), the drives go to their holding state: zero torque whatever the torque frames say, PLANT_FLAGS DRIVES_HOLDING,
+until a status frame says running (0) again."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.drivers.endpoints import DRIVES_TIMED_OUT, Endpoint, PlantEndpoint
+from hil.drivers.endpoints import DRIVES_HOLDING, DRIVES_TIMED_OUT, HOLD_STATE, Endpoint, PlantEndpoint
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
 from hil.runtime.clock import RealtimeClock
@@ -29,11 +31,12 @@ class EmulatedPlant:
         """intruder: a third party on the buses, for the foreign_talker fault (it sends the torque frames)."""
         self.plant, self.endpoint, self.faults, self.intruder = plant, endpoint, faults, intruder
         self.tick = 0
-        self.applied = np.zeros(8)
+        self.applied = np.zeros(plant.cfg.n_cables)
         self._foreign = endpoint.layout.of_kind("TORQUE")
         self.drive_timeout = plant.cfg.plant.drive_timeout_s
         self.flags = 0
         self.timed_out_ticks = 0          # ticks some drive spent timed out (the report's)
+        self.holding = False              # the drives in their holding state (the supervisor's HOLD_STATE)
 
     def publish(self, now: float) -> None:
         q, tau = self.plant.measure()
@@ -69,6 +72,11 @@ class EmulatedPlant:
             if self.flags:
                 self.applied = np.where(silent, 0.0, self.applied)
                 self.timed_out_ticks += periods
+            state = self.endpoint.supervisor_state
+            self.holding = state == HOLD_STATE or (self.holding and state != 0)     # until told running again
+            if self.holding:                  # zero torque: CRAFT's non-backdrivable winches hold their drums
+                self.applied = np.zeros_like(self.applied)
+                self.flags |= DRIVES_HOLDING
         for _ in range(periods):
             self.plant.advance(self.applied)
             self.tick += 1
@@ -86,7 +94,7 @@ class TruthLog:
     Columns: t (s, the plant's time), p_true (n, 3), angles_true (n, 3), tension_true (n, m) N,
     contact_force N, contact_cable (1..m, 0: none), contact_point (n, 3), contact_dir (n, 3)."""
 
-    def __init__(self, n: int, m: int = 8):
+    def __init__(self, n: int, m: int):
         self.n, self.count = n, 0
         self.arrays = {"t": np.full(n, np.nan), "p_true": np.full((n, 3), np.nan),
                        "angles_true": np.full((n, 3), np.nan), "tension_true": np.full((n, m), np.nan),
@@ -147,4 +155,4 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
         j += periods
     return {"ticks": plant.tick, "wall_s": round(time.perf_counter() - t0, 3), "late_ticks": int(late),
             "caught_up": caught_up, "frames": plant.endpoint.counters.as_dict(),
-            "drives_timed_out_ticks": plant.timed_out_ticks}
+            "drives_timed_out_ticks": plant.timed_out_ticks, "drives_holding": plant.holding}

@@ -29,7 +29,7 @@ The inner loop is compiled (hil.plant.kernel).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -81,9 +81,9 @@ class Contact:
 class Truth:
     """What only the plant knows, per tick."""
 
-    tension: np.ndarray = field(default_factory=lambda: np.zeros(8))
+    tension: np.ndarray              # (m,) N
     contact_force: float = 0.0
-    contact_cable: int = 0           # 1..8, 0 for none
+    contact_cable: int = 0           # 1..m, 0 for none
     contact_point: np.ndarray | None = None
     contact_dir: np.ndarray | None = None   # the hand's push direction (unit)
 
@@ -119,6 +119,7 @@ class Plant:
         self.robot: CableRobot = build_robot(
             cfg, mass_factor=pc.mass_factor, stiffness_factor=pc.stiffness_factor, friction_factor=pc.friction_factor
         )
+        m = cfg.n_cables
         self.dt = cfg.period
         self.h = self.dt / pc.substeps
         self.substeps = pc.substeps
@@ -129,17 +130,17 @@ class Plant:
         self.comm_weight = pc.comm_cable.mass_per_length * cfg.robot.gravity
         self.hand_k, self.hand_c, self.hand_max_force = pc.hand.stiffness, pc.hand.damping, pc.hand.max_force
         self.scenario = scenario
-        self.encoder_offsets = np.array(scenario.encoder_offsets if scenario.encoder_offsets else np.zeros(8), float)
+        self.encoder_offsets = np.array(scenario.encoder_offsets if scenario.encoder_offsets else np.zeros(m), float)
         self.rng = np.random.default_rng(scenario.seed)
         self.noise = pc.tension_noise
         self.tension_range = pc.tension_range
         self.counts_per_rad = pc.encoder_counts_per_rev / (2 * np.pi)
         self.contacts = [Contact(c) for c in sorted(scenario.collisions, key=lambda c: c.start)]
-        self.torque = np.zeros(8)
-        self.truth = Truth()
+        self.torque = np.zeros(m)
+        self.truth = Truth(np.zeros(m))
         self.inertia_body = self.robot.inertia_body
         self.inertia_body_inv = np.linalg.inv(self.inertia_body)
-        self._tau, self._pull, self._lever = np.zeros(8), np.zeros((8, 3)), np.zeros((8, 3))
+        self._tau, self._pull, self._lever = np.zeros(m), np.zeros((m, 3)), np.zeros((m, 3))
         self.state = self._equilibrium_start()
         self._warm_up()
         self._tension(self.state)
@@ -159,7 +160,7 @@ class Plant:
         tau = -np.linalg.pinv(geo.w) @ w_ext
         l_u = unstretched_length(geo.length, tau, self.robot.stiffness)
         q0 = (self.robot.l_ref - l_u) / self.robot.drum_radius
-        return PlantState(0.0, p0, rot0, np.zeros(3), np.zeros(3), q0, np.zeros(8))
+        return PlantState(0.0, p0, rot0, np.zeros(3), np.zeros(3), q0, np.zeros(len(q0)))
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) the kernel now, not on the first tick."""
@@ -265,7 +266,7 @@ class Plant:
         """Encoder angles (quantised, offset by the scenario's encoder_offsets) and dynamometer tensions (noisy,
         within range)."""
         q = np.round((self.state.q + self.encoder_offsets) * self.counts_per_rad) / self.counts_per_rad
-        tau = self.truth.tension + self.noise * self.rng.standard_normal(8)
+        tau = self.truth.tension + self.noise * self.rng.standard_normal(len(self.state.q))
         return q, np.clip(tau, 0.0, self.tension_range)
 
     def energy(self) -> float:

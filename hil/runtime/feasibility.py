@@ -16,9 +16,9 @@ from hil.runtime.trajectory import QuinticTrajectory
 @dataclass(frozen=True)
 class TrajectoryCheck:
     times: np.ndarray
-    tau: np.ndarray                 # (n, 8) desired tensions, NaN where infeasible
+    tau: np.ndarray                 # (n, m) desired tensions, NaN where infeasible
     feasible: np.ndarray            # (n,) nominal QP feasible
-    held_feasible: np.ndarray       # (n, 8) feasible with cable i held at tau_min
+    held_feasible: np.ndarray       # (n, m) feasible with cable i held at tau_min
     margin: float
     tau_min: float
     tau_max: float
@@ -29,7 +29,7 @@ class TrajectoryCheck:
         return bool(self.feasible.all() and np.all(self.tau >= lo) and np.all(self.tau <= hi))
 
     def intervals(self, cable: int) -> list[tuple[float, float]]:
-        """Time spans (s) where cable (1..8) can be held at tau_min."""
+        """Time spans (s) where cable (1..m) can be held at tau_min."""
         ok = self.held_feasible[:, cable - 1]
         spans, start = [], None
         for t, f in zip(self.times, ok, strict=True):
@@ -46,7 +46,7 @@ class TrajectoryCheck:
 def check_trajectory(cfg: Config, robot: CableRobot, traj: QuinticTrajectory, step: float = 0.01) -> TrajectoryCheck:
     times = np.arange(0.0, traj.duration + 1e-9, step)
     n = len(robot.l_ref)
-    qp, qp_held = TensionDistributor(), TensionDistributor()
+    qp, qp_held = TensionDistributor(n), TensionDistributor(n)
     tau = np.full((len(times), n), np.nan)
     feasible = np.zeros(len(times), bool)
     held = np.zeros((len(times), n), bool)

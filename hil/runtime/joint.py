@@ -35,7 +35,7 @@ class JointState:
     started: bool = False
 
     @classmethod
-    def zeros(cls, n: int = 8) -> JointState:
+    def zeros(cls, n: int) -> JointState:
         return cls(np.zeros(n), np.zeros(n), np.zeros(n))
 
 

@@ -2,7 +2,7 @@
 pulleys and elastic cables, the wrench matrix, and the inverse dynamic model.
 
 Sign convention (the paper's): u_i is the unit vector from the exit point E_i
-on pulley i toward the platform anchor B_i; W = [u_i ; (R b_i) x u_i] (6x8).
+on pulley i toward the platform anchor B_i; W = [u_i ; (R b_i) x u_i] (6 x m).
 The cables pull the platform with the wrench -W tau, so the tension
 distribution solves W tau = -w_ext (eq. 6), and W^T = d(lengths)/d[p; theta].
 
@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hil.config import N_CABLES, Config
+from hil.config import Config
 from hil.runtime.pose import cross, rotation
 
 HOMING_TENSION = 20.0  # N: cable tension at which the encoders are zeroed (a convention)
@@ -31,33 +31,33 @@ HOMING_TENSION = 20.0  # N: cable tension at which the encoders are zeroed (a co
 class CableRobot:
     """The arrays of one robot, from its config (nominal or true parameters)."""
 
-    swivel_points: np.ndarray     # D_i, (8, 3)
-    swivel_axes: np.ndarray       # z_i, (8, 3)
-    pulley_radius: np.ndarray     # (8,)
-    post_length: np.ndarray       # (8,)
-    anchors: np.ndarray           # B_i in the platform frame, (8, 3)
-    drum_radius: np.ndarray       # (8,)
-    winch_inertia: np.ndarray     # (8,)
-    friction_coulomb: np.ndarray  # (8,)
-    friction_viscous: np.ndarray  # (8,)
-    torque_max: np.ndarray        # (8,)
-    stiffness: np.ndarray         # ES, (8,)
+    swivel_points: np.ndarray     # D_i, (m, 3)
+    swivel_axes: np.ndarray       # z_i, (m, 3)
+    pulley_radius: np.ndarray     # (m,)
+    post_length: np.ndarray       # (m,)
+    anchors: np.ndarray           # B_i in the platform frame, (m, 3)
+    drum_radius: np.ndarray       # (m,)
+    winch_inertia: np.ndarray     # (m,)
+    friction_coulomb: np.ndarray  # (m,)
+    friction_viscous: np.ndarray  # (m,)
+    torque_max: np.ndarray        # (m,)
+    stiffness: np.ndarray         # ES, (m,)
     mass: float
     inertia_body: np.ndarray      # (3, 3), platform frame
     gravity: float
     tau_min: np.ndarray
     tau_max: np.ndarray
-    l_ref: np.ndarray             # unstretched length at q = 0 (encoder zero), (8,)
+    l_ref: np.ndarray             # unstretched length at q = 0 (encoder zero), (m,)
 
 
 @dataclass(frozen=True)
 class Geometry:
-    anchors: np.ndarray    # B_i, base frame (8, 3)
-    exits: np.ndarray      # E_i (8, 3)
-    u: np.ndarray          # unit vectors E_i -> B_i, (8, 3)
-    free: np.ndarray       # |B_i - E_i| (8,)
-    length: np.ndarray     # post + arc + free (8,)
-    w: np.ndarray          # wrench matrix (6, 8)
+    anchors: np.ndarray    # B_i, base frame (m, 3)
+    exits: np.ndarray      # E_i (m, 3)
+    u: np.ndarray          # unit vectors E_i -> B_i, (m, 3)
+    free: np.ndarray       # |B_i - E_i| (m,)
+    length: np.ndarray     # post + arc + free (m,)
+    w: np.ndarray          # wrench matrix (6, m)
 
 
 def pulley_exit(
@@ -80,7 +80,7 @@ def pulley_exit(
 
 
 def wrench_matrix(u: np.ndarray, lever: np.ndarray) -> np.ndarray:
-    """W (6x8) from unit vectors (8,3) and the anchors relative to the platform origin (8,3)."""
+    """W (6 x m) from unit vectors (m,3) and the anchors relative to the platform origin (m,3)."""
     return np.vstack((u.T, cross(lever, u).T))
 
 
@@ -159,11 +159,11 @@ def build_robot(
 ) -> CableRobot:
     """The robot of a config. The factors make the plant's 'true' robot; both share
     one encoder zero (l_ref), set by the homing convention below."""
-    r = cfg.robot
-    ones = np.ones(N_CABLES)
-    exits = np.array([r.exit_points[i] for i in range(1, N_CABLES + 1)])
-    anchors = np.array([r.platform_anchors[i] for i in range(1, N_CABLES + 1)])
-    axes = np.tile(np.array(cfg.pulleys.swivel_axis), (N_CABLES, 1))
+    r, m = cfg.robot, cfg.n_cables
+    ones = np.ones(m)
+    exits = np.array([r.exit_points[i] for i in range(1, m + 1)])
+    anchors = np.array([r.platform_anchors[i] for i in range(1, m + 1)])
+    axes = np.tile(np.array(cfg.pulleys.swivel_axis), (m, 1))
     radius = ones * (cfg.pulleys.radius if pulley_radius is None else pulley_radius)
     p0 = np.array(r.initial_pose.position)
     r0 = rotation(np.radians(r.initial_pose.orientation_deg))
@@ -186,7 +186,7 @@ def build_robot(
         gravity=r.gravity,
         tau_min=ones * cfg.tension.min,
         tau_max=ones * cfg.tension.max,
-        l_ref=np.zeros(N_CABLES),
+        l_ref=np.zeros(m),
     )
     # Encoder zero: the homing pose is the initial pose with every cable at HOMING_TENSION,
     # computed with the nominal ES so that supervisor and plant share one encoder reference.

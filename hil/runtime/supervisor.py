@@ -487,5 +487,12 @@ class Supervisor:
             self._enter(self._t_updated or 0.0, Mode.PROTECTIVE_STOP,
                         f"{what} not written ({error}): the run's record is incomplete")
 
+    def hold_drives(self) -> None:
+        """After the last tick: the drives commanded to their holding state (SupervisorEndpoint.write_hold), an
+        event `drives_holding` (`commanded` False without a status frame in the layout: zero torques only)."""
+        t = (self._t_updated or 0.0) + self.cfg.period
+        commanded = self.endpoint.write_hold(t, self.ticks)
+        self.events.append({"t": round(t, 4), "kind": "drives_holding", "commanded": commanded})
+
     def finalize(self) -> None:
         self.lifecycle = Lifecycle.FINALIZED

@@ -53,7 +53,7 @@ def null_space_split(w: np.ndarray, w_ext: np.ndarray) -> tuple[np.ndarray, np.n
 class TensionDistributor:
     """One osqp problem, set up once and updated every tick."""
 
-    def __init__(self, n_cables: int = 8, dof: int = 6, eps: float = 1e-6, compiled: bool = True,
+    def __init__(self, n_cables: int, dof: int = 6, eps: float = 1e-6, compiled: bool = True,
                  solver: str = "exact"):
         """compiled: the null-space split and its alignment in hil.runtime.control_kernel; False: numpy's.
         solver: "exact" (a 2-D null space only; osqp otherwise) or "osqp"; ValueError for another."""
@@ -142,10 +142,12 @@ def min_feasible_tension(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarr
 def least_tensions(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
                    cables: tuple[int, ...]) -> dict[int, float] | None:
     """The least tensions (N) of the lowered `cables` that the other cables' bounds allow, together: their sum
-    minimised over {tau_min <= tau <= tau_max, the lowered cables' upper bounds lifted}, an LP in the 2-D null
-    space (tau = tau_p + basis lam; basis (m, 2)) solved exactly at its vertices (compiled:
-    control_kernel.least_vertex_2d; least_tensions_reference is the same in numpy). {cable: N} at that vertex;
-    None when no vertex is feasible."""
+    minimised over {tau_min <= tau <= tau_max, the lowered cables' upper bounds lifted}, an LP in the null space
+    (tau = tau_p + basis lam; basis (m, d)). With d = 2 (8 cables) solved exactly at its vertices (compiled:
+    control_kernel.least_vertex_2d; least_tensions_reference is the same in numpy); otherwise by scipy's HiGHS
+    (least_tensions_lp). {cable: N}; None when the LP is infeasible."""
+    if basis.shape[1] != 2:
+        return least_tensions_lp(tau_p, basis, tau_min, tau_max, cables)
     lowered = np.zeros(len(tau_p), np.bool_)
     idx = list(cables)
     lowered[idx] = True
@@ -153,6 +155,24 @@ def least_tensions(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, ta
     if not kernel.least_vertex_2d(basis, tau_p, tau_min, tau_max, lowered, EXACT_TOL_N, lam):
         return None
     values = tau_p[idx] + basis[idx] @ lam
+    return {c: float(v) for c, v in zip(idx, values, strict=True)}
+
+
+def least_tensions_lp(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
+                      cables: tuple[int, ...]) -> dict[int, float] | None:
+    """least_tensions for a null space of any dimension d (basis (m, d)), by scipy.optimize.linprog (HiGHS)."""
+    from scipy.optimize import linprog
+
+    idx = list(cables)
+    hi = tau_max.copy()
+    hi[idx] = np.inf
+    rows = np.isfinite(hi)
+    a_ub = np.vstack((basis[rows], -basis))
+    b_ub = np.concatenate((hi[rows] - tau_p[rows], tau_p - tau_min))
+    res = linprog(basis[idx].sum(axis=0), A_ub=a_ub, b_ub=b_ub, bounds=(None, None), method="highs")
+    if res.status != 0:
+        return None
+    values = tau_p[idx] + basis[idx] @ res.x
     return {c: float(v) for c, v in zip(idx, values, strict=True)}
 
 

@@ -49,7 +49,7 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     parent = os.getppid()
-    rec = Recorder(capacity, attach_to=shm_name)
+    rec = Recorder(capacity, cfg.n_cables, attach_to=shm_name)
     files = RecordingFiles(Path(out_dir), round(cfg.record.rrd_max_mb * 1e6), cfg.record.rrd_keep)
     received: list[dict] = []
     tel = Telemetry(open_stream(mode, Path(out_dir), name, server_url, files.current), rec, build_robot(cfg), cfg,

@@ -53,9 +53,8 @@ def blueprint() -> rrb.Blueprint:
 
 
 def cable_states(rec_slice: dict[str, np.ndarray]) -> np.ndarray:
-    """Each cable's state per tick: 0 normal, 1 collided and identified, 2 being released, 3 slack."""
-    n = rec_slice["tau_m"].shape[0]
-    state = np.zeros((n, 8), int)
+    """Each cable's state per tick ((n, m), as tau_m): 0 normal, 1 collided and identified, 2 released, 3 slack."""
+    state = np.zeros(rec_slice["tau_m"].shape, int)
     collided = rec_slice["collided"].astype(int)
     rows = np.flatnonzero(collided > 0)
     state[rows, collided[rows] - 1] = 1

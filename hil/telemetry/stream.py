@@ -73,7 +73,7 @@ class Telemetry:
         s.log("world/frame", rr.Boxes3D(mins=[lo], sizes=[hi - lo], colors=[(90, 90, 90)], radii=0.01,
                                          fill_mode=wire), static=True)
         s.log("world/pulleys", rr.Points3D(self.robot.swivel_points, radii=0.04, colors=[(40, 40, 40)],
-                                           labels=[str(i + 1) for i in range(8)]), static=True)
+                                           labels=[str(i + 1) for i in range(self.rec.m)]), static=True)
         s.log("world/platform/box", rr.Boxes3D(half_sizes=[self.box], colors=[(60, 160, 60)],
                                                fill_mode=rr.components.FillMode.Solid), static=True)
         s.log("world/platform_desired/box", rr.Boxes3D(half_sizes=[self.box], colors=[(60, 160, 60, 90)],
@@ -83,7 +83,7 @@ class Telemetry:
         s.log("signals/f_eq/severe_level", rr.SeriesLines(colors=[(220, 40, 40)], names=[f"severe {severe:g} N"]),
               static=True)
         s.log("signals/dtau/threshold", rr.SeriesLines(colors=[(0, 0, 0)], names=["T_h"]), static=True)
-        for i in range(8):
+        for i in range(self.rec.m):
             s.log(f"signals/dtau/cable_{i + 1}", rr.SeriesLines(names=[f"cable {i + 1}"]), static=True)
 
     # -- batches ------------------------------------------------------------------------
@@ -113,7 +113,7 @@ class Telemetry:
     def _send_rows(self, k0: int, k1: int) -> None:
         sl = self.rec.rows(k0, k1)
         dtau = sl["tau_m"] - sl["tau_d"]
-        for i in range(8):
+        for i in range(self.rec.m):
             c = f"cable_{i + 1}"
             self._scalars(f"signals/dtau/{c}", sl, dtau[:, i])
             self._scalars(f"signals/g/{c}", sl, sl["g"][:, i])
@@ -170,7 +170,7 @@ class Telemetry:
             self._set_time(sl, r)
             g = igem_reference(self.robot, sl["p_true"][r], rotation(sl["angles_true"][r]))
             contact = int(sl["contact_cable"][r]) if np.isfinite(sl["contact_cable"][r]) else 0
-            for i in range(8):
+            for i in range(self.rec.m):
                 pts = [g.exits[i], g.anchors[i]]
                 if contact == i + 1 and np.isfinite(sl["contact_point"][r, 0]):
                     pts.insert(1, sl["contact_point"][r])

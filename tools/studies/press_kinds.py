@@ -26,7 +26,7 @@ SPEED_BINS = ((0.0, 0.2, "0.1-0.2 s"), (0.2, 0.4, "0.2-0.4 s"), (0.4, 0.7, "0.4-
 def cases(scenarios_path: str, jobs: int, keep: Path | None = None, identifier: str | None = None) -> list[dict]:
     """One row per press: its kind (cable, around, ramp, depth) beside what the run's summary says of it; each run's
     directory kept under `keep` if given; managed with `identifier` (None: the config's)."""
-    scenarios = load_scenarios(scenarios_path)
+    scenarios = load_scenarios(scenarios_path, 8)
     work = [Job(str(DEFAULT_CONFIG), s.model_dump(), identifier, None, (), str(keep) if keep else None)
             for s in scenarios]
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:

@@ -27,8 +27,8 @@ from hil.scenario import load_scenarios
 
 
 def scenarios():
-    cases = load_scenarios(DATA / "scenarios" / "presses.yaml")
-    paper = {s.name: s for s in load_scenarios(DATA / "scenarios" / "paper.yaml")}
+    cases = load_scenarios(DATA / "scenarios" / "presses.yaml", 8)
+    paper = {s.name: s for s in load_scenarios(DATA / "scenarios" / "paper.yaml", 8)}
     return cases + [paper[n] for n in ("fig4-cable8", "fig5-sequence-8-4-7", "fig8-minor-strategy1",
                                        "fig9-severe-strategy1", "fig11-severe-strategy2")]
 
