@@ -189,6 +189,21 @@ class PlantProcess:
         return json.loads(lines[-1]) if lines else {}
 
 
+def hold_drives(sup: Supervisor, peer: EmulatedPlant | None) -> dict:
+    """After the last tick: the drives commanded to their holding state (Supervisor.hold_drives), and an inline
+    plant stepped once to take it. What the plant report adds: drives_holding (inline), or the plant's error when
+    stepping it failed (a plant that raised during the run may raise again: the run's own exception is the one
+    that counts)."""
+    sup.hold_drives()
+    if peer is None:
+        return {}
+    try:
+        peer.step(sup.events[-1]["t"])
+    except Exception as exc:          # reported, never raised over the run's own outcome
+        return {"drives_holding": False, "hold_error": f"{type(exc).__name__}: {exc}"}
+    return {"drives_holding": peer.holding}
+
+
 HOLD_SETTLE_S = 0.02      # s: given to the plant process after the hold command, before it is told to stop
 
 
@@ -389,10 +404,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
         if rt_state is not None:
             realtime.leave(rt_state)
         if cfg.shutdown.hold_drives:
-            sup.hold_drives()
-            if peer is not None:
-                peer.step(sup.events[-1]["t"])           # the inline plant's drives take it
-                plant_report["drives_holding"] = peer.holding
+            plant_report.update(hold_drives(sup, peer))
         sup.finalize()
         writer.close()
         if plant_process is not None:

@@ -105,7 +105,7 @@ def test_fig5_largest_against_composite(cfg, tmp_path):
 @pytest.mark.parametrize("seed", range(10))
 def test_no_false_alarm_along_the_whole_trajectory(cfg, tmp_path, seed):
     _, s = run_case(cfg, tmp_path, Scenario(name=f"quiet-{seed}", seed=seed, duration=60.0))
-    assert s["false_alarms"] == 0 and [e["kind"] for e in s["events"]] == ["start_pose"]
+    assert s["false_alarms"] == 0 and [e["kind"] for e in s["events"]] == ["start_pose", "drives_holding"]
 
 
 SEEDS = range(5)

@@ -219,6 +219,8 @@ def test_an_exception_in_the_plant_still_writes_everything(cfg, tmp_path, monkey
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["stopped_by"] == "exception: RuntimeError: plant crashed"
     assert summary["ticks"] == 500
+    assert summary["plant"]["hold_error"] == "RuntimeError: plant crashed"     # the hold was sent, not taken
+    assert [e for e in summary["events"] if e["kind"] == "drives_holding"]
     _outputs_complete(tmp_path, summary)
 
 

@@ -120,7 +120,8 @@ def test_the_inline_plant_lives_through_a_stall_of_the_loop(cfg, tmp_path, monke
     t = out.recorder["t"]
     assert stalled and np.diff(t).max() >= 0.025                       # the loop's time jumped over the stall
     assert max(lived) >= 25                                           # the lost periods lived at once
-    assert sum(lived) == round(t[-1] / cfg.period) + 1                # every period up to the last tick's, once
+    # Every period up to the last tick's, once, and one more: the drives taking the end's hold command.
+    assert sum(lived) == round(t[-1] / cfg.period) + 1 + cfg.shutdown.hold_drives
     err = np.linalg.norm(out.recorder["p_des"] - out.recorder["p_true"], axis=1)
     after = (t > stalled[0]) & (t < stalled[0] + 0.3)
     assert err[after].max() < 1.5e-3, err[after].max()               # mm, not 3 mm behind

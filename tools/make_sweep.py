@@ -68,15 +68,15 @@ AROUND_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, -135.0, -90.0, -45.0)   # across, d
 
 
 def presses(seed: int, runs: int, name: str, hold: tuple[float, float] = (0.5, 3.0), per_run: int = PER_RUN,
-            spacing: float = SPACING_S) -> list[dict]:
+            spacing: float = SPACING_S, cables: int = 8) -> list[dict]:
     """Presses of every kind (docs/safety.md, "Presses of every kind"): `runs` runs of `per_run`, every cable and
     every push direction about the cable (AROUND_DEG) equally often in shuffled order, press times 0.1..1 s
     (log-uniform), held `hold` s (uniform), contact positions 0.15..0.85 of the free cable, depths 8..18 cm (firm
     enough to pass 5 N without the sensor noise's help at most poses; the summary's peak contact force tells),
-    `spacing` s apart from a random first onset; each run its own seed."""
+    `spacing` s apart from a random first onset; each run its own seed; on cables 1..`cables`."""
     rng = np.random.default_rng(seed)
     n = runs * per_run
-    cables = balanced(np.arange(1, 9), n, rng)
+    cables = balanced(np.arange(1, cables + 1), n, rng)
     around = balanced(np.array(AROUND_DEG), n, rng)
     out = []
     for r in range(runs):
@@ -117,6 +117,8 @@ def main() -> None:
     ap.add_argument("--holds", type=int, default=12, help="runs of three presses held 4..12 s in each of "
                                                             "holds-tuning.yaml and holds-heldout.yaml")
     ap.add_argument("--quiet-heldout", type=int, default=30, help="collision-free runs in quiet-heldout.yaml")
+    ap.add_argument("--presses-7", type=int, default=7, help="runs of four presses in craft-7-presses.yaml (the "
+                                                               "7-cable robot, config/craft-7.yaml)")
     args = ap.parse_args()
     d = ROOT / "config" / "scenarios"
     for name, offset in (("tuning", 3000), ("heldout", 4000)):     # their own seeds: nothing shared
@@ -128,6 +130,9 @@ def main() -> None:
                                                 per_run=3, spacing=30.0),
               f"tools/make_sweep.py --seed {args.seed} --holds {args.holds} (holds-{name}.yaml: seed "
               f"{args.seed + offset})")
+    write(d / "craft-7-presses.yaml", presses(args.seed + 10000, args.presses_7, "craft7-presses", cables=7),
+          f"tools/make_sweep.py --seed {args.seed} --presses-7 {args.presses_7} (craft-7-presses.yaml: seed "
+          f"{args.seed + 10000}; for config/craft-7.yaml)")
     quiet = [{"name": f"quiet-heldout-{q:02d}", "seed": args.seed + 5000 + q, "duration": QUIET_S}
              for q in range(args.quiet_heldout)]
     write(d / "quiet-heldout.yaml", quiet, f"tools/make_sweep.py --seed {args.seed} --quiet-heldout "
