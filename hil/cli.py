@@ -23,6 +23,7 @@ from hil import __version__
 from hil.config import DATA, DEFAULT_CONFIG, load_config
 from hil.errors import INPUT_ERRORS, ConfigError, OptionError, RunError
 from hil.scenario import Scenario, default_scenario, load_scenarios
+from hil.text import collision_line, event_line
 
 MAX_DURATION_S = 7 * 24 * 3600.0     # a week: longer is a typing error, not a run
 
@@ -113,6 +114,8 @@ def cmd_run(args: argparse.Namespace) -> int:
               "instead", file=sys.stderr)
         args.rerun = "save"
     scenario = _scenario(args, cfg)
+    if args.keep_serving and args.rerun != "serve":
+        raise OptionError("--keep-serving", f"only with --rerun serve (not {args.rerun})")
     if args.rerun == "serve":
         from hil.telemetry.server import SERVE_GRPC_PORT, SERVE_WEB_PORT, taken_ports
 
@@ -134,7 +137,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
     # The line on stderr says the loop starts now (a harness waits for it, tools/two_process.py).
     result = run(cfg, scenario, out, clock=args.clock, duration=args.duration, rerun_mode=args.rerun,
-                 plant=args.plant, rt=args.rt,
+                 plant=args.plant, rt=args.rt, keep_serving=args.keep_serving,
                  on_start=lambda: print(f"started: {scenario.name}, {args.clock}", file=sys.stderr, flush=True))
     s = result.summary
     tr, tm, te = s["tracking"], s["timing"], s["tension"]
@@ -149,21 +152,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"  desired tension {te['desired_min_n']}..{te['desired_max_n']} N, QP failures {te['qp_failures']}")
     print(f"  tick p50 {tm['tick_p50_us']} us, p99 {tm['tick_p99_us']} us, deadline misses {tm['deadline_misses']}")
     for ev in s["events"]:
-        extra = ", ".join(f"{k} {v}" for k, v in ev.items() if k not in ("t", "kind", "cable", "detail"))
-        print(f"  {ev['t']:8.3f} s  {ev['kind']:<16} cable {ev.get('cable', '-')}  {extra}")
+        print(f"  {event_line(ev)}")
     for c in s["collisions"]:
-        print(f"  collision on cable {c['cable_true']} at {c['t_onset']} s: detected {c['t_detected']} s "
-              f"(latency {c['detection_latency_s']} s), identified cable {c['cable_identified']}"
-              f"{managed_note(c)}, {c['severity']}, "
-              f"strategy {c['strategy']}; peak contact {c['peak_contact_force_n']} N, peak tension "
-              f"{c['peak_tension_n']} N, relief after {c['time_to_relief_s']} s; end detected "
-              f"{c['t_end_detected']} s (true end {c['t_end_true']} s)")
+        print(f"  {collision_line(c, managed_note(c))}")
     print(f"  false alarms: {s['false_alarms']}")
     for warning in collision_warnings(s):
         print(f"warning: {warning}", file=sys.stderr)
     for error in record_errors(s):
         print(f"warning: the run's record is incomplete: {error}", file=sys.stderr)
-    print(f"  wrote {out}/summary.json, {out}/can.log" + (f", {out}/recording.rrd" if args.rerun == "save" else ""))
+    saved = args.rerun in ("save", "serve")
+    print(f"  wrote {out}/summary.json, {out}/can.log" + (f", {out}/recording.rrd" if saved else ""))
     if (s.get("stopped_by") or "").startswith("refused:"):
         print(f"error: {s['stopped_by']}", file=sys.stderr)
     return run_exit_code(s)
@@ -420,6 +418,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--rerun", choices=("off", "spawn", "serve", "save"), default="save",
                    help="Rerun recording: save to DIR/recording.rrd (default), spawn a local viewer, serve a web "
                         "viewer on 127.0.0.1, or off")
+    r.add_argument("--keep-serving", action="store_true",
+                   help="with --rerun serve: keep the web viewer serving after the run, until Ctrl-C")
     r.add_argument("--out", metavar="DIR", help="where the run's files go (default: runs/<scenario>-<time>)")
     r.add_argument("--force", action="store_true", help="replace an earlier run in --out (refused without it)")
     r.add_argument("--plant", choices=("inline", "process", "none"), default="inline",

@@ -103,6 +103,12 @@ class _Signals:
                 os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         self.received = self.received or signal.Signals(signum).name
 
+    def wait(self, poll_s: float = 0.2) -> str:
+        """Block until an ending signal comes (SIGUSR1 resets do not end it); its name."""
+        while self.received is None:
+            time.sleep(poll_s)
+        return self.received
+
     def __exit__(self, *exc: object) -> None:
         for sig, old in self._old.items():
             signal.signal(sig, old)
@@ -313,12 +319,14 @@ def reserve_space(path: Path, size: int) -> Path:
 
 def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep", duration: float | None = None,
         rerun_mode: str = "save", plant: str = "inline", identifier: str | None = None,
-        on_start: Callable[[], None] = lambda: None, rt: bool = False, jog: Jog | None = None) -> RunOutput:
+        on_start: Callable[[], None] = lambda: None, rt: bool = False, jog: Jog | None = None,
+        keep_serving: bool = False) -> RunOutput:
     """One run into out_dir. plant: inline (the emulated plant in this process, stepped by the loop),
     process (a `hil emulate` process on the configured buses, its truth merged afterwards) or none (the rig).
     rt: real-time scheduling for the loop (hil.runtime.realtime; RealtimeError if refused).
     `on_start` is called once everything is built, just before the first tick; `jog` (hil jog) moves one drum on
-    its own instead of the trajectory."""
+    its own instead of the trajectory; `keep_serving` (rerun_mode serve) keeps the Rerun server up after the run
+    until SIGINT or SIGTERM."""
     scenario = for_robot(scenario, cfg.n_cables)
     cfg = with_scenario_safety(cfg, scenario, identifier)
     if plant == "process":
@@ -342,14 +350,14 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     try:
         with _Signals() as sigs:          # installed until the last file is closed
             return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout, warnings,
-                        sigs, jog)
+                        sigs, jog, keep_serving)
     finally:
         reserve.unlink(missing_ok=True)
 
 
 def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: float, rerun_mode: str, plant: str,
          on_start: Callable[[], None], rt: bool, layout, warnings: list[str], sigs: _Signals,
-         jog: Jog | None = None) -> RunOutput:
+         jog: Jog | None = None, keep_serving: bool = False) -> RunOutput:
     rate = cfg.control.rate_hz
     n_ticks = round(duration * rate)
     realtime_clock = clock == "realtime"
@@ -435,5 +443,9 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
         (out_dir / SUMMARY_RESERVE).unlink(missing_ok=True)     # the room kept for the summary, should the disk be full
         write_summary(out_dir / "summary.json", summary)
         if server is not None:
+            if keep_serving and sigs.received is None:
+                print("rerun: the run is over, the viewer still serves it; Ctrl-C to stop", file=sys.stderr,
+                      flush=True)
+                sigs.wait()
             stop_server(server)
     return RunOutput(summary, rows, out_dir, warnings)

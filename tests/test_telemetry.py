@@ -181,3 +181,30 @@ def test_a_telemetry_process_that_dies_is_an_event_a_stop_and_a_failed_exit(tmp_
                               "the run's record is incomplete")
     assert stop["t"] < 20.0 and s["ticks"] == 20000 and s["record"]["rows_lost"] == 0
     assert "warning: the run's record is incomplete: the telemetry process exited with -9" in err
+
+
+def test_serve_streams_and_saves_at_once_and_keeps_serving_when_asked(tmp_path, cfg, monkeypatch):
+    """--rerun serve: the web viewer's server gets the run and DIR/recording.rrd holds the same run, read back
+    whole; with keep_serving the server is still up after the run until a signal, then stopped."""
+    import socket
+
+    import hil.run as run_module
+
+    grpc, web = _free_port(), _free_port()
+    monkeypatch.setattr(run_module, "SERVE_GRPC_PORT", grpc)
+    monkeypatch.setattr(run_module, "SERVE_WEB_PORT", web)
+    up_after_the_run = []
+
+    def wait(self, poll_s=0.2):
+        with socket.socket() as s:
+            up_after_the_run.append(s.connect_ex(("127.0.0.1", grpc)) == 0)
+        return "SIGINT"
+
+    monkeypatch.setattr(run_module._Signals, "wait", wait)
+    out = run(cfg, Scenario(name="serve", seed=1, duration=1.5), tmp_path, rerun_mode="serve", keep_serving=True)
+    assert up_after_the_run == [True]                               # served on after the run, until the signal
+    assert _listeners(grpc) == set()                                # then stopped
+    assert out.summary["telemetry"]["recording_files"] == 1 and out.summary["telemetry"]["error"] is None
+    tab = read_recording(tmp_path / "recording.rrd", ["/signals/dtau/cable_8"])
+    t = _seconds(tab.column("sim_time"))
+    assert len(t) == out.summary["ticks"] and t.max() == pytest.approx(1.5 - cfg.period, abs=1e-9)

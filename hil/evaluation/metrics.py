@@ -177,6 +177,7 @@ def strategy_metrics(runs: Sequence[dict]) -> dict:
             "peak_contact_force_n": stats(c["peak_contact_force_n"] for c in cs),
             "peak_tension_n": stats(c["peak_tension_n"] for c in cs),
             "tension_after_5s_n": stats(c.get("tension_after_5s_n") for c in cs),
+            "reached_5n": len(pressed),
             "time_to_relief_s": stats(c["time_to_relief_s"] for c in pressed),
             "not_relieved": sum(c["time_to_relief_s"] is None for c in pressed),
             "end_detection_delay_s": stats(c["end_detection_delay_s"] for c in cs),

@@ -360,14 +360,18 @@ def format_report(rep: dict) -> str:
               f"contact while probing {_s(mg['peak_contact_probing_n'], 'N')}"]
     sv = a["severity"]
     lines.append(f"severity against the truth (severe: peak contact >= {sv['truth_threshold_n']} N): "
-                 f"{sv['right']}/{sv['of']} ({sv['accuracy']}); rows truth minor/severe, columns {sv['columns']}: "
-                 f"{sv['counts']}")
+                 f"{sv['right']}/{sv['of']} ({sv['accuracy']}); "
+                 + "; ".join(f"truly {truth}: " + ", ".join(f"{n} {'undetected' if col == 'none' else col}"
+                                                             for col, n in zip(sv["columns"], row, strict=True))
+                             for truth, row in zip(sv["rows"], sv["counts"], strict=True)))
     for name, m in a["strategies"].items():
         lines += [f"strategy {name}: {m['collisions']} collisions",
                   f"  peak contact force  {_s(m['peak_contact_force_n'], 'N')}",
                   f"  peak tension        {_s(m['peak_tension_n'], 'N')}",
                   f"  tension 5 s after detection {_s(m['tension_after_5s_n'], 'N')}",
-                  f"  time to relief      {_s(m['time_to_relief_s'])}, not relieved {m['not_relieved']}",
+                  f"  time to relief, of the {m['reached_5n']} reaching 5 N of contact "
+                  f"({m['collisions'] - m['reached_5n']} never did): {_s(m['time_to_relief_s'])}, not relieved "
+                  f"{m['not_relieved']}",
                   f"  end-detection delay {_s(m['end_detection_delay_s'])}, end not detected "
                   f"{m['end_not_detected']}",
                   f"  tracking error while managed {_s(m['tracking_max_mm_managing'], 'mm')}"]

@@ -37,6 +37,9 @@ class RecordingFiles:
         return self.current
 
 
+SAVING_MODES = ("save", "serve")      # the modes that write DIR/recording.rrd
+
+
 def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, name: str, server_url: str | None,
                   realtime: bool, events, stop, batches, parts) -> None:
     """The telemetry process: attach to the run's shared record, stream it until told to stop."""
@@ -60,7 +63,7 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
         """Past the size limit: the next file, on a stream of its own (rerun 0.41's SDK holds on to memory for as
         long as a stream lives, about 0.5 MB a second here: a new stream per file bounds it), which begins with
         the static scene again."""
-        if mode == "save" and files.full():
+        if mode in SAVING_MODES and files.full():
             tel.stream.flush()
             tel.stream.disconnect()
             tel.stream = open_stream(mode, Path(out_dir), name, server_url, files.next())

@@ -30,16 +30,18 @@ from hil.telemetry.layout import CABLE_COLOURS, EVENT_LEVELS, blueprint, cable_s
 def open_stream(mode: str, out_dir: Path, name: str, server_url: str | None = None,
                 path: Path | None = None) -> rr.RecordingStream | None:
     """The recording stream of a run: save (to `path`, default out_dir/recording.rrd), spawn (a local viewer),
-    serve (to the Rerun server of `start_server`, on 127.0.0.1 only), off."""
+    serve (to the Rerun server of `start_server`, on 127.0.0.1 only, and saved to `path` as with save: what was
+    watched live is kept), off."""
     if mode == "off":
         return None
     stream = rr.RecordingStream("cdpr-hil", recording_id=name)
+    file = str(path or out_dir / "recording.rrd")
     if mode == "save":
-        stream.save(str(path or out_dir / "recording.rrd"), default_blueprint=blueprint())
+        stream.save(file, default_blueprint=blueprint())
     elif mode == "spawn":
         stream.spawn(default_blueprint=blueprint())
     elif mode == "serve":
-        stream.connect_grpc(server_url, default_blueprint=blueprint())
+        stream.set_sinks(rr.GrpcSink(server_url), rr.FileSink(file), default_blueprint=blueprint())
     else:
         raise ValueError(f"unknown rerun mode {mode!r}")
     return stream
