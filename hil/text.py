@@ -94,6 +94,17 @@ def value_text(key: str, value: object) -> str:
 def event_line(ev: dict) -> str:
     """'  32.088 s  identified cable 7       by composite; margin 0.5308 N; each identifier: largest 7, ...'."""
     what = ev["kind"] + (f" cable {ev['cable']}" if ev.get("cable") is not None else "")
+    return f"{ev['t']:8.3f} s  {what:<26} {_fields(ev)}"
+
+
+def event_words(ev: dict) -> str:
+    """'identified cable 7: by composite; margin 0.5308 N; ...' (the event without its time: the Rerun text log's)."""
+    what = ev["kind"].replace("_", " ") + (f" cable {ev['cable']}" if ev.get("cable") is not None else "")
+    fields = _fields(ev)
+    return f"{what}: {fields}" if fields else what
+
+
+def _fields(ev: dict) -> str:
     skip = set(SKIPPED)
     fields = []
     if "off_mm" in ev and "off_deg" in ev:
@@ -104,7 +115,7 @@ def event_line(ev: dict) -> str:
     fields += [value_text(k, v) for k, v in ev.items() if k not in skip]
     if ev.get("detail"):
         fields.append(str(ev["detail"]))
-    return f"{ev['t']:8.3f} s  {what:<26} " + "; ".join(f for f in fields if f)
+    return "; ".join(f for f in fields if f)
 
 
 def _relief(c: dict) -> str:

@@ -208,3 +208,23 @@ def test_serve_streams_and_saves_at_once_and_keeps_serving_when_asked(tmp_path, 
     tab = read_recording(tmp_path / "recording.rrd", ["/signals/dtau/cable_8"])
     t = _seconds(tab.column("sim_time"))
     assert len(t) == out.summary["ticks"] and t.max() == pytest.approx(1.5 - cfg.period, abs=1e-9)
+
+
+def test_every_cable_has_its_own_colour_the_same_in_rerun_and_the_pngs(recorded):
+    """Eight distinct colours, colour-blind safe (hil.palette), named 'cable i' in the per-cable views; the PNG
+    figures take the same ones; the collided state is a highlight no cable has."""
+    from hil.evaluation.plots import cable_colour
+    from hil.palette import CABLE_RGB, HIGHLIGHT_RGB, cable_rgb
+
+    _, _, rrd = recorded
+    seen = []
+    for i in range(1, 9):
+        tab = read_recording(rrd, [f"/signals/dtau/cable_{i}"])
+        colour = tab.column(f"/signals/dtau/cable_{i}:SeriesLines:colors").to_pylist()
+        name = tab.column(f"/signals/dtau/cable_{i}:SeriesLines:names").to_pylist()
+        rgba = next(c for c in colour if c)[0]
+        seen.append(((rgba >> 24) & 255, (rgba >> 16) & 255, (rgba >> 8) & 255))
+        assert next(n for n in name if n)[0] == f"cable {i}"
+    assert seen == [cable_rgb(i) for i in range(8)] and len(set(seen)) == 8
+    assert [tuple(round(255 * x) for x in cable_colour(i)) for i in range(8)] == list(CABLE_RGB)
+    assert min(sum(abs(a - b) for a, b in zip(c, HIGHLIGHT_RGB, strict=True)) for c in CABLE_RGB) > 150

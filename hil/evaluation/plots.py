@@ -15,15 +15,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from hil.palette import cable_mpl
+
 EVENT_STYLE = {"detected": ("tab:red", "-"), "identified": ("tab:purple", "--"),
                "end_detected": ("tab:green", "-"), "recovered": ("tab:gray", ":")}
-# Eight colours that stay apart (tab10 without its grey and olive).
-CABLE_COLOURS = [c for k, c in enumerate(plt.get_cmap("tab10").colors) if k not in (7, 8)]
-
-
-def cable_colour(i: int) -> tuple[float, float, float]:
-    """The colour of 0-based cable i (the eight repeat past cable 8)."""
-    return CABLE_COLOURS[i % len(CABLE_COLOURS)]
+cable_colour = cable_mpl        # the Rerun view's colours (hil.palette)
 
 
 def _events(ax, events: Sequence[dict]) -> None:

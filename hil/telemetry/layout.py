@@ -19,8 +19,10 @@ from __future__ import annotations
 import numpy as np
 import rerun.blueprint as rrb
 
-CABLE_COLOURS = {"normal": (170, 170, 170), "collided": (230, 40, 40), "released": (255, 150, 0),
-                 "slack": (60, 120, 255)}
+from hil.palette import HIGHLIGHT_RGB, RELEASED_RGB, SLACK_RGB
+
+# The 3D view's cable states, in the order of cable_states' codes; "normal" is drawn in the cable's own colour
+CABLE_COLOURS = {"normal": None, "collided": HIGHLIGHT_RGB, "released": RELEASED_RGB, "slack": SLACK_RGB}
 SLACK_N = 0.5
 EVENT_LEVELS = {"detected": "WARN", "protective_stop": "WARN", "fault": "ERROR", "infeasible": "WARN",
                 "escalated": "WARN", "hand_felt": "WARN"}
@@ -49,7 +51,7 @@ def blueprint() -> rrb.Blueprint:
                 ),
                 row_shares=[2, 2, 2]),
             column_shares=[1, 1]),
-        rrb.TimePanel(state="collapsed"), collapse_panels=False)
+        rrb.TimePanel(state="collapsed", timeline="sim_time"), collapse_panels=False)
 
 
 def cable_states(rec_slice: dict[str, np.ndarray]) -> np.ndarray:

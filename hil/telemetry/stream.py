@@ -22,9 +22,13 @@ import numpy as np
 import rerun as rr
 
 from hil.evaluation.records import Recorder
+from hil.palette import cable_rgb
 from hil.runtime.model import CableRobot, igem_reference
 from hil.runtime.pose import quaternions_xyzw, rotation
 from hil.telemetry.layout import CABLE_COLOURS, EVENT_LEVELS, blueprint, cable_states
+from hil.text import event_words
+
+PER_CABLE_SERIES = ("dtau", "g", "tension/measured", "corrector", "motor_torque")   # named "cable i", its colour
 
 
 def open_stream(mode: str, out_dir: Path, name: str, server_url: str | None = None,
@@ -85,8 +89,14 @@ class Telemetry:
         s.log("signals/f_eq/severe_level", rr.SeriesLines(colors=[(220, 40, 40)], names=[f"severe {severe:g} N"]),
               static=True)
         s.log("signals/dtau/threshold", rr.SeriesLines(colors=[(0, 0, 0)], names=["T_h"]), static=True)
-        for i in range(self.rec.m):
-            s.log(f"signals/dtau/cable_{i + 1}", rr.SeriesLines(names=[f"cable {i + 1}"]), static=True)
+        for i in range(self.rec.m):           # every cable in its colour, named, in every per-cable view
+            colour, name = cable_rgb(i), f"cable {i + 1}"
+            for path in PER_CABLE_SERIES:
+                s.log(f"signals/{path}/cable_{i + 1}", rr.SeriesLines(colors=[colour], names=[name]), static=True)
+            s.log(f"signals/tension/desired/cable_{i + 1}",
+                  rr.SeriesLines(colors=[colour], names=[f"{name} desired"], widths=[0.75]), static=True)
+            s.log(f"signals/tau_max/cable_{i + 1}",
+                  rr.SeriesLines(colors=[(120, 120, 120)], names=[f"{name} tau_max"], widths=[0.75]), static=True)
 
     # -- batches ------------------------------------------------------------------------
 
@@ -177,7 +187,8 @@ class Telemetry:
                 if contact == i + 1 and np.isfinite(sl["contact_point"][r, 0]):
                     pts.insert(1, sl["contact_point"][r])
                 state = names[states[r, i]]
-                s.log(f"world/cables/cable_{i + 1}", rr.LineStrips3D([pts], colors=[CABLE_COLOURS[state]],
+                colour = CABLE_COLOURS[state] or cable_rgb(i)
+                s.log(f"world/cables/cable_{i + 1}", rr.LineStrips3D([pts], colors=[colour],
                                                                     radii=0.008 if state == "normal" else 0.016,
                                                                     labels=[f"{i + 1} {state}"], show_labels=False))
             force = float(sl["contact_force"][r])
@@ -200,6 +211,5 @@ class Telemetry:
             self.events_sent[j] += len(new)
             for ev in new:
                 self.stream.set_time("sim_time", duration=float(ev["t"]))
-                detail = ", ".join(f"{k} {v}" for k, v in ev.items() if k not in ("t", "kind"))
                 level = EVENT_LEVELS.get(ev["kind"], "INFO")
-                self.stream.log(f"events/{ev['kind']}", rr.TextLog(f"{ev['kind']}: {detail}", level=level))
+                self.stream.log(f"events/{ev['kind']}", rr.TextLog(event_words(ev), level=level))
