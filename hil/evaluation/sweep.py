@@ -88,7 +88,7 @@ def run_job(job: Job) -> dict:
             s = cfg.safety
             if job.plots:
                 arrays = {k: out.recorder[k] for k in ("t", "tau_m", "tau_d", "tau_max", "g", "f_eq", "gamma_c",
-                                                     "contact_force")}
+                                                     "contact_force", "contact_cable")}
                 record["plot"] = str(run_figure(Path(job.plots) / f"{sc.name}.png", arrays, out.summary,
                                                 s.threshold, s.severe_force, s.end_force))
             if sc.faults or sc.expect:
