@@ -148,8 +148,8 @@ class Control(Strict):
     integral_limit: PositiveFloat
     qp_failures_to_stop: Annotated[int, Field(ge=1, le=10000)] = 20   # in a row, outside management: protective stop
     soft_start_s: Annotated[float, Field(gt=0, le=30.0, allow_inf_nan=False)] = 1.0   # after a reset: measured -> own
-    # The QP of eqs. (5)-(6): exact (the 2-D null space of 8 cables and 6 DOF, compiled; osqp for another cable
-    # count) or osqp (hil.runtime.tension)
+    # The QP of eqs. (5)-(6): exact (the 2-D null space of 8 cables and 6 DOF, compiled, or the 1-D one of 7; osqp
+    # for another cable count) or osqp (hil.runtime.tension)
     tension_solver: Literal["exact", "osqp"] = "exact"
 
     @model_validator(mode="after")

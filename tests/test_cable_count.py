@@ -80,3 +80,42 @@ def test_the_least_tensions_lp_is_the_exact_vertex_solution():
         assert sum(lp.values()) == pytest.approx(sum(exact.values()), abs=1e-6)      # the optimum (vertices may tie)
         agreed += 1
     assert agreed > 100 and infeasible > 10
+
+
+def test_the_exact_solvers_of_seven_cables_are_osqp_and_the_lp(cfg7):
+    """A 1-D null space: the QP's interval solution against osqp along the 60 s trajectory (and with one cable held
+    at tau_min, infeasible poses included), the least-tension interval end against HiGHS on random cases."""
+    from hil.runtime.model import build_robot, igem, inverse_dynamics
+    from hil.runtime.tension import TensionDistributor, least_tensions
+    from hil.runtime.trajectory import QuinticTrajectory
+
+    robot, traj = build_robot(cfg7), QuinticTrajectory.from_config(cfg7.trajectory)
+    exact, lib = TensionDistributor(7), TensionDistributor(7, solver="osqp")
+    assert exact.exact_1d and not lib.exact_1d
+    solved = refused = 0
+    for k, t in enumerate(np.arange(0.0, traj.duration, 0.25)):
+        d = traj(float(t))
+        geo = igem(robot, d.position, d.rot)
+        w_ext = inverse_dynamics(robot, d.rot, d.accel, d.omega, d.omega_dot)
+        hi = robot.tau_max.copy()
+        hi[k % 7] = robot.tau_min[k % 7] if k % 2 else hi[k % 7]
+        a = exact.solve(geo.w, w_ext, robot.tau_min, hi, force_qp=True)
+        b = lib.solve(geo.w, w_ext, robot.tau_min, hi, force_qp=True)
+        assert a.ok == b.ok, t
+        if a.ok:
+            np.testing.assert_allclose(a.tau, b.tau, atol=2e-3)
+            solved += 1
+        else:
+            refused += 1
+    assert solved > 100 and refused > 10
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        basis = rng.standard_normal((7, 1))
+        basis /= np.linalg.norm(basis)
+        tau_p = rng.uniform(-5.0, 40.0, 7)
+        cables = tuple(int(i) for i in rng.choice(7, size=rng.integers(1, 3), replace=False))
+        lo, hi = np.full(7, 1.0), np.full(7, 60.0)
+        got, want = least_tensions(tau_p, basis, lo, hi, cables), least_tensions_lp(tau_p, basis, lo, hi, cables)
+        assert (got is None) == (want is None)
+        if got is not None:
+            assert sum(got.values()) == pytest.approx(sum(want.values()), abs=1e-6)

@@ -12,8 +12,9 @@ step would only print that no constraint is active).
 
 With 8 cables and 6 DOF lambda is 2-D and the feasible set a convex polygon: `solver="exact"` (the default)
 enumerates its candidates in hil.runtime.control_kernel.min_norm_2d, exact and about 50 times cheaper per tick
-than osqp's Python interface (docs/performance.md); `solver="osqp"` keeps the library, which any other
-cable count uses. tests/test_tension.py holds both to hil.runtime.exact_tension, the uncompiled reference.
+than osqp's Python interface (docs/performance.md); with 7 cables lambda is 1-D and the feasible set an interval
+(min_norm_1d); `solver="osqp"` keeps the library, which any other cable count uses. tests/test_tension.py holds
+them to hil.runtime.exact_tension, the uncompiled reference, and to osqp.
 """
 
 from __future__ import annotations
@@ -40,6 +41,27 @@ class TensionResult:
     null_basis: np.ndarray | None   # N (n, n - 6); None when the model was not finite
 
 
+def interval_1d(n: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float = EXACT_TOL_N) -> tuple[float, float] | None:
+    """The lambdas with lo <= n lambda <= hi (n, lo, hi (m,); lo may be -inf, hi +inf), as (low, high); None when
+    no lambda is (within tol, N)."""
+    low, high = -np.inf, np.inf
+    for ni, a, b in zip(n, lo, hi, strict=True):
+        if abs(ni) < 1e-12:
+            if a > tol or b < -tol:
+                return None
+            continue
+        x, y = (a / ni, b / ni) if ni > 0 else (b / ni, a / ni)
+        low, high = max(low, x), min(high, y)
+    slack = tol / max(float(np.max(np.abs(n))), 1e-12)
+    return (low, high) if low <= high + slack else None
+
+
+def min_norm_1d(n: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float | None:
+    """argmin |lambda| s.t. lo <= n lambda <= hi: the QP of eqs. (5)-(6) for 7 cables, exactly; None if infeasible."""
+    span = interval_1d(n, lo, hi)
+    return None if span is None else float(min(max(0.0, span[0]), span[1]) if span[0] <= span[1] else span[0])
+
+
 def null_space_split(w: np.ndarray, w_ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """tau_p = -W^+ w_ext and an orthonormal basis N of ker W (from one SVD)."""
     u, s, vt = np.linalg.svd(w)
@@ -56,12 +78,14 @@ class TensionDistributor:
     def __init__(self, n_cables: int, dof: int = 6, eps: float = 1e-6, compiled: bool = True,
                  solver: str = "exact"):
         """compiled: the null-space split and its alignment in hil.runtime.control_kernel; False: numpy's.
-        solver: "exact" (a 2-D null space only; osqp otherwise) or "osqp"; ValueError for another."""
+        solver: "exact" (a 1-D or 2-D null space: 7 or 8 cables; osqp otherwise) or "osqp"; ValueError for
+        another."""
         if solver not in ("exact", "osqp"):
             raise ValueError(f"unknown tension solver {solver!r}: exact or osqp")
         self.dim = n_cables - dof
         self.compiled = compiled
         self.exact = solver == "exact" and self.dim == 2
+        self.exact_1d = solver == "exact" and self.dim == 1
         self._lam = np.empty(2)
         self._no_basis = np.zeros((n_cables, self.dim))    # what the kernel is given before a first basis exists
         self._prev_basis: np.ndarray | None = None
@@ -113,6 +137,14 @@ class TensionDistributor:
             inside = bool(np.all(tau_p >= tau_min) and np.all(tau_p <= tau_max))
         if not force_qp and inside:
             return TensionResult(True, False, "unconstrained", tau_p, tau_p, basis)
+        if self.exact_1d:
+            lam = min_norm_1d(basis[:, 0], tau_min - tau_p, tau_max - tau_p)
+            if lam is None:
+                return TensionResult(False, True, "primal infeasible", None, tau_p, basis)
+            tau = tau_p + basis[:, 0] * lam
+            if np.all(tau >= tau_min - 1e-4) and np.all(tau <= tau_max + 1e-4):
+                return TensionResult(True, False, "solved", tau, tau_p, basis)
+            return TensionResult(False, False, "solved out of bounds", None, tau_p, basis)
         if self.exact:
             if not kernel.min_norm_2d(basis, tau_min - tau_p, tau_max - tau_p, EXACT_TOL_N, self._lam):
                 return TensionResult(False, True, "primal infeasible", None, tau_p, basis)
@@ -146,6 +178,8 @@ def least_tensions(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, ta
     (tau = tau_p + basis lam; basis (m, d)). With d = 2 (8 cables) solved exactly at its vertices (compiled:
     control_kernel.least_vertex_2d; least_tensions_reference is the same in numpy); otherwise by scipy's HiGHS
     (least_tensions_lp). {cable: N}; None when the LP is infeasible."""
+    if basis.shape[1] == 1:
+        return least_tensions_1d(tau_p, basis, tau_min, tau_max, cables)
     if basis.shape[1] != 2:
         return least_tensions_lp(tau_p, basis, tau_min, tau_max, cables)
     lowered = np.zeros(len(tau_p), np.bool_)
@@ -155,6 +189,25 @@ def least_tensions(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, ta
     if not kernel.least_vertex_2d(basis, tau_p, tau_min, tau_max, lowered, EXACT_TOL_N, lam):
         return None
     values = tau_p[idx] + basis[idx] @ lam
+    return {c: float(v) for c, v in zip(idx, values, strict=True)}
+
+
+def least_tensions_1d(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
+                      cables: tuple[int, ...]) -> dict[int, float] | None:
+    """least_tensions for a 1-D null space (7 cables, basis (m, 1)), exactly: the objective is linear in lambda, so
+    the optimum is an end of the feasible interval (the one the lowered cables' sum falls towards)."""
+    idx = list(cables)
+    hi = tau_max.copy()
+    hi[idx] = np.inf
+    n = basis[:, 0]
+    span = interval_1d(n, tau_min - tau_p, hi - tau_p)
+    if span is None:
+        return None
+    slope = float(n[idx].sum())
+    lam = span[0] if slope > 0 else span[1] if slope < 0 else min(max(0.0, span[0]), span[1])
+    if not np.isfinite(lam):
+        return None                       # unbounded below: no least tension (not on a robot whose cables all pull)
+    values = tau_p[idx] + n[idx] * lam
     return {c: float(v) for c, v in zip(idx, values, strict=True)}
 
 
