@@ -25,6 +25,7 @@ from hil.runtime.forward import measured_lengths as lengths_of
 from hil.runtime.model import build_robot, drum_angle, igem, unstretched_length
 from hil.runtime.pose import wrapped
 from hil.scenario import Scenario
+from hil.text import value_text
 
 HOME_ITERATIONS = 50
 
@@ -107,8 +108,9 @@ def home(cfg: Config, scenario: Scenario, plant: str = "inline", calibrate: bool
 
 def format_home(h: dict, cfg: Config) -> str:
     slack = [c for c, r in h["cable_residual_mm"].items() if r is None]
-    lines = [f"measured pose: position {h['position']} m, orientation {h['orientation_deg']} deg "
-             f"({h['readings']} readings, {h['cables_used']} cables)",
+    lines = [f"measured pose: {value_text('position', h['position'])}, "
+             f"{value_text('orientation_deg', h['orientation_deg'])} ({h['readings']} readings, "
+             f"{h['cables_used']} cables)",
              f"  residual {h['residual_mm']} mm RMS; per cable (mm): "
              + ", ".join(f"{c}: {r}" for c, r in h["cable_residual_mm"].items() if r is not None)
              + (f"; slack, left out: {', '.join(slack)}" if slack else ""),
