@@ -17,10 +17,13 @@ STOP_GRACE_S = 5.0         # s: SIGTERM's grace for the server's process group, 
 
 
 def taken_ports(*ports: int) -> list[int]:
-    """Those of the ports that cannot be bound on 127.0.0.1 now (another program holds them)."""
+    """Those of the ports that cannot be bound on 127.0.0.1 now (another program listens on them). Connections of
+    an earlier run left in TIME_WAIT do not count (SO_REUSEADDR, as the server itself binds): a run just after
+    another one is not refused."""
     taken = []
     for port in ports:
         with socket.socket() as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             try:
                 s.bind(("127.0.0.1", port))
             except OSError:
