@@ -256,3 +256,24 @@ def test_the_writer_process_writes_what_the_thread_writes(tmp_path):
         rec.release()
     with pytest.raises(ValueError, match="shared memory"):
         WriterProcess(Recorder(10, 8), tmp_path / "x", 5, with_stats=False)
+
+
+def test_tracking_pairs_rows_only_across_one_period():
+    """p_true of row k (the state after tick k) meets the desired pose of row k + 1; across a real-time run's
+    skipped periods there is no row k + 1 of that time, so the pair is left out: a platform that tracks perfectly
+    at 0.1 m/s has no error, not the 3 mm a 30 ms gap would make of it."""
+    from hil.evaluation.summary import TRACK_KEYS
+
+    t = np.concatenate((np.arange(0, 1000), np.arange(1030, 2000))) * 1e-3        # 30 periods skipped at 1 s
+    x = lambda s: np.column_stack((0.1 * s, np.zeros_like(s), np.full_like(s, 1.0)))   # noqa: E731 - m
+    part = {"t": t, "p_des": x(t), "p_true": x(t + 1e-3), "p_meas": x(t), "angles_des": np.zeros((t.size, 3)),
+            "angles_true": np.zeros((t.size, 3)), "angles_meas": np.zeros((t.size, 3))}
+    stats = RunStats()
+    stats._tracking({k: part[k] for k in TRACK_KEYS})
+    tr = stats.tracking()
+    assert tr["position_max_mm"] < 1e-6 and tr["measured"]["estimate_error_max_mm"] < 1e-6
+    whole = RunStats()                                  # the same rows without the gap: the same (zero) error
+    t2 = np.arange(0, 2000) * 1e-3
+    whole._tracking({"t": t2, "p_des": x(t2), "p_true": x(t2 + 1e-3), "p_meas": x(t2),
+                     **{k: np.zeros((t2.size, 3)) for k in ("angles_des", "angles_true", "angles_meas")}})
+    assert whole.tracking()["position_max_mm"] < 1e-6

@@ -120,7 +120,8 @@ class RunStats:
         """Platform pose error after settle_s: true (plant) against desired, and measured (the supervisor's forward
         kinematics) against desired and against true. p_true of row k is the state after tick k, i.e. at t + dt: it
         meets the desired pose of row k + 1, and the measured pose of row k + 1 (solved from what tick k + 1 read);
-        the measured pose of row k meets the desired one of row k."""
+        the measured pose of row k meets the desired one of row k. Rows k and k + 1 are paired only when no period
+        was skipped between them."""
         rows = {k: part[k] for k in TRACK_KEYS}
         carried = self._carry is not None
         if carried:
@@ -130,7 +131,11 @@ class RunStats:
         true_ok = settled & np.isfinite(rows["p_true"][:, 0])
         des_ok = settled & np.isfinite(rows["p_des"][:, 0])
         meas_ok = settled & np.isfinite(rows["p_meas"][:, 0])
-        sel = true_ok[:-1] & des_ok[1:]
+        gap = np.diff(rows["t"])
+        # Row k + 1 is the period after row k: a real-time run's skipped periods break the pairing (the truth of
+        # the row before a 30 ms gap against the desired pose after it would be 30 ms of motion, not an error).
+        next_ok = gap < 1.5 * np.median(gap) if gap.size else np.zeros(0, bool)
+        sel = true_ok[:-1] & des_ok[1:] & next_ok
         if sel.any():
             err = np.linalg.norm(rows["p_true"][:-1][sel] - rows["p_des"][1:][sel], axis=1) * 1e3
             ang = np.degrees(np.abs(wrapped_difference(rows["angles_true"][:-1][sel], rows["angles_des"][1:][sel])))
@@ -146,7 +151,7 @@ class RunStats:
             self.meas_n += err.size
             self.meas_max, self.meas_ang_max = max(self.meas_max, float(err.max())), max(self.meas_ang_max,
                                                                                          float(ang.max()))
-        fk = true_ok[:-1] & meas_ok[1:]
+        fk = true_ok[:-1] & meas_ok[1:] & next_ok
         if fk.any():
             err = np.linalg.norm(rows["p_meas"][1:][fk] - rows["p_true"][:-1][fk], axis=1) * 1e3
             ang = np.degrees(np.abs(wrapped_difference(rows["angles_meas"][1:][fk], rows["angles_true"][:-1][fk])))
