@@ -38,6 +38,9 @@ class RecordingFiles:
 
 
 SAVING_MODES = ("save", "serve")      # the modes that write DIR/recording.rrd
+LIVE_MODES = ("serve", "spawn")       # a viewer watches: batches every LIVE_PERIOD_S (its latency)
+LIVE_PERIOD_S = 0.2                   # s of wall time between two batches while a viewer watches
+SAVE_PERIOD_S = 1.0                   # s, when only the file is written: a chunk per entity a second, 5x fewer
 
 
 def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, name: str, server_url: str | None,
@@ -56,7 +59,7 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
     files = RecordingFiles(Path(out_dir), round(cfg.record.rrd_max_mb * 1e6), cfg.record.rrd_keep)
     received: list[dict] = []
     tel = Telemetry(open_stream(mode, Path(out_dir), name, server_url, files.current), rec, build_robot(cfg), cfg,
-                    [received], realtime)
+                    [received], realtime, period_s=LIVE_PERIOD_S if mode in LIVE_MODES else SAVE_PERIOD_S)
     tel.log_static()
 
     def rotate() -> None:
