@@ -286,11 +286,8 @@ class SupervisorEndpoint(Endpoint):
     def read(self, now: float) -> None:
         """Every waiting frame: the encoder and dynamometer values checked and kept (`encoder`, `tension`).
 
-        The values of one tick are checked together, once per sensor kind (a batch). A second tension frame for a
-        cable already in the batch first closes it, so that each is checked against the one before it. A second
-        encoder frame replaces the first: only the newest is checked, against the last accepted angle and the time
-        since it, since the frames of one read carry no time of their own (after a stall of the plant's, two
-        frames of one read may be many periods of travel apart)."""
+        The values of one tick are checked together, once per sensor kind (a batch); a second frame for a
+        cable already in the batch first closes it, so that each frame is checked against the one before it."""
         enc, ten = self._batch["ENCODER"], self._batch["TENSION"]
         sensed = False
         for codec, values in self._drain(now):
@@ -299,11 +296,10 @@ class SupervisorEndpoint(Endpoint):
                 sensed = True
                 vals, new = batch
                 cables = codec.cables
-                if batch is ten:
-                    for i in cables:
-                        if new[i]:
-                            self._check(codec.kind, batch, now)
-                            break
+                for i in cables:
+                    if new[i]:
+                        self._check(codec.kind, batch, now)
+                        break
                 for i, v in zip(cables, values, strict=True):
                     vals[i], new[i] = v, True
             elif codec.name == "PLANT_STATUS":

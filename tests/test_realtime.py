@@ -223,9 +223,11 @@ def test_a_read_that_outlasts_its_period_ticks_in_the_period_under_way(cfg, tmp_
     assert out.summary["ticks"] + out.summary["timing"]["skipped_periods"] == 600
 
 
-def test_a_stalled_plant_catches_up_its_physics_and_publishes_the_present(cfg, monkeypatch):
+def test_a_stalled_plant_catches_up_its_physics_and_publishes_every_period(cfg, monkeypatch):
     """The emulated plant in real time, stalled 30 ms once: the lost periods are advanced at the next wake-up
-    (its tick count is the wall clock's) with one publication, not 30 frame sets replayed from the past."""
+    (its tick count is the wall clock's), each published stamped with its own period's end, as a device on a bus
+    publishes every period: a reader draining them sees each frame one period after the one before it (one
+    publication for 30 periods read as a 30-period jump 'in one period': test_a_stall_inside_the_plant_step_...)."""
     from hil.plant.emulated import EmulatedPlant, emulate
     from hil.plant.physics import Plant
     from hil.run import emulated_plant, layout_of
@@ -251,8 +253,9 @@ def test_a_stalled_plant_catches_up_its_physics_and_publishes_the_present(cfg, m
             b.shutdown()
     assert report["ticks"] == 300 == len(calls)          # every period advanced, none dropped
     assert report["caught_up"] >= 25                       # ~30 of them at one wake-up
-    assert len(published) == 1 + 300 - report["caught_up"]     # the first state, then one per wake-up
-    assert np.all(np.diff(published) > 0)
+    assert len(published) == 1 + 300                      # the first state, then one per period
+    steps = np.diff(published)
+    assert np.all(steps > 0) and steps.max() < 0.010       # the 30 ms stall is not one gap: its periods each came
 
 
 class ScriptedClock:
@@ -342,11 +345,11 @@ def test_a_tick_that_wakes_after_its_period_reads_once_in_the_period_under_way()
 
 
 def test_a_stall_inside_the_plant_step_is_no_encoder_jump(cfg, tmp_path, monkeypatch):
-    """A 20 ms stall inside the inline plant's own step (the GIL held elsewhere): the next read drains the frame
-    the plant published before the stall and the one after its catch-up, 20 periods of travel apart. Of two
-    encoder frames of a cable in one read only the newer is checked, against the last accepted value and the time
-    since it: not the two against each other as one period apart (that rejected 17 values, and in one
-    tools/live_latency.py run three in a row made a false protective stop)."""
+    """A 20 ms stall inside the inline plant's own step (the GIL held elsewhere): the next read drains the frames
+    the plant published before and after its catch-up. A plant that lives several periods at once publishes each
+    of them, as a device on a bus does every period, so that each encoder frame is one period after the one before
+    it: not a jump of 20 periods' travel 'in one period' (it was: three encoder values rejected in a row and a
+    protective stop, tools/live_latency.py's first run)."""
     from hil.plant.emulated import EmulatedPlant
     from hil.run import run
 

@@ -51,10 +51,12 @@ class EmulatedPlant:
             self.endpoint.write_estop(pressed, now, self.tick, moving)
 
     def step(self, now: float, periods: int = 1, after_each: Callable[[], None] | None = None) -> None:
-        """Read the torques, advance `periods` ticks with them (after_each() after every one), publish once.
+        """Read the torques, advance `periods` ticks with them (after_each() after every one), publishing each.
 
         periods > 1 is a real-time plant catching up on periods it lost to a stall of its own process:
-        physical time does not stop, and what it publishes is the state now, not one tick of the past."""
+        physical time does not stop. Each period's measurements are published, stamped with that period's end (a
+        device on a bus publishes every period whatever its receiver is doing): a reader that drains them after the
+        stall sees each frame one period after the one before it, and the newest is the state now."""
         spoof = None if self.faults is None or self.intruder is None else self.faults.foreign_torque(now)
         if self.intruder is not None:
             for _ in self.intruder._drain(now):      # it hears the bus too: keep its queue empty
@@ -77,12 +79,13 @@ class EmulatedPlant:
             if self.holding:                  # zero torque: CRAFT's non-backdrivable winches hold their drums
                 self.applied = np.zeros_like(self.applied)
                 self.flags |= DRIVES_HOLDING
-        for _ in range(periods):
+        dt = self.plant.dt
+        for j in range(periods):              # each period published at its own time, as a device does
             self.plant.advance(self.applied)
             self.tick += 1
             if after_each is not None:
                 after_each()
-        self.publish(now + self.plant.dt)
+            self.publish(now + dt - (periods - 1 - j) * dt)
 
 
 WAITING_PUBLISH_S = 0.05      # s: how often a plant waiting for its supervisor publishes
