@@ -143,7 +143,9 @@ def test_the_supervisor_killed_mid_run_the_drives_stop_and_the_winches_hold(tmp_
 
     cfg = two_process_config(tmp_path)
     truth = tmp_path / "truth.npz"
-    plant = subprocess.Popen([sys.executable, "-m", "hil.cli", "emulate", "--config", str(cfg), "--duration", "5",
+    # The plant's 8 s begin at the first torque frame, which the supervisor's warm-up sends before its loop starts
+    # (seconds on a loaded machine: with 5 s the plant once ended before the loop had moved the platform at all).
+    plant = subprocess.Popen([sys.executable, "-m", "hil.cli", "emulate", "--config", str(cfg), "--duration", "8",
                               "--wait-for-supervisor", "--truth", str(truth)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     sup = hil_run("--config", str(cfg), "--plant", "none", "--duration", "20", "--rerun", "off",
