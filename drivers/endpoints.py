@@ -27,6 +27,7 @@ from .codec import FrameError, Layout, MessageCodec
 
 DRIVES_TIMED_OUT = 1         # PLANT_FLAGS bit 0: a drive heard no torque frame within its timeout (and holds at zero)
 DRIVES_HOLDING = 2           # PLANT_FLAGS bit 1: the drives are in their holding state (asked by HOLD_STATE)
+RUNNING_STATE = 0            # SUP_STATE: the supervisor running (hil.runtime.supervisor.Mode.RUNNING's code)
 HOLD_STATE = 3               # SUP_STATE: the supervisor's end-of-run command, drives to their holding state (zero
 #                              torque, brake; torque frames ignored until SUP_STATE says running, 0, again)
 MAX_FRAMES_PER_READ = 256     # a read takes at most this many frames (about 30 ticks' worth); the rest waits

@@ -16,7 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.drivers.endpoints import DRIVES_HOLDING, DRIVES_TIMED_OUT, HOLD_STATE, Endpoint, PlantEndpoint
+from hil.drivers.endpoints import (
+    DRIVES_HOLDING,
+    DRIVES_TIMED_OUT,
+    HOLD_STATE,
+    RUNNING_STATE,
+    Endpoint,
+    PlantEndpoint,
+)
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
 from hil.runtime.clock import RealtimeClock
@@ -75,7 +82,7 @@ class EmulatedPlant:
                 self.applied = np.where(silent, 0.0, self.applied)
                 self.timed_out_ticks += periods
             state = self.endpoint.supervisor_state
-            self.holding = state == HOLD_STATE or (self.holding and state != 0)     # until told running again
+            self.holding = state == HOLD_STATE or (self.holding and state != RUNNING_STATE)  # until told running again
             if self.holding:                  # zero torque: CRAFT's non-backdrivable winches hold their drums
                 self.applied = np.zeros_like(self.applied)
                 self.flags |= DRIVES_HOLDING
