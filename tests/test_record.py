@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import errno
+import subprocess
+import sys
 
 import numpy as np
 import pandas as pd
@@ -90,6 +92,18 @@ def test_parts_on_disk_read_back_bit_for_bit_and_by_pandas(tmp_path):
     frame = pd.read_parquet(tmp_path / "record")
     assert len(frame) == 2450 and "tau_m_8" in frame.columns and "stage_s_4" in frame.columns
     np.testing.assert_array_equal(frame["tau_m_3"].to_numpy(), full["tau_m"][:, 2])
+
+
+def test_writing_a_part_imports_no_pandas(tmp_path):
+    """pandas imported inside the lock-step writer's thread held the GIL for 0.6-1.3 s: the loop stalled."""
+    code = ("import sys, numpy as np; from pathlib import Path; from hil.evaluation.chunks import write_part; "
+            "from hil.evaluation.records import shapes; "
+            "rows = {k: np.full((5,) + s, np.nan) for k, s in shapes(8).items()}; "
+            f"write_part(Path({str(chunks.part_path(tmp_path, 0))!r}), rows); print('pandas' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    back = RunRecord(tmp_path)
+    assert back.count == 5 and np.isnan(back["tau_m"]).all()
 
 
 def second_part_fails(monkeypatch, code: int, why: str) -> None:

@@ -37,11 +37,15 @@ def column_names(key: str, shape: tuple[int, ...]) -> list[str]:
 
 def to_table(rows: Rows) -> pa.Table:
     """Rows as an Arrow table of float64 columns (vector columns split)."""
-    cols: dict[str, np.ndarray] = {}
+    names, arrays = [], []
     for key, a in rows.items():
         for i, name in enumerate(column_names(key, a.shape[1:])):
-            cols[name] = a if a.ndim == 1 else np.ascontiguousarray(a[:, i])
-    return pa.table(cols)
+            col = np.ascontiguousarray(a if a.ndim == 1 else a[:, i], dtype=np.float64)
+            names.append(name)
+            arrays.append(pa.Array.from_buffers(pa.float64(), len(col), [None, pa.py_buffer(col)]))
+    # From the buffers, not pa.table(dict) or pa.array: those import pandas on first use where it is installed
+    # (0.6-1.3 s holding the GIL, the loop's thread stalled in a lock-step run).
+    return pa.Table.from_arrays(arrays, names=names)
 
 
 def from_table(table: pa.Table, keys: Sequence[str], shape_of: dict[str, tuple[int, ...]]) -> Rows:
