@@ -17,6 +17,7 @@ turns into a protective stop.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import can
@@ -155,6 +156,31 @@ def check_encoder(values: np.ndarray, previous: np.ndarray, since: np.ndarray, c
     return bad, why
 
 
+def tensions_all_good(values: list[float], previous: list[float], same: list[int], checks: SensorChecks
+                      ) -> list[int] | None:
+    """check_tension's verdict for a whole tick in plain Python (cheaper than numpy on m floats): the updated
+    frozen counts if no value is rejected, None if some is (then check_tension says which and why). `same` is
+    not changed."""
+    lo, hi, frozen = checks.tension_min, checks.tension_max, checks.frozen_ticks
+    out = [s + 1 if v == p else 0 for v, p, s in zip(values, previous, same, strict=True)]
+    for v, n in zip(values, out):
+        if not lo <= v <= hi or n >= frozen:
+            return None
+    return out
+
+
+def encoders_all_good(values: list[float], previous: list[float], stamps: list[float], now: float, min_dt: float,
+                      checks: SensorChecks) -> bool:
+    """check_encoder's verdict for a whole tick in plain Python: True if no angle is rejected (the time since each
+    previous one is now - stamp, at least min_dt, as SupervisorEndpoint gives it)."""
+    speed, slack = checks.drum_speed_max, checks.encoder_step_slack
+    for v, p, t in zip(values, previous, stamps, strict=True):
+        since = now - t
+        if abs(v - p) > speed * (since if since > min_dt else min_dt) + slack and math.isfinite(p):
+            return False
+    return True
+
+
 class Endpoint:
     """Common part: buses by channel, the layout, counters, the log."""
 
@@ -268,6 +294,7 @@ class SupervisorEndpoint(Endpoint):
         self.checks = checks or SensorChecks()
         self.rejections = Rejections.none(m)
         self._same = np.zeros(m, int)
+        self._cables = np.arange(m)
         self._last_tension = np.full(m, np.nan)
         self.sensed_since_status: int | None = None   # reads with sensor frames since the last status frame
         self.plant_flags = 0                           # PLANT_FLAGS of the last status frame (bit 0: drives timed out)
@@ -319,6 +346,9 @@ class SupervisorEndpoint(Endpoint):
     def _check(self, kind: str, batch: tuple[list[float], list[bool]], now: float) -> None:
         """The batch's values checked and the good ones kept; the batch emptied."""
         values_in, new = batch
+        if all(new) and self._all_good(kind, values_in, now):
+            new[:] = [False] * len(new)
+            return
         idx = np.flatnonzero(new)
         values = np.array(values_in)[idx]
         if kind == "ENCODER":
@@ -333,6 +363,26 @@ class SupervisorEndpoint(Endpoint):
             self.rejections.mark("dynamometer", idx, bad, why)
             self.tension.update(idx, values, now, ~bad)
         new[:] = [False] * len(new)
+
+    def _all_good(self, kind: str, values: list[float], now: float) -> bool:
+        """A whole tick of one sensor kind kept at once if no value is rejected (the 1 kHz case); False, with
+        nothing changed, otherwise."""
+        latest = self.encoder if kind == "ENCODER" else self.tension
+        if kind == "ENCODER":
+            if not encoders_all_good(values, latest.value.tolist(), latest.stamp.tolist(), now, 1.0 / self.rate_hz,
+                                     self.checks):
+                return False
+            sensor = "encoder"
+        else:
+            same = tensions_all_good(values, self._last_tension.tolist(), self._same.tolist(), self.checks)
+            if same is None:
+                return False
+            self._same[:], self._last_tension[:] = same, values
+            sensor = "dynamometer"
+        if self.rejections.in_run:
+            self.rejections.mark(sensor, self._cables, np.zeros(len(values), bool), [])
+        latest.value[:], latest.stamp[:] = values, now
+        return True
 
     def heartbeat_silence(self) -> int | None:
         """Reads that brought sensor frames since the plant's status frame was last heard; None before the first

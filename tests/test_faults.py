@@ -12,10 +12,19 @@ from pathlib import Path
 
 import can
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import pytest
 import yaml
 
-from hil.drivers.endpoints import Rejections, SensorChecks, check_encoder, check_tension
+from hil.drivers.endpoints import (
+    Rejections,
+    SensorChecks,
+    check_encoder,
+    check_tension,
+    encoders_all_good,
+    tensions_all_good,
+)
 from hil.evaluation.sweep import evaluate
 from hil.plant.faults import FaultInjector
 from hil.run import run
@@ -24,6 +33,36 @@ from hil.telemetry.readback import read_recording
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECKS = SensorChecks(tension_min=-10.0, tension_max=500.0, frozen_ticks=3, drum_speed_max=60.0)
+
+
+def near(values: st.SearchStrategy, edges: list[float]) -> st.SearchStrategy:
+    """Floats of `values`, and often exactly at a check's edges."""
+    return st.one_of(values, st.sampled_from(edges))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_the_whole_tick_checks_say_what_the_per_cable_checks_say(data):
+    m = data.draw(st.integers(1, 9))
+    tension = near(st.floats(-20.0, 520.0), [-10.0, 500.0, 20.0])
+    values = data.draw(st.lists(tension, min_size=m, max_size=m))
+    previous = data.draw(st.lists(st.one_of(tension, st.just(float("nan"))), min_size=m, max_size=m))
+    same = data.draw(st.lists(st.integers(0, 4), min_size=m, max_size=m))
+    counts = np.array(same)
+    bad, _ = check_tension(np.array(values), np.array(previous), counts, CHECKS)
+    fast = tensions_all_good(values, previous, same, CHECKS)
+    assert (fast is None) == bool(bad.any())
+    if fast is not None:
+        assert fast == counts.tolist()
+
+    now, min_dt = 1.0, 1e-3
+    stamps = data.draw(st.lists(near(st.floats(0.9, 1.0), [-np.inf, 1.0, 1.0 - 1e-3]), min_size=m, max_size=m))
+    prev = data.draw(st.lists(st.one_of(st.floats(-5.0, 5.0), st.just(float("nan"))), min_size=m, max_size=m))
+    step = data.draw(st.lists(near(st.floats(-8.0, 8.0), [0.0, 0.0601, -0.0601]), min_size=m, max_size=m))
+    angles = [p + d if np.isfinite(p) else d for p, d in zip(prev, step)]
+    since = np.maximum(now - np.array(stamps), min_dt)
+    bad, _ = check_encoder(np.array(angles), np.array(prev), since, CHECKS)
+    assert encoders_all_good(angles, prev, stamps, now, min_dt, CHECKS) == (not bad.any())
 
 
 def test_tension_checks_range_and_frozen():
