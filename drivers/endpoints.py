@@ -163,7 +163,7 @@ def tensions_all_good(values: list[float], previous: list[float], same: list[int
     not changed."""
     lo, hi, frozen = checks.tension_min, checks.tension_max, checks.frozen_ticks
     out = [s + 1 if v == p else 0 for v, p, s in zip(values, previous, same, strict=True)]
-    for v, n in zip(values, out):
+    for v, n in zip(values, out, strict=True):
         if not lo <= v <= hi or n >= frozen:
             return None
     return out

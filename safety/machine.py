@@ -28,6 +28,7 @@ applied at tick k + 1 (point 5).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
@@ -192,7 +193,7 @@ class CollisionSupervisor:
             force = equivalent_force(inp.u, mean, c.cables)
         else:
             force = end_force(inp.u, mean, c.cables)
-        sig.f_eq = float(np.linalg.norm(force))
+        sig.f_eq = math.sqrt(force @ force)          # np.linalg.norm's own sum for a vector, without its 3 us
         if self.state == SafetyState.MONITORING and detect(dtau, self.cfg.threshold):
             self._detected(inp)
         elif self.state == SafetyState.IDENTIFYING and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:

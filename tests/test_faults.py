@@ -12,10 +12,10 @@ from pathlib import Path
 
 import can
 import numpy as np
-from hypothesis import given, settings
-from hypothesis import strategies as st
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hil.drivers.endpoints import (
     Rejections,
@@ -59,7 +59,7 @@ def test_the_whole_tick_checks_say_what_the_per_cable_checks_say(data):
     stamps = data.draw(st.lists(near(st.floats(0.9, 1.0), [-np.inf, 1.0, 1.0 - 1e-3]), min_size=m, max_size=m))
     prev = data.draw(st.lists(st.one_of(st.floats(-5.0, 5.0), st.just(float("nan"))), min_size=m, max_size=m))
     step = data.draw(st.lists(near(st.floats(-8.0, 8.0), [0.0, 0.0601, -0.0601]), min_size=m, max_size=m))
-    angles = [p + d if np.isfinite(p) else d for p, d in zip(prev, step)]
+    angles = [p + d if np.isfinite(p) else d for p, d in zip(prev, step, strict=True)]
     since = np.maximum(now - np.array(stamps), min_dt)
     bad, _ = check_encoder(np.array(angles), np.array(prev), since, CHECKS)
     assert encoders_all_good(angles, prev, stamps, now, min_dt, CHECKS) == (not bad.any())

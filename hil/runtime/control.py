@@ -177,10 +177,10 @@ class Controller:
         slope = 1.0 / self.pause_duration
         if periods > 1:
             extra = (periods - 1) * self.dt
-            ramp = float(np.clip((target_rate - self.rate) / extra, -slope, slope))
+            ramp = min(max((target_rate - self.rate) / extra, -slope), slope)
             self.traj_time += self.rate * extra
             self.rate += ramp * extra
-        rate_dot = float(np.clip((target_rate - self.rate) / self.dt, -slope, slope))
+        rate_dot = min(max((target_rate - self.rate) / self.dt, -slope), slope)     # np.clip: 3 us a scalar
         t, rate = self.traj_time, self.rate
         self.rate = rate + rate_dot * self.dt
         self.traj_time = t + rate * self.dt
