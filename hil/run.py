@@ -394,7 +394,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     started = time.perf_counter()
     try:
         if clock == "realtime":
-            sup.warm_up()
+            sup.warm_up(collision=True)
         if rt:
             rt_state = realtime.enter(cfg.realtime)
             for w in rt_state.warnings:

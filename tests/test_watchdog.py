@@ -14,6 +14,7 @@ from hil.plant.physics import Plant
 from hil.run import layout_of
 from hil.runtime.loop import run_loop
 from hil.runtime.supervisor import Supervisor
+from hil.safety.machine import SafetyState
 from hil.scenario import Scenario
 
 
@@ -249,3 +250,22 @@ def test_a_supervisor_told_by_the_drives_they_hear_nothing_stops(cfg):
     (stop,) = [e for e in sup.events if e["kind"] == "protective_stop"]
     assert "the drives report no torque frame" in stop["reason"]
     assert 0.5 + cfg.plant.drive_timeout_s - 0.002 <= stop["t"] <= 0.5 + cfg.plant.drive_timeout_s + 0.015
+
+
+def test_the_real_time_warm_up_walks_a_scratch_collision_and_leaves_the_supervisor_as_it_was(cfg):
+    """The first managed tick of a real-time run paid 6-10 ms of first calls before the warm-up pressed a cable."""
+    sup_buses = open_buses(cfg.can.channels)
+    try:
+        sup = Supervisor(cfg, SupervisorEndpoint(layout_of(cfg), sup_buses))
+        assert sup.warm_up() == []                         # collision-free: the pipeline never leaves monitoring
+        kinds = sup.warm_up(collision=True)
+        for kind in ("detected", "identified", "classified", "strategy_started", "escalated", "release_started",
+                     "end_detected", "recovered"):
+            assert kind in kinds, (kind, kinds)
+        assert kinds.index("detected") < kinds.index("release_started") < kinds.index("end_detected") \
+            < kinds.index("recovered")
+        assert sup.safety.events == [] and sup.safety.state == SafetyState.MONITORING and sup.events == []
+        assert sup.controller.traj_time == 0.0 and sup.ticks == 0
+    finally:
+        for b in sup_buses.values():
+            b.shutdown()

@@ -109,6 +109,10 @@ class TickOutput:
 KEEPERS_EVERY_TICKS = 20    # ticks between looks at the record writer and the telemetry (they report every 50-200 ms)
 
 
+# The real-time warm-up's scratch collision (Supervisor.warm_up): N over the desired tension, ticks pressed, ticks in all
+WARM_PRESS_N, WARM_PRESS_TICKS, WARM_COLLISION_TICKS = 20.0, 250, 1500
+
+
 class Supervisor:
     def __init__(self, cfg: Config, endpoint: SupervisorEndpoint, trajectory: QuinticTrajectory | None = None):
         self.cfg = cfg
@@ -430,22 +434,36 @@ class Supervisor:
         self.endpoint.write(command, now, self.ticks, self.mode.code)
         self.ticks += 1
 
-    def warm_up(self, ticks: int = 200) -> None:
+    def warm_up(self, ticks: int = 200, collision: bool = False) -> list[str]:
         """Run the control and safety code `ticks` times on scratch copies (the supervisor's own state untouched),
-        so that first-call costs (compiled kernels, solver set-up, caches) are paid before the first deadline."""
+        so that first-call costs (compiled kernels, solver set-up, caches) are paid before the first deadline.
+        With `collision`, then a press on the scratch robot's last cable (its tension WARM_PRESS_N over the desired
+        for WARM_PRESS_TICKS) through detection, identification, both strategies, the end and the recovery, on a
+        safety machine whose durations are cut short (WARM_COLLISION_TICKS in all): without it the first managed
+        tick of a real-time run paid 6-10 ms of first calls, at the moment a person touches a cable. Returns the
+        kinds of the scratch machine's events, in order."""
         ctl = Controller(self.cfg, self.robot, self.trajectory)
-        safety = CollisionSupervisor(SafetyConfig.from_config(self.cfg.safety), self.robot.tau_min,
-                                     self.robot.tau_max, self.cfg.control.rate_hz)
+        safety_cfg = SafetyConfig.from_config(self.cfg.safety)
+        if collision:
+            safety_cfg = replace(safety_cfg, end_hold=0.05, management_duration=0.1, recovery_duration=0.1)
+        safety = CollisionSupervisor(safety_cfg, self.robot.tau_min, self.robot.tau_max, self.cfg.control.rate_hz)
         action, q = Action.nominal(self.robot.tau_max), np.zeros(len(self.robot.l_ref))
         tracker = PoseTracker(self.robot, self.cfg.period)
-        for k in range(ticks):
+        for k in range(ticks + (WARM_COLLISION_TICKS if collision else 0)):
             out = ctl.step(q, action)
             q = out.reference.q
-            safety.step(safety_inputs(self.robot, k * self.cfg.period, out.tau_d, q, out))
+            tau_m = out.tau_d
+            if ticks <= k < ticks + WARM_PRESS_TICKS:
+                tau_m = tau_m.copy()
+                tau_m[-1] += WARM_PRESS_N
+            step = safety.step(safety_inputs(self.robot, k * self.cfg.period, tau_m, q, out))
+            if k >= ticks:
+                action = step
             if k == 0:
                 tracker.start(q, out.tau_d, out.desired.position, out.desired.angles, START_ITERATIONS)
             else:
                 tracker.update(q, out.tau_d)
+        return [e["kind"] for e in safety.events]
 
     def deadlines(self, t: float, late: bool, skipped: int) -> None:
         """The loop's word on the tick just run: its command late, and how many periods were lost after it.
