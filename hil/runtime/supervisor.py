@@ -109,7 +109,7 @@ class TickOutput:
 KEEPERS_EVERY_TICKS = 20    # ticks between looks at the record writer and the telemetry (they report every 50-200 ms)
 
 
-# The real-time warm-up's scratch collision (Supervisor.warm_up): N over the desired tension, ticks pressed, ticks in all
+# The real-time warm-up's scratch collision (Supervisor.warm_up): N over the desired tension, ticks pressed, in all
 WARM_PRESS_N, WARM_PRESS_TICKS, WARM_COLLISION_TICKS = 20.0, 250, 1500
 
 
