@@ -108,6 +108,10 @@ class Scenario(Strict):
     trajectory_file: str | None = None   # a trajectory CSV (hil.trajectory_file), instead of `trajectory`
     # rad, cables 1..m: what the emulated encoders read over the true drum angles (an incremental encoder's zero)
     encoder_offsets: list[Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)]] | None = None
+    # the paper's figures this run stands for: with `hil evaluate --plots DIR`, DIR/<figure>.png each
+    # (hil.evaluation.plots.paper_figure_of), and DIR/table1.md for Table I
+    figures: list[Literal["fig4", "fig5", "fig7", "fig8", "fig9", "fig11", "fig12", "table1"]] = Field(
+        default_factory=list)
 
     @field_validator("strategy", mode="before")
     @classmethod

@@ -72,6 +72,11 @@ def value_text(key: str, value: object) -> str:
         return f"Strategy {value}" if value not in (None, "none") else "no strategy"
     if key == "cables":
         return cables_text(value)
+    if key == "ranking" and isinstance(value, dict):
+        (a, da), (b, db) = value["largest_dtau"]
+        (c, gc), (d, gd) = value["smallest_g"]
+        return (f"largest dtau cable {a} ({number(da, 'N')}) > cable {b} ({number(db, 'N')}), "
+                f"smallest |g| cable {c} ({number(gc, 'N')}) < cable {d} ({number(gd, 'N')})")
     if key == "all" and isinstance(value, dict):
         return "each identifier: " + ", ".join(f"{name} {c}" for name, c in value.items())
     label, unit, scale = FIELDS.get(key, (key.replace("_", " "), "", 1.0))

@@ -64,6 +64,15 @@ def composite(u: np.ndarray, dtau: np.ndarray) -> tuple[int, float]:
     return composite_pick(dtau, np.abs(g_values(u, dtau)))
 
 
+def composite_ranking(u: np.ndarray, dtau: np.ndarray) -> dict[str, list[list[float]]]:
+    """What composite compares, as Table I of the paper lists it: the two largest dtau and the two smallest |g(x)|,
+    each a [cable (1-based), value in N] pair, in composite_pick's order; u (m, 3), dtau (m,) N."""
+    g = np.abs(g_values(u, dtau))
+    top, low = np.argsort(dtau)[::-1][:2], np.argsort(g)[:2]
+    return {"largest_dtau": [[int(i) + 1, round(float(dtau[i]), 4)] for i in top],
+            "smallest_g": [[int(i) + 1, round(float(g[i]), 4)] for i in low]}
+
+
 def composite_pick(dtau: np.ndarray, g: np.ndarray) -> tuple[int, float]:
     """The two largest dtau intersected with the two smallest |g| (g: |g(x)| per cable, (m,)), with the
     rule of the module docstring when the intersection is empty or has two cables: (pick, |g| margin)."""

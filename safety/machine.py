@@ -37,7 +37,7 @@ import numpy as np
 from .action import Action
 from .classification import end_force, equivalent_force, severity
 from .detection import detect, tension_error
-from .identification import IDENTIFIERS, g_values, identify, twins
+from .identification import IDENTIFIERS, composite_ranking, g_values, identify, twins
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
 
 PROBED_M = 5e-4     # m: a release wound back to within this is wound back (the probe is over)
@@ -234,7 +234,7 @@ class CollisionSupervisor:
         picks = {name: identify(name, inp.u, inp.w, inp.lever, mean, inp.tau_m, inp.tau_d) for name in IDENTIFIERS}
         cable, margin = picks[cfg.identifier]
         self._event(t, "identified", cable, identifier=cfg.identifier, margin=margin,
-                    all={name: c + 1 for name, (c, _) in picks.items()})
+                    all={name: c + 1 for name, (c, _) in picks.items()}, ranking=composite_ranking(inp.u, mean))
         cables = [cable]
         partner = pair_partner(mean, inp.w, cable, cfg.both_within)
         if partner is not None:

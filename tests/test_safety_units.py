@@ -11,6 +11,7 @@ from hil.safety.detection import detect, tension_error
 from hil.safety.identification import (
     composite,
     composite_pick,
+    composite_ranking,
     g_values,
     gx,
     identify,
@@ -82,6 +83,23 @@ def test_g_vanishes_on_the_collided_cable(robot, c):
 def test_largest_and_its_margin():
     dtau = np.array([1.0, 9.0, 2.0, 7.5, 0, 0, 0, 0])
     assert largest(dtau) == (1, 1.5)
+
+
+def test_composite_ranking_is_the_two_largest_dtau_and_the_two_smallest_g_by_brute_force():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        u = rng.normal(size=(8, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        dtau = rng.normal(scale=4.0, size=8)
+        rank = composite_ranking(u, dtau)
+        g = [abs(np.linalg.norm(sum(u[j] * dtau[j] for j in range(8) if j != x)) - abs(dtau[x])) for x in range(8)]
+        by_dtau = sorted(range(8), key=lambda i: -dtau[i])[:2]
+        by_g = sorted(range(8), key=lambda i: g[i])[:2]
+        assert [c - 1 for c, _ in rank["largest_dtau"]] == by_dtau
+        assert [c - 1 for c, _ in rank["smallest_g"]] == by_g
+        assert [v for _, v in rank["smallest_g"]] == pytest.approx([g[i] for i in by_g], abs=1e-4)
+        pick, _ = composite(u, dtau)
+        assert pick in by_dtau                                  # composite picks among the two largest dtau
 
 
 def test_composite_rules(robot):

@@ -48,7 +48,9 @@ def test_a_collision_reads_whole_whatever_is_missing(summary):
     ("length_m", 0.0131, "to pay out 13.1 mm"), ("cables", [2, 6], "cables 2 and 6"),
     ("all", {"largest": 7, "gx": 5}, "each identifier: largest 7, gx 5"), ("probed", False, "without a probe"),
     ("strategy", "2", "Strategy 2"), ("position", [1.5, 2.0, 0.86889], "position 1.5, 2, 0.8689 m"),
-    ("some_new_field", None, "some new field none")])
+    ("some_new_field", None, "some new field none"),
+    ("ranking", {"largest_dtau": [[8, 9.12], [4, 6.2]], "smallest_g": [[8, 0.31], [1, 2.0]]},
+     "largest dtau cable 8 (9.12 N) > cable 4 (6.2 N), smallest |g| cable 8 (0.31 N) < cable 1 (2 N)")])
 def test_values_have_their_units(key, value, text):
     assert value_text(key, value) == text
 

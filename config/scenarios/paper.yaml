@@ -1,12 +1,14 @@
 # The paper's experiments on the emulated CRAFT (docs/paper-reproduction.md).
 # A minor press: a light hand (it gives way at 3 N); a severe one: 15 cm, up to 60 N.
 - name: fig4-cable8
+  figures: [fig4]
   seed: 11
   duration: 42.0
   note: "Fig. 4: a push on cable 8 from 31.873 s; detection 0.255 s later in the paper"
   collisions:
     - {cable: 8, start: 31.873, position: 0.5, depth: 0.15, ramp: 0.5, hold: 5.5, release: 0.5}
 - name: fig5-sequence-8-4-7
+  figures: [fig5, fig7, table1]
   seed: 12
   duration: 82.0
   note: >-
@@ -19,12 +21,14 @@
     - {cable: 4, start: 38.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
     - {cable: 7, start: 67.5, position: 0.5, depth: 0.10, ramp: 0.5, hold: 2.0, release: 0.5}
 - name: fig8-minor-strategy1
+  figures: [fig8]
   seed: 13
   duration: 45.0
   note: "Fig. 8: a minor collision on cable 8 at 32.6 s, Strategy 1"
   collisions:
     - {cable: 8, start: 32.6, position: 0.5, depth: 0.08, ramp: 0.5, hold: 6.0, release: 0.5, max_force: 3.0}
 - name: fig9-severe-strategy1
+  figures: [fig9]
   seed: 14
   duration: 45.0
   strategy: "1"
@@ -32,6 +36,7 @@
   collisions:
     - {cable: 8, start: 32.6, position: 0.5, depth: 0.15, ramp: 0.5, hold: 7.0, release: 0.5}
 - name: fig11-severe-strategy2
+  figures: [fig11, fig12]
   seed: 14
   duration: 45.0
   strategy: "2"

@@ -72,7 +72,7 @@ def logged_frames(out_dir: Path, can_summary: dict) -> int:
 
 def run_job(job: Job) -> dict:
     """One scenario, in a worker: its summary's records (and sweep rows), or its error."""
-    from hil.evaluation.plots import run_figure
+    from hil.evaluation.plots import paper_figures, run_figure
     from hil.run import run
 
     name = job.scenario.get("name", "?")
@@ -91,6 +91,9 @@ def run_job(job: Job) -> dict:
                                                      "contact_force", "contact_cable")}
                 record["plot"] = str(run_figure(Path(job.plots) / f"{sc.name}.png", arrays, out.summary,
                                                 s.threshold, s.severe_force, s.end_force))
+                if sc.figures:
+                    record["paper_plots"] = [str(p) for p in paper_figures(
+                        Path(job.plots), sc.figures, arrays, out.summary, s.threshold, s.severe_force, s.end_force)]
             if sc.faults or sc.expect:
                 record["fault_check"] = fault_check(sc, out.summary, out_dir, cfg.control.rate_hz)
             if job.thresholds:
@@ -282,7 +285,7 @@ def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "
     if plots:
         from hil.evaluation.plots import confusion_figure, threshold_figure
 
-        report["plots"] = [r["plot"] for r in ok if "plot" in r]
+        report["plots"] = [r["plot"] for r in ok if "plot" in r] + [p for r in ok for p in r.get("paper_plots", [])]
         matrices = {k: v["confusion"] for k, v in report["aggregate"]["identification"].items()}
         report["plots"].append(str(confusion_figure(plots / "confusion.png", matrices)))
         if thresholds:
