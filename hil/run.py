@@ -380,13 +380,13 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     result = LoopResult(0, 0.0, 0, None)
     server, server_url = None, None
     if rerun_mode == "serve":
-        server = start_server(SERVE_GRPC_PORT, SERVE_WEB_PORT)
+        server = start_server(SERVE_GRPC_PORT, SERVE_WEB_PORT, avoid_cpu=loop_cpu)
         server_url = f"rerun+http://127.0.0.1:{SERVE_GRPC_PORT}/proxy"
         print(f"rerun: web viewer at http://127.0.0.1:{SERVE_WEB_PORT}/?url=" + quote(server_url, safe=""))
     telemetry = None
     if rerun_mode != "off":
         telemetry = TelemetryProcess(rec, cfg, rerun_mode, out_dir, scenario.name, [sup.safety.events, sup.events],
-                                     realtime=clock == "realtime", server_url=server_url).start()
+                                     realtime=clock == "realtime", server_url=server_url, avoid_cpu=loop_cpu).start()
         sup.watch("telemetry", telemetry)
     telemetry_report = {"batches": 0}
     plant_report: dict = {}

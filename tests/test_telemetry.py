@@ -2,6 +2,7 @@
 the run's summary.json and its recorded arrays."""
 
 import json
+import os
 
 import numpy as np
 import pyarrow.compute as pc
@@ -117,9 +118,13 @@ def test_serve_mode_listens_on_loopback_only_and_stops_with_the_run(tmp_path):
     from hil.telemetry.server import start_server, stop_server
 
     grpc, web = _free_port(), _free_port()
-    proc = start_server(grpc, web)
+    cpus = os.sched_getaffinity(0)
+    loop_cpu = max(cpus) if len(cpus) > 1 else None              # a real-time loop's CPU: the server keeps off it
+    proc = start_server(grpc, web, avoid_cpu=loop_cpu)
     try:
         assert _listeners(grpc) == {"0100007F"} and _listeners(web) == {"0100007F"}    # 127.0.0.1
+        if loop_cpu is not None:
+            assert os.sched_getaffinity(proc.pid) == cpus - {loop_cpu}
     finally:
         stop_server(proc)
     assert proc.poll() is not None

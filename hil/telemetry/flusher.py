@@ -44,11 +44,15 @@ SAVE_PERIOD_S = 1.0                   # s, when only the file is written: a chun
 
 
 def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, name: str, server_url: str | None,
-                  realtime: bool, events, stop, batches, parts) -> None:
-    """The telemetry process: attach to the run's shared record, stream it until told to stop."""
+                  realtime: bool, events, stop, batches, parts, avoid_cpu: int | None = None) -> None:
+    """The telemetry process: attach to the run's shared record, stream it until told to stop; with avoid_cpu, on
+    the other CPUs only (its own threads and the Rerun SDK's, begun after, inherit it)."""
     import queue
 
     from hil.runtime.model import build_robot
+
+    if avoid_cpu is not None and os.sched_getaffinity(0) - {avoid_cpu}:
+        os.sched_setaffinity(0, os.sched_getaffinity(0) - {avoid_cpu})      # off the real-time loop's CPU
 
     # Ctrl-C reaches the whole process group: the run decides when the flusher stops (it sends
     # the rest first); if the run's process dies, the flusher flushes and ends by itself.
@@ -96,7 +100,7 @@ class TelemetryProcess:
     that looks at the event lists every 0.2 s), stops it and waits for its last batch."""
 
     def __init__(self, rec: Recorder, cfg, mode: str, out_dir: Path, name: str, event_lists: list[list[dict]],
-                 realtime: bool, server_url: str | None = None):
+                 realtime: bool, server_url: str | None = None, avoid_cpu: int | None = None):
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
@@ -106,7 +110,7 @@ class TelemetryProcess:
         self.event_lists, self.sent = event_lists, [0] * len(event_lists)
         self.proc = ctx.Process(target=_flusher_main, name="telemetry", daemon=True,
                                 args=(rec.shared_name, rec.capacity, cfg, mode, str(out_dir), name, server_url,
-                                      realtime, self.events, self.stop, self.batches, self.parts))
+                                      realtime, self.events, self.stop, self.batches, self.parts, avoid_cpu))
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._forward_loop, name="telemetry-events", daemon=True)
 

@@ -31,16 +31,19 @@ def taken_ports(*ports: int) -> list[int]:
     return taken
 
 
-def start_server(grpc_port: int, web_port: int, *files: str) -> subprocess.Popen:
+def start_server(grpc_port: int, web_port: int, *files: str, avoid_cpu: int | None = None) -> subprocess.Popen:
     """`rerun --serve-web` bound to 127.0.0.1 (gRPC proxy and web viewer), optionally with files;
-    the CLI's usage analytics switched off first (no traffic leaves 127.0.0.1)."""
+    the CLI's usage analytics switched off first (no traffic leaves 127.0.0.1). With avoid_cpu, the server runs on
+    the other CPUs only (off a real-time loop's)."""
+    cpus = os.sched_getaffinity(0) - {avoid_cpu} if avoid_cpu is not None else set()
     exe = str(Path(sys.executable).with_name("rerun"))
     if not Path(exe).exists():
         exe = shutil.which("rerun") or "rerun"
     subprocess.run([exe, "analytics", "disable"], capture_output=True, check=False)
     proc = subprocess.Popen([exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
                              "--web-viewer-port", str(web_port), *files],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                            preexec_fn=(lambda: os.sched_setaffinity(0, cpus)) if cpus else None)
     deadline = time.monotonic() + 20.0
     while time.monotonic() < deadline:
         with socket.socket() as s:
