@@ -132,14 +132,16 @@ def test_serve_mode_listens_on_loopback_only_and_stops_with_the_run(tmp_path):
 
 
 def test_the_recording_rotates_past_its_size_and_every_file_reads_back(tmp_path, cfg):
-    """rrd_max_mb 1 for a 12 s run (recording.rrd grows about 1.6 MB a second): several files, the oldest beyond
-    rrd_keep deleted, each one readable on its own with the static scene, the kept ones covering the run's end."""
-    small = cfg.model_copy(update={"record": cfg.record.model_copy(update={"rrd_max_mb": 1.0, "rrd_keep": 3})})
+    """rrd_max_mb 0.1 for a 16 s run (recording.rrd grows about 1.4 MB a second of simulated time; a file is
+    begun at the first batch past the limit, a batch a second of wall time, so the count follows the run's wall
+    time: at least 4 even at 4x real time): several files, the oldest beyond rrd_keep deleted, each one readable on
+    its own with the static scene, the kept ones covering the run's end."""
+    small = cfg.model_copy(update={"record": cfg.record.model_copy(update={"rrd_max_mb": 0.1, "rrd_keep": 2})})
     out = tmp_path / "run"
-    result = run(small, Scenario(name="rot", seed=1, duration=12.0), out, rerun_mode="save")
+    result = run(small, Scenario(name="rot", seed=1, duration=16.0), out, rerun_mode="save")
     files = sorted(out.glob("recording*.rrd"))
     told = result.summary["telemetry"]
-    assert told["error"] is None and told["recording_files"] > 3 and len(files) == 3
+    assert told["error"] is None and told["recording_files"] > 2 and len(files) == 2
     assert not (out / "recording.rrd").exists()                      # the oldest went first
     ends = []
     for f in files:
