@@ -202,8 +202,15 @@ class CollisionSupervisor:
             self._manage(inp, mean)
         elif self.state == SafetyState.RECOVERING:
             again = [i for i in c.cables if inp.tau_m[i] - max(inp.tau_d[i], c.end_tension[i]) > self.cfg.threshold]
+            # Another cable pressed; not while a recovering cable is short of its desired tension by T_h (a slack
+            # released cable being wound back: the others carry its shortfall, as end_force counts it back).
+            short = any(inp.tau_d[i] - inp.tau_m[i] > self.cfg.threshold for i in c.cables)
+            elsewhere = [] if short else [i for i in range(len(dtau))
+                                          if i not in c.cables and dtau[i] > self.cfg.threshold]
             if again:
                 self._resume(inp, mean, again[0])
+            elif elsewhere:
+                self._join(inp, mean, elsewhere)
             else:
                 self._recover(inp)
         sig.state = self.state
@@ -266,6 +273,39 @@ class CollisionSupervisor:
         self._event(inp.t, "detected", loaded, dtau_max=float(inp.tau_m[loaded] - inp.tau_d[loaded]),
                     during="recovery")
         self._event(inp.t, "identified", c.cable, identifier="recovering cable", margin=0.0)
+        self._manage_again(inp, mean)
+
+    def _join(self, inp: SafetyInputs, mean: np.ndarray, raised: list[int]) -> None:
+        """A cable outside the recovering collision (`raised`: those over the threshold) is pressed: a detection of
+        its own. The configured identifier names the cable (the most raised of `raised` if it names a recovering
+        one); it joins the collision's managed cables, classified on its own, and the whole collision is managed
+        again, the recovering cables from their action as it stands."""
+        c, cfg, t = self.collision, self.cfg, inp.t
+        dtau = tension_error(inp.tau_m, inp.tau_d)
+        top = max(raised, key=lambda i: dtau[i])
+        self._event(t, "detected", top, dtau_max=float(dtau[top]), during="another cable's recovery")
+        picks = {name: identify(name, inp.u, inp.w, inp.lever, mean, inp.tau_m, inp.tau_d) for name in IDENTIFIERS}
+        cable, margin = picks[cfg.identifier]
+        if cable in c.cables:
+            cable, margin = top, 0.0
+        self._event(t, "identified", cable, identifier=cfg.identifier, margin=margin,
+                    all={name: k + 1 for name, (k, _) in picks.items()}, ranking=composite_ranking(inp.u, mean),
+                    detail="a cable outside the recovering collision: it joins the managed cables")
+        f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, [cable])))
+        sev = severity(f_eq, cfg.severe_force)
+        self._event(t, "classified", cable, severity=sev, f_eq=f_eq)
+        joined = Managed(cable, float(min(inp.tau_d[cable], self._cable_action(cable).tau_max)))
+        c.managed.append(joined)
+        c.cables = tuple(m.cable for m in c.managed)
+        if sev == "severe" and cfg.strategy == "auto":
+            c.strategy, c.severity = "2", "severe"
+        self._manage_again(inp, mean)
+        if c.strategy == "2":
+            self._begin_release(inp, joined)
+
+    def _manage_again(self, inp: SafetyInputs, mean: np.ndarray) -> None:
+        """Back to managing the collision's cables from the action as it stands (after a detection in recovery)."""
+        c = self.collision
         c.quiet_since, c.t_strategy = None, inp.t
         for m in c.managed:
             now = self._cable_action(m.cable)

@@ -132,7 +132,9 @@ def test_table_one_lists_what_composite_compared_for_each_collision(figure, tmp_
     rows = table1_markdown(summary).splitlines()[2:]
     assert len(rows) == len(summary["collisions"])
     ident = iter(e for e in summary["events"] if e["kind"] == "identified" and "ranking" in e)
-    assert any(c["t_detected"] is None for c in summary["collisions"])      # a row without identification too
+    missed = {**summary, "collisions": [*summary["collisions"], {**summary["collisions"][0], "t_detected": None}]}
+    assert table1_markdown(missed).splitlines()[-1].startswith(      # a collision not detected: said so
+        f"| {len(missed['collisions'])} | C{summary['collisions'][0]['cable_true']} | not identified | not identified")
     for row, col in zip(rows, summary["collisions"], strict=True):
         cells = [c.strip() for c in row.strip("|").split("|")]
         if col["t_detected"] is None:

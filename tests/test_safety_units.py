@@ -267,6 +267,35 @@ def test_the_state_machine_sequence(robot):
     assert np.all(final.tau_max == robot.tau_max) and np.all(final.gamma_c_scale == 1.0) and final.time_scale == 1.0
 
 
+def test_a_press_on_another_cable_while_one_recovers_is_detected_and_joins_the_managed_cables(robot):
+    """Cable 6 pressed from 1 s to 3 s (end detected about 7.1 s, recovering until about 10.1 s), then cable 3 (not
+    its twin) pressed from 8 s to 9.5 s, during that recovery: detected on the first tick, identified 3, and both
+    cables managed again until one end and one recovery. Before, nothing outside the recovering cables was looked
+    at: a real-time run detected such a press only when the recovery ended, 3 s late."""
+    rng = np.random.default_rng(4)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    first = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
+    second = consistent_dtau(geo.u, 2, bent(geo.u[2], rng, 10), 8.0)
+    sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
+    actions = drive(sup, robot, geo, lever,
+                    lambda t: first if 1.0 <= t < 3.0 else second if 8.0 <= t < 9.5 else np.zeros(8), 18000)
+    kinds = [e["kind"] for e in sup.events]
+    end1 = kinds.index("end_detected")
+    assert kinds[:end1 + 1] == ["detected", "identified", "classified", "strategy_started", "end_detected"]
+    det2 = sup.events[end1 + 1]
+    assert det2["kind"] == "detected" and det2["during"] == "another cable's recovery"
+    assert det2["t"] == pytest.approx(8.0)
+    ident = sup.events[end1 + 2]
+    assert ident["kind"] == "identified" and ident["cable"] == 3 and ident["identifier"] == "composite"
+    started = [e["cable"] for e in sup.events[end1 + 1:] if e["kind"] == "strategy_started"]
+    assert sorted(started) == [3, 6]
+    assert kinds[-2:] == ["end_detected", "recovered"] and kinds.count("recovered") == 1
+    during = actions[8500]                                  # both bounds lowered, the trajectory held
+    assert during.tau_max[2] < robot.tau_max[2] and during.tau_max[5] < robot.tau_max[5] and during.time_scale == 0
+    assert np.all(actions[-1].tau_max == robot.tau_max) and actions[-1].time_scale == 1.0
+
+
 def test_a_severe_collision_escalates_to_strategy_2(robot):
     rng = np.random.default_rng(6)
     geo, p = pose_geometry(robot, 6)
