@@ -96,6 +96,8 @@ safety:
   probe_speed: 0.01           # assumption: m/s, the probe's wind-back (a felt hand: about 1 N of contact)
   probe_threshold: 2.0        # ours: N, windowed dtau over the lowered desired tension that is a hand; no hand
                               # reads up to 1.3 N (p90) while a release is wound back (docs/safety.md)
+  detect_in_recovery: false   # ours: a press on a cable outside a recovering collision detected at T_h; off: the
+                              # others' dtau reach 4.9-5.1 N in some recoveries, false alarms (decisions.md, 12)
   recovery_duration: 3.0      # assumption: s, tau_max, Gamma_c scale and release restored over this
   strategy: auto              # auto | 1 | 2 | none
   identifier: composite       # largest | gx | composite | wrench (docs/safety.md)

@@ -206,6 +206,7 @@ class Safety(Strict):
     end_probe: bool = True
     probe_speed: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.01       # m/s
     probe_threshold: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] = 2.0  # N over the desired
+    detect_in_recovery: bool = False     # off: at T_h it gave false alarms (docs/decisions.md, point 12)
     identify_window: PositiveFloat = 0.02
     identify_delay: NonNegFloat = 0.0
     pause: bool = True

@@ -83,6 +83,7 @@ class SafetyConfig:
     end_probe: bool = True               # a released cable wound back slowly before the end is declared
     probe_speed: float = 0.01            # m/s
     probe_threshold: float = 2.0         # N of windowed dtau over the desired tension: the hand felt
+    detect_in_recovery: bool = False     # a press on a cable outside a recovering collision detected (point 12)
 
     @classmethod
     def from_config(cls, s) -> SafetyConfig:
@@ -205,8 +206,8 @@ class CollisionSupervisor:
             # Another cable pressed; not while a recovering cable is short of its desired tension by T_h (a slack
             # released cable being wound back: the others carry its shortfall, as end_force counts it back).
             short = any(inp.tau_d[i] - inp.tau_m[i] > self.cfg.threshold for i in c.cables)
-            elsewhere = [] if short else [i for i in range(len(dtau))
-                                          if i not in c.cables and dtau[i] > self.cfg.threshold]
+            elsewhere = [] if short or not self.cfg.detect_in_recovery else [
+                i for i in range(len(dtau)) if i not in c.cables and dtau[i] > self.cfg.threshold]
             if again:
                 self._resume(inp, mean, again[0])
             elif elsewhere:

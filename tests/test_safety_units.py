@@ -270,14 +270,14 @@ def test_the_state_machine_sequence(robot):
 def test_a_press_on_another_cable_while_one_recovers_is_detected_and_joins_the_managed_cables(robot):
     """Cable 6 pressed from 1 s to 3 s (end detected about 7.1 s, recovering until about 10.1 s), then cable 3 (not
     its twin) pressed from 8 s to 9.5 s, during that recovery: detected on the first tick, identified 3, and both
-    cables managed again until one end and one recovery. Before, nothing outside the recovering cables was looked
-    at: a real-time run detected such a press only when the recovery ended, 3 s late."""
+    cables managed again until one end and one recovery (`detect_in_recovery`, off by default: without it, nothing
+    outside the recovering cables is looked at, and a real-time run detected such a press 3 s late)."""
     rng = np.random.default_rng(4)
     geo, p = pose_geometry(robot, 4)
     lever = geo.anchors - p
     first = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
     second = consistent_dtau(geo.u, 2, bent(geo.u[2], rng, 10), 8.0)
-    sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
+    sup = CollisionSupervisor(machine_config(detect_in_recovery=True), robot.tau_min, robot.tau_max, 1000.0)
     actions = drive(sup, robot, geo, lever,
                     lambda t: first if 1.0 <= t < 3.0 else second if 8.0 <= t < 9.5 else np.zeros(8), 18000)
     kinds = [e["kind"] for e in sup.events]
