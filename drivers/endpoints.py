@@ -367,18 +367,17 @@ class SupervisorEndpoint(Endpoint):
     def _all_good(self, kind: str, values: list[float], now: float) -> bool:
         """A whole tick of one sensor kind kept at once if no value is rejected (the 1 kHz case); False, with
         nothing changed, otherwise."""
-        latest = self.encoder if kind == "ENCODER" else self.tension
         if kind == "ENCODER":
+            latest, sensor = self.encoder, "encoder"
             if not encoders_all_good(values, latest.value.tolist(), latest.stamp.tolist(), now, 1.0 / self.rate_hz,
                                      self.checks):
                 return False
-            sensor = "encoder"
         else:
+            latest, sensor = self.tension, "dynamometer"
             same = tensions_all_good(values, self._last_tension.tolist(), self._same.tolist(), self.checks)
             if same is None:
                 return False
             self._same[:], self._last_tension[:] = same, values
-            sensor = "dynamometer"
         if self.rejections.in_run:
             self.rejections.mark(sensor, self._cables, np.zeros(len(values), bool), [])
         latest.value[:], latest.stamp[:] = values, now

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 from pydantic import Field, TypeAdapter, ValidationError, ValidationInfo, field_validator, model_validator
 
@@ -93,6 +93,10 @@ class Expect(Strict):
     reason: str | None = None                    # a part of that event's reason
 
 
+PaperFigure = Literal["fig4", "fig5", "fig7", "fig8", "fig9", "fig11", "fig12", "table1"]   # a Scenario's figures
+PAPER_FIGURES: tuple[str, ...] = get_args(PaperFigure)
+
+
 class Scenario(Strict):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")]    # a file name, never a path
     seed: Annotated[int, Field(ge=0)]
@@ -110,8 +114,7 @@ class Scenario(Strict):
     encoder_offsets: list[Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)]] | None = None
     # the paper's figures this run stands for: with `hil evaluate --plots DIR`, DIR/<figure>.png each
     # (hil.evaluation.plots.paper_figure_of), and DIR/table1.md for Table I
-    figures: list[Literal["fig4", "fig5", "fig7", "fig8", "fig9", "fig11", "fig12", "table1"]] = Field(
-        default_factory=list)
+    figures: list[PaperFigure] = Field(default_factory=list)
 
     @field_validator("strategy", mode="before")
     @classmethod

@@ -203,15 +203,11 @@ class CollisionSupervisor:
             self._manage(inp, mean)
         elif self.state == SafetyState.RECOVERING:
             again = [i for i in c.cables if inp.tau_m[i] - max(inp.tau_d[i], c.end_tension[i]) > self.cfg.threshold]
-            # Another cable pressed; not while a recovering cable is short of its desired tension by T_h (a slack
-            # released cable being wound back: the others carry its shortfall, as end_force counts it back).
-            short = any(inp.tau_d[i] - inp.tau_m[i] > self.cfg.threshold for i in c.cables)
-            elsewhere = [] if short or not self.cfg.detect_in_recovery else [
-                i for i in range(len(dtau)) if i not in c.cables and dtau[i] > self.cfg.threshold]
+            elsewhere = self._pressed_elsewhere(inp, dtau) if self.cfg.detect_in_recovery and not again else []
             if again:
                 self._resume(inp, mean, again[0])
             elif elsewhere:
-                self._join(inp, mean, elsewhere)
+                self._join(inp, mean, dtau, elsewhere)
             else:
                 self._recover(inp)
         sig.state = self.state
@@ -239,10 +235,9 @@ class CollisionSupervisor:
     def _start(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         t, cfg = inp.t, self.cfg
         # Every identifier on the same signal (for the reports); the configured one decides.
-        picks = {name: identify(name, inp.u, inp.w, inp.lever, mean, inp.tau_m, inp.tau_d) for name in IDENTIFIERS}
+        picks = self._picks(inp, mean)
         cable, margin = picks[cfg.identifier]
-        self._event(t, "identified", cable, identifier=cfg.identifier, margin=margin,
-                    all={name: c + 1 for name, (c, _) in picks.items()}, ranking=composite_ranking(inp.u, mean))
+        self._identified(inp, mean, picks, cable, margin)
         cables = [cable]
         partner = pair_partner(mean, inp.w, cable, cfg.both_within)
         if partner is not None:
@@ -251,9 +246,7 @@ class CollisionSupervisor:
             self._event(t, "managing_both", cable, cables=[cable + 1, partner + 1], ratio=ratio,
                         detail=f"the two largest dtau are twins within {cfg.both_within:g} times: "
                                "which one is touched is not told apart, both are managed")
-        f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, cables)))
-        sev = severity(f_eq, cfg.severe_force)
-        self._event(t, "classified", cable, severity=sev, f_eq=f_eq)
+        sev = self._classified(inp, mean, cable, cables)
         strategy = cfg.strategy if cfg.strategy != "auto" else ("2" if sev == "severe" else "1")
         # v_col: the desired tension at detection, or the bound as it stands if lower (recovery).
         managed = [Managed(i, float(min(inp.tau_d[i], self._cable_action(i).tau_max))) for i in cables]
@@ -276,26 +269,48 @@ class CollisionSupervisor:
         self._event(inp.t, "identified", c.cable, identifier="recovering cable", margin=0.0)
         self._manage_again(inp, mean)
 
-    def _join(self, inp: SafetyInputs, mean: np.ndarray, raised: list[int]) -> None:
+    def _picks(self, inp: SafetyInputs, mean: np.ndarray) -> dict[str, tuple[int, float]]:
+        """Every identifier on the same windowed dtau (for the reports): {name: (cable, margin)}."""
+        return {name: identify(name, inp.u, inp.w, inp.lever, mean, inp.tau_m, inp.tau_d) for name in IDENTIFIERS}
+
+    def _identified(self, inp: SafetyInputs, mean: np.ndarray, picks: dict[str, tuple[int, float]], cable: int,
+                    margin: float, **detail: str) -> None:
+        self._event(inp.t, "identified", cable, identifier=self.cfg.identifier, margin=margin,
+                    all={name: c + 1 for name, (c, _) in picks.items()}, ranking=composite_ranking(inp.u, mean),
+                    **detail)
+
+    def _classified(self, inp: SafetyInputs, mean: np.ndarray, cable: int, cables: list[int]) -> str:
+        """|f_eq| of eq. (17) without `cables`: the severity, said in a `classified` event of `cable`."""
+        f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, cables)))
+        sev = severity(f_eq, self.cfg.severe_force)
+        self._event(inp.t, "classified", cable, severity=sev, f_eq=f_eq)
+        return sev
+
+    def _pressed_elsewhere(self, inp: SafetyInputs, dtau: np.ndarray) -> list[int]:
+        """While recovering: the cables outside the collision whose dtau passes T_h; none while a recovering cable
+        is short of its desired tension by T_h (a slack released cable being wound back: the others carry its
+        shortfall, as end_force counts it back)."""
+        c, th = self.collision, self.cfg.threshold
+        if any(inp.tau_d[i] - inp.tau_m[i] > th for i in c.cables):
+            return []
+        return [i for i in range(len(dtau)) if i not in c.cables and dtau[i] > th]
+
+    def _join(self, inp: SafetyInputs, mean: np.ndarray, dtau: np.ndarray, raised: list[int]) -> None:
         """A cable outside the recovering collision (`raised`: those over the threshold) is pressed: a detection of
         its own. The configured identifier names the cable (the most raised of `raised` if it names a recovering
         one); it joins the collision's managed cables, classified on its own, and the whole collision is managed
         again, the recovering cables from their action as it stands."""
         c, cfg, t = self.collision, self.cfg, inp.t
-        dtau = tension_error(inp.tau_m, inp.tau_d)
         top = max(raised, key=lambda i: dtau[i])
         self._event(t, "detected", top, dtau_max=float(dtau[top]), during="another cable's recovery")
-        picks = {name: identify(name, inp.u, inp.w, inp.lever, mean, inp.tau_m, inp.tau_d) for name in IDENTIFIERS}
+        picks = self._picks(inp, mean)
         cable, margin = picks[cfg.identifier]
         if cable in c.cables:
             cable, margin = top, 0.0
-        self._event(t, "identified", cable, identifier=cfg.identifier, margin=margin,
-                    all={name: k + 1 for name, (k, _) in picks.items()}, ranking=composite_ranking(inp.u, mean),
-                    detail="a cable outside the recovering collision: it joins the managed cables")
-        f_eq = float(np.linalg.norm(equivalent_force(inp.u, mean, [cable])))
-        sev = severity(f_eq, cfg.severe_force)
-        self._event(t, "classified", cable, severity=sev, f_eq=f_eq)
-        joined = Managed(cable, float(min(inp.tau_d[cable], self._cable_action(cable).tau_max)))
+        self._identified(inp, mean, picks, cable, margin,
+                         detail="a cable outside the recovering collision: it joins the managed cables")
+        sev = self._classified(inp, mean, cable, [cable])
+        joined = Managed(cable, 0.0)                     # its v_col: set by _manage_again, as the others'
         c.managed.append(joined)
         c.cables = tuple(m.cable for m in c.managed)
         if sev == "severe" and cfg.strategy == "auto":

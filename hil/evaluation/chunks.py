@@ -271,11 +271,11 @@ def _writer_main(shm_name: str, capacity: int, m: int, folder: str, chunk_rows: 
     import signal
 
     from hil.evaluation.summary import RunStats
+    from hil.runtime.realtime import keep_off
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if avoid_cpu is not None and len(os.sched_getaffinity(0) - {avoid_cpu}) > 0:
-        os.sched_setaffinity(0, os.sched_getaffinity(0) - {avoid_cpu})      # off the real-time loop's CPU
+    keep_off(avoid_cpu)                                   # off the real-time loop's CPU
     parent = os.getppid()
     writer = ChunkWriter(Recorder(capacity, m, attach_to=shm_name), Path(folder), chunk_rows,
                          RunStats() if with_stats else None)

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from hil.palette import cable_mpl
+from hil.scenario import PAPER_FIGURES
 
 EVENT_STYLE = {"detected": ("tab:red", "-"), "identified": ("tab:purple", "--"),
                "end_detected": ("tab:green", "-"), "recovered": ("tab:gray", ":")}
@@ -172,7 +173,6 @@ def run_figure_of(arrays: dict[str, np.ndarray], summary: dict, threshold: float
 PAPER_DETECTION_LATENCY_S = 0.255
 PAPER_END_DETECTION_S = 39.503 - 36.980
 PAPER_TABLE_I = (((8, 4), (8, 1), 8), ((8, 4), (4, 5), 4), ((7, 3), (7, 6), 7))   # (largest dtau, smallest g, result)
-PAPER_FIGURES = ("fig4", "fig5", "fig7", "fig8", "fig9", "fig11", "fig12", "table1")
 PAPER_TITLES = {
     "fig4": "Fig. 4: difference between measured and desired cable tensions during a collision",
     "fig5": "Fig. 5: tension errors, collisions with cables 8, 4 and 7 in turn",

@@ -68,6 +68,20 @@ def has_cap_sys_nice() -> bool:
     return os.geteuid() == 0
 
 
+def cpus_besides(cpu: int | None) -> set[int]:
+    """This process's CPUs without `cpu`: where a helper of a real-time loop on `cpu` may run. Empty when cpu is
+    None or is the only one (then the helper stays where it is)."""
+    if cpu is None:
+        return set()
+    return os.sched_getaffinity(0) - {cpu}
+
+
+def keep_off(cpu: int | None) -> None:
+    """This process (and the threads it starts after) on cpus_besides(cpu), if there are any."""
+    if others := cpus_besides(cpu):
+        os.sched_setaffinity(0, others)
+
+
 def pick_cpu(wanted: int | None) -> int:
     """The CPU to pin to: `wanted` if the process may run there, else the last CPU it may use."""
     allowed = sorted(os.sched_getaffinity(0))

@@ -50,9 +50,9 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
     import queue
 
     from hil.runtime.model import build_robot
+    from hil.runtime.realtime import keep_off
 
-    if avoid_cpu is not None and os.sched_getaffinity(0) - {avoid_cpu}:
-        os.sched_setaffinity(0, os.sched_getaffinity(0) - {avoid_cpu})      # off the real-time loop's CPU
+    keep_off(avoid_cpu)                                   # off the real-time loop's CPU
 
     # Ctrl-C reaches the whole process group: the run decides when the flusher stops (it sends
     # the rest first); if the run's process dies, the flusher flushes and ends by itself.

@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+from hil.runtime.realtime import cpus_besides
+
 SERVE_GRPC_PORT, SERVE_WEB_PORT = 9877, 9090
 STOP_GRACE_S = 5.0         # s: SIGTERM's grace for the server's process group, before SIGKILL
 
@@ -35,7 +37,7 @@ def start_server(grpc_port: int, web_port: int, *files: str, avoid_cpu: int | No
     """`rerun --serve-web` bound to 127.0.0.1 (gRPC proxy and web viewer), optionally with files;
     the CLI's usage analytics switched off first (no traffic leaves 127.0.0.1). With avoid_cpu, the server runs on
     the other CPUs only (off a real-time loop's)."""
-    cpus = os.sched_getaffinity(0) - {avoid_cpu} if avoid_cpu is not None else set()
+    cpus = cpus_besides(avoid_cpu)
     exe = str(Path(sys.executable).with_name("rerun"))
     if not Path(exe).exists():
         exe = shutil.which("rerun") or "rerun"
