@@ -151,5 +151,5 @@ def test_table_one_lists_what_composite_compared_for_each_collision(figure, tmp_
     assert [p.name for p in paths] == ["table1.png", "table1.md", "fig4.png"] and all(p.stat().st_size for p in paths)
     with pytest.raises(ValueError, match="unknown paper figure 'fig6'"):
         paper_figure_of("fig6", arrays, summary, *levels)
-    with pytest.raises(ValueError, match="figures.0"):                    # nor in a scenario file
+    with pytest.raises(ValueError, match=r"figures\.0"):                  # nor in a scenario file
         Scenario(name="x", seed=1, duration=1.0, figures=["fig6"])
