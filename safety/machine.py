@@ -28,17 +28,17 @@ applied at tick k + 1 (point 5).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
 
 from .action import Action
-from .classification import end_force, equivalent_force, severity
-from .detection import detect, tension_error
-from .identification import IDENTIFIERS, composite_ranking, g_values, identify, twins
+from .classification import equivalent_force, severity
+from .detection import tension_error
+from .identification import IDENTIFIERS, composite_ranking, identify, twins
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
+from .signals_kernel import signals_into
 
 PROBED_M = 5e-4     # m: a release wound back to within this is wound back (the probe is over)
 
@@ -90,7 +90,7 @@ class SafetyConfig:
         return cls(**{k: getattr(s, k) for k in cls.__dataclass_fields__})
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class SafetyInputs:
     """One tick's view: measured and desired tensions, the desired geometry, and the
     collided cable's unstretched length (from its encoder) for eq. (19)."""
@@ -169,6 +169,8 @@ class CollisionSupervisor:
         self.events: list[dict] = []
         self.signals = TickSignals(np.zeros(len(tau_min)), np.zeros(len(tau_min)))
         self.action = Action.nominal(tau_max)
+        self._mask_cables: tuple[int, ...] = ()
+        self._mask = np.zeros(len(tau_min), np.bool_)
 
     # -- events -----------------------------------------------------------------------
 
@@ -183,19 +185,15 @@ class CollisionSupervisor:
 
     def step(self, inp: SafetyInputs) -> Action:
         """One tick of the pipeline: the action for the next tick; `signals` and `events` updated."""
-        dtau = tension_error(inp.tau_m, inp.tau_d)
-        mean = self._windowed(dtau)
-        sig = self.signals
-        sig.dtau, sig.g = dtau, np.abs(g_values(inp.u, dtau))
+        m = len(self.tau_min)
+        dtau, g, mean = np.empty(m), np.empty(m), np.empty(m)
+        self.window_rows = min(self.window_rows + 1, len(self.window))
         c = self.collision
-        if c is None:
-            force = equivalent_force(inp.u, mean)
-        elif self.cfg.end_rule == "paper":               # eq. (17) as printed: without the managed cables' terms
-            force = equivalent_force(inp.u, mean, c.cables)
-        else:
-            force = end_force(inp.u, mean, c.cables)
-        sig.f_eq = math.sqrt(force @ force)          # np.linalg.norm's own sum for a vector, without its 3 us
-        if self.state == SafetyState.MONITORING and detect(dtau, self.cfg.threshold):
+        f_eq, over = signals_into(inp.u, inp.tau_m, inp.tau_d, self.window, self.window_rows, self._managed_mask(c),
+                                  c is not None and self.cfg.end_rule != "paper", self.cfg.threshold, dtau, g, mean)
+        sig = self.signals
+        sig.dtau, sig.g, sig.f_eq = dtau, g, f_eq
+        if self.state == SafetyState.MONITORING and over:
             self._detected(inp)
         elif self.state == SafetyState.IDENTIFYING and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
             self._start(inp, mean)
@@ -214,13 +212,14 @@ class CollisionSupervisor:
         sig.collided = 0 if self.collision is None else self.collision.cable + 1
         return self.action
 
-    def _windowed(self, dtau: np.ndarray) -> np.ndarray:
-        """dtau appended to the window; the mean of its rows (oldest first, as a deque's mean would add them)."""
-        w = self.window
-        w[:-1] = w[1:]
-        w[-1] = dtau
-        self.window_rows = min(self.window_rows + 1, len(w))
-        return w[len(w) - self.window_rows:].mean(axis=0)
+    def _managed_mask(self, c: Collision | None) -> np.ndarray:
+        """(m,) bool: the cables of collision c (none without one), the ones f_eq leaves out."""
+        cables = () if c is None else c.cables
+        if cables != self._mask_cables:
+            self._mask = np.zeros(len(self.tau_min), np.bool_)
+            self._mask[list(cables)] = True
+            self._mask_cables = cables
+        return self._mask
 
     def _detected(self, inp: SafetyInputs) -> None:
         """Eq. (10) fired: hold the trajectory at once; identify identify_delay later."""
