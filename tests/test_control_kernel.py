@@ -57,3 +57,25 @@ def test_the_polar_factor_is_the_nearest_orthogonal_matrix():
         m = rng.normal(size=(2, 2))
         a, _, bt = np.linalg.svd(m)
         assert np.allclose(kernel.polar_2x2(m), a @ bt, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_compiled_held_sample_equals_numpy(seed):
+    """held_into against held_sample's numpy form, over ticks with stale and fresh samples mixed, and count_below
+    against a numpy count."""
+    rng = np.random.default_rng(seed)
+    dt, error_c, error_n = 1e-3, np.zeros(8), np.zeros(8)
+    for _ in range(50):
+        q, q_d, qd_d = rng.normal(size=8), rng.normal(size=8), rng.normal(size=8)
+        age = rng.choice([0.0, 0.4 * dt, 0.6 * dt, 5 * dt], 8)
+        periods = int(rng.integers(1, 4))
+        predicted = q_d + qd_d * periods * dt
+        fresh = age <= 0.5 * dt
+        np.subtract(predicted, q, out=error_n, where=fresh)
+        expected = np.where(fresh, q, predicted - error_n)
+        out = np.empty(8)
+        assert kernel.held_into(q, age, q_d, qd_d, periods * dt, 0.5 * dt, error_c, out) == bool(fresh.all())
+        np.testing.assert_allclose(out, expected, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(error_c, error_n, rtol=0, atol=1e-15)
+        a, b = rng.normal(size=8), rng.normal(size=8)
+        assert kernel.count_below(a, b) == int(np.count_nonzero(a < b))

@@ -20,14 +20,14 @@ from hil.runtime.trajectory import Desired, QuinticTrajectory, quintic
 from hil.safety.action import Action
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class JointReference:
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ControlOutput:
     desired: Desired
     geometry: Geometry        # IGEM at the desired pose: U_d = geometry.u.T, W_d = geometry.w
@@ -117,7 +117,8 @@ class Controller:
         self._state = np.zeros((len(kernel.STATE), m))
         self._started = False
         self._held_error = np.zeros(m)       # rad: the tracking error at each drum's last fresh sample
-        self._predicted, self._fresh = np.empty(m), np.empty(m, np.bool_)     # held_sample's buffers
+        self._below_nominal = robot.tau_max - 1e-9                              # a bound under it is lowered
+        self._held = np.empty(m)                                             # held_sample's buffer
         self._last_ref: tuple[np.ndarray, np.ndarray] | None = None     # the last tick's q_d, qd_d
         self._history: tuple[np.ndarray, np.ndarray] | None = None
         self.last_tau: np.ndarray | None = None
@@ -140,7 +141,9 @@ class Controller:
         result = self.qp.solve(geo.w, w_ext, robot.tau_min, action.tau_max)
         floor: dict[int, float] = {}
         least: dict[int, float] = {}
-        lowered = tuple(int(c) for c in np.flatnonzero(action.tau_max < robot.tau_max - 1e-9))
+        below = self._below_nominal
+        lowered = () if not kernel.count_below(action.tau_max, below) else \
+            tuple(int(c) for c in np.flatnonzero(action.tau_max < below))
         if lowered and result.null_basis is not None:
             values = self._least_of(lowered, geo.w, w_ext, result)
             if values is not None:
@@ -195,12 +198,9 @@ class Controller:
         if self._last_ref is None:
             return q
         q_d, qd_d = self._last_ref
-        predicted, fresh = self._predicted, self._fresh
-        np.multiply(qd_d, periods * self.dt, out=predicted)
-        predicted += q_d
-        np.less_equal(age, 0.5 * self.dt, out=fresh)
-        np.subtract(predicted, q, out=self._held_error, where=fresh)
-        return q if fresh.all() else np.where(fresh, q, predicted - self._held_error)
+        out = self._held
+        return q if kernel.held_into(q, age, q_d, qd_d, periods * self.dt, 0.5 * self.dt, self._held_error, out) \
+            else out.copy()
 
     def start_soft(self, q: np.ndarray, tau: np.ndarray, duration: float) -> None:
         """Begin a SoftStart from the measured drum angles q (rad) and tensions tau (N): the joint loop's

@@ -324,3 +324,30 @@ def least_vertex_2d(basis, tau_p, tau_min, tau_max, lowered, tol, lam):
                 lam[0] = x0
                 lam[1] = x1
     return found
+
+
+@njit(cache=True)
+def held_into(q, age, q_d, qd_d, step, max_age, held_error, out):
+    """control.Controller.held_sample: out (m,) rad the drum angles to use, from samples q (m,) rad age (m,) s old,
+    the last tick's reference q_d (m,) rad and its rate qd_d (m,) rad/s carried `step` s forward. A fresh sample
+    (age <= max_age s) is used as it is and its tracking error kept in held_error (m,); a stale one is replaced by
+    the reference less that kept error. Returns whether every sample was fresh."""
+    fresh_all = True
+    for i in range(q.shape[0]):
+        predicted = q_d[i] + qd_d[i] * step
+        if age[i] <= max_age:
+            held_error[i] = predicted - q[i]
+            out[i] = q[i]
+        else:
+            fresh_all = False
+            out[i] = predicted - held_error[i]
+    return fresh_all
+
+
+@njit(cache=True)
+def count_below(a, b):
+    """How many a[i] < b[i] (a, b (m,))."""
+    n = 0
+    for i in range(a.shape[0]):
+        n += a[i] < b[i]
+    return n

@@ -26,7 +26,7 @@ ITERATIONS = 1           # Gauss-Newton steps a tick from the last tick's estima
 #                          moves under 1 mm a tick, one step leaves about 1e-7 m)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class PoseEstimate:
     """A pose fitted to measured lengths: position (m, (3,)), angles (rad, (3,)), residual (m, (m,): measured
     length - IGEM length at the estimate; NaN for a cable left out), the cables used and the steps taken."""

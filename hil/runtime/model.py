@@ -50,7 +50,7 @@ class CableRobot:
     l_ref: np.ndarray             # unstretched length at q = 0 (encoder zero), (m,)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Geometry:
     anchors: np.ndarray    # B_i, base frame (m, 3)
     exits: np.ndarray      # E_i (m, 3)

@@ -29,6 +29,7 @@ import numpy as np
 
 from hil.config import Config
 from hil.drivers.endpoints import DRIVES_TIMED_OUT, SensorChecks, SupervisorEndpoint
+from hil.runtime import checks_kernel as checks
 from hil.runtime.control import Controller, ControlOutput
 from hil.runtime.forward import PoseEstimate, PoseTracker
 from hil.runtime.jog import Jog
@@ -66,7 +67,7 @@ class Mode(StrEnum):
 _MODE_CODES = {Mode.RUNNING: 0, Mode.PROTECTIVE_STOP: 1, Mode.FAULT: 2}
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Measurement:
     q: np.ndarray
     tau: np.ndarray
@@ -81,19 +82,20 @@ class Measurement:
     @property
     def complete(self) -> bool:
         """Every sensor heard: no NaN among q and tau."""
-        return not (np.isnan(self.q).any() or np.isnan(self.tau).any())
+        return not checks.any_nan(self.q, self.tau)
 
 
 def safety_inputs(robot: CableRobot, t: float, tau_m: np.ndarray, q: np.ndarray, out: ControlOutput) -> SafetyInputs:
     """What the collision pipeline is given at time t: the measured tensions (N) and drum angles (rad), and the
     control output's desired tensions and geometry."""
     geo = out.geometry
-    return SafetyInputs(t, tau_m, out.tau_d, geo.u, geo.w, geo.anchors - out.desired.position,
-                        robot.l_ref - robot.drum_radius * q, robot.stiffness, robot.drum_radius, out.tension_floor,
-                        out.least_tension)
+    lever, l_u = np.empty_like(geo.anchors), np.empty_like(q)
+    checks.safety_geometry_into(geo.anchors, out.desired.position, robot.l_ref, robot.drum_radius, q, lever, l_u)
+    return SafetyInputs(t, tau_m, out.tau_d, geo.u, geo.w, lever, l_u, robot.stiffness, robot.drum_radius,
+                        out.tension_floor, out.least_tension)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class TickOutput:
     """What one update() decided. Arrays are (m,), 0-based; `signals` is the pipeline's live record,
     valid until the next update (copy it to keep it)."""
@@ -195,7 +197,7 @@ class Supervisor:
     def _watchdog(self, t: float, meas: Measurement) -> None:
         rej = self.endpoint.rejections
         kind, i, run = rej.longest_run() if rej.in_run else ("", 0, 0)
-        if meas.encoder_age.max() > self.grace or meas.tension_age.max() > self.grace:
+        if checks.oldest(meas.encoder_age, meas.tension_age) > self.grace:
             stale_enc = np.flatnonzero(meas.encoder_age > self.grace)
             stale_ten = np.flatnonzero(meas.tension_age > self.grace)
         else:
@@ -231,14 +233,12 @@ class Supervisor:
     def _joint_check(self, t: float, out: ControlOutput, q: np.ndarray) -> None:
         """A drum far from its reference, or its command saturated for long: its encoder (stuck,
         wrong) or its winch is not what the model says, and the joint loop would wind it on: fault."""
-        err = np.abs(out.reference.q - q)
-        self._saturated = np.where(out.saturated, self._saturated + 1, 0)
-        i, j = int(np.argmax(err)), int(np.argmax(self._saturated))
-        if err[i] > self.joint_error_max:
-            self._enter(t, Mode.FAULT, f"drum of cable {i + 1} is {err[i]:.2f} rad from its reference "
+        i, err, j, saturated = checks.joint_check_into(out.reference.q, q, out.saturated, self._saturated)
+        if err > self.joint_error_max:
+            self._enter(t, Mode.FAULT, f"drum of cable {i + 1} is {err:.2f} rad from its reference "
                                     f"(> {self.joint_error_max:g} rad): encoder or winch not trustworthy")
-        elif self._saturated[j] >= self.saturated_ticks_max:
-            self._enter(t, Mode.FAULT, f"torque of cable {j + 1} saturated {self._saturated[j]} ticks in a row: "
+        elif saturated >= self.saturated_ticks_max:
+            self._enter(t, Mode.FAULT, f"torque of cable {j + 1} saturated {saturated} ticks in a row: "
                                     "encoder stuck, winch jammed or cable blocked")
 
     def _arm(self, t: float, softening: bool, dtau: np.ndarray) -> None:
@@ -259,9 +259,8 @@ class Supervisor:
             self._enter(t, Mode.PROTECTIVE_STOP, f"no tension distribution for {self._qp_failed} ticks in a row "
                                                  f"({out.qp.status}): the pose cannot be held within the bounds")
             return
-        over = meas.tau - self.over_tension
-        i = int(np.argmax(over))
-        if over[i] > 0.0:
+        i, over = checks.largest_over(meas.tau, self.over_tension)
+        if over > 0.0:
             self._enter(t, Mode.PROTECTIVE_STOP, f"cable {i + 1} carries {meas.tau[i]:.1f} N, over tau_max + T_h "
                                                  f"({self.over_tension[i]:g} N), with no collision managed")
 

@@ -31,7 +31,7 @@ EXACT_TOL_N = 1e-9        # N: a candidate of the exact solver may exceed a boun
 _INFEASIBLE = {osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE}
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class TensionResult:
     ok: bool                  # a solution within the bounds was found
     infeasible: bool          # osqp proved that no tension meets the bounds

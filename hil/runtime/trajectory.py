@@ -14,7 +14,7 @@ from hil.runtime import control_kernel as kernel
 from hil.runtime.pose import angular_velocity_acceleration, rotation
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Desired:
     """The desired platform motion at one instant (base frame)."""
 
