@@ -43,12 +43,25 @@ class CanLog:
         self.error: str | None = None
         self.closed = False
         self.epoch = 0.0                      # s, Unix time of loop time 0: added to every frame's stamp
+        # The current file's size when last asked, the frames in it then and the frames written since (_full).
+        self._size_seen, self._frames_seen, self._since_seen = 0, 0, 0
         if max_bytes > 0:
             self._writer = can.SizedRotatingLogger(str(self.path), max_bytes=max_bytes)
             self._writer.namer = self._part_name
             self._writer.rotator = self._rotate
         else:
             self._writer = can.Logger(str(self.path))
+
+    def _full(self, writer: can.SizedRotatingLogger) -> bool:
+        """Whether the current file has reached max_bytes, looked at before a batch (a tick's frames): a file ends at
+        most a batch past it. The file's size (a tell(), 10-15 us on a text file) is asked only once the frames
+        written since it was last asked could have filled it at twice their mean length so far."""
+        per_frame = self._size_seen / self._frames_seen if self._frames_seen else None
+        if per_frame is not None and self._size_seen + 2.0 * per_frame * self._since_seen < writer.max_bytes:
+            return False
+        size = writer.writer.file_size()
+        self._size_seen, self._frames_seen, self._since_seen = size, self._frames_seen + self._since_seen, 0
+        return size >= writer.max_bytes
 
     def _part_name(self, _default: str) -> str:
         return str(self.path.with_name(f"{self.path.stem}-{self._writer.rollover_count + 1:03d}{self.path.suffix}"))
@@ -82,11 +95,11 @@ class CanLog:
         try:
             writer = self._writer
             if isinstance(writer, can.SizedRotatingLogger):
-                # The size is looked at once a batch (a tick's frames), not once a frame: a file ends at most a
-                # tick's frames past max_bytes, and a tick saves a tell() per frame.
-                if writer.should_rollover(pending[0][0]):
+                if self._full(writer):
                     writer.do_rollover()
                     writer.rollover_count += 1
+                    self._size_seen, self._frames_seen = 0, 0
+                self._since_seen += len(pending)
                 writer = writer.writer
             epoch = self.epoch
             for msg, stamp, channel, rx in pending:

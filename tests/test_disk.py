@@ -47,6 +47,23 @@ def test_the_can_log_rotates_into_numbered_files_and_keeps_the_newest(tmp_path):
     assert stamps == sorted(stamps) and stamps[-1] == pytest.approx(4.999)
 
 
+def test_the_log_asks_its_file_size_only_near_the_limit(tmp_path, monkeypatch):
+    """Batches of 20 frames (a tick's) into 200 kB files: the size is asked on few batches, and every file still ends
+    within a batch past the limit."""
+    asked = []
+    real = can.io.canutils.CanutilsLogWriter.file_size
+    monkeypatch.setattr(can.io.canutils.CanutilsLogWriter, "file_size", lambda self: asked.append(1) or real(self))
+    log = CanLog(tmp_path / "can.log", max_bytes=200_000, keep=100)
+    for i in range(40_000):
+        log.add(_frame(i))
+        if i % 20 == 19:
+            log.write_pending()
+    log.close()
+    line = max(len(x) for x in log.path.read_text().splitlines()) + 1
+    assert len(log.parts) >= 4 and all(200_000 <= p.stat().st_size <= 200_000 + 20 * line for p in log.parts)
+    assert len(asked) < 2000 / 10, f"the size was asked on {len(asked)} of 2000 batches"
+
+
 def test_a_write_that_fails_ends_the_log_and_what_is_on_disk_reads_back(tmp_path):
     log = CanLog(tmp_path / "can.log")
     real = log._writer.on_message_received
