@@ -269,3 +269,33 @@ def test_the_real_time_warm_up_walks_a_scratch_collision_and_leaves_the_supervis
     finally:
         for b in sup_buses.values():
             b.shutdown()
+
+
+def test_a_plant_catching_up_on_its_stall_lives_the_lost_periods_on_the_torques_from_before_it(cfg):
+    """A plant process stalled 5 periods, then reads a new torque (sent on the measurements its stall froze): the four
+    lost periods are lived on the torque it had, the new one only in the period now, as a twin stepped one period at a
+    time shows to the last bit; the drums then differ from a twin that took the new torque for all five."""
+    layout = layout_of(cfg)
+    sup_buses, plant_buses = open_buses(cfg.can.channels), open_buses(cfg.can.channels)
+    scenario = Scenario(name="s", seed=1, duration=1)
+    old, new = np.full(8, 0.9), np.full(8, 4.0)
+    try:
+        sup = SupervisorEndpoint(layout, sup_buses)
+        plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, plant_buses))
+        twin, eager = Plant(cfg, scenario), Plant(cfg, scenario)
+        sup.write(old, 0.0, 0, 0)
+        plant.step(0.0)
+        twin.advance(old)
+        eager.advance(old)
+        sup.write(new, 0.001, 1, 0)
+        plant.step(0.006, periods=5)
+        for torque in (old, old, old, old, new):
+            twin.advance(torque)
+        for _ in range(5):
+            eager.advance(new)
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()
+    np.testing.assert_array_equal(plant.applied, new)
+    np.testing.assert_array_equal(plant.plant.state.q, twin.state.q)
+    assert np.abs(plant.plant.state.q - eager.state.q).max() > 1e-7

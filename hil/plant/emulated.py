@@ -63,7 +63,11 @@ class EmulatedPlant:
         periods > 1 is a real-time plant catching up on periods it lost to a stall of its own process:
         physical time does not stop. Each period's measurements are published, stamped with that period's end (a
         device on a bus publishes every period whatever its receiver is doing): a reader that drains them after the
-        stall sees each frame one period after the one before it, and the newest is the state now."""
+        stall sees each frame one period after the one before it, and the newest is the state now. The lost periods
+        are lived with the torques applied before the stall, the torques read now only in the last one: what was
+        read now was sent on measurements the stall had frozen (on a VM the whole machine stops, the supervisor too,
+        which then answers the frozen drums with a correction meant for one period, not for the stall)."""
+        before = self.applied.copy()          # self.applied may be the endpoint's own array, which the read rewrites
         spoof = None if self.faults is None or self.intruder is None else self.faults.foreign_torque(now)
         if self.intruder is not None:
             for _ in self.intruder._drain(now):      # it hears the bus too: keep its queue empty
@@ -88,7 +92,7 @@ class EmulatedPlant:
                 self.flags |= DRIVES_HOLDING
         dt = self.plant.dt
         for j in range(periods):              # each period published at its own time, as a device does
-            self.plant.advance(self.applied)
+            self.plant.advance(before if j < periods - 1 else self.applied)
             self.tick += 1
             if after_each is not None:
                 after_each()
