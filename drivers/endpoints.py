@@ -202,7 +202,7 @@ class Endpoint:
         """Ticks between two frames of a periodic (status) message."""
         return max(1, round((codec.cycle_time_ms or 0) * self.rate_hz / 1000.0))
 
-    def _send(self, codec: MessageCodec, values: np.ndarray, now: float, protect: bool = True) -> None:
+    def _send(self, codec: MessageCodec, values: np.ndarray | list[float], now: float, protect: bool = True) -> None:
         """One frame of `codec` with `values`; an E2E message with the next rolling counter and its CRC (protect=False:
         without them, as a node that does not know the protection)."""
         _, bus = self._tx[codec.frame_id]
@@ -435,9 +435,11 @@ class PlantEndpoint(Endpoint):
 
     def write(self, q: np.ndarray, tau: np.ndarray, now: float, tick: int, flags: int = 0) -> None:
         """A frame is sent when every value it carries exists (NaN: a dropped sensor, hil.faults)."""
+        by_kind = {"ENCODER": q.tolist(), "TENSION": tau.tolist()}      # plain floats: a frame's few values
         for codec in (*self._encoder, *self._tension):
-            values = (q if codec.kind == "ENCODER" else tau)[list(codec.cables)]
-            if not np.isnan(values).any():
+            source = by_kind[codec.kind]
+            values = [source[i] for i in codec.cables]
+            if not any(v != v for v in values):                          # no NaN
                 self._send(codec, values, now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, flags], float), now)

@@ -52,3 +52,20 @@ def test_the_safety_geometry_equals_numpy():
     checks.safety_geometry_into(anchors, position, l_ref, radius, q, lever, l_u)
     np.testing.assert_array_equal(lever, anchors - position)
     np.testing.assert_array_equal(l_u, l_ref - radius * q)
+
+
+@settings(max_examples=200, deadline=None)
+@given(a=values)
+def test_largest_equals_numpy(a):
+    top = checks.largest(a)
+    assert (np.isnan(top) and np.isnan(a).any()) or top == a.max()
+
+
+@settings(max_examples=200, deadline=None)
+@given(stamp=arrays(np.float64, 8, elements=st.one_of(st.floats(0.0, 10.0), st.just(-np.inf))),
+       now=st.floats(0.0, 10.0), timeout=st.floats(0.0, 1.0))
+def test_silent_equals_numpy(stamp, now, timeout):
+    expected = np.isfinite(stamp) & (now - stamp > timeout)
+    silent = np.zeros(8, np.bool_)
+    assert checks.silent_into(stamp, now, timeout, silent) == bool(expected.any())
+    np.testing.assert_array_equal(silent, expected)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hil.runtime.checks_kernel import largest
 from hil.runtime.loop import STAGES
 from hil.runtime.pose import angles_of
 from hil.runtime.supervisor import Measurement, TickOutput
@@ -175,6 +176,6 @@ class Recorder:
         sig = tick.signals
         a["g"][k], a["f_eq"][k], a["safety_state"][k], a["collided"][k] = sig.g, sig.f_eq, sig.state.code, sig.collided
         a["stage_s"][k], a["jitter_s"][k] = stages, jitter
-        enc, ten = meas.encoder_age.max(), meas.tension_age.max()
+        enc, ten = largest(meas.encoder_age), largest(meas.tension_age)
         a["meas_age"][k], a["encoder_age"][k], a["tension_age"][k] = max(enc, ten), enc, ten
         self.count += 1

@@ -26,6 +26,7 @@ from hil.drivers.endpoints import (
 )
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
+from hil.runtime.checks_kernel import silent_into
 from hil.runtime.clock import RealtimeClock
 from hil.runtime.pose import angles_of
 
@@ -39,6 +40,7 @@ class EmulatedPlant:
         self.plant, self.endpoint, self.faults, self.intruder = plant, endpoint, faults, intruder
         self.tick = 0
         self.applied = np.zeros(plant.cfg.n_cables)
+        self._silent = np.zeros(plant.cfg.n_cables, np.bool_)     # the drives whose torque frames stopped coming
         self._foreign = endpoint.layout.of_kind("TORQUE")
         self.drive_timeout = plant.cfg.plant.drive_timeout_s
         self.flags = 0
@@ -80,8 +82,9 @@ class EmulatedPlant:
             self.endpoint.read(now)
             received = self.endpoint.torque.value
             self.applied = received if self.faults is None else self.faults.torque(now, received, self.applied)
-            silent = np.isfinite(self.endpoint.torque.stamp) & (now - self.endpoint.torque.stamp > self.drive_timeout)
-            self.flags = DRIVES_TIMED_OUT if silent.any() else 0
+            silent = self._silent
+            self.flags = DRIVES_TIMED_OUT if silent_into(self.endpoint.torque.stamp, now, self.drive_timeout,
+                                                         silent) else 0
             if self.flags:
                 self.applied = np.where(silent, 0.0, self.applied)
                 self.timed_out_ticks += periods

@@ -6,6 +6,8 @@ Checked against the numpy expressions they stand for in tests/test_checks_kernel
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
 
@@ -76,3 +78,19 @@ def safety_geometry_into(anchors, position, l_ref, drum_radius, q, lever, l_u):
         for k in range(3):
             lever[i, k] = anchors[i, k] - position[k]
         l_u[i] = l_ref[i] - drum_radius[i] * q[i]
+
+
+@njit(cache=True)
+def largest(a):
+    """The largest value of a (1-D, not empty), NaN if it holds one (as ndarray.max)."""
+    return oldest(a, a[:1])
+
+
+@njit(cache=True)
+def silent_into(stamp, now, timeout, silent):
+    """silent (m,) bool: heard (a finite stamp, s) but not within timeout s of now. Returns whether any is."""
+    some = False
+    for i in range(stamp.shape[0]):
+        silent[i] = math.isfinite(stamp[i]) and now - stamp[i] > timeout
+        some = some or silent[i]
+    return some

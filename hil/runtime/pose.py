@@ -8,6 +8,8 @@ base frame; wrenches are [force, moment about the platform origin], base frame.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -72,7 +74,8 @@ def rotate_by(r: np.ndarray, omega_dt: np.ndarray) -> np.ndarray:
 
 def angles_of(r: np.ndarray) -> np.ndarray:
     """Inverse of `rotation` (away from pitch = +-90 deg)."""
-    return np.array([np.arctan2(r[2, 1], r[2, 2]), -np.arcsin(np.clip(r[2, 0], -1, 1)), np.arctan2(r[1, 0], r[0, 0])])
+    return np.array([math.atan2(r[2, 1], r[2, 2]), -math.asin(min(max(float(r[2, 0]), -1.0), 1.0)),
+                     math.atan2(r[1, 0], r[0, 0])])
 
 
 def quaternions_xyzw(angles: np.ndarray) -> np.ndarray:
