@@ -303,6 +303,9 @@ class Record(Strict):
     # recording.rrd (--rerun save) in files of at most rrd_max_mb (then recording-001.rrd, ...), rrd_keep kept
     rrd_max_mb: Annotated[float, Field(ge=0.1, le=1e6, allow_inf_nan=False)] = 100.0
     rrd_keep: Annotated[int, Field(ge=1, le=100000)] = 100
+    # each recording file compacted by `rerun rrd optimize` once closed (off the loop's CPU, after it or at rotation):
+    # a chunk per entity and time range instead of one per batch (15 975 -> 189 chunks for the demo, 15 % smaller)
+    rrd_optimize: bool = True
 
     @model_validator(mode="after")
     def _fits(self) -> Record:

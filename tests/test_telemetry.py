@@ -3,6 +3,7 @@ the run's summary.json and its recorded arrays."""
 
 import json
 import os
+import subprocess
 
 import numpy as np
 import pyarrow.compute as pc
@@ -14,6 +15,7 @@ from hil.runtime.pose import quaternions_xyzw, rotation
 from hil.scenario import Collision, Scenario
 from hil.telemetry.layout import CABLE_COLOURS, cable_states
 from hil.telemetry.readback import read_recording
+from hil.telemetry.server import rerun_executable
 
 
 def _seconds(col) -> np.ndarray:
@@ -235,3 +237,17 @@ def test_every_cable_has_its_own_colour_the_same_in_rerun_and_the_pngs(recorded)
     assert seen == [cable_rgb(i) for i in range(8)] and len(set(seen)) == 8
     assert [tuple(round(255 * x) for x in cable_colour(i)) for i in range(8)] == list(CABLE_RGB)
     assert min(sum(abs(a - b) for a, b in zip(c, HIGHLIGHT_RGB, strict=True)) for c in CABLE_RGB) > 150
+
+
+def test_the_recording_is_compacted_once_closed_and_reads_back_whole(recorded):
+    """`rerun rrd optimize` on the closed file: rerun's own stats find it at its lower bound of chunks (a chunk per
+    batch and entity before: about 80 times that), and every tick is still in it."""
+    _, summary, rrd = recorded
+    assert summary["telemetry"]["files_optimized"] == 1 and summary["telemetry"]["optimize_failures"] == 0
+    stats = subprocess.run([rerun_executable(), "rrd", "stats", str(rrd)], capture_output=True, text=True, check=True)
+    text = stats.stdout + stats.stderr
+    effective = int(text.split("effective:")[1].split("chunks")[0].replace(" ", "").replace("\u202f", ""))
+    bound = int(text.split("lower bound:")[1].split("chunks")[0].replace(" ", "").replace("\u202f", ""))
+    assert effective <= 2 * bound, text[-600:]
+    tab = read_recording(rrd, ["/timing/tick_us"])
+    assert tab.num_rows == summary["ticks"]

@@ -5,10 +5,14 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import threading
+import time
 from pathlib import Path
 
 from hil.evaluation.records import Recorder
+from hil.telemetry.server import rerun_executable
 from hil.telemetry.stream import Telemetry, open_stream
 
 
@@ -37,6 +41,50 @@ class RecordingFiles:
         return self.current
 
 
+class Compactor:
+    """`rerun rrd optimize` on each closed recording file, in a process of its own (started at once, waited for at
+    the end): the file is replaced by its compacted copy when that succeeds, kept as it is otherwise."""
+
+    def __init__(self) -> None:
+        self.running: list[tuple[Path, Path, subprocess.Popen]] = []
+        self.done = self.failed = 0
+
+    def start(self, path: Path) -> None:
+        tmp = path.with_name(f".{path.name}.optimized")
+        cmd = [rerun_executable(), "rrd", "optimize", str(path), "-o", str(tmp)]
+        try:
+            # A session of its own: a Ctrl-C to the run's process group does not cut it short.
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+        except OSError as exc:
+            self.failed += 1
+            print(f"telemetry: {path.name} not optimized: {exc}", file=sys.stderr)
+            return
+        self.running.append((path, tmp, proc))
+
+    def finish(self, timeout: float) -> None:
+        """Wait for every compaction (at most timeout s in all) and put the copies in place."""
+        deadline = time.monotonic() + timeout
+        for path, tmp, proc in self.running:
+            try:
+                _, err = proc.communicate(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+                err = b"timed out"
+            if proc.returncode == 0 and tmp.exists() and path.exists():
+                os.replace(tmp, path)
+                self.done += 1
+            else:
+                tmp.unlink(missing_ok=True)
+                if path.exists():
+                    self.failed += 1
+                    line = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
+                    print(f"telemetry: {path.name} not optimized (kept as written): {line[0]}", file=sys.stderr)
+        self.running = []
+
+
+COMPACT_TIMEOUT_S = 90.0              # s for the compactions still running when the run ends (a 100 MB file: 4 s)
+
 SAVING_MODES = ("save", "serve")      # the modes that write DIR/recording.rrd
 LIVE_MODES = ("serve", "spawn")       # a viewer watches: batches every LIVE_PERIOD_S (its latency)
 LIVE_PERIOD_S = 0.2                   # s of wall time between two batches while a viewer watches
@@ -44,7 +92,8 @@ SAVE_PERIOD_S = 1.0                   # s, when only the file is written: a chun
 
 
 def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, name: str, server_url: str | None,
-                  realtime: bool, events, stop, batches, parts, avoid_cpu: int | None = None) -> None:
+                  realtime: bool, events, stop, batches, parts, compacted, compact_failed,
+                  avoid_cpu: int | None = None) -> None:
     """The telemetry process: attach to the run's shared record, stream it until told to stop; with avoid_cpu, on
     the other CPUs only (its own threads and the Rerun SDK's, begun after, inherit it)."""
     import queue
@@ -65,6 +114,7 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
     tel = Telemetry(open_stream(mode, Path(out_dir), name, server_url, files.current), rec, build_robot(cfg), cfg,
                     [received], realtime, period_s=LIVE_PERIOD_S if mode in LIVE_MODES else SAVE_PERIOD_S)
     tel.log_static()
+    compactor = Compactor() if mode in SAVING_MODES and cfg.record.rrd_optimize else None
 
     def rotate() -> None:
         """Past the size limit: the next file, on a stream of its own (rerun 0.41's SDK holds on to memory for as
@@ -73,6 +123,8 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
         if mode in SAVING_MODES and files.full():
             tel.stream.flush()
             tel.stream.disconnect()
+            if compactor is not None:
+                compactor.start(files.current)
             tel.stream = open_stream(mode, Path(out_dir), name, server_url, files.next())
             tel.log_static()
             parts.value = len(files.paths)
@@ -93,6 +145,11 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
     tel.stream.flush()
     tel.stream.disconnect()
     batches.value = tel.batches
+    if compactor is not None:
+        if files.current.exists():
+            compactor.start(files.current)
+        compactor.finish(COMPACT_TIMEOUT_S)
+        compacted.value, compact_failed.value = compactor.done, compactor.failed
 
 
 class TelemetryProcess:
@@ -106,11 +163,13 @@ class TelemetryProcess:
         ctx = mp.get_context("spawn")
         self.events, self.stop = ctx.Queue(), ctx.Event()
         self.batches, self.parts = ctx.Value("i", 0), ctx.Value("i", 1)
+        self.compacted, self.compact_failed = ctx.Value("i", 0), ctx.Value("i", 0)
         self.error: str | None = None      # set when the process died before it was told to stop
         self.event_lists, self.sent = event_lists, [0] * len(event_lists)
         self.proc = ctx.Process(target=_flusher_main, name="telemetry", daemon=True,
                                 args=(rec.shared_name, rec.capacity, cfg, mode, str(out_dir), name, server_url,
-                                      realtime, self.events, self.stop, self.batches, self.parts, avoid_cpu))
+                                      realtime, self.events, self.stop, self.batches, self.parts, self.compacted,
+                                      self.compact_failed, avoid_cpu))
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._forward_loop, name="telemetry-events", daemon=True)
 
@@ -146,4 +205,5 @@ class TelemetryProcess:
 
     def as_dict(self) -> dict:
         """What the summary says of it, once closed."""
-        return {"batches": self.batches.value, "recording_files": self.parts.value, "error": self.error}
+        return {"batches": self.batches.value, "recording_files": self.parts.value, "error": self.error,
+                "files_optimized": self.compacted.value, "optimize_failures": self.compact_failed.value}

@@ -33,14 +33,18 @@ def taken_ports(*ports: int) -> list[int]:
     return taken
 
 
+def rerun_executable() -> str:
+    """The rerun CLI beside this Python (the venv's), else the one on PATH."""
+    exe = Path(sys.executable).with_name("rerun")
+    return str(exe) if exe.exists() else shutil.which("rerun") or "rerun"
+
+
 def start_server(grpc_port: int, web_port: int, *files: str, avoid_cpu: int | None = None) -> subprocess.Popen:
     """`rerun --serve-web` bound to 127.0.0.1 (gRPC proxy and web viewer), optionally with files;
     the CLI's usage analytics switched off first (no traffic leaves 127.0.0.1). With avoid_cpu, the server runs on
     the other CPUs only (off a real-time loop's)."""
     cpus = cpus_besides(avoid_cpu)
-    exe = str(Path(sys.executable).with_name("rerun"))
-    if not Path(exe).exists():
-        exe = shutil.which("rerun") or "rerun"
+    exe = rerun_executable()
     subprocess.run([exe, "analytics", "disable"], capture_output=True, check=False)
     proc = subprocess.Popen([exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
                              "--web-viewer-port", str(web_port), *files],
