@@ -8,7 +8,8 @@ The run serves on 127.0.0.1 (hil.telemetry.server's ports). Once it says it has 
 forwards into FILE; every `--every` seconds a copy of FILE is read back and its newest sim_time taken. Latency =
 the run's clock at that moment (wall time since the loop's start, the loop's time in real time) minus that newest
 sim_time. Printed: the samples' p50 / p90 / max, the last sample, and the run's missed deadlines (those a client
-costs the loop), the .rrd's size and chunk count (`rerun rrd stats`) per minute of run.
+costs the loop), the .rrd's size and chunk count (`rerun rrd stats`) per minute of run, and the ticks its own
+recording holds (`recording_tick_rows`, against `ticks`: the recording read back complete).
 """
 
 from __future__ import annotations
@@ -103,8 +104,16 @@ def measure(duration: float, scenario: str | None, every: float, out: Path, rt: 
         "deadline_misses": s["timing"]["deadline_misses"], "skipped_periods": s["timing"].get("skipped_periods"),
         "ticks": s["ticks"], "telemetry": s["telemetry"],
         "rrd_mb_per_min": round(size / 1e6 / minutes, 2), "client_rrd": str(client_file),
+        "recording_tick_rows": recording_rows(out / "recording.rrd"),
         "rrd_stats": rrd_stats(out / "recording.rrd"),
     }
+
+
+def recording_rows(path: Path) -> int:
+    """The rows of PROBE_ENTITY in the run's own recording (one per tick when it is complete: compare with `ticks`)."""
+    from hil.telemetry.readback import read_recording
+
+    return read_recording(path, [PROBE_ENTITY]).num_rows
 
 
 def main() -> None:
