@@ -6,13 +6,20 @@ plus at most floor((34 + 8n - 1) / 4) stuff bits (Davis et al., 2007). 29-bit id
 67 + 8n and floor((54 + 8n - 1) / 4). CAN FD: the arbitration and end fields run
 at the nominal bitrate, the data phase (DLC, data, stuff count, CRC) at the data
 bitrate when bit-rate switching is on; stuffing counted at its worst likewise.
+
+CiA 402 drives (`drives.profile: cia402`, `cia402_loads`): per bus with drives, a SYNC (0 bytes) every cycle, an RPDO
+and a TPDO per drive every cycle (the loop's period), every drive's heartbeat and the supervisor's own (1 byte each,
+every heartbeat period), and SDO traffic (8-byte request and reply); on top, the DBC's other frames (sensors,
+status, e-stop) on their channels. The drives' own encoder and torque frames of the DBC are not sent then.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from .codec import Layout
+from .config import Channel, Drives
 from .errors import BusLoadError
 
 WARN_LOAD = 0.70
@@ -84,3 +91,95 @@ def format_loads(loads: list[ChannelLoad]) -> str:
         for name, per_s, share in c.messages:
             lines.append(f"  {name:<20} {per_s:7.0f} /s  {100 * share:5.1f}%")
     return "\n".join(lines)
+
+
+DRIVE_KINDS = frozenset({"TORQUE", "ENCODER"})     # the DBC frames a CiA 402 drive's PDOs stand for
+STANDARD_RATES_HZ = (1000.0, 800.0, 500.0, 400.0, 250.0, 200.0, 125.0, 100.0, 50.0)
+
+
+def _dbc_traffic(layout: Layout, ch: Channel, rate_hz: float, skip: frozenset[str]) -> list[tuple[str, float, float]]:
+    """(name, frames/s, busy s/s) of the DBC's messages on channel ch, but those of the kinds in skip."""
+    out = []
+    for m in layout.messages.values():
+        if layout.channel_of[m.frame_id] != ch.name or m.kind in skip:
+            continue
+        per_s = rate_hz if m.kind or not m.cycle_time_ms else 1000.0 / m.cycle_time_ms
+        ext = m.message.is_extended_frame
+        t = (fd_frame_time(m.length, ch.bitrate, ch.data_bitrate or ch.bitrate, ext) if ch.fd
+             else classic_frame_bits(m.length, ext) / ch.bitrate)
+        out.append((m.name, per_s, per_s * t))
+    return out
+
+
+def _drive_traffic(drives: Drives, nodes: list[int], ch: Channel, rate_hz: float) -> list[tuple[str, float, float]]:
+    """(name, frames/s, busy s/s) of the CiA 402 traffic of drives `nodes` on channel ch (classic CAN frames)."""
+    if not nodes:
+        return []
+    bits = ch.bitrate
+    beat = 1000.0 / drives.heartbeat_ms
+    out = [("SYNC", rate_hz, rate_hz * classic_frame_bits(0) / bits)]
+    for node in nodes:
+        out.append((f"RPDO1 node {node}", rate_hz, rate_hz * classic_frame_bits(drives.rpdo_bytes) / bits))
+        out.append((f"TPDO1 node {node}", rate_hz, rate_hz * classic_frame_bits(drives.tpdo_bytes) / bits))
+        out.append((f"heartbeat node {node}", beat, beat * classic_frame_bits(1) / bits))
+    out.append(("heartbeat supervisor", beat, beat * classic_frame_bits(1) / bits))
+    if drives.sdo_per_s > 0:
+        out.append(("SDO", 2 * drives.sdo_per_s, 2 * drives.sdo_per_s * classic_frame_bits(8) / bits))
+    return out
+
+
+def cia402_loads(layout: Layout, channels: list[Channel], rate_hz: float, drives: Drives) -> list[ChannelLoad]:
+    """Load of every channel with CiA 402 drives (drives.node_ids on drives.buses, one per cable), at rate_hz."""
+    out = []
+    for ch in channels:
+        nodes = [n for n, b in zip(drives.node_ids, drives.buses, strict=True) if b == ch.name]
+        msgs = _dbc_traffic(layout, ch, rate_hz, DRIVE_KINDS) + _drive_traffic(drives, nodes, ch, rate_hz)
+        busy = sum(share for _, _, share in msgs)
+        out.append(ChannelLoad(ch.name, ch.bitrate, sum(f for _, f, _ in msgs), busy * ch.bitrate, busy, msgs))
+    return out
+
+
+def cia402_rate_that_fits(layout: Layout, channels: list[Channel], drives: Drives) -> float:
+    """The highest loop rate (Hz) at which every channel stays under drives.ceiling with its drives as configured:
+    the cyclic frames (SYNC, PDOs, the DBC's per-tick frames) scale with the rate, the rest does not."""
+    best = math.inf
+    for ch in channels:
+        fixed = sum(share for _, _, share in cia402_loads(layout, [ch], 0.0, drives)[0].messages)
+        per_hz = sum(share for _, _, share in cia402_loads(layout, [ch], 1.0, drives)[0].messages) - fixed
+        if per_hz > 0:
+            best = min(best, (drives.ceiling - fixed) / per_hz)
+    return max(best, 0.0)
+
+
+def cia402_buses_needed(layout: Layout, channels: list[Channel], rate_hz: float, drives: Drives) -> int | None:
+    """The fewest buses, each like the busiest configured one (its bitrate, its other DBC frames), that carry all the
+    drives spread evenly under drives.ceiling at rate_hz; None if even one drive a bus does not fit."""
+    m = len(drives.node_ids)
+    worst = max(channels, key=lambda ch: sum(s for _, _, s in _dbc_traffic(layout, ch, rate_hz, DRIVE_KINDS)))
+    for n in range(1, m + 1):
+        per_bus = math.ceil(m / n)
+        load = cia402_loads(layout, [worst], rate_hz, drives.model_copy(
+            update={"node_ids": list(range(1, per_bus + 1)), "buses": [worst.name] * per_bus}))[0].load
+        if load <= drives.ceiling:
+            return n
+    return None
+
+
+def cia402_advice(layout: Layout, channels: list[Channel], rate_hz: float, drives: Drives) -> str:
+    """One line: what fits (the buses needed at rate_hz, the highest standard rate on the buses configured)."""
+    n = cia402_buses_needed(layout, channels, rate_hz, drives)
+    top = cia402_rate_that_fits(layout, channels, drives)
+    std = next((r for r in STANDARD_RATES_HZ if r <= top), None)
+    buses = (f"{n} bus{'es' if n > 1 else ''} of {len(drives.node_ids)} drives spread evenly fit at {rate_hz:g} Hz"
+             if n is not None else f"not even one drive a bus fits at {rate_hz:g} Hz")
+    rate = (f"the buses as configured fit up to {top:.0f} Hz" + (f" ({std:g} Hz, a standard rate)" if std else "")
+            if top > 0 else "the buses as configured do not fit at any rate")
+    return f"under the {100 * drives.ceiling:.0f} % ceiling: {buses}; {rate}"
+
+
+def check_cia402_loads(loads: list[ChannelLoad], advice: str, ceiling: float, source: str = "(layout)") -> None:
+    """BusLoadError naming the channels over the ceiling, with what fits; nothing when all are under it."""
+    over = [c for c in loads if c.load > ceiling]
+    if over:
+        names = ", ".join(f"{c.channel} {100 * c.load:.0f}%" for c in over)
+        raise BusLoadError(source, "drives", f"CiA 402 traffic does not fit: {names} of the bitrate; {advice}")

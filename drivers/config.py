@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -48,3 +48,40 @@ class Checks(Strict):
         return self
 
 
+
+
+class Drives(Strict):
+    """The winch drives. `dbc`: the project's own frames (can.dbc), as behind a gateway. `cia402`: CANopen servo drives
+    (CiA 402, cyclic synchronous torque) straight on the bus: one node per cable, each on one of can.channels. So far
+    only the bus planning knows cia402 (`hil bus-load`, `hil check-config`); `hil run` refuses it."""
+
+    profile: Literal["dbc", "cia402"] = "dbc"
+    node_ids: list[Annotated[int, Field(ge=1, le=127)]] | None = None   # per cable 1..m
+    buses: list[str] | None = None                  # the channel (can.channels name) of each cable's drive
+    eds: str | None = None                          # the drives' EDS file (start-up's SDO configuration)
+    rated_torque_mnm: PositiveFloat | None = None   # 0x6076, mN m: targets, actuals (0x6071, 0x6077) per mille of it
+    gear_ratio: PositiveFloat = 1.0                 # motor turns per drum turn
+    encoder_counts_per_rev: Annotated[int, Field(gt=0)] | None = None   # 0x6064's counts per motor turn
+    rpdo_bytes: Annotated[int, Field(ge=1, le=8)] = 4   # controlword 0x6040 + target torque 0x6071
+    tpdo_bytes: Annotated[int, Field(ge=1, le=8)] = 8   # statusword 0x6041 + position 0x6064 + torque 0x6077
+    heartbeat_ms: Annotated[int, Field(ge=1, le=65535)] = 100   # 0x1017 of every drive, and the supervisor's own
+    sdo_per_s: Annotated[float, Field(ge=0.0, le=1000.0)] = 10.0  # SDO requests a second per bus while running
+    #                                                               (each a request and a reply)
+    ceiling: Annotated[float, Field(gt=0.0, le=1.0)] = 0.70     # of each bus's bitrate: classic CAN's practical
+    #                                                             limit for bounded latency, not 100 %
+
+    @model_validator(mode="after")
+    def _cia402(self) -> Drives:
+        if self.profile == "cia402":
+            missing = [k for k in ("node_ids", "buses", "rated_torque_mnm", "encoder_counts_per_rev")
+                       if getattr(self, k) is None]
+            if missing:
+                raise ValueError(f"profile cia402 needs {', '.join(missing)}")
+            if len(self.node_ids) != len(self.buses):
+                raise ValueError(f"node_ids ({len(self.node_ids)}) and buses ({len(self.buses)}) must name one drive "
+                                 "per cable each")
+            pairs = list(zip(self.buses, self.node_ids, strict=True))
+            if len(set(pairs)) != len(pairs):
+                twice = sorted({p for p in pairs if pairs.count(p) > 1})
+                raise ValueError(f"node {twice[0][1]} given twice on {twice[0][0]}: one node id per drive on a bus")
+        return self

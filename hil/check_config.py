@@ -97,7 +97,12 @@ def check(cfg: Config, layout: Layout) -> list[Finding]:
                if canopen_clash(c.frame_id)]
     out.append(Finding("frame ids and CANopen", ", ".join(clashes) or "none in CANopen's predefined connection set",
                        not clashes, "" if not clashes else "move them to 0x001-0x07F or 0x780-0x7DF"))
-    for load in bus_loads(layout, cfg.can.channels, cfg.control.rate_hz):
+    if cfg.drives.profile == "cia402":
+        out.extend(cia402_findings(cfg, layout))
+        loads = []
+    else:
+        loads = bus_loads(layout, cfg.can.channels, cfg.control.rate_hz)
+    for load in loads:
         ok = load.load <= WARN_LOAD
         fix = "" if ok else ("does not fit: fewer frames or another channel" if load.load > MAX_LOAD
                              else "over 70 %: little room for retransmissions and other nodes")
@@ -106,6 +111,19 @@ def check(cfg: Config, layout: Layout) -> list[Finding]:
     names = {c.name for c in layout.messages.values()}
     for name, absent in OPTIONAL.items():
         out.append(Finding(name, "present" if name in names else f"absent: {absent}", True))
+    return out
+
+
+def cia402_findings(cfg: Config, layout: Layout) -> list[Finding]:
+    """The buses of CiA 402 drives against drives.ceiling at the loop rate, with what fits when they do not."""
+    from hil.drivers.busload import cia402_advice, cia402_loads
+
+    d, out = cfg.drives, []
+    advice = cia402_advice(layout, cfg.can.channels, cfg.control.rate_hz, d)
+    for load in cia402_loads(layout, cfg.can.channels, cfg.control.rate_hz, d):
+        ok = load.load <= d.ceiling
+        out.append(Finding(f"bus load {load.channel} (CiA 402)", f"{100 * load.load:.1f} % of "
+                           f"{load.bitrate / 1e6:g} Mbit/s", ok, "" if ok else advice))
     return out
 
 

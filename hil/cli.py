@@ -330,8 +330,22 @@ def cmd_bus_load(args: argparse.Namespace) -> int:
     from hil.run import layout_of
 
     cfg = load_config(args.config)
-    loads = bus_loads(layout_of(cfg), cfg.can.channels, cfg.control.rate_hz)
-    print(f"bus load at {cfg.control.rate_hz:g} Hz, worst-case bit stuffing:")
+    layout, rate, drives = layout_of(cfg), cfg.control.rate_hz, cfg.drives
+    if drives.profile == "cia402":
+        from hil.drivers.busload import cia402_advice, cia402_loads
+
+        loads = cia402_loads(layout, cfg.can.channels, rate, drives)
+        print(f"bus load at {rate:g} Hz with CiA 402 drives (SYNC, PDOs, heartbeats, SDO), worst-case bit stuffing:")
+        print(format_loads(loads))
+        print(cia402_advice(layout, cfg.can.channels, rate, drives))
+        over = [f"{c.channel} at {100 * c.load:.0f}%" for c in loads if c.load > drives.ceiling]
+        sys.stdout.flush()
+        for o in over:
+            print(f"error: {cfg.source}: drives: {o} of its bitrate, over the {100 * drives.ceiling:.0f} % ceiling",
+                  file=sys.stderr)
+        return 1 if over else 0
+    loads = bus_loads(layout, cfg.can.channels, rate)
+    print(f"bus load at {rate:g} Hz, worst-case bit stuffing:")
     print(format_loads(loads))
     for w in check_loads(loads, cfg.source):
         print(f"warning: {w}")

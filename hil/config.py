@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from hil.drivers.config import Channel, Checks
+from hil.drivers.config import Channel, Checks, Drives
 from hil.errors import ConfigError
 
 MIN_CABLES = 7       # a 6-DoF robot fully constrained by cables needs at least m = 7 (n + 1)
@@ -353,6 +353,7 @@ class Config(Strict):
     record: Record = Field(default_factory=Record)
     startup: Startup = Field(default_factory=Startup)
     shutdown: Shutdown = Field(default_factory=Shutdown)
+    drives: Drives = Field(default_factory=Drives)
     source: str = ""      # the file this came from, for messages and relative paths
 
     @model_validator(mode="after")
@@ -360,6 +361,15 @@ class Config(Strict):
         offsets, m = self.winch.encoder_offsets, self.n_cables
         if offsets is not None and len(offsets) != m:
             raise ValueError(f"winch.encoder_offsets must give {m} values (cables 1..{m}), not {len(offsets)}")
+        d = self.drives
+        if d.profile == "cia402":
+            if len(d.node_ids) != m:
+                raise ValueError(f"drives.node_ids must give {m} node ids (cables 1..{m}), not {len(d.node_ids)}")
+            names = {c.name for c in self.can.channels}
+            unknown = sorted(set(d.buses) - names)
+            if unknown:
+                raise ValueError(f"drives.buses names {', '.join(unknown)}: not among can.channels "
+                                 f"({', '.join(sorted(names))})")
         if self.winch.torque_max <= self.winch.drum_radius * self.tension.max:
             raise ValueError(
                 "winch.torque_max must exceed drum_radius * tension.max, or tau_max cannot be held"

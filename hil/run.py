@@ -331,6 +331,9 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     cfg = with_scenario_safety(cfg, scenario, identifier)
     if plant == "process":
         cfg = private_buses(cfg)
+    if cfg.drives.profile == "cia402":
+        raise ConfigError(cfg.source, "drives.profile", "cia402: the CANopen start-up and cyclic path are not built "
+                                                        "yet; `hil bus-load` and `hil check-config` plan its buses")
     layout = layout_of(cfg)
     warnings = check_loads(bus_loads(layout, cfg.can.channels, cfg.control.rate_hz))
     for w in warnings:
