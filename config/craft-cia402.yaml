@@ -1,13 +1,38 @@
-# CRAFT with commercial CiA 402 servo drives straight on its two buses (cables 1-4 on can0, 5-8 on can1) instead of
-# the gateway's packed frames: for planning the buses (`hil bus-load`, `hil check-config`). At 1 kHz four drives and
-# the tension sensors do not fit one classic 1 Mbit/s bus under the 70 % ceiling: `hil bus-load --config
-# config/craft-cia402.yaml` says so and what fits. `hil run` refuses this profile until its cyclic path exists.
+# CRAFT with commercial CiA 402 servo drives straight on the bus instead of the gateway's packed frames: as many
+# classic 1 Mbit/s buses as 1 kHz needs under the 70 % ceiling, four, two drives on each (`hil bus-load --config
+# config/craft-cia402.yaml`: 51.5-68.6 %). config/craft-cia402-2.yaml and -1.yaml put them on two buses and one
+# (they fit at 500 Hz and at 250 Hz). For planning the buses (`hil bus-load`, `hil check-config`): `hil run`
+# refuses this profile until its cyclic path exists. The DBC's encoder and torque frames stay assigned to a
+# channel (the layout needs every message placed); with CiA 402 drives they are not sent, the PDOs are.
 extends: craft.yaml
+
+can:
+  channels:
+    - name: can0
+      interface: inprocess
+      channel: craft0
+      bitrate: 1000000
+      messages: [ESTOP_STATUS, TORQUE_CMD_1_4, ENCODER_1_2, TENSION_1_4, SUPERVISOR_STATUS, PLANT_STATUS]
+    - name: can1
+      interface: inprocess
+      channel: craft1
+      bitrate: 1000000
+      messages: [ENCODER_3_4]
+    - name: can2
+      interface: inprocess
+      channel: craft2
+      bitrate: 1000000
+      messages: [TORQUE_CMD_5_8, ENCODER_5_6, TENSION_5_8]
+    - name: can3
+      interface: inprocess
+      channel: craft3
+      bitrate: 1000000
+      messages: [ENCODER_7_8]
 
 drives:
   profile: cia402
-  node_ids: [1, 2, 3, 4, 1, 2, 3, 4]       # per cable 1..8; one CANopen network per bus
-  buses: [can0, can0, can0, can0, can1, can1, can1, can1]
+  node_ids: [1, 2, 1, 2, 1, 2, 1, 2]       # per cable 1..8; one CANopen network per bus
+  buses: [can0, can0, can1, can1, can2, can2, can3, can3]
   rated_torque_mnm: 1270                   # assumption: 0x6076 of a 200 W servo (an EPOS4-class drive)
   gear_ratio: 10.0                         # assumption: motor turns per drum turn
   encoder_counts_per_rev: 4096             # assumption: 0x6064 counts per motor turn

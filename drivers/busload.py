@@ -151,16 +151,38 @@ def cia402_rate_that_fits(layout: Layout, channels: list[Channel], drives: Drive
     return max(best, 0.0)
 
 
+def _one_drive(drives: Drives, rate_hz: float, bitrate: int, first: bool) -> float:
+    """The busy fraction one more drive adds to a bus: its PDOs and heartbeat, and with the bus's first drive (first)
+    the SYNC, the supervisor's heartbeat and the bus's SDO traffic."""
+    beat = 1000.0 / drives.heartbeat_ms
+    bits = rate_hz * (classic_frame_bits(drives.rpdo_bytes) + classic_frame_bits(drives.tpdo_bytes))
+    bits += beat * classic_frame_bits(1)
+    if first:
+        bits += rate_hz * classic_frame_bits(0) + beat * classic_frame_bits(1) + 2 * drives.sdo_per_s * \
+            classic_frame_bits(8)
+    return bits / bitrate
+
+
 def cia402_buses_needed(layout: Layout, channels: list[Channel], rate_hz: float, drives: Drives) -> int | None:
-    """The fewest buses, each like the busiest configured one (its bitrate, its other DBC frames), that carry all the
-    drives spread evenly under drives.ceiling at rate_hz; None if even one drive a bus does not fit."""
-    m = len(drives.node_ids)
-    worst = max(channels, key=lambda ch: sum(s for _, _, s in _dbc_traffic(layout, ch, rate_hz, DRIVE_KINDS)))
-    for n in range(1, m + 1):
-        per_bus = math.ceil(m / n)
-        load = cia402_loads(layout, [worst], rate_hz, drives.model_copy(
-            update={"node_ids": list(range(1, per_bus + 1)), "buses": [worst.name] * per_bus}))[0].load
-        if load <= drives.ceiling:
+    """The fewest buses that carry all the drives under drives.ceiling at rate_hz, each drive on the bus it loads
+    least. As many buses as configured or more: the configured channels keep their other DBC frames, added ones (at
+    the first channel's bitrate) carry drives only; fewer: those frames shared out evenly over them. None if no count
+    up to one bus a drive fits."""
+    m, k = len(drives.node_ids), len(channels)
+    fixed_bits = [ch.bitrate * sum(s for _, _, s in _dbc_traffic(layout, ch, rate_hz, DRIVE_KINDS)) for ch in channels]
+    for n in range(1, m + k + 1):
+        rates = ([ch.bitrate for ch in channels] + [channels[0].bitrate] * n)[:n]
+        if n >= k:
+            loads = [b / r for b, r in zip(fixed_bits + [0.0] * (n - k), rates, strict=True)]
+        else:
+            loads = [sum(fixed_bits) / n / r for r in rates]
+        counts = [0] * n
+        for _ in range(m):
+            adds = [_one_drive(drives, rate_hz, rates[b], counts[b] == 0) for b in range(n)]
+            b = min(range(n), key=lambda k: loads[k] + adds[k])
+            loads[b] += adds[b]
+            counts[b] += 1
+        if max(loads) <= drives.ceiling:
             return n
     return None
 
@@ -170,7 +192,7 @@ def cia402_advice(layout: Layout, channels: list[Channel], rate_hz: float, drive
     n = cia402_buses_needed(layout, channels, rate_hz, drives)
     top = cia402_rate_that_fits(layout, channels, drives)
     std = next((r for r in STANDARD_RATES_HZ if r <= top), None)
-    buses = (f"{n} bus{'es' if n > 1 else ''} of {len(drives.node_ids)} drives spread evenly fit at {rate_hz:g} Hz"
+    buses = (f"{len(drives.node_ids)} drives fit on {n} bus{'es' if n > 1 else ''} at {rate_hz:g} Hz"
              if n is not None else f"not even one drive a bus fits at {rate_hz:g} Hz")
     rate = (f"the buses as configured fit up to {top:.0f} Hz" + (f" ({std:g} Hz, a standard rate)" if std else "")
             if top > 0 else "the buses as configured do not fit at any rate")

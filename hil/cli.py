@@ -330,7 +330,10 @@ def cmd_bus_load(args: argparse.Namespace) -> int:
     from hil.run import layout_of
 
     cfg = load_config(args.config)
-    layout, rate, drives = layout_of(cfg), cfg.control.rate_hz, cfg.drives
+    if args.rate is not None and not (0 < args.rate <= 100_000):
+        print(f"error: --rate: {args.rate:g} Hz: must be over 0 and at most 100000", file=sys.stderr)
+        return 2
+    layout, rate, drives = layout_of(cfg), args.rate or cfg.control.rate_hz, cfg.drives
     if drives.profile == "cia402":
         from hil.drivers.busload import cia402_advice, cia402_loads
 
@@ -472,6 +475,7 @@ def parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_emulate)
     b = sub.add_parser("bus-load", help="load of every CAN channel at the loop rate")
     common(b, scenario=False)
+    b.add_argument("--rate", type=float, help="Hz instead of the config's control.rate_hz (a plan for another rate)")
     b.set_defaults(func=cmd_bus_load)
     k = sub.add_parser("rt-check", help="wake-up latency of the real-time clock here, and what limits it")
     common(k, scenario=False)

@@ -9,7 +9,6 @@ import pytest
 from hil.cli import main
 from hil.config import load_config
 from hil.drivers.busload import (
-    cia402_advice,
     cia402_buses_needed,
     cia402_loads,
     cia402_rate_that_fits,
@@ -45,40 +44,58 @@ def test_the_frame_sizes_and_the_issue_figures_by_hand():
         assert _drives_only(load) == pytest.approx(expected, abs=2e-4)
 
 
-def test_what_fits_is_the_edge_of_the_ceiling():
-    """The rate that fits brings the binding bus to the ceiling exactly and none over it; the buses needed fit, one
-    fewer does not (each like the busiest configured one)."""
-    cfg = load_config(CIA402)
+def _compositions(total: int, parts: int):
+    if parts == 1:
+        yield (total,)
+        return
+    for first in range(total + 1):
+        for rest in _compositions(total - first, parts - 1):
+            yield (first, *rest)
+
+
+@pytest.mark.parametrize("config", ["config/craft-cia402.yaml", "config/craft-cia402-2.yaml",
+                                    "config/craft-cia402-1.yaml"])
+@pytest.mark.parametrize("rate", [1000.0, 250.0])
+def test_what_fits_is_the_edge_of_the_ceiling(config, rate):
+    """The rate that fits brings the binding bus to the ceiling and 1 % more passes it. The buses needed, against every
+    way of counting eight drives onto n buses (the configured ones keeping their other frames, added ones empty): the
+    fewest n where some way stays under the ceiling; one drive's cost checked against cia402_loads."""
+    cfg = load_config(config)
     layout, d, chans = layout_of(cfg), cfg.drives, cfg.can.channels
     top = cia402_rate_that_fits(layout, chans, d)
-    loads = cia402_loads(layout, chans, top, d)
-    assert max(x.load for x in loads) == pytest.approx(d.ceiling, abs=1e-9)
+    assert max(x.load for x in cia402_loads(layout, chans, top, d)) == pytest.approx(d.ceiling, abs=1e-9)
     assert max(x.load for x in cia402_loads(layout, chans, top * 1.01, d)) > d.ceiling
-    n = cia402_buses_needed(layout, chans, 1000.0, d)
-    assert n == 4
 
-    def busiest(k: int) -> float:
-        per_bus = -(-8 // k)
-        return cia402_loads(layout, [chans[0]], 1000.0, _spread(cfg, {"can0": per_bus}))[0].load
-
-    assert busiest(n) <= d.ceiling < busiest(n - 1)
-    assert "4 buses" in cia402_advice(layout, chans, 1000.0, d) and "500 Hz" in cia402_advice(layout, chans, 1000.0, d)
+    one = cia402_loads(layout, chans[:1], rate, _spread(cfg, {chans[0].name: 1}))[0]
+    two = cia402_loads(layout, chans[:1], rate, _spread(cfg, {chans[0].name: 2}))[0]
+    first, more = _drives_only(one), _drives_only(two) - _drives_only(one)
+    fixed = [x.load - _drives_only(x) for x in cia402_loads(layout, chans, rate, d)]
+    brute = None
+    for n in range(len(chans), 13):
+        base = fixed + [0.0] * (n - len(chans))
+        if any(max(b + (c > 0) * (first + (c - 1) * more) for b, c in zip(base, counts, strict=True)) <= d.ceiling
+               for counts in _compositions(8, n)):
+            brute = n
+            break
+    got = cia402_buses_needed(layout, chans, rate, d)
+    assert got is not None and (got == brute or (got < len(chans) and brute == len(chans)))
 
 
 def test_bus_load_and_check_config_say_it_does_not_fit_and_what_does(capsys):
-    assert main(["bus-load", "--config", CIA402]) == 1
+    """Four drives a bus on CRAFT's two buses at 1 kHz: over the ceiling, exit 1, with the buses and the rate that
+    fit; at 500 Hz (--rate) they fit; the four buses of craft-cia402.yaml fit at 1 kHz."""
+    two = "config/craft-cia402-2.yaml"
+    assert main(["bus-load", "--config", two]) == 1
     out = capsys.readouterr()
-    assert "TPDO1 node 4" in out.out and "4 buses of 8 drives spread evenly fit at 1000 Hz" in out.out
+    assert "TPDO1 node 4" in out.out and "8 drives fit on 4 buses at 1000 Hz" in out.out
+    assert "fit up to 594 Hz (500 Hz, a standard rate)" in out.out
     assert "can0 at 115% of its bitrate, over the 70 % ceiling" in out.err
-    assert main(["check-config", "--config", CIA402]) == 1
+    assert main(["check-config", "--config", two]) == 1
     assert "to fix: bus load can0 (CiA 402), bus load can1 (CiA 402)" in capsys.readouterr().out
-
-
-def test_a_cia402_config_that_fits_passes(tmp_path):
-    """At 250 Hz the same buses are under the ceiling: bus-load exits 0."""
-    path = tmp_path / "slow.yaml"
-    path.write_text(f"extends: {(load_config(CIA402).source)}\ncontrol:\n  rate_hz: 250\n")
-    assert main(["bus-load", "--config", str(path)]) == 0
+    assert main(["bus-load", "--config", two, "--rate", "500"]) == 0
+    assert main(["bus-load", "--config", CIA402]) == 0
+    assert "fit up to 1017 Hz (1000 Hz, a standard rate)" in capsys.readouterr().out
+    assert main(["bus-load", "--config", CIA402, "--rate", "0"]) == 2
 
 
 @pytest.mark.parametrize(("drives", "says"), [
