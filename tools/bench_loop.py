@@ -1,12 +1,14 @@
 """Benchmark of the loop against the emulated plant, in one process.
 
-    .venv/bin/python tools/bench_loop.py [--duration 60] [--skip-realtime] [--telemetry]
+    .venv/bin/python tools/bench_loop.py [--duration 60] [--skip-realtime] [--telemetry] [--speed]
 
 Lock-step: the CRAFT trajectory as fast as it runs; prints the speed as a multiple
 of real time and the tick compute p50 / p99 of every stage. Real time: the same
 trajectory against the wall clock; prints missed deadlines and wake-up jitter.
 --telemetry: the lock-step run twice more, with the Rerun recording off and on
 (`save`: the background flusher streaming to an .rrd), tick p50 / p99 side by side.
+--speed: the lock-step speed (simulated / wall time) over the in-process bus and python-can's `virtual` bus, each
+with Rerun off and with `save`, interleaved, in one run; the ratios in-process / virtual and off / save.
 Every figure comes from the run's summary.json.
 """
 
@@ -43,10 +45,14 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--telemetry", action="store_true")
+    ap.add_argument("--speed", action="store_true")
     args = ap.parse_args()
     cfg = load_config()
     if args.telemetry:
         telemetry_cost(cfg, args.duration)
+        return
+    if args.speed:
+        speed(cfg, args.duration)
         return
     clocks = ["lockstep"] if args.skip_realtime else ["lockstep", "realtime"]
     for clock in clocks:
@@ -77,6 +83,30 @@ def telemetry_cost(cfg, duration: float) -> None:
     p99_off = min(r[1] for r in rows["off"])
     p99_on = min(r[1] for r in rows["save"])
     print(f"  cost: tick p99 {p99_on - p99_off:+.1f} us (ratio on/off {p99_on / p99_off:.2f}, best of two each)")
+
+
+def on_bus(cfg, interface: str):
+    """The config with every channel on python-can interface `interface` (its channel names kept)."""
+    channels = [c.model_copy(update={"interface": interface, "options": {}}) for c in cfg.can.channels]
+    return cfg.model_copy(update={"can": cfg.can.model_copy(update={"channels": channels})})
+
+
+def speed(cfg, duration: float) -> None:
+    """Lock-step speed, in-process bus against python-can's virtual bus, Rerun off and save, interleaved."""
+    factors: dict[tuple[str, str], float] = {}
+    for bus in ("inprocess", "virtual"):
+        for mode in ("off", "save"):
+            with tempfile.TemporaryDirectory() as d:
+                out = run(on_bus(cfg, bus), Scenario(name=f"bench-{bus}-{mode}", seed=1, duration=duration), Path(d),
+                          rerun_mode=mode)
+            factors[bus, mode] = out.summary["realtime_factor"]
+            t = out.summary["timing"]
+            print(f"  {bus:<9} rerun {mode:<4} {factors[bus, mode]:5.2f}x real time  (tick p50 {t['tick_p50_us']} us, "
+                  f"p99 {t['tick_p99_us']} us; plant p50 {t['stage_p50_us']['plant']} us)", flush=True)
+    for mode in ("off", "save"):
+        print(f"  in-process / virtual, rerun {mode}: {factors['inprocess', mode] / factors['virtual', mode]:.2f}")
+    for bus in ("inprocess", "virtual"):
+        print(f"  {bus}: rerun off / save: {factors[bus, 'off'] / factors[bus, 'save']:.2f}")
 
 
 if __name__ == "__main__":
