@@ -1,9 +1,10 @@
 # CRAFT with commercial CiA 402 servo drives straight on the bus instead of the gateway's packed frames: as many
 # classic 1 Mbit/s buses as 1 kHz needs under the 70 % ceiling, four, two drives on each (`hil bus-load --config
 # config/craft-cia402.yaml`: 51.5-68.6 %). config/craft-cia402-2.yaml and -1.yaml put them on two buses and one
-# (they fit at 500 Hz and at 250 Hz). For planning the buses (`hil bus-load`, `hil check-config`): `hil run`
-# refuses this profile until its cyclic path exists. The DBC's encoder and torque frames stay assigned to a
-# channel (the layout needs every message placed); with CiA 402 drives they are not sent, the PDOs are.
+# (they fit at 500 Hz and at 250 Hz). `hil run --config config/craft-cia402.yaml` runs against emulated CiA 402
+# drives in the plant (hil.drivers.cia402); on a rig (`--plant none`) it is refused: the CANopen start-up is not
+# built yet. The DBC's encoder and torque frames stay assigned to a channel (the layout needs every message
+# placed); with CiA 402 drives they are not sent, the PDOs are.
 extends: craft.yaml
 
 can:

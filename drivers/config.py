@@ -52,8 +52,8 @@ class Checks(Strict):
 
 class Drives(Strict):
     """The winch drives. `dbc`: the project's own frames (can.dbc), as behind a gateway. `cia402`: CANopen servo drives
-    (CiA 402, cyclic synchronous torque) straight on the bus: one node per cable, each on one of can.channels. So far
-    only the bus planning knows cia402 (`hil bus-load`, `hil check-config`); `hil run` refuses it."""
+    (CiA 402, cyclic synchronous torque) straight on the bus: one node per cable, each on one of can.channels
+    (hil.drivers.cia402; emulated drives in the plant; on a rig refused until the CANopen start-up exists)."""
 
     profile: Literal["dbc", "cia402"] = "dbc"
     node_ids: list[Annotated[int, Field(ge=1, le=127)]] | None = None   # per cable 1..m

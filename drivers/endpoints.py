@@ -18,6 +18,8 @@ turns into a protective stop.
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -197,6 +199,9 @@ class Endpoint:
         # A bus's own no-wait receive where it has one (hil.drivers.inprocess), python-can's recv otherwise.
         self._receivers = [(name, getattr(bus, "recv_nowait", None) or (lambda bus=bus: bus.recv(timeout=0.0)))
                            for name, bus in buses.items()]
+        # Frames outside the layout that a profile takes itself (hil.drivers.cia402's PDOs): {(channel, id):
+        # handler(data, now)}, struct.error (a frame of the wrong length) counted as bad_length.
+        self._extra_rx: dict[tuple[str, int], Callable[[bytes, float], None]] = {}
 
     def _every(self, codec: MessageCodec) -> int:
         """Ticks between two frames of a periodic (status) message."""
@@ -216,6 +221,19 @@ class Endpoint:
         )
         try:
             bus.send(msg)
+        except can.CanError:
+            self.counters.send_errors += 1
+            return
+        self.counters.sent += 1
+        if self.log is not None:
+            self.log.add(msg)
+
+    def _send_raw(self, channel: str, frame_id: int, data: bytes, now: float) -> None:
+        """One frame outside the layout (a profile's own, hil.drivers.cia402) on `channel`, counted and logged."""
+        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, timestamp=now, channel=channel,
+                          is_rx=False)
+        try:
+            self.buses[channel].send(msg)
         except can.CanError:
             self.counters.send_errors += 1
             return
@@ -248,6 +266,12 @@ class Endpoint:
                 if msg.arbitration_id in self._tx_ids:
                     c.foreign_own_id += 1
                     self.foreign_last = (msg.arbitration_id, name)
+                    continue
+                if self._extra_rx and (handler := self._extra_rx.get((name, msg.arbitration_id))) is not None:
+                    try:
+                        handler(bytes(msg.data), now)
+                    except struct.error:
+                        c.bad_length += 1
                     continue
                 codec = self.layout.messages.get(msg.arbitration_id)
                 if codec is None:
@@ -317,7 +341,7 @@ class SupervisorEndpoint(Endpoint):
         The values of one tick are checked together, once per sensor kind (a batch); a second frame for a
         cable already in the batch first closes it, so that each frame is checked against the one before it."""
         enc, ten = self._batch["ENCODER"], self._batch["TENSION"]
-        sensed = False
+        sensed = self._sensed = False
         for codec, values in self._drain(now):
             batch = enc if codec.kind == "ENCODER" else ten if codec.kind == "TENSION" else None
             if batch is not None:
@@ -337,6 +361,7 @@ class SupervisorEndpoint(Endpoint):
                 self.estop_pressed = values[0] >= 0.5
                 if int(values[1]) != self._estop_counter:
                     self._estop_counter, self.estop_heard = int(values[1]), now
+        sensed = sensed or self._sensed                      # frames a profile took itself (the PDOs of cia402)
         if sensed and self.sensed_since_status is not None:
             self.sensed_since_status += 1
         for kind, batch in self._batch.items():

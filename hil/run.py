@@ -255,6 +255,24 @@ def merge_truth(record: RunRecord, truth_file: Path, period: float) -> int:
     return merged
 
 
+def plant_endpoint(cfg: Config, layout, buses: dict) -> PlantEndpoint:
+    """The emulated plant's side of the buses: the DBC's frames, or emulated CiA 402 drives (drives.profile)."""
+    if cfg.drives.profile == "cia402":
+        from hil.drivers.cia402 import Cia402PlantEndpoint
+
+        return Cia402PlantEndpoint(layout, buses, cfg.drives, rate_hz=cfg.control.rate_hz)
+    return PlantEndpoint(layout, buses, rate_hz=cfg.control.rate_hz)
+
+
+def supervisor_endpoint(cfg: Config, layout, buses: dict, log: CanLog) -> SupervisorEndpoint:
+    """The supervisor's side of the buses: the DBC's frames, or CiA 402 drives (drives.profile)."""
+    if cfg.drives.profile == "cia402":
+        from hil.drivers.cia402 import Cia402SupervisorEndpoint
+
+        return Cia402SupervisorEndpoint(layout, buses, cfg.drives, log, cfg.control.rate_hz)
+    return SupervisorEndpoint(layout, buses, log, cfg.control.rate_hz)
+
+
 def emulated_plant(cfg: Config, scenario: Scenario, layout) -> tuple[EmulatedPlant, list]:
     """The emulated plant with the scenario's faults on buses of its own (and a third party's, for a
     foreign_talker fault); the buses to shut down at the end."""
@@ -262,7 +280,7 @@ def emulated_plant(cfg: Config, scenario: Scenario, layout) -> tuple[EmulatedPla
     faults = FaultInjector(scenario.faults, cfg.period, scenario.seed) if scenario.faults else None
     buses = open_buses(cfg.can.channels)
     intruder = open_buses(cfg.can.channels) if faults is not None and faults.has_foreign_talker else {}
-    plant = EmulatedPlant(Plant(cfg, scenario), PlantEndpoint(layout, buses, rate_hz=rate), faults,
+    plant = EmulatedPlant(Plant(cfg, scenario), plant_endpoint(cfg, layout, buses), faults,
                           Endpoint(layout, intruder, rate_hz=rate) if intruder else None)
     return plant, [*buses.values(), *intruder.values()]
 
@@ -331,9 +349,9 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     cfg = with_scenario_safety(cfg, scenario, identifier)
     if plant == "process":
         cfg = private_buses(cfg)
-    if cfg.drives.profile == "cia402":
-        raise ConfigError(cfg.source, "drives.profile", "cia402: the CANopen start-up and cyclic path are not built "
-                                                        "yet; `hil bus-load` and `hil check-config` plan its buses")
+    if cfg.drives.profile == "cia402" and plant == "none":
+        raise ConfigError(cfg.source, "drives.profile", "cia402 on a rig: the CANopen start-up (NMT, the drives' "
+                                                        "SDO configuration) is not built yet; emulated drives only")
     layout = layout_of(cfg)
     warnings = check_loads(bus_loads(layout, cfg.can.channels, cfg.control.rate_hz))
     for w in warnings:
@@ -375,7 +393,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
     log = CanLog(out_dir / "can.log", round(cfg.can.log_max_mb * 1e6), cfg.can.log_keep)
     sup_buses = open_buses(cfg.can.channels)
     peer, plant_buses = emulated_plant(cfg, scenario, layout) if plant == "inline" else (None, [])
-    sup = Supervisor(cfg, SupervisorEndpoint(layout, sup_buses, log, cfg.control.rate_hz), trajectory_of(cfg, scenario))
+    sup = Supervisor(cfg, supervisor_endpoint(cfg, layout, sup_buses, log), trajectory_of(cfg, scenario))
     sup.jog = jog
     sup.end_t = n_ticks * cfg.period
     sup.watch("the run's record", writer.start())

@@ -1,6 +1,6 @@
 """CiA 402 drives on the bus planned before anything starts: the bus load of SYNC, PDOs, heartbeats and SDO with the
 sensors' frames, against the ceiling, and what fits (hil.drivers.busload.cia402_*); the drives' config refused in one
-line when it is not whole; `hil run` refusing the profile until its cyclic path exists."""
+line when it is not whole."""
 
 from __future__ import annotations
 
@@ -116,10 +116,6 @@ def test_a_drives_section_that_is_not_whole_is_one_line(tmp_path, drives, says):
     assert "\n" not in str(err.value)
 
 
-def test_the_same_node_id_on_two_buses_is_fine_and_run_refuses_the_profile_in_one_line(capsys, tmp_path):
+def test_the_same_node_id_on_two_buses_is_fine():
     cfg = load_config(CIA402)
     assert cfg.drives.node_ids[0] == cfg.drives.node_ids[4] and cfg.drives.buses[0] != cfg.drives.buses[4]
-    assert main(["run", "--config", CIA402, "--duration", "1", "--rerun", "off", "--out", str(tmp_path / "r")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "drives.profile: cia402: the CANopen start-up and cyclic path are not built yet" in err[0]
-    assert not (tmp_path / "r").exists()

@@ -1,0 +1,228 @@
+"""CiA 402 drives in cyclic synchronous torque mode on the bus: the PDO frames (a fast struct codec, and the same
+mapping written out as a DBC for any CAN tool), the drive's state machine, and the two endpoints that speak it: the
+supervisor's (SYNC and RPDOs out, TPDOs in as the drums' angles) and the emulated drives' (RPDOs in as torques, TPDOs
+out on SYNC).
+
+Per drive (node n on its bus): RPDO1 0x200 + n = controlword 0x6040 (u16) + target torque 0x6071 (i16, per mille of the
+rated torque 0x6076); TPDO1 0x180 + n = statusword 0x6041 (u16) + position actual 0x6064 (i32, counts of the motor) +
+torque actual 0x6077 (i16, per mille); SYNC 0x080 (no data) once a cycle on every bus with drives. An RPDO is taken
+at the SYNC after it (the standard one-cycle delay: the supervisor writes its RPDOs, then the SYNC); TPDOs answer the
+SYNC. Torques at the drum (N m) are the motor's times drives.gear_ratio; an angle of the drum (rad) is the motor's
+counts / (encoder_counts_per_rev * gear_ratio) turns.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import can
+import numpy as np
+
+from .codec import Layout
+from .config import Drives
+from .endpoints import HOLD_STATE, PlantEndpoint, SupervisorEndpoint
+
+SYNC_ID = 0x080
+RPDO1, TPDO1 = 0x200, 0x180
+RPDO = struct.Struct("<Hh")          # controlword, target torque (per mille)
+TPDO = struct.Struct("<Hih")         # statusword, position actual (counts), torque actual (per mille)
+
+# Controlword commands (CiA 402, 6.4.1) and the statusword's states (its bits 0-3, 5, 6).
+SHUTDOWN, SWITCH_ON, ENABLE_OPERATION, QUICK_STOP, DISABLE_VOLTAGE = 0x06, 0x07, 0x0F, 0x02, 0x00
+SWITCH_ON_DISABLED, READY_TO_SWITCH_ON, SWITCHED_ON, OPERATION_ENABLED, QUICK_STOP_ACTIVE, FAULT = (
+    0x40, 0x21, 0x23, 0x27, 0x07, 0x08)
+STATE_MASK = 0x6F
+
+
+def state_of(statusword: int) -> int:
+    """The 402 state of a statusword (one of the *_ENABLED / *_ON / ... codes above)."""
+    if statusword & 0x4F == FAULT:
+        return FAULT
+    if statusword & 0x4F == SWITCH_ON_DISABLED:
+        return SWITCH_ON_DISABLED
+    return statusword & STATE_MASK
+
+
+def next_state(state: int, controlword: int) -> int:
+    """The device side of the 402 state machine: the state after controlword in `state` (the transitions a drive
+    makes on its own, from not ready to switch on disabled, are not modelled; a fault stays until fault reset)."""
+    if state == FAULT:
+        return SWITCH_ON_DISABLED if controlword & 0x80 else FAULT
+    if controlword & 0x02 == 0:                              # disable voltage (bit 1 low)
+        return SWITCH_ON_DISABLED
+    if controlword & 0x04 == 0:                              # quick stop (bit 2 low)
+        return QUICK_STOP_ACTIVE if state in (OPERATION_ENABLED, QUICK_STOP_ACTIVE) else SWITCH_ON_DISABLED
+    command = controlword & 0x0F
+    if command == SHUTDOWN:
+        return READY_TO_SWITCH_ON
+    if command == SWITCH_ON:
+        return SWITCHED_ON if state in (READY_TO_SWITCH_ON, SWITCHED_ON, OPERATION_ENABLED) else state
+    if command == ENABLE_OPERATION:
+        return OPERATION_ENABLED if state in (SWITCHED_ON, OPERATION_ENABLED, QUICK_STOP_ACTIVE) else \
+            (SWITCHED_ON if state == READY_TO_SWITCH_ON else state)
+    return state
+
+
+def controlword_for(state: int) -> int:
+    """The supervisor's walk to Operation enabled: the command that takes a drive in `state` one step on (Shutdown,
+    the walk's first, for a drive not heard yet or in a state the walk does not start from)."""
+    return {READY_TO_SWITCH_ON: SWITCH_ON, SWITCHED_ON: ENABLE_OPERATION, OPERATION_ENABLED: ENABLE_OPERATION,
+            QUICK_STOP_ACTIVE: ENABLE_OPERATION}.get(state, SHUTDOWN)
+
+
+class Scaling:
+    """Drum units against the drives' own: N m at the drum <-> per mille of the rated motor torque, rad of the drum <->
+    counts of the motor's encoder."""
+
+    def __init__(self, drives: Drives):
+        self.per_mille_per_nm = 1000.0 / (drives.rated_torque_mnm * 1e-3 * drives.gear_ratio)
+        self.counts_per_rad = drives.encoder_counts_per_rev * drives.gear_ratio / (2 * math.pi)
+
+    def torque_per_mille(self, drum_nm: float) -> int:
+        return max(-32768, min(32767, round(drum_nm * self.per_mille_per_nm)))
+
+    def drum_torque(self, per_mille: int) -> float:
+        return per_mille / self.per_mille_per_nm
+
+    def counts(self, drum_rad: float) -> int:
+        return max(-(2**31), min(2**31 - 1, round(drum_rad * self.counts_per_rad)))
+
+    def drum_angle(self, counts: int) -> float:
+        return counts / self.counts_per_rad
+
+
+def mapping_dbc(drives: Drives, bus: str) -> str:
+    """The PDO mapping of the drives on `bus` as DBC text (cantools), so that any CAN tool decodes its traffic."""
+    import cantools.database as db
+    from cantools.database.can import Message, Signal
+
+    messages = [Message(frame_id=SYNC_ID, name="SYNC", length=0, signals=[])]
+    for node, on in zip(drives.node_ids, drives.buses, strict=True):
+        if on != bus:
+            continue
+        messages.append(Message(frame_id=RPDO1 + node, name=f"RPDO1_NODE_{node}", length=4, signals=[
+            Signal("controlword", 0, 16, is_signed=False),
+            Signal("target_torque", 16, 16, is_signed=True, unit="per mille")]))
+        messages.append(Message(frame_id=TPDO1 + node, name=f"TPDO1_NODE_{node}", length=8, signals=[
+            Signal("statusword", 0, 16, is_signed=False),
+            Signal("position_actual", 16, 32, is_signed=True, unit="counts"),
+            Signal("torque_actual", 48, 16, is_signed=True, unit="per mille")]))
+    return db.Database(messages=messages).as_dbc_string()
+
+
+def _by_bus(drives: Drives) -> dict[str, list[tuple[int, int]]]:
+    """{bus: [(cable 0-based, node)]}."""
+    out: dict[str, list[tuple[int, int]]] = {}
+    for cable, (node, bus) in enumerate(zip(drives.node_ids, drives.buses, strict=True)):
+        out.setdefault(bus, []).append((cable, node))
+    return out
+
+
+class Cia402SupervisorEndpoint(SupervisorEndpoint):
+    """The supervisor's side with CiA 402 drives: the drums' angles from the TPDOs (checked as encoder values), the
+    torques as RPDOs with the controlword of the walk to Operation enabled (Quick stop when the drives are told to
+    hold), then a SYNC on every bus; the DBC's other frames (tensions, status, e-stop) as with the DBC profile."""
+
+    def __init__(self, layout: Layout, buses: dict[str, can.BusABC], drives: Drives, log=None,
+                 rate_hz: float = 1000.0, checks=None):
+        super().__init__(layout, buses, log, rate_hz, checks)
+        self.drives, self.scale = drives, Scaling(drives)
+        self._torque = []                                   # the DBC's torque frames are not sent
+        self._torque_index = []
+        self._drives = _by_bus(drives)
+        self.statusword = [0] * len(drives.node_ids)        # each drive's last statusword (0: not heard)
+        self.torque_actual = np.full(len(drives.node_ids), np.nan)    # N m at the drum, as the drives report it
+        for bus, members in self._drives.items():
+            for cable, node in members:
+                self._extra_rx[(bus, TPDO1 + node)] = self._tpdo_handler(cable)
+        self._tx_ids = self._tx_ids | {SYNC_ID} | {RPDO1 + n for n in drives.node_ids}
+
+    def _tpdo_handler(self, cable: int):
+        def take(data: bytes, now: float) -> None:
+            status, counts, torque = TPDO.unpack(data)
+            self.statusword[cable] = status
+            self.torque_actual[cable] = self.scale.drum_torque(torque)
+            vals, new = self._batch["ENCODER"]
+            if new[cable]:
+                self._check("ENCODER", self._batch["ENCODER"], now)
+            vals[cable], new[cable] = self.scale.drum_angle(counts), True
+            self._sensed = True
+        return take
+
+    def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
+        self._write_drives(torque, now, hold=False)
+        if self._status is not None and tick % self._every(self._status) == 0:
+            self._send(self._status, np.array([tick, state], float), now)
+
+    def write_hold(self, now: float, tick: int) -> bool:
+        """Quick stop and zero torque to every drive, then SUPERVISOR_STATUS with HOLD_STATE (if in the layout)."""
+        self._write_drives(np.zeros(len(self.drives.node_ids)), now, hold=True)
+        if self._status is None:
+            return True
+        self._send(self._status, np.array([tick, HOLD_STATE], float), now)
+        return True
+
+    def _write_drives(self, torque: np.ndarray, now: float, hold: bool) -> None:
+        values = torque.tolist()
+        for bus, members in self._drives.items():
+            for cable, node in members:
+                word = QUICK_STOP if hold else controlword_for(state_of(self.statusword[cable]))
+                target = 0 if hold or word != ENABLE_OPERATION else self.scale.torque_per_mille(values[cable])
+                self._send_raw(bus, RPDO1 + node, RPDO.pack(word, target), now)
+            self._send_raw(bus, SYNC_ID, b"", now)
+
+
+class Cia402PlantEndpoint(PlantEndpoint):
+    """The emulated drives' side: each RPDO's controlword steps its drive's 402 state machine and its target torque
+    is the drive's torque (applied only in Operation enabled); on each SYNC every drive answers with its TPDO (its
+    statusword, the drum's angle in motor counts, the torque it applies). The DBC's encoder frames are not sent."""
+
+    def __init__(self, layout: Layout, buses: dict[str, can.BusABC], drives: Drives, log=None,
+                 rate_hz: float = 1000.0):
+        super().__init__(layout, buses, log, rate_hz)
+        self.drives, self.scale = drives, Scaling(drives)
+        self._encoder = []
+        self._drives = _by_bus(drives)
+        m = len(drives.node_ids)
+        self.state = [SWITCH_ON_DISABLED] * m
+        self._target = [0] * m
+        self._synced: set[str] = set()                      # buses whose SYNC came since the last TPDOs
+        for bus, members in self._drives.items():
+            self._extra_rx[(bus, SYNC_ID)] = self._sync_handler(bus)
+            for cable, node in members:
+                self._extra_rx[(bus, RPDO1 + node)] = self._rpdo_handler(cable)
+        self._tx_ids = self._tx_ids | {TPDO1 + n for n in drives.node_ids}
+
+    def _sync_handler(self, bus: str):
+        def take(_data: bytes, now: float) -> None:
+            self._synced.add(bus)
+            for cable, _ in self._drives[bus]:               # the RPDO taken at the SYNC
+                enabled = self.state[cable] == OPERATION_ENABLED
+                self.torque.update(np.array([cable]), np.array([self.scale.drum_torque(self._target[cable])
+                                                                if enabled else 0.0]), now)
+        return take
+
+    def _rpdo_handler(self, cable: int):
+        def take(data: bytes, _now: float) -> None:
+            word, target = RPDO.unpack(data)
+            self.state[cable] = next_state(self.state[cable], word)
+            self._target[cable] = target
+        return take
+
+    @property
+    def all_enabled(self) -> bool:
+        return all(s == OPERATION_ENABLED for s in self.state)
+
+    def write(self, q: np.ndarray, tau: np.ndarray, now: float, tick: int, flags: int = 0) -> None:
+        super().write(q, tau, now, tick, flags)
+        applied = self.torque.value.tolist()
+        angles = q.tolist()
+        for bus in sorted(self._synced):
+            for cable, node in self._drives[bus]:
+                if angles[cable] != angles[cable]:           # a dropped sensor (hil.faults): no TPDO
+                    continue
+                data = TPDO.pack(self.state[cable], self.scale.counts(angles[cable]),
+                                 self.scale.torque_per_mille(applied[cable]))
+                self._send_raw(bus, TPDO1 + node, data, now)
+        self._synced.clear()

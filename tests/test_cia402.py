@@ -1,0 +1,126 @@
+"""Emulated CiA 402 drives in cyclic synchronous torque mode (hil.drivers.cia402): the PDO codec against cantools on
+the generated DBC, the 402 state machine and the supervisor's walk through it, the scaling, and runs end to end
+against the DBC profile's."""
+
+from __future__ import annotations
+
+import json
+
+import can
+import cantools
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hil.cli import main
+from hil.config import load_config
+from hil.drivers import cia402 as c4
+from hil.run import run
+from hil.scenario import Collision, Scenario
+
+CIA402 = "config/craft-cia402.yaml"
+
+
+@settings(max_examples=300, deadline=None)
+@given(word=st.one_of(st.integers(0, 0xFFFF), st.sampled_from([0, 0xFFFF])),
+       torque=st.one_of(st.integers(-32768, 32767), st.sampled_from([-32768, 32767, 0])),
+       position=st.one_of(st.integers(-(2**31), 2**31 - 1), st.sampled_from([-(2**31), 2**31 - 1, 0])))
+def test_the_pdo_codec_equals_cantools_on_the_generated_dbc(word, torque, position):
+    db = cantools.database.load_string(c4.mapping_dbc(load_config(CIA402).drives, "can0"), "dbc")
+    rpdo, tpdo = db.get_message_by_frame_id(c4.RPDO1 + 1), db.get_message_by_frame_id(c4.TPDO1 + 2)
+    assert rpdo.decode(c4.RPDO.pack(word, torque)) == {"controlword": word, "target_torque": torque}
+    assert tpdo.decode(c4.TPDO.pack(word, position, torque)) == {"statusword": word, "position_actual": position,
+                                                                  "torque_actual": torque}
+    assert bytes(rpdo.encode({"controlword": word, "target_torque": torque})) == c4.RPDO.pack(word, torque)
+    assert {m.frame_id for m in db.messages} == {c4.SYNC_ID, 0x201, 0x202, 0x181, 0x182}
+
+
+def test_the_walk_reaches_operation_enabled_and_the_stops_leave_it():
+    """From Switch on disabled the supervisor's commands take a drive to Operation enabled in three steps, whatever it
+    answers on the way; Quick stop, Disable voltage and a fault leave it, and only a fault reset clears the fault."""
+    state, seen = c4.SWITCH_ON_DISABLED, []
+    for _ in range(3):
+        state = c4.next_state(state, c4.controlword_for(state))
+        seen.append(state)
+    assert seen == [c4.READY_TO_SWITCH_ON, c4.SWITCHED_ON, c4.OPERATION_ENABLED]
+    assert c4.next_state(c4.OPERATION_ENABLED, c4.QUICK_STOP) == c4.QUICK_STOP_ACTIVE
+    assert c4.next_state(c4.OPERATION_ENABLED, c4.DISABLE_VOLTAGE) == c4.SWITCH_ON_DISABLED
+    assert c4.next_state(c4.FAULT, c4.ENABLE_OPERATION) == c4.FAULT
+    assert c4.next_state(c4.FAULT, 0x80) == c4.SWITCH_ON_DISABLED
+    assert c4.next_state(c4.SWITCH_ON_DISABLED, c4.ENABLE_OPERATION) == c4.SWITCH_ON_DISABLED   # no skipping
+    for word in (0x0021, 0x0023, 0x0027, 0x0007, 0x0040, 0x0008, 0x0237, 0x1627):    # other bits do not matter
+        assert c4.state_of(word) in (c4.READY_TO_SWITCH_ON, c4.SWITCHED_ON, c4.OPERATION_ENABLED,
+                                     c4.QUICK_STOP_ACTIVE, c4.SWITCH_ON_DISABLED, c4.FAULT)
+    assert c4.state_of(0x1627) == c4.OPERATION_ENABLED and c4.state_of(0x0208) == c4.FAULT
+
+
+def test_the_scaling_by_hand():
+    """1270 mN m rated, gear 10: 12.7 N m at the drum is 1000 per mille; 4096 counts a motor turn, gear 10: a drum
+    turn is 40960 counts; both saturate at their integers' ends."""
+    s = c4.Scaling(load_config(CIA402).drives)
+    assert s.torque_per_mille(12.7) == 1000 and s.drum_torque(1000) == pytest.approx(12.7)
+    assert s.counts(2 * np.pi) == 40960 and s.drum_angle(40960) == pytest.approx(2 * np.pi)
+    assert s.torque_per_mille(1e6) == 32767 and s.counts(-1e9) == -(2**31)
+
+
+@pytest.fixture(scope="module")
+def both_profiles(tmp_path_factory):
+    """The same 7 s run with a press on cable 8, on the DBC profile and on emulated CiA 402 drives."""
+    col = Collision(cable=8, start=3.0, position=0.5, depth=0.12, ramp=0.5, hold=2.0, release=0.5)
+    out = {}
+    for name, path in (("dbc", None), ("cia402", CIA402)):
+        cfg = load_config(path) if path else load_config()
+        d = tmp_path_factory.mktemp(name)
+        run(cfg, Scenario(name=f"press-{name}", seed=3, duration=7.0, collisions=[col]), d, rerun_mode="off")
+        out[name] = (json.loads((d / "summary.json").read_text()), d)
+    return out
+
+
+def test_a_press_is_handled_as_with_the_dbc_profile(both_profiles):
+    (dbc, _), (c402, _) = both_profiles["dbc"], both_profiles["cia402"]
+    a, b = dbc["collisions"][0], c402["collisions"][0]
+    assert b["cable_identified"] == a["cable_identified"] == 8
+    assert abs(b["t_detected"] - a["t_detected"]) <= 0.01 and b["strategy"] == a["strategy"]
+    assert b["time_to_relief_s"] is not None and abs(b["time_to_relief_s"] - a["time_to_relief_s"]) <= 0.05
+    assert abs(c402["tracking"]["position_max_mm"] - dbc["tracking"]["position_max_mm"]) <= 0.1
+    assert c402["false_alarms"] == 0 and c402["supervisor_mode"] == "running"
+    counters = c402["can"]["supervisor"]
+    assert counters["unknown_id"] == counters["bad_length"] == counters["foreign_own_id"] == 0
+
+
+def test_the_can_log_shows_the_walk_and_the_quick_stop_decoded_by_the_generated_dbc(both_profiles):
+    """The first RPDOs of every drive: Shutdown, Switch on, Enable operation, answered by Ready to switch on, Switched
+    on, Operation enabled; the last: Quick stop with zero torque; a SYNC after each tick's RPDOs."""
+    _, d = both_profiles["cia402"]
+    cfg = load_config(CIA402)
+    dbs = {bus: cantools.database.load_string(c4.mapping_dbc(cfg.drives, bus), "dbc") for bus in set(cfg.drives.buses)}
+    words: dict[tuple[str, int], list[int]] = {}
+    status: dict[tuple[str, int], list[int]] = {}
+    last_rpdo: dict[tuple[str, int], dict] = {}
+    with can.LogReader(str(d / "can.log")) as reader:
+        for msg in reader:
+            db = dbs.get(msg.channel)
+            if db is None or msg.arbitration_id == c4.SYNC_ID:
+                continue
+            fid = msg.arbitration_id
+            if c4.RPDO1 < fid < c4.RPDO1 + 0x80:
+                values = db.decode_message(fid, msg.data)
+                words.setdefault((msg.channel, fid - c4.RPDO1), []).append(values["controlword"])
+                last_rpdo[(msg.channel, fid - c4.RPDO1)] = values
+            elif c4.TPDO1 < fid < c4.TPDO1 + 0x80:
+                status.setdefault((msg.channel, fid - c4.TPDO1), []).append(
+                    c4.state_of(db.decode_message(fid, msg.data)["statusword"]))
+    assert len(words) == 8
+    for key, w in words.items():
+        assert w[:4] == [c4.SHUTDOWN, c4.SWITCH_ON, c4.ENABLE_OPERATION, c4.ENABLE_OPERATION], key
+        assert status[key][:3] == [c4.READY_TO_SWITCH_ON, c4.SWITCHED_ON, c4.OPERATION_ENABLED], key
+        assert last_rpdo[key] == {"controlword": c4.QUICK_STOP, "target_torque": 0}
+
+
+def test_a_rig_with_cia402_drives_is_refused_in_one_line(capsys, tmp_path):
+    assert main(["run", "--config", CIA402, "--plant", "none", "--duration", "1", "--rerun", "off", "--out",
+                 str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the CANopen start-up (NMT, the drives' SDO configuration) is not built yet" in err[0]
+    assert not (tmp_path / "r").exists()
