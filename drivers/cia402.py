@@ -21,10 +21,22 @@ import numpy as np
 
 from .codec import Layout
 from .config import Drives
-from .endpoints import HOLD_STATE, PlantEndpoint, SupervisorEndpoint
+from .endpoints import HOLD_STATE, RUNNING_STATE, PlantEndpoint, SupervisorEndpoint
 
 SYNC_ID = 0x080
 RPDO1, TPDO1 = 0x200, 0x180
+EMCY, HEARTBEAT = 0x080, 0x700           # + node id
+SUPERVISOR_NODE = 127                    # the supervisor's own heartbeat: 0x700 + 127 on every bus with drives
+OPERATIONAL = 0x05                       # the NMT state a heartbeat carries
+HEARTBEAT_LOST_PERIODS = 2.5             # a heartbeat missing this many of its periods is lost (consumer time)
+HEARTBEAT_ERROR = 0x8130                 # the EMCY a drive sends when the supervisor's heartbeat is lost
+EMCY_FRAME = struct.Struct("<HB5x")      # error code, error register, manufacturer bytes
+ERROR_CODES = {                          # CiA 301 / 402 emergency error codes (the drive's manual has its own)
+    0x0000: "error reset", 0x1000: "generic error", 0x2310: "continuous over-current", 0x3210: "DC link over-voltage",
+    0x3220: "DC link under-voltage", 0x4210: "excess temperature device", 0x4310: "excess temperature drive",
+    0x5530: "data storage error", 0x7121: "motor blocked", 0x7305: "incremental sensor 1 fault",
+    0x8110: "CAN overrun", 0x8130: "life guard or heartbeat error", 0x8611: "following error",
+    0xFF00: "manufacturer specific"}
 RPDO = struct.Struct("<Hh")          # controlword, target torque (per mille)
 TPDO = struct.Struct("<Hih")         # statusword, position actual (counts), torque actual (per mille)
 
@@ -133,10 +145,49 @@ class Cia402SupervisorEndpoint(SupervisorEndpoint):
         self._drives = _by_bus(drives)
         self.statusword = [0] * len(drives.node_ids)        # each drive's last statusword (0: not heard)
         self.torque_actual = np.full(len(drives.node_ids), np.nan)    # N m at the drum, as the drives report it
+        self.heartbeat_heard = np.full(len(drives.node_ids), np.nan)    # s, each drive's last heartbeat
+        self._heartbeat_every = max(1, round(drives.heartbeat_ms * rate_hz / 1000.0))   # ticks
+        self._lost_after = HEARTBEAT_LOST_PERIODS * drives.heartbeat_ms / 1000.0       # s
+        self._started: float | None = None
         for bus, members in self._drives.items():
             for cable, node in members:
                 self._extra_rx[(bus, TPDO1 + node)] = self._tpdo_handler(cable)
-        self._tx_ids = self._tx_ids | {SYNC_ID} | {RPDO1 + n for n in drives.node_ids}
+                self._extra_rx[(bus, EMCY + node)] = self._emcy_handler(cable, node, bus)
+                self._extra_rx[(bus, HEARTBEAT + node)] = self._heartbeat_handler(cable)
+        self._tx_ids = self._tx_ids | {SYNC_ID, HEARTBEAT + SUPERVISOR_NODE} | {RPDO1 + n for n in drives.node_ids}
+
+    def _emcy_handler(self, cable: int, node: int, bus: str):
+        def take(data: bytes, _now: float) -> None:
+            code, register = EMCY_FRAME.unpack(data)
+            if code != 0 and self.drive_fault is None:
+                meaning = ERROR_CODES.get(code, ERROR_CODES.get(code & 0xFF00, "see the drive's manual"))
+                self.drive_fault = (f"EMCY from drive node {node} on {bus} (cable {cable + 1}): 0x{code:04X} "
+                                    f"{meaning}, error register 0x{register:02X}")
+        return take
+
+    def _heartbeat_handler(self, cable: int):
+        def take(_data: bytes, now: float) -> None:
+            self.heartbeat_heard[cable] = now
+        return take
+
+    def read(self, now: float) -> None:
+        super().read(now)
+        if self._started is None:
+            self._started = now
+        if self.drive_fault is not None:
+            return
+        for bus, members in self._drives.items():
+            for cable, node in members:
+                heard = self.heartbeat_heard[cable]
+                since = now - (heard if heard == heard else self._started)
+                if since > self._lost_after:
+                    self.drive_fault = (f"no heartbeat from drive node {node} on {bus} (cable {cable + 1}) for "
+                                        f"{1e3 * since:.0f} ms (lost after {1e3 * self._lost_after:.0f} ms)")
+                    return
+                if state_of(self.statusword[cable]) == FAULT:
+                    self.drive_fault = (f"drive node {node} on {bus} (cable {cable + 1}) reports Fault (statusword "
+                                        f"0x{self.statusword[cable]:04X})")
+                    return
 
     def _tpdo_handler(self, cable: int):
         def take(data: bytes, now: float) -> None:
@@ -151,7 +202,12 @@ class Cia402SupervisorEndpoint(SupervisorEndpoint):
         return take
 
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
-        self._write_drives(torque, now, hold=False)
+        """RPDOs and SYNC (Quick stop with zero torque in a protective stop or a fault: the non-backdrivable winches
+        hold their drums), the supervisor's heartbeat every drives.heartbeat_ms, SUPERVISOR_STATUS every cycle."""
+        self._write_drives(torque, now, hold=state != RUNNING_STATE)
+        if tick % self._heartbeat_every == 0:
+            for bus in self._drives:
+                self._send_raw(bus, HEARTBEAT + SUPERVISOR_NODE, bytes([OPERATIONAL]), now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, state], float), now)
 
@@ -188,11 +244,42 @@ class Cia402PlantEndpoint(PlantEndpoint):
         self.state = [SWITCH_ON_DISABLED] * m
         self._target = [0] * m
         self._synced: set[str] = set()                      # buses whose SYNC came since the last TPDOs
+        self._heartbeat_every = max(1, round(drives.heartbeat_ms * rate_hz / 1000.0))   # ticks
+        self._lost_after = HEARTBEAT_LOST_PERIODS * drives.heartbeat_ms / 1000.0       # s
+        self.supervisor_heard: float | None = None          # s, the supervisor's last heartbeat
+        self._emcy_sent: set[int] = set()                   # drives whose fault has been said (EMCY)
+        self._pending_emcy: list[tuple[int, int]] = []      # (cable, code) to send with the next write
+        self._silent: set[int] = set()                      # drives whose heartbeat is silent (a fault scenario)
         for bus, members in self._drives.items():
             self._extra_rx[(bus, SYNC_ID)] = self._sync_handler(bus)
+            self._extra_rx[(bus, HEARTBEAT + SUPERVISOR_NODE)] = self._supervisor_heartbeat
             for cable, node in members:
                 self._extra_rx[(bus, RPDO1 + node)] = self._rpdo_handler(cable)
-        self._tx_ids = self._tx_ids | {TPDO1 + n for n in drives.node_ids}
+        self._tx_ids = self._tx_ids | {TPDO1 + n for n in drives.node_ids} | {EMCY + n for n in drives.node_ids} \
+            | {HEARTBEAT + n for n in drives.node_ids}
+
+    def _supervisor_heartbeat(self, _data: bytes, now: float) -> None:
+        self.supervisor_heard = now
+
+    def _fault(self, cable: int, code: int) -> None:
+        """The drive of `cable` to Fault (zero torque: the winch holds), its EMCY sent once with the next frames."""
+        self.state[cable] = FAULT
+        self.torque.value[cable] = 0.0
+        if cable not in self._emcy_sent:
+            self._emcy_sent.add(cable)
+            self._pending_emcy.append((cable, code))
+
+    def drive_faults(self, emcy: dict[int, int], silent: set[int]) -> None:
+        for cable, code in emcy.items():
+            self._fault(cable, code)
+        self._silent = silent
+
+    def read(self, now: float) -> None:
+        """The frames waiting; then the heartbeat consumer: the supervisor's heartbeat lost, every drive faults."""
+        super().read(now)
+        if self.supervisor_heard is not None and now - self.supervisor_heard > self._lost_after:
+            for cable in range(len(self.state)):
+                self._fault(cable, HEARTBEAT_ERROR)
 
     def _sync_handler(self, bus: str):
         def take(_data: bytes, now: float) -> None:
@@ -215,7 +302,18 @@ class Cia402PlantEndpoint(PlantEndpoint):
         return all(s == OPERATION_ENABLED for s in self.state)
 
     def write(self, q: np.ndarray, tau: np.ndarray, now: float, tick: int, flags: int = 0) -> None:
+        """The DBC's frames (tensions, status), the EMCYs of drives just faulted, the TPDOs answering this period's
+        SYNC, and every drive's heartbeat every drives.heartbeat_ms (but those a fault silences)."""
         super().write(q, tau, now, tick, flags)
+        nodes = {cable: (bus, node) for bus, members in self._drives.items() for cable, node in members}
+        for cable, code in self._pending_emcy:
+            bus, node = nodes[cable]
+            self._send_raw(bus, EMCY + node, EMCY_FRAME.pack(code, 0x01), now)
+        self._pending_emcy.clear()
+        if tick % self._heartbeat_every == 0:
+            for cable, (bus, node) in nodes.items():
+                if cable not in self._silent:
+                    self._send_raw(bus, HEARTBEAT + node, bytes([OPERATIONAL]), now)
         applied = self.torque.value.tolist()
         angles = q.tolist()
         for bus in sorted(self._synced):

@@ -322,6 +322,7 @@ class SupervisorEndpoint(Endpoint):
         self._last_tension = np.full(m, np.nan)
         self.sensed_since_status: int | None = None   # reads with sensor frames since the last status frame
         self.plant_flags = 0                           # PLANT_FLAGS of the last status frame (bit 0: drives timed out)
+        self.drive_fault: str | None = None            # why a drive cannot be trusted (CiA 402: EMCY, heartbeat lost)
         # The safety controller's ESTOP_STATUS (absent from the layout: no e-stop input): the button, and when its
         # counter last moved (its heartbeat; a counter that stays is a controller that stopped, not one alive).
         self.has_estop = "ESTOP_STATUS" in _names(layout)
@@ -457,6 +458,9 @@ class PlantEndpoint(Endpoint):
                 self.torque.update(self._cables[codec.frame_id], np.asarray(values), now)
             elif codec.name == "SUPERVISOR_STATUS":
                 self.supervisor_state = int(values[1])
+
+    def drive_faults(self, emcy: dict[int, int], silent: set[int]) -> None:
+        """Faults of CiA 402 drives ({cable: EMCY code}, cables whose heartbeat is silent): none with DBC frames."""
 
     def write(self, q: np.ndarray, tau: np.ndarray, now: float, tick: int, flags: int = 0) -> None:
         """A frame is sent when every value it carries exists (NaN: a dropped sensor, hil.faults)."""

@@ -349,6 +349,9 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     cfg = with_scenario_safety(cfg, scenario, identifier)
     if plant == "process":
         cfg = private_buses(cfg)
+    if cfg.drives.profile != "cia402" and any(f.sensor == "drive" for f in scenario.faults):
+        raise ConfigError(f"scenario {scenario.name}", "faults", "a fault on sensor drive needs CiA 402 drives "
+                                                              f"(drives.profile cia402 in {cfg.source})")
     if cfg.drives.profile == "cia402" and plant == "none":
         raise ConfigError(cfg.source, "drives.profile", "cia402 on a rig: the CANopen start-up (NMT, the drives' "
                                                         "SDO configuration) is not built yet; emulated drives only")

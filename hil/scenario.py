@@ -62,14 +62,16 @@ class Fault(Strict):
     """A fault the emulated plant injects (hil.plant.faults). sensor: what is faulty; for
     `crash` (the plant stops publishing and listening, for good) sensor and cable are moot."""
 
-    kind: Literal["drop", "delay", "stuck", "noise", "crash", "foreign_talker", "estop"]
+    kind: Literal["drop", "delay", "stuck", "noise", "crash", "foreign_talker", "estop", "emcy"]
     # estop: the safety controller's ESTOP_STATUS; kind estop is its button pressed, drop its frames missing, stuck
-    # its heartbeat counter frozen
-    sensor: Literal["encoder", "dynamometer", "motor", "estop"] = "dynamometer"
+    # its heartbeat counter frozen. drive (CiA 402 drives, drives.profile cia402): kind emcy, the cable's drive
+    # faults (an EMCY with `code`, then the Fault state); drop, its heartbeat stops (its PDOs go on)
+    sensor: Literal["encoder", "dynamometer", "motor", "estop", "drive"] = "dynamometer"
     cable: Annotated[int, Field(ge=1)] = 1
     start: NonNegFloat
     duration: PositiveFloat | None = None        # s; none: to the end of the run
     magnitude: PositiveFloat | None = None       # delay: s (0.02); noise: std, N / rad / N m (20 / 0.01 / 1)
+    code: Annotated[int, Field(ge=0, le=0xFFFF)] = 0x8611   # emcy: the EMCY error code (0x8611: following error)
 
     _cable = field_validator("cable")(_robot_cable)
 
@@ -82,6 +84,9 @@ class Fault(Strict):
             raise ValueError("an estop fault (the button pressed) is on sensor estop")
         if self.sensor == "estop" and self.kind not in ("estop", "drop", "stuck"):
             raise ValueError(f"sensor estop takes kind estop, drop or stuck, not {self.kind}")
+        if (self.kind == "emcy") != (self.sensor == "drive" and self.kind != "drop"):
+            raise ValueError(f"sensor drive takes kind emcy or drop, and emcy is on sensor drive (not {self.kind} "
+                             f"on {self.sensor})")
         return self
 
 

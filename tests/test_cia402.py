@@ -124,3 +124,81 @@ def test_a_rig_with_cia402_drives_is_refused_in_one_line(capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the CANopen start-up (NMT, the drives' SDO configuration) is not built yet" in err[0]
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize(("fault", "says", "within_s"), [
+    ({"kind": "emcy", "sensor": "drive", "cable": 3, "start": 1.5},
+     "EMCY from drive node 1 on can1 (cable 3): 0x8611 following error", 0.002),
+    ({"kind": "drop", "sensor": "drive", "cable": 5, "start": 1.5},
+     "no heartbeat from drive node 1 on can2 (cable 5)", 0.27),
+])
+def test_an_emcy_and_a_lost_heartbeat_are_faults_naming_the_drive_with_nothing_lost(tmp_path, fault, says, within_s):
+    """A drive that faults (EMCY) or whose heartbeat stops: a fault naming its node, bus, cable and the error's meaning,
+    within a tick (EMCY) or the heartbeat's lost time (2.5 periods of 100 ms); the drives then get Quick stop, and the
+    drums, turning at up to 1 rad/s, coast to rest within 0.3 s and stand still (non-backdrivable winches at zero
+    torque); every row and frame on disk."""
+    cfg = load_config(CIA402)
+    scenario = Scenario.model_validate({"name": "f", "seed": 1, "duration": 2.5, "faults": [fault]})
+    result = run(cfg, scenario, tmp_path, rerun_mode="off")
+    s = result.summary
+    (ev,) = [e for e in s["events"] if e["kind"] == "fault"]
+    assert says in ev["reason"] and 1.5 <= ev["t"] <= 1.5 + within_s
+    assert s["supervisor_mode"] == "fault" and s["record"]["rows_lost"] == 0 and s["can"]["frames_lost"] == 0
+    assert s["record"]["rows_written"] == s["ticks"] == 2500
+    t, q = result.recorder["t"], result.recorder["q"]
+    still = q[t >= ev["t"] + 0.3]                         # the drums coast to rest on their friction, then hold
+    assert np.abs(still - still[0]).max() < 1e-9
+
+
+def test_drives_whose_supervisor_goes_silent_fault_by_themselves_and_hold(cfg):
+    """The supervisor runs 1 s, then nothing more comes from it: its heartbeat lost (2.5 periods), every emulated drive
+    goes to Fault, says so by EMCY 0x8130 and applies zero torque; the drums stand still."""
+    from hil.drivers.bus import open_buses
+    from hil.drivers.cia402 import Cia402PlantEndpoint, Cia402SupervisorEndpoint
+    from hil.evaluation.records import Recorder
+    from hil.plant.emulated import EmulatedPlant
+    from hil.plant.physics import Plant
+    from hil.run import layout_of
+    from hil.runtime.loop import run_loop
+    from hil.runtime.supervisor import Supervisor
+
+    c = load_config(CIA402)
+    layout = layout_of(c)
+    sup_buses, plant_buses = open_buses(c.can.channels), open_buses(c.can.channels)
+    try:
+        sup = Supervisor(c, Cia402SupervisorEndpoint(layout, sup_buses, c.drives))
+        end = Cia402PlantEndpoint(layout, plant_buses, c.drives)
+        plant = EmulatedPlant(Plant(c, Scenario(name="s", seed=1, duration=3)), end)
+        run_loop(sup, plant, 1000, "lockstep", Recorder(1000, 8).record)
+        assert end.all_enabled and np.abs(plant.applied).max() > 0.1
+        faulted_at, qs = None, []
+        for k in range(1000, 1500):
+            plant.step(k * c.period)
+            qs.append(plant.plant.state.q.copy())
+            if faulted_at is None and all(s == c4.FAULT for s in end.state):
+                faulted_at = k * c.period
+        emcy = []
+        for bus in sup_buses.values():
+            while (msg := bus.recv(timeout=0.0)) is not None:
+                if c4.EMCY < msg.arbitration_id < c4.EMCY + 0x80:
+                    emcy.append(c4.EMCY_FRAME.unpack(bytes(msg.data))[0])
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()
+    last_beat = 0.9                  # s: every 100 ms from t = 0, the last one the supervisor sent
+    assert faulted_at is not None and last_beat + 0.25 <= faulted_at <= last_beat + 0.26
+    assert emcy == [c4.HEARTBEAT_ERROR] * 8 and np.all(plant.applied == 0.0)
+    after = np.array(qs[round((faulted_at - 1.0) / c.period) + 150:])
+    assert np.abs(after - after[0]).max() < 1e-9
+
+
+def test_the_drive_fault_suite_ends_as_expected_and_a_drive_fault_needs_cia402_drives(tmp_path, capsys):
+    """`hil evaluate` on faults-cia402.yaml: each scenario as its `expect` says; the same file on the DBC profile is
+    refused in one line (its drive faults would do nothing)."""
+    suite = "config/scenarios/faults-cia402.yaml"
+    assert main(["evaluate", "--config", CIA402, "--scenarios", suite, "--json", str(tmp_path / "r.json")]) == 0
+    assert "faults: 4/4 survived" in capsys.readouterr().out
+    assert main(["run", "--scenario", suite, "--name", "heartbeat-lost", "--rerun", "off",
+                 "--out", str(tmp_path / "dbc")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "a fault on sensor drive needs CiA 402 drives" in err[0]

@@ -55,6 +55,7 @@ class EmulatedPlant:
                 return
             q, tau = self.faults.sensors(now, q, tau)
             pressed, sent, moving = self.faults.estop(now)
+            self.endpoint.drive_faults(*self.faults.drives(now))
         self.endpoint.write(q, tau, now, self.tick, self.flags)
         if sent:
             self.endpoint.write_estop(pressed, now, self.tick, moving)

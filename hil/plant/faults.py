@@ -10,6 +10,8 @@ supervisor receives, and what the winches apply, made wrong on purpose.
          physics go on with the last torques, as a rig's would with a dead link;
 - on sensor estop (the safety controller's ESTOP_STATUS): estop, the button pressed; drop, no frame; stuck,
          the heartbeat counter frozen;
+- on sensor drive (CiA 402 drives): emcy, the drive faults (an EMCY with the fault's `code`, then the Fault state,
+         zero torque); drop, its heartbeat stops while its PDOs go on;
 - foreign_talker: a third party on the bus sends torque frames on the supervisor's own ids,
          `magnitude` N m on every drum (3 by default), every tick; the emulated drives, like
          drives without a rolling counter or a checksum, obey the last frame they got.
@@ -55,6 +57,13 @@ class FaultInjector:
         """The safety controller at time t: (the button pressed, its frame sent, its counter moving on)."""
         on = {f.kind for f in self.faults if f.sensor == "estop" and f.active(t)}
         return "estop" in on, "drop" not in on, "stuck" not in on
+
+    def drives(self, t: float) -> tuple[dict[int, int], set[int]]:
+        """CiA 402 drives at time t: {cable 0-based: EMCY code} of the drives faulted, and the cables whose drive's
+        heartbeat is silent."""
+        emcy = {f.cable - 1: f.code for f in self.faults if f.kind == "emcy" and f.active(t)}
+        silent = {f.cable - 1 for f in self.faults if f.sensor == "drive" and f.kind == "drop" and f.active(t)}
+        return emcy, silent
 
     @property
     def has_foreign_talker(self) -> bool:

@@ -288,6 +288,8 @@ class Supervisor:
         if silence is not None and self.mode == Mode.RUNNING and silence > self.heartbeat_ticks:
             self._enter(t, Mode.PROTECTIVE_STOP, f"plant heartbeat silent for {silence} ticks of sensor frames "
                                                  f"(> {self.heartbeat_ticks})")
+        if self.endpoint.drive_fault is not None and self.mode != Mode.FAULT:
+            self._enter(t, Mode.FAULT, self.endpoint.drive_fault)
         if self.endpoint.plant_flags & DRIVES_TIMED_OUT and self.mode == Mode.RUNNING:
             self._enter(t, Mode.PROTECTIVE_STOP, "the drives report no torque frame from the supervisor within "
                                                  "their timeout (PLANT_FLAGS): they hold at zero torque")
