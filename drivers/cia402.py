@@ -26,10 +26,13 @@ from .endpoints import HOLD_STATE, RUNNING_STATE, PlantEndpoint, SupervisorEndpo
 SYNC_ID = 0x080
 RPDO1, TPDO1 = 0x200, 0x180
 EMCY, HEARTBEAT = 0x080, 0x700           # + node id
+NMT_ID, SDO_TX, SDO_RX = 0x000, 0x580, 0x600     # NMT commands; SDO from and to a node (+ node id)
+NMT_START, NMT_PRE_OPERATIONAL = 0x01, 0x80
 SUPERVISOR_NODE = 127                    # the supervisor's own heartbeat: 0x700 + 127 on every bus with drives
 OPERATIONAL = 0x05                       # the NMT state a heartbeat carries
 HEARTBEAT_LOST_PERIODS = 2.5             # a heartbeat missing this many of its periods is lost (consumer time)
 HEARTBEAT_ERROR = 0x8130                 # the EMCY a drive sends when the supervisor's heartbeat is lost
+ENABLE_TIMEOUT_S = 0.2                   # s after the start: a drive not yet in Operation enabled is a fault
 EMCY_FRAME = struct.Struct("<HB5x")      # error code, error register, manufacturer bytes
 ERROR_CODES = {                          # CiA 301 / 402 emergency error codes (the drive's manual has its own)
     0x0000: "error reset", 0x1000: "generic error", 0x2310: "continuous over-current", 0x3210: "DC link over-voltage",
@@ -109,10 +112,22 @@ def mapping_dbc(drives: Drives, bus: str) -> str:
     import cantools.database as db
     from cantools.database.can import Message, Signal
 
-    messages = [Message(frame_id=SYNC_ID, name="SYNC", length=0, signals=[])]
+    messages = [Message(frame_id=SYNC_ID, name="SYNC", length=0, signals=[]),
+                Message(frame_id=NMT_ID, name="NMT", length=2, signals=[
+                    Signal("command", 0, 8, is_signed=False), Signal("node", 8, 8, is_signed=False)]),
+                Message(frame_id=HEARTBEAT + SUPERVISOR_NODE, name="HEARTBEAT_SUPERVISOR", length=1,
+                        signals=[Signal("nmt_state", 0, 7, is_signed=False)])]
     for node, on in zip(drives.node_ids, drives.buses, strict=True):
         if on != bus:
             continue
+        for base, name in ((SDO_RX, "SDO_RX"), (SDO_TX, "SDO_TX")):
+            messages.append(Message(frame_id=base + node, name=f"{name}_NODE_{node}", length=8, signals=[
+                Signal("command", 0, 8, is_signed=False), Signal("index", 8, 16, is_signed=False),
+                Signal("subindex", 24, 8, is_signed=False), Signal("data", 32, 32, is_signed=False)]))
+        messages.append(Message(frame_id=HEARTBEAT + node, name=f"HEARTBEAT_NODE_{node}", length=1,
+                                signals=[Signal("nmt_state", 0, 7, is_signed=False)]))
+        messages.append(Message(frame_id=EMCY + node, name=f"EMCY_NODE_{node}", length=8, signals=[
+            Signal("error_code", 0, 16, is_signed=False), Signal("error_register", 16, 8, is_signed=False)]))
         messages.append(Message(frame_id=RPDO1 + node, name=f"RPDO1_NODE_{node}", length=4, signals=[
             Signal("controlword", 0, 16, is_signed=False),
             Signal("target_torque", 16, 16, is_signed=True, unit="per mille")]))
@@ -149,6 +164,7 @@ class Cia402SupervisorEndpoint(SupervisorEndpoint):
         self._heartbeat_every = max(1, round(drives.heartbeat_ms * rate_hz / 1000.0))   # ticks
         self._lost_after = HEARTBEAT_LOST_PERIODS * drives.heartbeat_ms / 1000.0       # s
         self._started: float | None = None
+        self._enabled_once = [False] * len(drives.node_ids)
         for bus, members in self._drives.items():
             for cable, node in members:
                 self._extra_rx[(bus, TPDO1 + node)] = self._tpdo_handler(cable)
@@ -184,7 +200,15 @@ class Cia402SupervisorEndpoint(SupervisorEndpoint):
                     self.drive_fault = (f"no heartbeat from drive node {node} on {bus} (cable {cable + 1}) for "
                                         f"{1e3 * since:.0f} ms (lost after {1e3 * self._lost_after:.0f} ms)")
                     return
-                if state_of(self.statusword[cable]) == FAULT:
+                state = state_of(self.statusword[cable])
+                self._enabled_once[cable] = self._enabled_once[cable] or state == OPERATION_ENABLED
+                if not self._enabled_once[cable] and now - self._started > ENABLE_TIMEOUT_S:
+                    self.drive_fault = (f"drive node {node} on {bus} (cable {cable + 1}) not in Operation enabled "
+                                        f"{1e3 * ENABLE_TIMEOUT_S:.0f} ms after the start (statusword "
+                                        f"0x{self.statusword[cable]:04X}): not configured for cyclic synchronous "
+                                        "torque, or not operational?")
+                    return
+                if state == FAULT:
                     self.drive_fault = (f"drive node {node} on {bus} (cable {cable + 1}) reports Fault (statusword "
                                         f"0x{self.statusword[cable]:04X})")
                     return
@@ -214,6 +238,9 @@ class Cia402SupervisorEndpoint(SupervisorEndpoint):
     def write_hold(self, now: float, tick: int) -> bool:
         """Quick stop and zero torque to every drive, then SUPERVISOR_STATUS with HOLD_STATE (if in the layout)."""
         self._write_drives(np.zeros(len(self.drives.node_ids)), now, hold=True)
+        for bus, members in self._drives.items():            # the reverse of the start-up: pre-operational
+            for _, node in members:
+                self._send_raw(bus, NMT_ID, bytes([NMT_PRE_OPERATIONAL, node]), now)
         if self._status is None:
             return True
         self._send(self._status, np.array([tick, HOLD_STATE], float), now)
@@ -250,13 +277,38 @@ class Cia402PlantEndpoint(PlantEndpoint):
         self._emcy_sent: set[int] = set()                   # drives whose fault has been said (EMCY)
         self._pending_emcy: list[tuple[int, int]] = []      # (cable, code) to send with the next write
         self._silent: set[int] = set()                      # drives whose heartbeat is silent (a fault scenario)
+        # What the start-up made of each drive (configure()): operational (NMT) and set for cyclic synchronous torque.
+        # Without a start-up (a test of the cyclic path alone) every drive is taken as configured and operational.
+        self.operational = [True] * m
+        self.configured = [True] * m
         for bus, members in self._drives.items():
             self._extra_rx[(bus, SYNC_ID)] = self._sync_handler(bus)
             self._extra_rx[(bus, HEARTBEAT + SUPERVISOR_NODE)] = self._supervisor_heartbeat
+            self._extra_rx[(bus, NMT_ID)] = self._nmt_handler(bus)
             for cable, node in members:
                 self._extra_rx[(bus, RPDO1 + node)] = self._rpdo_handler(cable)
         self._tx_ids = self._tx_ids | {TPDO1 + n for n in drives.node_ids} | {EMCY + n for n in drives.node_ids} \
             | {HEARTBEAT + n for n in drives.node_ids}
+
+    def _nmt_handler(self, bus: str):
+        nodes = dict((node, cable) for cable, node in self._drives[bus])
+
+        def take(data: bytes, _now: float) -> None:
+            command, node = data[0], data[1]
+            for n, cable in nodes.items():
+                if node in (0, n):
+                    self.operational[cable] = command == NMT_START or (self.operational[cable] and command not in (
+                        NMT_PRE_OPERATIONAL, 0x02))
+        return take
+
+    def apply_startup(self, held: dict[tuple[str, int], dict[tuple[int, int], bytes]],
+                      nmt: dict[tuple[str, int], str], expected: dict[tuple[str, int], dict]) -> None:
+        """What the start-up left in each drive: operational if NMT says so, configured if it holds what the
+        start-up writes (cyclic synchronous torque, the PDO mapping, the periods)."""
+        for bus, members in self._drives.items():
+            for cable, node in members:
+                self.operational[cable] = nmt.get((bus, node)) == "OPERATIONAL"
+                self.configured[cable] = held.get((bus, node)) == expected[(bus, node)]
 
     def _supervisor_heartbeat(self, _data: bytes, now: float) -> None:
         self.supervisor_heard = now
@@ -285,7 +337,7 @@ class Cia402PlantEndpoint(PlantEndpoint):
         def take(_data: bytes, now: float) -> None:
             self._synced.add(bus)
             for cable, _ in self._drives[bus]:               # the RPDO taken at the SYNC
-                enabled = self.state[cable] == OPERATION_ENABLED
+                enabled = self.state[cable] == OPERATION_ENABLED and self.operational[cable]
                 self.torque.update(np.array([cable]), np.array([self.scale.drum_torque(self._target[cable])
                                                                 if enabled else 0.0]), now)
         return take
@@ -293,7 +345,11 @@ class Cia402PlantEndpoint(PlantEndpoint):
     def _rpdo_handler(self, cable: int):
         def take(data: bytes, _now: float) -> None:
             word, target = RPDO.unpack(data)
-            self.state[cable] = next_state(self.state[cable], word)
+            if not self.operational[cable]:                 # PDOs are taken in NMT operational only
+                return
+            state = next_state(self.state[cable], word)
+            # A drive not set for cyclic synchronous torque does not switch on (its statusword says so).
+            self.state[cable] = state if self.configured[cable] or state == SWITCH_ON_DISABLED else self.state[cable]
             self._target[cable] = target
         return take
 
@@ -318,8 +374,8 @@ class Cia402PlantEndpoint(PlantEndpoint):
         angles = q.tolist()
         for bus in sorted(self._synced):
             for cable, node in self._drives[bus]:
-                if angles[cable] != angles[cable]:           # a dropped sensor (hil.faults): no TPDO
-                    continue
+                if angles[cable] != angles[cable] or not self.operational[cable]:   # a dropped sensor; NMT not
+                    continue                                                         # operational: no TPDO
                 data = TPDO.pack(self.state[cable], self.scale.counts(angles[cable]),
                                  self.scale.torque_per_mille(applied[cable]))
                 self._send_raw(bus, TPDO1 + node, data, now)

@@ -273,6 +273,29 @@ def supervisor_endpoint(cfg: Config, layout, buses: dict, log: CanLog) -> Superv
     return SupervisorEndpoint(layout, buses, log, cfg.control.rate_hz)
 
 
+def start_drives(cfg: Config, sup: Supervisor, peer: EmulatedPlant | None, log: CanLog) -> None:
+    """CiA 402 drives (drives.profile): their canopen start-up before the first tick (hil.drivers.cia402_startup),
+    answered by the emulated drives' SDO servers when the plant is inline; said in a `drives_started` event.
+    RunError (one line naming the node, its bus and the object) when a drive does not take it."""
+    from hil.drivers.cia402 import Scaling
+    from hil.drivers.cia402_startup import DriveServers, StartupError, configure, expected_configuration
+
+    d, rate = cfg.drives, cfg.control.rate_hz
+    top = Scaling(d).torque_per_mille(cfg.winch.torque_max)
+    servers = DriveServers(peer.endpoint.buses, d) if peer is not None else None
+    try:
+        said = configure(sup.endpoint.buses, d, rate, top, log)
+    except StartupError as exc:
+        raise RunError(f"CiA 402 start-up: {exc}") from None
+    finally:
+        if servers is not None:
+            held = servers.stop()
+            expected = {(b, n): expected_configuration(d, n, rate, top) for n, b in zip(d.node_ids, d.buses,
+                                                                                         strict=True)}
+            peer.endpoint.apply_startup(held, servers.nmt, expected)
+    sup.events.append({"t": 0.0, "kind": "drives_started", "detail": "; ".join(said)})
+
+
 def emulated_plant(cfg: Config, scenario: Scenario, layout) -> tuple[EmulatedPlant, list]:
     """The emulated plant with the scenario's faults on buses of its own (and a third party's, for a
     foreign_talker fault); the buses to shut down at the end."""
@@ -352,9 +375,9 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     if cfg.drives.profile != "cia402" and any(f.sensor == "drive" for f in scenario.faults):
         raise ConfigError(f"scenario {scenario.name}", "faults", "a fault on sensor drive needs CiA 402 drives "
                                                               f"(drives.profile cia402 in {cfg.source})")
-    if cfg.drives.profile == "cia402" and plant == "none":
-        raise ConfigError(cfg.source, "drives.profile", "cia402 on a rig: the CANopen start-up (NMT, the drives' "
-                                                        "SDO configuration) is not built yet; emulated drives only")
+    if cfg.drives.profile == "cia402" and plant != "inline":
+        raise ConfigError(cfg.source, "drives.profile", f"cia402 with --plant {plant}: not tried yet (the start-up "
+                                                        "and the cyclic path are tested against inline drives only)")
     layout = layout_of(cfg)
     warnings = check_loads(bus_loads(layout, cfg.can.channels, cfg.control.rate_hz))
     for w in warnings:
@@ -424,6 +447,8 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
             for w in rt_state.warnings:
                 print(f"warning: real time: {w}", file=sys.stderr)
         sigs.on_reset = sup.request_reset
+        if cfg.drives.profile == "cia402":
+            start_drives(cfg, sup, peer, log)
         on_start()
         log.epoch = time.time()                  # the CAN log's timestamps: this instant plus the loop's time
         result = run_loop(sup, peer, n_ticks, clock, recording(rec, peer),

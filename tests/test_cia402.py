@@ -4,6 +4,7 @@ against the DBC profile's."""
 
 from __future__ import annotations
 
+import functools
 import json
 
 import can
@@ -22,18 +23,24 @@ from hil.scenario import Collision, Scenario
 CIA402 = "config/craft-cia402.yaml"
 
 
+@functools.cache
+def _can0_dbc():
+    return cantools.database.load_string(c4.mapping_dbc(load_config(CIA402).drives, "can0"), "dbc")
+
+
 @settings(max_examples=300, deadline=None)
 @given(word=st.one_of(st.integers(0, 0xFFFF), st.sampled_from([0, 0xFFFF])),
        torque=st.one_of(st.integers(-32768, 32767), st.sampled_from([-32768, 32767, 0])),
        position=st.one_of(st.integers(-(2**31), 2**31 - 1), st.sampled_from([-(2**31), 2**31 - 1, 0])))
 def test_the_pdo_codec_equals_cantools_on_the_generated_dbc(word, torque, position):
-    db = cantools.database.load_string(c4.mapping_dbc(load_config(CIA402).drives, "can0"), "dbc")
+    db = _can0_dbc()
     rpdo, tpdo = db.get_message_by_frame_id(c4.RPDO1 + 1), db.get_message_by_frame_id(c4.TPDO1 + 2)
     assert rpdo.decode(c4.RPDO.pack(word, torque)) == {"controlword": word, "target_torque": torque}
     assert tpdo.decode(c4.TPDO.pack(word, position, torque)) == {"statusword": word, "position_actual": position,
                                                                   "torque_actual": torque}
     assert bytes(rpdo.encode({"controlword": word, "target_torque": torque})) == c4.RPDO.pack(word, torque)
-    assert {m.frame_id for m in db.messages} == {c4.SYNC_ID, 0x201, 0x202, 0x181, 0x182}
+    assert {m.frame_id for m in db.messages} == {c4.SYNC_ID, c4.NMT_ID, 0x77F, 0x201, 0x202, 0x181, 0x182, 0x601,
+                                                 0x602, 0x581, 0x582, 0x701, 0x702, 0x081, 0x082}
 
 
 def test_the_walk_reaches_operation_enabled_and_the_stops_leave_it():
@@ -89,21 +96,35 @@ def test_a_press_is_handled_as_with_the_dbc_profile(both_profiles):
     assert counters["unknown_id"] == counters["bad_length"] == counters["foreign_own_id"] == 0
 
 
-def test_the_can_log_shows_the_walk_and_the_quick_stop_decoded_by_the_generated_dbc(both_profiles):
-    """The first RPDOs of every drive: Shutdown, Switch on, Enable operation, answered by Ready to switch on, Switched
-    on, Operation enabled; the last: Quick stop with zero torque; a SYNC after each tick's RPDOs."""
+def test_the_can_log_shows_the_start_up_the_walk_and_the_shut_down_decoded_by_the_generated_dbc(both_profiles):
+    """Before the first tick, per drive: NMT pre-operational, every object of startup_objects by SDO download (each
+    answered by a download response), NMT start. Then the first RPDOs: Shutdown, Switch on, Enable operation,
+    answered by Ready to switch on, Switched on, Operation enabled; the last: Quick stop with zero torque, then NMT
+    pre-operational."""
+    from hil.drivers.cia402_startup import startup_objects
     _, d = both_profiles["cia402"]
     cfg = load_config(CIA402)
     dbs = {bus: cantools.database.load_string(c4.mapping_dbc(cfg.drives, bus), "dbc") for bus in set(cfg.drives.buses)}
     words: dict[tuple[str, int], list[int]] = {}
     status: dict[tuple[str, int], list[int]] = {}
     last_rpdo: dict[tuple[str, int], dict] = {}
+    sequence: dict[tuple[str, int], list[tuple]] = {}       # per drive: NMT, SDO and the first RPDO, in order
     with can.LogReader(str(d / "can.log")) as reader:
         for msg in reader:
             db = dbs.get(msg.channel)
             if db is None or msg.arbitration_id == c4.SYNC_ID:
                 continue
             fid = msg.arbitration_id
+            if fid == c4.NMT_ID:
+                v = db.decode_message(fid, msg.data)
+                sequence.setdefault((msg.channel, v["node"]), []).append(("nmt", v["command"]))
+                continue
+            if c4.SDO_RX < fid < c4.SDO_RX + 0x80 or c4.SDO_TX < fid < c4.SDO_TX + 0x80:
+                v = db.decode_message(fid, msg.data)
+                node = fid - (c4.SDO_RX if fid >= c4.SDO_RX else c4.SDO_TX)
+                side = "sdo" if fid >= c4.SDO_RX else "reply"
+                sequence.setdefault((msg.channel, node), []).append((side, v["index"], v["subindex"], v["command"]))
+                continue
             if c4.RPDO1 < fid < c4.RPDO1 + 0x80:
                 values = db.decode_message(fid, msg.data)
                 words.setdefault((msg.channel, fid - c4.RPDO1), []).append(values["controlword"])
@@ -112,17 +133,27 @@ def test_the_can_log_shows_the_walk_and_the_quick_stop_decoded_by_the_generated_
                 status.setdefault((msg.channel, fid - c4.TPDO1), []).append(
                     c4.state_of(db.decode_message(fid, msg.data)["statusword"]))
     assert len(words) == 8
+    for (bus, node), seq in sequence.items():
+        objects = [(e.index, e.sub) for e in startup_objects(cfg.drives, node, cfg.control.rate_hz, 0)]
+        assert seq[0] == ("nmt", c4.NMT_PRE_OPERATIONAL) and seq[-2] == ("nmt", c4.NMT_START), (bus, node)
+        assert seq[-1] == ("nmt", c4.NMT_PRE_OPERATIONAL)                  # the shut-down
+        writes = [x for x in seq if x[0] == "sdo"]
+        replies = [x for x in seq if x[0] == "reply"]
+        assert [(i, s) for _, i, s, _ in writes] == objects
+        assert [(i, s) for _, i, s, _ in replies] == objects and all(c == 0x60 for *_, c in replies)
+    assert len(sequence) == 8
     for key, w in words.items():
         assert w[:4] == [c4.SHUTDOWN, c4.SWITCH_ON, c4.ENABLE_OPERATION, c4.ENABLE_OPERATION], key
         assert status[key][:3] == [c4.READY_TO_SWITCH_ON, c4.SWITCHED_ON, c4.OPERATION_ENABLED], key
         assert last_rpdo[key] == {"controlword": c4.QUICK_STOP, "target_torque": 0}
 
 
-def test_a_rig_with_cia402_drives_is_refused_in_one_line(capsys, tmp_path):
-    assert main(["run", "--config", CIA402, "--plant", "none", "--duration", "1", "--rerun", "off", "--out",
+@pytest.mark.parametrize("plant", ["none", "process"])
+def test_a_rig_or_a_plant_process_with_cia402_drives_is_refused_in_one_line(capsys, tmp_path, plant):
+    assert main(["run", "--config", CIA402, "--plant", plant, "--duration", "1", "--rerun", "off", "--out",
                  str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "the CANopen start-up (NMT, the drives' SDO configuration) is not built yet" in err[0]
+    assert len(err) == 1 and f"cia402 with --plant {plant}: not tried yet" in err[0]
     assert not (tmp_path / "r").exists()
 
 
@@ -202,3 +233,38 @@ def test_the_drive_fault_suite_ends_as_expected_and_a_drive_fault_needs_cia402_d
                  "--out", str(tmp_path / "dbc")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "a fault on sensor drive needs CiA 402 drives" in err[0]
+
+
+def test_a_drive_that_refuses_an_object_stops_the_start_up_in_one_line(tmp_path, capsys, monkeypatch):
+    """An emulated drive without 0x6060 (modes of operation) answers its download with an SDO abort: `hil run` ends
+    before the first tick, exit 1, one line naming the node, the bus and the object."""
+    from hil.drivers import cia402_startup as su
+
+    full = su.drive_dictionary
+
+    def without_mode():
+        od = full()
+        del od[0x6060]
+        return od
+
+    monkeypatch.setattr(su, "drive_dictionary", without_mode)
+    assert main(["run", "--config", CIA402, "--duration", "1", "--rerun", "off", "--out", str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "CiA 402 start-up: drive node 1 on can0: SDO download 0x6060:00 (modes of operation) " \
+        "failed" in err[0]
+
+
+def test_a_drive_left_unconfigured_never_enables_and_is_a_fault(tmp_path, monkeypatch):
+    """A drive whose start-up did not leave it set for cyclic synchronous torque stays in Switch on disabled: the
+    supervisor faults 0.2 s after the start naming it, and no torque reaches its drum."""
+    real = c4.Cia402PlantEndpoint.apply_startup
+
+    def cable_4_unconfigured(self, held, nmt, expected):
+        real(self, held, nmt, expected)
+        self.configured[3] = False
+
+    monkeypatch.setattr(c4.Cia402PlantEndpoint, "apply_startup", cable_4_unconfigured)
+    result = run(load_config(CIA402), Scenario(name="u", seed=1, duration=1.0), tmp_path, rerun_mode="off")
+    (ev,) = [e for e in result.summary["events"] if e["kind"] == "fault"]
+    assert "drive node 2 on can1 (cable 4) not in Operation enabled 200 ms after the start" in ev["reason"]
+    assert 0.2 <= ev["t"] <= 0.21 and result.summary["supervisor_mode"] == "fault"
