@@ -115,8 +115,10 @@ def test_the_plant_killed_mid_run_the_supervisor_stops_and_writes_everything(tmp
 
 def test_a_third_talker_on_the_two_process_bus_stops_the_supervisor_and_the_drives_ignore_it(tmp_path):
     """A third party (in the plant's process, on the same unix-datagram buses) sends +3 N m on every drum from
-    1.5 s for 0.5 s: the supervisor stops within 10 ms naming the id, and the drives, which check the torque
-    frames' CRC and counter, ignore every one of its frames."""
+    1.5 s for 0.5 s: the supervisor stops within 10 ms of the first of its frames it received (the CAN log's
+    time, its own clock; the plant's clock, which starts the talker, runs off the supervisor's by the warm-up, tens
+    of ms), naming the id; the drives, which check the torque frames' CRC and counter, ignore every one of its
+    frames."""
     cfg = two_process_config(tmp_path)
     scenario = tmp_path / "spoof.yaml"
     scenario.write_text("- {name: spoof, seed: 5, duration: 3.0, faults: [{kind: foreign_talker, sensor: motor, "
@@ -129,7 +131,10 @@ def test_a_third_talker_on_the_two_process_bus_stops_the_supervisor_and_the_driv
     stop = next(e for e in s["events"] if e["kind"] == "protective_stop")
     assert re.fullmatch(r"a second talker: frame 0x01[01] \(TORQUE_CMD_[15]_[48]\) on can[01] not sent by the "
                         r"supervisor \(\d+ so far\)", stop["reason"]), stop["reason"]
-    assert 1.5 <= stop["t"] <= 1.5 + 0.010, stop
+    with can.LogReader(str(tmp_path / "run" / "can.log")) as reader:
+        first = next(m.timestamp - s["started_unix_s"] for m in reader
+                     if m.is_rx and m.arbitration_id in (0x010, 0x011))           # our torque ids, from someone else
+    assert 1.45 <= first <= 1.55 and -0.001 <= stop["t"] - first <= 0.010, (first, stop)   # t: 0.1 ms, rounded
     frames = s["plant"]["process"]["frames"]
     assert frames["bad_crc"] >= 0.9 * 2 * 500 and frames["out_of_sequence"] < 10, frames
     assert s["supervisor_mode"] == "protective_stop" and s["tracking"]["position_max_mm"] < 10.0, s["tracking"]
@@ -143,9 +148,10 @@ def test_the_supervisor_killed_mid_run_the_drives_stop_and_the_winches_hold(tmp_
 
     cfg = two_process_config(tmp_path)
     truth = tmp_path / "truth.npz"
-    # The plant's 8 s begin at the first torque frame, which the supervisor's warm-up sends before its loop starts
-    # (seconds on a loaded machine: with 5 s the plant once ended before the loop had moved the platform at all).
-    plant = subprocess.Popen([sys.executable, "-m", "hil.cli", "emulate", "--config", str(cfg), "--duration", "8",
+    # The plant's 12 s begin at the first torque frame, which the supervisor's warm-up sends before its loop starts
+    # (seconds on a loaded machine: with 5 s the plant once ended before the loop had moved the platform at all; with
+    # 8 s, a clean clone's first run, where the warm-up compiles, once found the platform moving in its last second).
+    plant = subprocess.Popen([sys.executable, "-m", "hil.cli", "emulate", "--config", str(cfg), "--duration", "12",
                               "--wait-for-supervisor", "--truth", str(truth)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     sup = hil_run("--config", str(cfg), "--plant", "none", "--duration", "20", "--rerun", "off",
