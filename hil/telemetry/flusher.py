@@ -117,10 +117,10 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
     compactor = Compactor() if mode in SAVING_MODES and cfg.record.rrd_optimize else None
 
     def rotate() -> None:
-        """Past the size limit: the next file, on a stream of its own (rerun 0.41's SDK holds on to memory for as
-        long as a stream lives, about 0.5 MB a second here: a new stream per file bounds it), which begins with
-        the static scene again."""
-        if mode in SAVING_MODES and files.full():
+        """Past the size limit, with rows to send: the next file, on a stream of its own (rerun 0.41's SDK holds on
+        to memory for as long as a stream lives, about 0.5 MB a second here: a new stream per file bounds it), which
+        begins with the static scene again. Looked at before a batch, so that no file holds the static scene alone."""
+        if mode in SAVING_MODES and rec.count > tel.sent and files.full():
             tel.stream.flush()
             tel.stream.disconnect()
             if compactor is not None:
@@ -138,9 +138,10 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
 
     while not stop.wait(tel.period_s) and os.getppid() == parent:
         drain()
-        tel.flush()
         rotate()
+        tel.flush()
     drain()
+    rotate()
     tel.flush()
     tel.stream.flush()
     tel.stream.disconnect()
