@@ -215,25 +215,20 @@ class Endpoint:
         if codec.e2e is not None:
             counter = self._tx_counter.get(codec.frame_id, 0)
             self._tx_counter[codec.frame_id] = (counter + 1) % codec.e2e.modulo
-        msg = can.Message(
+        self._put(bus, can.Message(
             arbitration_id=codec.frame_id, data=codec.encode(values, counter, protect), is_extended_id=False,
             timestamp=now, channel=self.layout.channel_of[codec.frame_id], is_rx=False,
-        )
-        try:
-            bus.send(msg)
-        except can.CanError:
-            self.counters.send_errors += 1
-            return
-        self.counters.sent += 1
-        if self.log is not None:
-            self.log.add(msg)
+        ))
 
     def _send_raw(self, channel: str, frame_id: int, data: bytes, now: float) -> None:
         """One frame outside the layout (a profile's own, hil.drivers.cia402) on `channel`, counted and logged."""
-        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, timestamp=now, channel=channel,
-                          is_rx=False)
+        self._put(self.buses[channel], can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
+                                                   timestamp=now, channel=channel, is_rx=False))
+
+    def _put(self, bus: can.BusABC, msg: can.Message) -> None:
+        """msg onto bus: counted as sent and logged, or counted as a send error (a full queue, a bus gone)."""
         try:
-            self.buses[channel].send(msg)
+            bus.send(msg)
         except can.CanError:
             self.counters.send_errors += 1
             return
