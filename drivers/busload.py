@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .cia402 import RPDO, TPDO
 from .codec import Layout
 from .config import Channel, Drives
 from .errors import BusLoadError
@@ -111,20 +112,20 @@ def _dbc_traffic(layout: Layout, ch: Channel, rate_hz: float, skip: frozenset[st
     return out
 
 
-def _drive_traffic(drives: Drives, nodes: list[int], ch: Channel, rate_hz: float) -> list[tuple[str, float, float]]:
-    """(name, frames/s, busy s/s) of the CiA 402 traffic of drives `nodes` on channel ch (classic CAN frames)."""
+def _drive_traffic(drives: Drives, nodes: list[int], bitrate: int, rate_hz: float) -> list[tuple[str, float, float]]:
+    """(name, frames/s, busy s/s) of the CiA 402 traffic of drives `nodes` on a classic bus of `bitrate` bit/s: a
+    SYNC, and per drive an RPDO and a TPDO (hil.drivers.cia402's mapping), every cycle; heartbeats; SDO."""
     if not nodes:
         return []
-    bits = ch.bitrate
     beat = 1000.0 / drives.heartbeat_ms
-    out = [("SYNC", rate_hz, rate_hz * classic_frame_bits(0) / bits)]
+    out = [("SYNC", rate_hz, rate_hz * classic_frame_bits(0) / bitrate)]
     for node in nodes:
-        out.append((f"RPDO1 node {node}", rate_hz, rate_hz * classic_frame_bits(drives.rpdo_bytes) / bits))
-        out.append((f"TPDO1 node {node}", rate_hz, rate_hz * classic_frame_bits(drives.tpdo_bytes) / bits))
-        out.append((f"heartbeat node {node}", beat, beat * classic_frame_bits(1) / bits))
-    out.append(("heartbeat supervisor", beat, beat * classic_frame_bits(1) / bits))
+        out.append((f"RPDO1 node {node}", rate_hz, rate_hz * classic_frame_bits(RPDO.size) / bitrate))
+        out.append((f"TPDO1 node {node}", rate_hz, rate_hz * classic_frame_bits(TPDO.size) / bitrate))
+        out.append((f"heartbeat node {node}", beat, beat * classic_frame_bits(1) / bitrate))
+    out.append(("heartbeat supervisor", beat, beat * classic_frame_bits(1) / bitrate))
     if drives.sdo_per_s > 0:
-        out.append(("SDO", 2 * drives.sdo_per_s, 2 * drives.sdo_per_s * classic_frame_bits(8) / bits))
+        out.append(("SDO", 2 * drives.sdo_per_s, 2 * drives.sdo_per_s * classic_frame_bits(8) / bitrate))
     return out
 
 
@@ -133,7 +134,7 @@ def cia402_loads(layout: Layout, channels: list[Channel], rate_hz: float, drives
     out = []
     for ch in channels:
         nodes = [n for n, b in zip(drives.node_ids, drives.buses, strict=True) if b == ch.name]
-        msgs = _dbc_traffic(layout, ch, rate_hz, DRIVE_KINDS) + _drive_traffic(drives, nodes, ch, rate_hz)
+        msgs = _dbc_traffic(layout, ch, rate_hz, DRIVE_KINDS) + _drive_traffic(drives, nodes, ch.bitrate, rate_hz)
         busy = sum(share for _, _, share in msgs)
         out.append(ChannelLoad(ch.name, ch.bitrate, sum(f for _, f, _ in msgs), busy * ch.bitrate, busy, msgs))
     return out
@@ -152,15 +153,10 @@ def cia402_rate_that_fits(layout: Layout, channels: list[Channel], drives: Drive
 
 
 def _one_drive(drives: Drives, rate_hz: float, bitrate: int, first: bool) -> float:
-    """The busy fraction one more drive adds to a bus: its PDOs and heartbeat, and with the bus's first drive (first)
-    the SYNC, the supervisor's heartbeat and the bus's SDO traffic."""
-    beat = 1000.0 / drives.heartbeat_ms
-    bits = rate_hz * (classic_frame_bits(drives.rpdo_bytes) + classic_frame_bits(drives.tpdo_bytes))
-    bits += beat * classic_frame_bits(1)
-    if first:
-        bits += rate_hz * classic_frame_bits(0) + beat * classic_frame_bits(1) + 2 * drives.sdo_per_s * \
-            classic_frame_bits(8)
-    return bits / bitrate
+    """The busy fraction one more drive adds to a bus: its part of _drive_traffic, and with the bus's first drive
+    (first) the bus's own part too (SYNC, the supervisor's heartbeat, SDO)."""
+    one = sum(s for _, _, s in _drive_traffic(drives, [1], bitrate, rate_hz))
+    return one if first else sum(s for _, _, s in _drive_traffic(drives, [1, 2], bitrate, rate_hz)) - one
 
 
 def cia402_buses_needed(layout: Layout, channels: list[Channel], rate_hz: float, drives: Drives) -> int | None:
@@ -179,7 +175,7 @@ def cia402_buses_needed(layout: Layout, channels: list[Channel], rate_hz: float,
         counts = [0] * n
         for _ in range(m):
             adds = [_one_drive(drives, rate_hz, rates[b], counts[b] == 0) for b in range(n)]
-            b = min(range(n), key=lambda k: loads[k] + adds[k])
+            b = min(range(n), key=lambda i: loads[i] + adds[i])
             loads[b] += adds[b]
             counts[b] += 1
         if max(loads) <= drives.ceiling:
@@ -197,11 +193,3 @@ def cia402_advice(layout: Layout, channels: list[Channel], rate_hz: float, drive
     rate = (f"the buses as configured fit up to {top:.0f} Hz" + (f" ({std:g} Hz, a standard rate)" if std else "")
             if top > 0 else "the buses as configured do not fit at any rate")
     return f"under the {100 * drives.ceiling:.0f} % ceiling: {buses}; {rate}"
-
-
-def check_cia402_loads(loads: list[ChannelLoad], advice: str, ceiling: float, source: str = "(layout)") -> None:
-    """BusLoadError naming the channels over the ceiling, with what fits; nothing when all are under it."""
-    over = [c for c in loads if c.load > ceiling]
-    if over:
-        names = ", ".join(f"{c.channel} {100 * c.load:.0f}%" for c in over)
-        raise BusLoadError(source, "drives", f"CiA 402 traffic does not fit: {names} of the bitrate; {advice}")

@@ -27,7 +27,8 @@ SYNC_ID = 0x080
 RPDO1, TPDO1 = 0x200, 0x180
 EMCY, HEARTBEAT = 0x080, 0x700           # + node id
 NMT_ID, SDO_TX, SDO_RX = 0x000, 0x580, 0x600     # NMT commands; SDO from and to a node (+ node id)
-NMT_START, NMT_PRE_OPERATIONAL = 0x01, 0x80
+NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL = 0x01, 0x02, 0x80
+NMT_FRAME = struct.Struct("<BB")         # command, node (0: every node)
 SUPERVISOR_NODE = 127                    # the supervisor's own heartbeat: 0x700 + 127 on every bus with drives
 OPERATIONAL = 0x05                       # the NMT state a heartbeat carries
 HEARTBEAT_LOST_PERIODS = 2.5             # a heartbeat missing this many of its periods is lost (consumer time)
@@ -42,6 +43,9 @@ ERROR_CODES = {                          # CiA 301 / 402 emergency error codes (
     0xFF00: "manufacturer specific"}
 RPDO = struct.Struct("<Hh")          # controlword, target torque (per mille)
 TPDO = struct.Struct("<Hih")         # statusword, position actual (counts), torque actual (per mille)
+# The objects the PDOs carry, in frame order, (index, bits): what the start-up maps (hil.drivers.cia402_startup).
+RPDO_MAPPING = ((0x6040, 16), (0x6071, 16))
+TPDO_MAPPING = ((0x6041, 16), (0x6064, 32), (0x6077, 16))
 
 # Controlword commands (CiA 402, 6.4.1) and the statusword's states (its bits 0-3, 5, 6).
 SHUTDOWN, SWITCH_ON, ENABLE_OPERATION, QUICK_STOP, DISABLE_VOLTAGE = 0x06, 0x07, 0x0F, 0x02, 0x00
@@ -79,11 +83,24 @@ def next_state(state: int, controlword: int) -> int:
     return state
 
 
+_WALK = {READY_TO_SWITCH_ON: SWITCH_ON, SWITCHED_ON: ENABLE_OPERATION, OPERATION_ENABLED: ENABLE_OPERATION,
+         QUICK_STOP_ACTIVE: ENABLE_OPERATION}
+
+
 def controlword_for(state: int) -> int:
     """The supervisor's walk to Operation enabled: the command that takes a drive in `state` one step on (Shutdown,
     the walk's first, for a drive not heard yet or in a state the walk does not start from)."""
-    return {READY_TO_SWITCH_ON: SWITCH_ON, SWITCHED_ON: ENABLE_OPERATION, OPERATION_ENABLED: ENABLE_OPERATION,
-            QUICK_STOP_ACTIVE: ENABLE_OPERATION}.get(state, SHUTDOWN)
+    return _WALK.get(state, SHUTDOWN)
+
+
+def heartbeat_ticks(drives: Drives, rate_hz: float) -> int:
+    """Loop periods between two heartbeats (drives.heartbeat_ms at rate_hz), at least 1."""
+    return max(1, round(drives.heartbeat_ms * rate_hz / 1000.0))
+
+
+def heartbeat_lost_s(drives: Drives) -> float:
+    """s without a heartbeat after which it is lost: HEARTBEAT_LOST_PERIODS of its period (the consumer time)."""
+    return HEARTBEAT_LOST_PERIODS * drives.heartbeat_ms / 1000.0
 
 
 class Scaling:
@@ -159,10 +176,9 @@ class Cia402SupervisorEndpoint(SupervisorEndpoint):
         self._torque_index = []
         self._drives = _by_bus(drives)
         self.statusword = [0] * len(drives.node_ids)        # each drive's last statusword (0: not heard)
-        self.torque_actual = np.full(len(drives.node_ids), np.nan)    # N m at the drum, as the drives report it
-        self.heartbeat_heard = np.full(len(drives.node_ids), np.nan)    # s, each drive's last heartbeat
-        self._heartbeat_every = max(1, round(drives.heartbeat_ms * rate_hz / 1000.0))   # ticks
-        self._lost_after = HEARTBEAT_LOST_PERIODS * drives.heartbeat_ms / 1000.0       # s
+        self.heartbeat_heard: list[float | None] = [None] * len(drives.node_ids)    # s, each drive's last heartbeat
+        self._heartbeat_every = heartbeat_ticks(drives, rate_hz)
+        self._lost_after = heartbeat_lost_s(drives)
         self._started: float | None = None
         self._enabled_once = [False] * len(drives.node_ids)
         for bus, members in self._drives.items():
@@ -195,7 +211,7 @@ class Cia402SupervisorEndpoint(SupervisorEndpoint):
         for bus, members in self._drives.items():
             for cable, node in members:
                 heard = self.heartbeat_heard[cable]
-                since = now - (heard if heard == heard else self._started)
+                since = now - (self._started if heard is None else heard)
                 if since > self._lost_after:
                     self.drive_fault = (f"no heartbeat from drive node {node} on {bus} (cable {cable + 1}) for "
                                         f"{1e3 * since:.0f} ms (lost after {1e3 * self._lost_after:.0f} ms)")
@@ -215,12 +231,12 @@ class Cia402SupervisorEndpoint(SupervisorEndpoint):
 
     def _tpdo_handler(self, cable: int):
         def take(data: bytes, now: float) -> None:
-            status, counts, torque = TPDO.unpack(data)
+            status, counts, _torque_actual = TPDO.unpack(data)
             self.statusword[cable] = status
-            self.torque_actual[cable] = self.scale.drum_torque(torque)
-            vals, new = self._batch["ENCODER"]
+            batch = self._batch["ENCODER"]
+            vals, new = batch
             if new[cable]:
-                self._check("ENCODER", self._batch["ENCODER"], now)
+                self._check("ENCODER", batch, now)
             vals[cable], new[cable] = self.scale.drum_angle(counts), True
             self._sensed = True
         return take
@@ -271,8 +287,9 @@ class Cia402PlantEndpoint(PlantEndpoint):
         self.state = [SWITCH_ON_DISABLED] * m
         self._target = [0] * m
         self._synced: set[str] = set()                      # buses whose SYNC came since the last TPDOs
-        self._heartbeat_every = max(1, round(drives.heartbeat_ms * rate_hz / 1000.0))   # ticks
-        self._lost_after = HEARTBEAT_LOST_PERIODS * drives.heartbeat_ms / 1000.0       # s
+        self._heartbeat_every = heartbeat_ticks(drives, rate_hz)
+        self._lost_after = heartbeat_lost_s(drives)
+        self._node_of = {cable: (bus, node) for bus, members in self._drives.items() for cable, node in members}
         self.supervisor_heard: float | None = None          # s, the supervisor's last heartbeat
         self._emcy_sent: set[int] = set()                   # drives whose fault has been said (EMCY)
         self._pending_emcy: list[tuple[int, int]] = []      # (cable, code) to send with the next write
@@ -294,21 +311,19 @@ class Cia402PlantEndpoint(PlantEndpoint):
         nodes = dict((node, cable) for cable, node in self._drives[bus])
 
         def take(data: bytes, _now: float) -> None:
-            command, node = data[0], data[1]
+            command, node = NMT_FRAME.unpack(data)
             for n, cable in nodes.items():
                 if node in (0, n):
                     self.operational[cable] = command == NMT_START or (self.operational[cable] and command not in (
-                        NMT_PRE_OPERATIONAL, 0x02))
+                        NMT_PRE_OPERATIONAL, NMT_STOP))
         return take
 
-    def apply_startup(self, held: dict[tuple[str, int], dict[tuple[int, int], bytes]],
-                      nmt: dict[tuple[str, int], str], expected: dict[tuple[str, int], dict]) -> None:
-        """What the start-up left in each drive: operational if NMT says so, configured if it holds what the
-        start-up writes (cyclic synchronous torque, the PDO mapping, the periods)."""
+    def apply_startup(self, outcome: dict[tuple[str, int], tuple[bool, bool]]) -> None:
+        """What the start-up made of each drive, {(bus, node): (operational, configured)} (DriveServers.stop); a
+        drive it does not name is neither."""
         for bus, members in self._drives.items():
             for cable, node in members:
-                self.operational[cable] = nmt.get((bus, node)) == "OPERATIONAL"
-                self.configured[cable] = held.get((bus, node)) == expected[(bus, node)]
+                self.operational[cable], self.configured[cable] = outcome.get((bus, node), (False, False))
 
     def _supervisor_heartbeat(self, _data: bytes, now: float) -> None:
         self.supervisor_heard = now
@@ -334,12 +349,14 @@ class Cia402PlantEndpoint(PlantEndpoint):
                 self._fault(cable, HEARTBEAT_ERROR)
 
     def _sync_handler(self, bus: str):
+        value, stamp = self.torque.value, self.torque.stamp
+
         def take(_data: bytes, now: float) -> None:
             self._synced.add(bus)
             for cable, _ in self._drives[bus]:               # the RPDO taken at the SYNC
                 enabled = self.state[cable] == OPERATION_ENABLED and self.operational[cable]
-                self.torque.update(np.array([cable]), np.array([self.scale.drum_torque(self._target[cable])
-                                                                if enabled else 0.0]), now)
+                value[cable] = self.scale.drum_torque(self._target[cable]) if enabled else 0.0
+                stamp[cable] = now
         return take
 
     def _rpdo_handler(self, cable: int):
@@ -361,7 +378,7 @@ class Cia402PlantEndpoint(PlantEndpoint):
         """The DBC's frames (tensions, status), the EMCYs of drives just faulted, the TPDOs answering this period's
         SYNC, and every drive's heartbeat every drives.heartbeat_ms (but those a fault silences)."""
         super().write(q, tau, now, tick, flags)
-        nodes = {cable: (bus, node) for bus, members in self._drives.items() for cable, node in members}
+        nodes = self._node_of
         for cable, code in self._pending_emcy:
             bus, node = nodes[cable]
             self._send_raw(bus, EMCY + node, EMCY_FRAME.pack(code, 0x01), now)

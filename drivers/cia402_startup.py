@@ -9,13 +9,21 @@ Errors are StartupError, one line naming the node, its bus and the object.
 from __future__ import annotations
 
 import contextlib
-import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import can
 
-from .cia402 import HEARTBEAT_LOST_PERIODS, RPDO1, SUPERVISOR_NODE, TPDO1
+from .cia402 import (
+    NMT_PRE_OPERATIONAL,
+    NMT_START,
+    RPDO1,
+    RPDO_MAPPING,
+    SUPERVISOR_NODE,
+    TPDO1,
+    TPDO_MAPPING,
+    heartbeat_lost_s,
+)
 from .config import Drives
 
 CYCLIC_SYNCHRONOUS_TORQUE = 10
@@ -39,37 +47,44 @@ class Entry:
         return self.value.to_bytes(self.size, "little", signed=self.signed)
 
 
+def interpolation_period(period_us: int) -> tuple[int, int]:
+    """0x60C2's (time units, index): the cycle as mantissa (u8) x 10^index s, the coarsest index that holds it
+    exactly. ValueError for a cycle no such pair holds (not a whole number of us, or too many digits)."""
+    for index in (-3, -4, -5, -6):
+        step_us = 10 ** (6 + index)                      # 10^index s in us
+        if period_us % step_us == 0 and 1 <= period_us // step_us <= 255:
+            return period_us // step_us, index
+    raise ValueError(f"a cycle of {period_us} us is not n x 10^k s with n <= 255 (0x60C2 cannot hold it)")
+
+
+def _pdo_entries(name: str, comm: int, mapping_index: int, cob_id: int, transmission: int, transmission_name: str,
+                 mapping: tuple[tuple[int, int], ...]) -> list[Entry]:
+    """A PDO's communication (COB-ID, transmission type) and its mapping, written off, object by object, then on."""
+    return [Entry(comm, 1, 4, False, cob_id, f"{name} COB-ID"),
+            Entry(comm, 2, 1, False, transmission, f"{name} transmission type ({transmission_name})"),
+            Entry(mapping_index, 0, 1, False, 0, f"{name} mapping off"),
+            *[Entry(mapping_index, k + 1, 4, False, (index << 16) | bits, f"{name} mapping: 0x{index:04X}")
+              for k, (index, bits) in enumerate(mapping)],
+            Entry(mapping_index, 0, 1, False, len(mapping), f"{name} mapping on")]
+
+
 def startup_objects(drives: Drives, node: int, rate_hz: float, max_torque_per_mille: int) -> list[Entry]:
-    """What the supervisor writes into drive `node` (in this order), for a cycle of 1 / rate_hz s."""
+    """What the supervisor writes into drive `node` (in this order), for a cycle of 1 / rate_hz s. ValueError for a
+    cycle 0x60C2 cannot hold."""
     period_us = round(1e6 / rate_hz)
-    consumer_ms = round(HEARTBEAT_LOST_PERIODS * drives.heartbeat_ms)
+    units, index = interpolation_period(period_us)
+    consumer_ms = round(1e3 * heartbeat_lost_s(drives))
     return [
         Entry(0x1006, 0, 4, False, period_us, "communication cycle period (us)"),
-        Entry(0x60C2, 1, 1, False, period_us // 1000 if period_us % 1000 == 0 else period_us, "interpolation time"),
-        Entry(0x60C2, 2, 1, True, -3 if period_us % 1000 == 0 else -6, "interpolation time index"),
+        Entry(0x60C2, 1, 1, False, units, "interpolation time"),
+        Entry(0x60C2, 2, 1, True, index, "interpolation time index"),
         Entry(0x1017, 0, 2, False, drives.heartbeat_ms, "producer heartbeat time (ms)"),
         Entry(0x1016, 1, 4, False, (SUPERVISOR_NODE << 16) | consumer_ms, "consumer heartbeat time"),
         Entry(0x6072, 0, 2, False, max_torque_per_mille, "max torque (per mille)"),
         Entry(0x6060, 0, 1, True, CYCLIC_SYNCHRONOUS_TORQUE, "modes of operation"),
-        Entry(0x1400, 1, 4, False, RPDO1 + node, "RPDO1 COB-ID"),
-        Entry(0x1400, 2, 1, False, 1, "RPDO1 transmission type (synchronous)"),
-        Entry(0x1600, 0, 1, False, 0, "RPDO1 mapping off"),
-        Entry(0x1600, 1, 4, False, 0x60400010, "RPDO1 mapping: controlword"),
-        Entry(0x1600, 2, 4, False, 0x60710010, "RPDO1 mapping: target torque"),
-        Entry(0x1600, 0, 1, False, 2, "RPDO1 mapping on"),
-        Entry(0x1800, 1, 4, False, TPDO1 + node, "TPDO1 COB-ID"),
-        Entry(0x1800, 2, 1, False, 1, "TPDO1 transmission type (every SYNC)"),
-        Entry(0x1A00, 0, 1, False, 0, "TPDO1 mapping off"),
-        Entry(0x1A00, 1, 4, False, 0x60410010, "TPDO1 mapping: statusword"),
-        Entry(0x1A00, 2, 4, False, 0x60640020, "TPDO1 mapping: position actual"),
-        Entry(0x1A00, 3, 4, False, 0x60770010, "TPDO1 mapping: torque actual"),
-        Entry(0x1A00, 0, 1, False, 3, "TPDO1 mapping on"),
+        *_pdo_entries("RPDO1", 0x1400, 0x1600, RPDO1 + node, 1, "synchronous", RPDO_MAPPING),
+        *_pdo_entries("TPDO1", 0x1800, 0x1A00, TPDO1 + node, 1, "every SYNC", TPDO_MAPPING),
     ]
-
-
-def expected_configuration(drives: Drives, node: int, rate_hz: float, max_torque_per_mille: int) -> dict:
-    """{(index, sub): bytes} a drive holds once the start-up has written it (the last write of each object)."""
-    return {(e.index, e.sub): e.data() for e in startup_objects(drives, node, rate_hz, max_torque_per_mille)}
 
 
 def by_bus(drives: Drives) -> dict[str, list[int]]:
@@ -127,74 +142,75 @@ def configure(buses: dict[str, can.BusABC], drives: Drives, rate_hz: float, max_
                 node = canopen.RemoteNode(node_id, canopen.ObjectDictionary())
                 node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
                 net.add_node(node)
-                node.nmt.send_command(0x80)                  # enter pre-operational
-                for e in startup_objects(drives, node_id, rate_hz, max_torque_per_mille):
+                node.nmt.send_command(NMT_PRE_OPERATIONAL)
+                objects = startup_objects(drives, node_id, rate_hz, max_torque_per_mille)
+                for e in objects:
                     try:
                         node.sdo.download(e.index, e.sub, e.data())
                     except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as exc:
                         raise StartupError(f"drive node {node_id} on {bus_name}: SDO download 0x{e.index:04X}:"
                                            f"{e.sub:02X} ({e.name}) failed: {exc}") from None
-                node.nmt.send_command(0x01)                  # start: operational
-                said.append(f"drive node {node_id} on {bus_name}: {len(startup_objects(drives, node_id, rate_hz, 0))} "
-                            "objects written by SDO, operational")
+                node.nmt.send_command(NMT_START)
+                said.append(f"drive node {node_id} on {bus_name}: {len(objects)} objects written by SDO, operational")
     return said
 
 
 class DriveServers:
     """The emulated drives' SDO servers (canopen LocalNode per drive) on the plant's buses while the start-up runs;
-    `stop()` ends their listener threads and returns what each drive holds {(bus, node): {(index, sub): bytes}}."""
+    `stop()` ends their listener threads and says what the start-up made of each drive."""
 
-    def __init__(self, buses: dict[str, can.BusABC], drives: Drives):
+    def __init__(self, buses: dict[str, can.BusABC], drives: Drives, rate_hz: float, max_torque_per_mille: int):
         import canopen
 
         self._stacks = contextlib.ExitStack()
         self.nodes: dict[tuple[str, int], object] = {}
-        self.nmt: dict[tuple[str, int], str] = {}
-        self._lock = threading.Lock()
+        self.expected: dict[tuple[str, int], dict[tuple[int, int], bytes]] = {}
         for bus_name, nodes in by_bus(drives).items():
             net = self._stacks.enter_context(_network(buses[bus_name]))
             for node_id in nodes:
-                local = canopen.LocalNode(node_id, drive_dictionary())
+                objects = startup_objects(drives, node_id, rate_hz, max_torque_per_mille)
+                local = canopen.LocalNode(node_id, drive_dictionary(objects))
                 # Its heartbeat is the emulated drive's own, sent in the loop's periods (hil.drivers.cia402):
                 # canopen's would come from a thread of its own, on the wall clock, into a lock-step run.
                 local.nmt.start_heartbeat = lambda _ms: None
                 net.add_node(local)
                 self.nodes[(bus_name, node_id)] = local
+                self.expected[(bus_name, node_id)] = {(e.index, e.sub): e.data() for e in objects}   # last writes
 
-    def stop(self) -> dict[tuple[str, int], dict[tuple[int, int], bytes]]:
+    def stop(self) -> dict[tuple[str, int], tuple[bool, bool]]:
+        """{(bus, node): (operational, configured)}: in NMT operational, and holding every object as the start-up
+        wrote it last (cyclic synchronous torque, the PDO mapping, the periods)."""
         self._stacks.close()
-        held = {}
+        out = {}
         for key, local in self.nodes.items():
-            held[key] = {(i, s): bytes(v) for i, subs in local.data_store.items() for s, v in subs.items()}
-            self.nmt[key] = local.nmt.state
-        return held
+            held = {(i, sub): bytes(v) for i, subs in local.data_store.items() for sub, v in subs.items()}
+            out[key] = (local.nmt.state == "OPERATIONAL", held == self.expected[key])
+        return out
 
 
-def drive_dictionary():
-    """The object dictionary of an emulated CiA 402 drive: the objects the start-up writes, writable."""
+def drive_dictionary(objects: list[Entry]):
+    """The object dictionary of an emulated CiA 402 drive: the objects of a start-up (startup_objects), writable."""
     from canopen import ObjectDictionary
     from canopen import objectdictionary as odm
 
     od = ObjectDictionary()
     types = {(1, False): odm.UNSIGNED8, (1, True): odm.INTEGER8, (2, False): odm.UNSIGNED16,
              (2, True): odm.INTEGER16, (4, False): odm.UNSIGNED32, (4, True): odm.INTEGER32}
-    seen: dict[int, list[Entry]] = {}
-    probe = Drives(profile="cia402", node_ids=[1], buses=["x"], rated_torque_mnm=1.0, encoder_counts_per_rev=1)
-    for e in startup_objects(probe, 1, 1000.0, 0):
-        seen.setdefault(e.index, [])
-        if all(x.sub != e.sub for x in seen[e.index]):
-            seen[e.index].append(e)
-    for index, entries in seen.items():
-        if len(entries) == 1 and entries[0].sub == 0:
-            e = entries[0]
-            var = odm.ODVariable(e.name, index, 0)
-            var.data_type, var.access_type = types[(e.size, e.signed)], "rw"
-            od.add_object(var)
+    by_index: dict[int, dict[int, Entry]] = {}
+    for e in objects:
+        by_index.setdefault(e.index, {}).setdefault(e.sub, e)
+
+    def variable(e: Entry):
+        var = odm.ODVariable(e.name, e.index, e.sub)
+        var.data_type, var.access_type = types[(e.size, e.signed)], "rw"
+        return var
+
+    for index, subs in by_index.items():
+        if list(subs) == [0]:
+            od.add_object(variable(subs[0]))
             continue
         rec = odm.ODRecord(f"0x{index:04X}", index)
-        for e in sorted(entries, key=lambda x: x.sub):
-            var = odm.ODVariable(e.name, index, e.sub)
-            var.data_type, var.access_type = types[(e.size, e.signed)], "rw"
-            rec.add_member(var)
+        for sub in sorted(subs):
+            rec.add_member(variable(subs[sub]))
         od.add_object(rec)
     return od

@@ -58,12 +58,9 @@ class Drives(Strict):
     profile: Literal["dbc", "cia402"] = "dbc"
     node_ids: list[Annotated[int, Field(ge=1, le=127)]] | None = None   # per cable 1..m
     buses: list[str] | None = None                  # the channel (can.channels name) of each cable's drive
-    eds: str | None = None                          # the drives' EDS file (start-up's SDO configuration)
     rated_torque_mnm: PositiveFloat | None = None   # 0x6076, mN m: targets, actuals (0x6071, 0x6077) per mille of it
     gear_ratio: PositiveFloat = 1.0                 # motor turns per drum turn
     encoder_counts_per_rev: Annotated[int, Field(gt=0)] | None = None   # 0x6064's counts per motor turn
-    rpdo_bytes: Annotated[int, Field(ge=1, le=8)] = 4   # controlword 0x6040 + target torque 0x6071
-    tpdo_bytes: Annotated[int, Field(ge=1, le=8)] = 8   # statusword 0x6041 + position 0x6064 + torque 0x6077
     heartbeat_ms: Annotated[int, Field(ge=1, le=65535)] = 100   # 0x1017 of every drive, and the supervisor's own
     sdo_per_s: Annotated[float, Field(ge=0.0, le=1000.0)] = 10.0  # SDO requests a second per bus while running
     #                                                               (each a request and a reply)

@@ -201,7 +201,7 @@ class Endpoint:
                            for name, bus in buses.items()]
         # Frames outside the layout that a profile takes itself (hil.drivers.cia402's PDOs): {(channel, id):
         # handler(data, now)}, struct.error (a frame of the wrong length) counted as bad_length.
-        self._extra_rx: dict[tuple[str, int], Callable[[bytes, float], None]] = {}
+        self._extra_rx: dict[tuple[str, int], Callable[[bytes | bytearray, float], None]] = {}
 
     def _every(self, codec: MessageCodec) -> int:
         """Ticks between two frames of a periodic (status) message."""
@@ -264,7 +264,7 @@ class Endpoint:
                     continue
                 if self._extra_rx and (handler := self._extra_rx.get((name, msg.arbitration_id))) is not None:
                     try:
-                        handler(bytes(msg.data), now)
+                        handler(msg.data, now)
                     except struct.error:
                         c.bad_length += 1
                     continue

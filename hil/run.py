@@ -278,21 +278,18 @@ def start_drives(cfg: Config, sup: Supervisor, peer: EmulatedPlant | None, log: 
     answered by the emulated drives' SDO servers when the plant is inline; said in a `drives_started` event.
     RunError (one line naming the node, its bus and the object) when a drive does not take it."""
     from hil.drivers.cia402 import Scaling
-    from hil.drivers.cia402_startup import DriveServers, StartupError, configure, expected_configuration
+    from hil.drivers.cia402_startup import DriveServers, StartupError, configure
 
     d, rate = cfg.drives, cfg.control.rate_hz
     top = Scaling(d).torque_per_mille(cfg.winch.torque_max)
-    servers = DriveServers(peer.endpoint.buses, d) if peer is not None else None
+    servers = DriveServers(peer.endpoint.buses, d, rate, top) if peer is not None else None
     try:
         said = configure(sup.endpoint.buses, d, rate, top, log)
     except StartupError as exc:
         raise RunError(f"CiA 402 start-up: {exc}") from None
     finally:
         if servers is not None:
-            held = servers.stop()
-            expected = {(b, n): expected_configuration(d, n, rate, top) for n, b in zip(d.node_ids, d.buses,
-                                                                                         strict=True)}
-            peer.endpoint.apply_startup(held, servers.nmt, expected)
+            peer.endpoint.apply_startup(servers.stop())
     sup.events.append({"t": 0.0, "kind": "drives_started", "detail": "; ".join(said)})
 
 

@@ -35,7 +35,6 @@ import numpy as np
 
 from .action import Action
 from .classification import equivalent_force, severity
-from .detection import tension_error
 from .identification import IDENTIFIERS, composite_ranking, identify, twins
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
 from .signals_kernel import signals_into
@@ -194,7 +193,7 @@ class CollisionSupervisor:
         sig = self.signals
         sig.dtau, sig.g, sig.f_eq = dtau, g, f_eq
         if self.state == SafetyState.MONITORING and over:
-            self._detected(inp)
+            self._detected(inp, dtau, mean)
         elif self.state == SafetyState.IDENTIFYING and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
             self._start(inp, mean)
         elif self.state == SafetyState.MANAGING:
@@ -221,15 +220,15 @@ class CollisionSupervisor:
             self._mask_cables = cables
         return self._mask
 
-    def _detected(self, inp: SafetyInputs) -> None:
-        """Eq. (10) fired: hold the trajectory at once; identify identify_delay later."""
-        dtau = tension_error(inp.tau_m, inp.tau_d)
+    def _detected(self, inp: SafetyInputs, dtau: np.ndarray, mean: np.ndarray) -> None:
+        """Eq. (10) fired on this tick's dtau (m,) N: hold the trajectory at once; identify identify_delay later (at
+        once on the window's mean (m,) N when that delay is 0)."""
         self._event(inp.t, "detected", int(np.argmax(dtau)), dtau_max=float(np.max(dtau)),
                     during=SafetyState.MONITORING)
         self.state, self.t_detected = SafetyState.IDENTIFYING, inp.t
         self.action = replace(self.action, time_scale=0.0 if self.cfg.pause else 1.0)
         if self.cfg.identify_delay <= 0.0:
-            self._start(inp, self.window[len(self.window) - self.window_rows:].mean(axis=0))
+            self._start(inp, mean)
 
     def _start(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         t, cfg = inp.t, self.cfg

@@ -242,8 +242,8 @@ def test_a_drive_that_refuses_an_object_stops_the_start_up_in_one_line(tmp_path,
 
     full = su.drive_dictionary
 
-    def without_mode():
-        od = full()
+    def without_mode(objects):
+        od = full(objects)
         del od[0x6060]
         return od
 
@@ -259,8 +259,8 @@ def test_a_drive_left_unconfigured_never_enables_and_is_a_fault(tmp_path, monkey
     supervisor faults 0.2 s after the start naming it, and no torque reaches its drum."""
     real = c4.Cia402PlantEndpoint.apply_startup
 
-    def cable_4_unconfigured(self, held, nmt, expected):
-        real(self, held, nmt, expected)
+    def cable_4_unconfigured(self, outcome):
+        real(self, outcome)
         self.configured[3] = False
 
     monkeypatch.setattr(c4.Cia402PlantEndpoint, "apply_startup", cable_4_unconfigured)
@@ -268,3 +268,38 @@ def test_a_drive_left_unconfigured_never_enables_and_is_a_fault(tmp_path, monkey
     (ev,) = [e for e in result.summary["events"] if e["kind"] == "fault"]
     assert "drive node 2 on can1 (cable 4) not in Operation enabled 200 ms after the start" in ev["reason"]
     assert 0.2 <= ev["t"] <= 0.21 and result.summary["supervisor_mode"] == "fault"
+
+
+def test_the_interpolation_period_by_hand():
+    """0x60C2 holds the cycle as n x 10^k s, n a byte: 1 kHz is 1 x 10^-3, 800 Hz 125 x 10^-5, 250 Hz 4 x 10^-3; a
+    cycle of 257 us fits no byte at any power."""
+    from hil.drivers.cia402_startup import interpolation_period
+
+    assert interpolation_period(1000) == (1, -3) and interpolation_period(1250) == (125, -5)
+    assert interpolation_period(4000) == (4, -3) and interpolation_period(250) == (25, -5)
+    with pytest.raises(ValueError, match="257 us"):
+        interpolation_period(257)
+
+
+def test_a_malformed_pdo_or_nmt_frame_is_counted_not_taken():
+    """A TPDO of 3 bytes at the supervisor, an NMT frame of 1 byte at a drive: each counted as bad_length, nothing
+    else changed."""
+    from hil.drivers.bus import open_buses
+    from hil.drivers.cia402 import Cia402PlantEndpoint, Cia402SupervisorEndpoint
+    from hil.run import layout_of
+
+    c = load_config(CIA402)
+    layout = layout_of(c)
+    sup_buses, plant_buses = open_buses(c.can.channels), open_buses(c.can.channels)
+    try:
+        sup = Cia402SupervisorEndpoint(layout, sup_buses, c.drives)
+        drives = Cia402PlantEndpoint(layout, plant_buses, c.drives)
+        plant_buses["can0"].send(can.Message(arbitration_id=c4.TPDO1 + 1, data=b"\x27\x00\x01", is_extended_id=False))
+        sup_buses["can0"].send(can.Message(arbitration_id=c4.NMT_ID, data=b"\x80", is_extended_id=False))
+        sup.read(0.0)
+        drives.read(0.0)
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()
+    assert sup.counters.bad_length == 1 and sup.statusword[0] == 0
+    assert drives.counters.bad_length == 1 and all(drives.operational)

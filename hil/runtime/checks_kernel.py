@@ -24,18 +24,21 @@ def any_nan(a, b):
 
 
 @njit(cache=True)
-def oldest(a, b):
-    """The largest value of a and b together (1-D, not empty), NaN if either holds one (as ndarray.max)."""
+def largest(a):
+    """The largest value of a (1-D, not empty), NaN if it holds one (as ndarray.max)."""
     top = a[0]
     for x in a:
         if x != x:
             return x
         top = max(top, x)
-    for x in b:
-        if x != x:
-            return x
-        top = max(top, x)
     return top
+
+
+@njit(cache=True)
+def oldest(a, b):
+    """The largest value of a and b together (1-D, not empty), NaN if either holds one (as ndarray.max)."""
+    top_a, top_b = largest(a), largest(b)
+    return top_a if top_a != top_a else (top_b if top_b != top_b else max(top_a, top_b))
 
 
 @njit(cache=True)
@@ -78,12 +81,6 @@ def safety_geometry_into(anchors, position, l_ref, drum_radius, q, lever, l_u):
         for k in range(3):
             lever[i, k] = anchors[i, k] - position[k]
         l_u[i] = l_ref[i] - drum_radius[i] * q[i]
-
-
-@njit(cache=True)
-def largest(a):
-    """The largest value of a (1-D, not empty), NaN if it holds one (as ndarray.max)."""
-    return oldest(a, a[:1])
 
 
 @njit(cache=True)

@@ -42,8 +42,9 @@ class RecordingFiles:
 
 
 class Compactor:
-    """`rerun rrd optimize` on each closed recording file, in a process of its own (started at once, waited for at
-    the end): the file is replaced by its compacted copy when that succeeds, kept as it is otherwise."""
+    """`rerun rrd optimize` on each closed recording file, in a process of its own (started at once, put in place at
+    the next rotation or at the end): the file is replaced by its compacted copy when that succeeds, kept as it is
+    otherwise."""
 
     def __init__(self) -> None:
         self.running: list[tuple[Path, Path, subprocess.Popen]] = []
@@ -61,6 +62,16 @@ class Compactor:
             return
         self.running.append((path, tmp, proc))
 
+    def reap(self) -> None:
+        """Put in place the compactions that are over (at each rotation: a long run's files do not wait for its
+        end, nor its finished compactions stay as processes)."""
+        running, self.running = self.running, []
+        for path, tmp, proc in running:
+            if proc.poll() is None:
+                self.running.append((path, tmp, proc))
+            else:
+                self._settle(path, tmp, proc, proc.communicate()[1])
+
     def finish(self, timeout: float) -> None:
         """Wait for every compaction (at most timeout s in all) and put the copies in place."""
         deadline = time.monotonic() + timeout
@@ -71,16 +82,21 @@ class Compactor:
                 proc.kill()
                 proc.communicate()
                 err = b"timed out"
-            if proc.returncode == 0 and tmp.exists() and path.exists():
-                os.replace(tmp, path)
-                self.done += 1
-            else:
-                tmp.unlink(missing_ok=True)
-                if path.exists():
-                    self.failed += 1
-                    line = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
-                    print(f"telemetry: {path.name} not optimized (kept as written): {line[0]}", file=sys.stderr)
+            self._settle(path, tmp, proc, err)
         self.running = []
+
+    def _settle(self, path: Path, tmp: Path, proc: subprocess.Popen, err: bytes | None) -> None:
+        """The compacted copy in place of the file if the compaction succeeded (and the file was not deleted by the
+        rotation meanwhile); otherwise the file kept as written, said in one line and counted."""
+        if proc.returncode == 0 and tmp.exists() and path.exists():
+            os.replace(tmp, path)
+            self.done += 1
+            return
+        tmp.unlink(missing_ok=True)
+        if path.exists():
+            self.failed += 1
+            line = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
+            print(f"telemetry: {path.name} not optimized (kept as written): {line[0]}", file=sys.stderr)
 
 
 COMPACT_TIMEOUT_S = 90.0              # s for the compactions still running when the run ends (a 100 MB file: 4 s)
@@ -124,6 +140,7 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
             tel.stream.flush()
             tel.stream.disconnect()
             if compactor is not None:
+                compactor.reap()
                 compactor.start(files.current)
             tel.stream = open_stream(mode, Path(out_dir), name, server_url, files.next())
             tel.log_static()
