@@ -96,8 +96,13 @@ safety:
   probe_speed: 0.01           # assumption: m/s, the probe's wind-back (a felt hand: about 1 N of contact)
   probe_threshold: 2.0        # ours: N, windowed dtau over the lowered desired tension that is a hand; no hand
                               # reads up to 1.3 N (p90) while a release is wound back (docs/safety.md)
-  detect_in_recovery: false   # ours: a press on a cable outside a recovering collision detected at T_h; off: the
-                              # others' dtau reach 4.9-5.1 N in some recoveries, false alarms (decisions.md, 12)
+  detect_in_recovery: true    # ours: a press on a cable outside a recovering collision detected: its dtau T_h over
+                              # what the managed and slack cables make it carry (safety/others.py, decisions.md 12)
+  detect_in_management: true  # ours: the same outside a managed collision, once its ramp is over, not while probing
+  others_hold: 0.1            # ours: s over T_h before that is a press (no second hand: up to 4.3 N, docs/safety.md)
+  managing_excess: 7.5        # ours: N of excess that is a press while managing (T_h while recovering): with no
+                              # second hand it reached 6.1 N just after the ramp on presses-tuning (docs/safety.md)
+  slack_tension: 2.0          # ours: N, a cable under this carries no stiffness: taken as it is, like a managed one
   recovery_duration: 3.0      # assumption: s, tau_max, Gamma_c scale and release restored over this
   strategy: auto              # auto | 1 | 2 | none
   identifier: composite       # largest | gx | composite | wrench (docs/safety.md)

@@ -206,7 +206,11 @@ class Safety(Strict):
     end_probe: bool = True
     probe_speed: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.01       # m/s
     probe_threshold: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] = 2.0  # N over the desired
-    detect_in_recovery: bool = False     # off: at T_h it gave false alarms (docs/decisions.md, point 12)
+    detect_in_recovery: bool = True      # a press outside a recovering collision (docs/decisions.md, point 12)
+    detect_in_management: bool = True    # ... outside a managed one, once its ramp is over
+    others_hold: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.1        # s
+    managing_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] = 7.5  # N
+    slack_tension: Annotated[float, Field(ge=0, le=100.0, allow_inf_nan=False)] = 2.0    # N
     identify_window: PositiveFloat = 0.02
     identify_delay: NonNegFloat = 0.0
     pause: bool = True

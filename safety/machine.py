@@ -13,13 +13,17 @@ managing: the strategy's action on every managed cable; |f_eq| (eq. 17 without t
     makes a minor collision severe (with strategy `auto`, Strategy 2's release starts then). The end:
     |f_eq| < end_force held for end_hold, counted once the management ramp is over (point 10). With end_probe, a
     released cable hangs slack and tells nothing of a hand still on it: it is first wound back at probe_speed
-    (the probe), and the end is declared once every release is wound back, |f_eq| quiet, with no managed cable's
-    windowed dtau over probe_threshold; one over it is the hand (event `hand_felt`): paid out again, probed
-    end_hold later. |f_eq| over severe_force stops a probe (`probe_stopped`).
+    (the probe), and the end is declared once every release is wound back, |f_eq| quiet, with no released cable's
+    windowed dtau over probe_threshold (and over what it carried 0.5 s before, if taut then); one over it is
+    the hand (event `hand_felt`): paid out again, probed end_hold later. |f_eq| over severe_force stops a probe
+    (`probe_stopped`).
 recovering: back to nominal over recovery_duration (point 11); a recovering cable loaded T_h over both its
     desired tension and the tension it held when the end was declared sends them back to managing (a managed
-    cable's locked drum can hold it a few N over its lowered desired tension: that is not a hand). A collision
-    on another cable is seen once monitoring again (point 12).
+    cable's locked drum can hold it a few N over its lowered desired tension: that is not a hand).
+A second person (point 12): while recovering (detect_in_recovery), and while managing once the management's ramp is
+    over and no probe winds back (detect_in_management), a cable outside the collision whose windowed dtau exceeds
+    what the managed and slack cables make it carry (safety.others) by T_h (managing: managing_excess) for
+    others_hold is pressed: it joins the collision's managed cables and the whole collision is managed again.
 end_rule "paper", escalate False, release_ratchet False: the paper as printed (config/craft-paper-literal.yaml):
     eq. (17) alone from the strategy's start, classification once, one eq. (19) release.
 Every transition is a time-stamped event (cables 1..m in events); the action computed at tick k is
@@ -37,9 +41,13 @@ from .action import Action
 from .classification import equivalent_force, severity
 from .identification import IDENTIFIERS, composite_ranking, identify, twins
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
+from .others import expected_errors, outside_pinv
 from .signals_kernel import signals_into
 
 PROBED_M = 5e-4     # m: a release wound back to within this is wound back (the probe is over)
+PROBE_SAMPLE_S = 0.05     # s between the probe's kept samples
+PROBE_LOOKBACK_S = 0.5    # s: a hand felt is a rise of probe_threshold within this (5 mm of wind-back at 10 mm/s)
+QUIET_EVERY = 250   # ticks between the kept quiet dtau (the model's own error, before a detection)
 
 
 class SafetyState(StrEnum):
@@ -82,7 +90,11 @@ class SafetyConfig:
     end_probe: bool = True               # a released cable wound back slowly before the end is declared
     probe_speed: float = 0.01            # m/s
     probe_threshold: float = 2.0         # N of windowed dtau over the desired tension: the hand felt
-    detect_in_recovery: bool = False     # a press on a cable outside a recovering collision detected (point 12)
+    detect_in_recovery: bool = True      # a press on a cable outside a recovering collision detected (point 12)
+    detect_in_management: bool = True    # ... and outside a managed one, once its ramp is over, not while probing
+    others_hold: float = 0.1             # s over T_h beyond what the others should carry (safety.others)
+    managing_excess: float = 7.5         # N: the excess that is a press while managing (T_h while recovering)
+    slack_tension: float = 2.0           # N: a cable under this carries no stiffness (a source, safety.others)
 
     @classmethod
     def from_config(cls, s) -> SafetyConfig:
@@ -106,6 +118,7 @@ class SafetyInputs:
     tension_floor: dict[int, float] = field(default_factory=dict)   # {cable: N} lowered bounds the pose lifted
     least_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} the least the pose allows the
     #                                                                 lowered cables
+    drum_error: np.ndarray | None = None     # (m,) m: each drum's unstretched length over the controller's (None: 0)
 
 
 @dataclass
@@ -129,8 +142,14 @@ class Collision:
     t_strategy: float
     quiet_since: float | None = None
     probing_since: float | None = None   # the probe winding the releases back (end_probe), since when
+    # The probed cables' windowed dtau (N, (m,)) every PROBE_SAMPLE_S since the probe began, newest last: a hand is a
+    # rise within PROBE_LOOKBACK_S, not the slow one of a cable the pose needs taking the platform's weight back.
+    probe_past: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    probed: tuple[int, ...] = ()
+    probe_scale: dict[int, float] = field(default_factory=dict)   # {cable: its release over the largest} at the start
     floor_reported: bool = False
     end_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} windowed, when the end was declared
+    model_error: np.ndarray = field(default_factory=lambda: np.zeros(6))   # W dtau before the detection (N, N m)
     cables: tuple[int, ...] = field(init=False)
 
     @property
@@ -170,6 +189,15 @@ class CollisionSupervisor:
         self.action = Action.nominal(tau_max)
         self._mask_cables: tuple[int, ...] = ()
         self._mask = np.zeros(len(tau_min), np.bool_)
+        # The model's own error before a detection: the window's mean dtau kept every QUIET_EVERY ticks while
+        # monitoring, the older of the last two used (0.25 to 0.5 s before the detection, before the press rose).
+        self._before = np.zeros((2, len(tau_min)))
+        self._before_ticks = 0
+        self._over = np.zeros(len(tau_min), np.int64)       # ticks each outside cable has been over (others_hold)
+        self._hold_ticks = max(1, round(cfg.others_hold * rate_hz))
+        self._pinv_key: tuple | None = None
+        self._pinv = np.zeros((6, 6))
+        self.residual = np.full(len(tau_min), np.nan)       # the last tick's outside excess (N), NaN when not watched
 
     # -- events -----------------------------------------------------------------------
 
@@ -192,19 +220,26 @@ class CollisionSupervisor:
                                   c is not None and self.cfg.end_rule != "paper", self.cfg.threshold, dtau, g, mean)
         sig = self.signals
         sig.dtau, sig.g, sig.f_eq = dtau, g, f_eq
-        if self.state == SafetyState.MONITORING and over:
-            self._detected(inp, dtau, mean)
+        if self.state == SafetyState.MONITORING:
+            if over:
+                self._detected(inp, dtau, mean)
+            else:
+                self._keep_quiet(mean)
         elif self.state == SafetyState.IDENTIFYING and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
             self._start(inp, mean)
         elif self.state == SafetyState.MANAGING:
-            self._manage(inp, mean)
+            pressed = self._pressed_elsewhere(inp, mean, self._watching_in_management(inp.t))
+            if pressed:
+                self._join(inp, mean, pressed, "another cable's management")
+            else:
+                self._manage(inp, mean)
         elif self.state == SafetyState.RECOVERING:
             again = [i for i in c.cables if inp.tau_m[i] - max(inp.tau_d[i], c.end_tension[i]) > self.cfg.threshold]
-            elsewhere = self._pressed_elsewhere(inp, dtau) if self.cfg.detect_in_recovery and not again else []
+            pressed = self._pressed_elsewhere(inp, mean, self.cfg.detect_in_recovery and not again)
             if again:
                 self._resume(inp, mean, again[0])
-            elif elsewhere:
-                self._join(inp, mean, dtau, elsewhere)
+            elif pressed:
+                self._join(inp, mean, pressed, "another cable's recovery")
             else:
                 self._recover(inp)
         sig.state = self.state
@@ -248,7 +283,7 @@ class CollisionSupervisor:
         strategy = cfg.strategy if cfg.strategy != "auto" else ("2" if sev == "severe" else "1")
         # v_col: the desired tension at detection, or the bound as it stands if lower (recovery).
         managed = [Managed(i, float(min(inp.tau_d[i], self._cable_action(i).tau_max))) for i in cables]
-        self.collision = Collision(managed, sev, strategy, t)
+        self.collision = Collision(managed, sev, strategy, t, model_error=inp.w @ self._before[0])
         if strategy == "2":
             for m in managed:
                 self._begin_release(inp, m)
@@ -284,38 +319,77 @@ class CollisionSupervisor:
         self._event(inp.t, "classified", cable, severity=sev, f_eq=f_eq)
         return sev
 
-    def _pressed_elsewhere(self, inp: SafetyInputs, dtau: np.ndarray) -> list[int]:
-        """While recovering: the cables outside the collision whose dtau passes T_h; none while a recovering cable
-        is short of its desired tension by T_h (a slack released cable being wound back: the others carry its
-        shortfall, as end_force counts it back)."""
-        c, th = self.collision, self.cfg.threshold
-        if any(inp.tau_d[i] - inp.tau_m[i] > th for i in c.cables):
-            return []
-        return [i for i in range(len(dtau)) if i not in c.cables and dtau[i] > th]
+    def _keep_quiet(self, mean: np.ndarray) -> None:
+        """While monitoring: every QUIET_EVERY ticks the window's mean dtau (m,) N is kept, the last two of them."""
+        self._before_ticks += 1
+        if self._before_ticks >= QUIET_EVERY:
+            self._before_ticks = 0
+            self._before[0] = self._before[1]
+            self._before[1] = mean
 
-    def _join(self, inp: SafetyInputs, mean: np.ndarray, dtau: np.ndarray, raised: list[int]) -> None:
-        """A cable outside the recovering collision (`raised`: those over the threshold) is pressed: a detection of
-        its own. The configured identifier names the cable (the most raised of `raised` if it names a recovering
-        one); it joins the collision's managed cables, classified on its own, and the whole collision is managed
-        again, the recovering cables from their action as it stands."""
+    def _watching_in_management(self, t: float) -> bool:
+        """Whether a press outside the managed cables is looked for now: detect_in_management, the management's
+        ramp over (its release and the bounds' descent move the platform), no probe winding a release back."""
+        c, cfg = self.collision, self.cfg
+        return cfg.detect_in_management and t - c.t_strategy >= cfg.management_duration and c.probing_since is None
+
+    def _pressed_elsewhere(self, inp: SafetyInputs, mean: np.ndarray, watching: bool) -> list[int]:
+        """The cables outside the collision pressed this tick: windowed dtau (m,) N over what they should carry
+        (safety.others: the collision's cables and any cable under slack_tension taken as they are) by T_h while
+        recovering, by managing_excess while managing, for others_hold. Not watching: none, and the hold restarts."""
+        res = self.residual
+        if not watching:
+            self._over[:] = 0
+            res[:] = np.nan
+            return []
+        c, cfg = self.collision, self.cfg
+        sources = self._managed_mask(c) | (inp.tau_m < cfg.slack_tension)
+        stiffness = inp.stiffness / inp.l_u
+        key = (sources.tobytes(), inp.w.tobytes())
+        if key != self._pinv_key:
+            self._pinv, self._pinv_key = outside_pinv(inp.w, stiffness, sources), key
+        drum = inp.drum_error if inp.drum_error is not None else np.zeros_like(mean)
+        np.subtract(mean, expected_errors(inp.w, stiffness, mean, sources, c.model_error, drum, self._pinv), out=res)
+        limit = cfg.threshold if self.state == SafetyState.RECOVERING else cfg.managing_excess
+        over = np.nan_to_num(res, nan=-np.inf) > limit
+        self._over[:] = np.where(over, self._over + 1, 0)
+        return [int(i) for i in np.flatnonzero(self._over >= self._hold_ticks)]
+
+    def _join(self, inp: SafetyInputs, mean: np.ndarray, raised: list[int], during: str) -> None:
+        """Cables outside the collision (`raised`: those pressed, _pressed_elsewhere) are pressed: a detection of
+        its own, `during` the collision's management or recovery. The cable most over what it should carry is
+        named (the identifiers' picks on the whole dtau reported beside it: the managed cables' errors are not a
+        press's); it joins the collision's managed cables, classified on its own, and the whole collision is
+        managed again, its cables from their action as it stands."""
         c, cfg, t = self.collision, self.cfg, inp.t
-        top = max(raised, key=lambda i: dtau[i])
-        self._event(t, "detected", top, dtau_max=float(dtau[top]), during="another cable's recovery")
+        res = np.nan_to_num(self.residual, nan=-np.inf)
+        cable = max(raised, key=lambda i: res[i])
+        excess = float(res[cable])
+        self._event(t, "detected", cable, dtau_max=float(mean[cable]), excess=excess, during=during)
         picks = self._picks(inp, mean)
-        cable, margin = picks[cfg.identifier]
-        if cable in c.cables:
-            cable, margin = top, 0.0
-        self._identified(inp, mean, picks, cable, margin,
-                         detail="a cable outside the recovering collision: it joins the managed cables")
-        sev = self._classified(inp, mean, cable, [cable])
-        joined = Managed(cable, 0.0)                     # its v_col: set by _manage_again, as the others'
-        c.managed.append(joined)
+        self._event(t, "identified", cable, identifier="excess", margin=excess - cfg.threshold,
+                    all={name: k + 1 for name, (k, _) in picks.items()},
+                    detail="a cable outside the collision carries more than the managed cables make it: it joins "
+                           "the managed cables")
+        cables = [cable]
+        partner = pair_partner(res, inp.w, cable, cfg.both_within)
+        if partner is not None and partner not in c.cables:
+            cables.append(partner)
+            self._event(t, "managing_both", cable, cables=[cable + 1, partner + 1],
+                        ratio=float(max(res[cable], res[partner]) / min(res[cable], res[partner])),
+                        detail=f"the two largest excesses are twins within {cfg.both_within:g} times: which one is "
+                               "touched is not told apart, both join")
+        sev = self._classified(inp, mean, cable, [*c.cables, *cables])
+        joined = [Managed(i, 0.0) for i in cables]       # their v_col: set by _manage_again, as the others'
+        c.managed.extend(joined)
         c.cables = tuple(m.cable for m in c.managed)
+        self._over[:] = 0
         if sev == "severe" and cfg.strategy == "auto":
             c.strategy, c.severity = "2", "severe"
         self._manage_again(inp, mean)
         if c.strategy == "2":
-            self._begin_release(inp, joined)
+            for m in joined:
+                self._begin_release(inp, m)
 
     def _manage_again(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         """Back to managing the collision's cables from the action as it stands (after a detection in recovery)."""
@@ -340,7 +414,8 @@ class CollisionSupervisor:
 
     def _follow_release(self, inp: SafetyInputs, mean: np.ndarray, m: Managed) -> tuple[float, float]:
         """Strategy 2's drum offset and rate on one managed cable: toward -l_c / r_d (see management.next_release,
-        on the windowed tension), no faster than release_speed; while probing, toward 0 at probe_speed."""
+        on the windowed tension), no faster than release_speed; while probing, toward 0 at probe_speed times its
+        release over the longest (all wound back together)."""
         cfg = self.cfg
         i = m.cable
         r_d = float(inp.drum_radius[i])
@@ -353,9 +428,12 @@ class CollisionSupervisor:
                                        cfg.release_alpha, float(inp.l_u[i]), float(inp.stiffness[i]), cfg.release_max)
         if m.release_m > before:
             self._event(inp.t, "release_extended", i, length_m=m.release_m, tau_m=tau_c)
-        probing = self.collision.probing_since is not None
+        c = self.collision
+        probing = c.probing_since is not None
         target = 0.0 if probing else -m.release_m / r_d
-        speed = (cfg.probe_speed if probing else cfg.release_speed) / r_d
+        # probing: every release wound back in proportion, the longest at probe_speed, so that all are wound back
+        # together (one wound back while another still hangs out would take the platform's weight alone)
+        speed = (cfg.probe_speed * c.probe_scale.get(i, 1.0) if probing else cfg.release_speed) / r_d
         step = float(np.clip(target - m.offset, -speed * self.dt, speed * self.dt))
         m.offset += step
         return m.offset, step / self.dt
@@ -402,18 +480,28 @@ class CollisionSupervisor:
         released = self._released(inp)
         if self.cfg.end_probe and released:
             c.probing_since = t
+            c.probe_past, c.probed = [(t, mean.copy())], tuple(m.cable for m in released)
+            lengths = {m.cable: -m.offset * float(inp.drum_radius[m.cable]) for m in released}
+            c.probe_scale = {i: v / max(lengths.values()) for i, v in lengths.items()}
             self._event(t, "probe_started", c.cable, cables=[m.cable + 1 for m in released],
                         released_m=[round(float(-m.offset * float(inp.drum_radius[m.cable])), 4) for m in released])
         else:
             self._end(inp, mean)
 
     def _probe(self, inp: SafetyInputs, mean: np.ndarray, quiet: bool) -> None:
-        """One tick of the probe (the releases wound back at probe_speed by _follow_release): a managed cable loaded
-        probe_threshold over its desired tension is the hand, paid out again and probed end_hold later; every
+        """One tick of the probe (the releases wound back at probe_speed by _follow_release): a released cable loaded
+        probe_threshold over its desired tension, and over what it carried PROBE_LOOKBACK_S before if it was taut
+        then (a cable the pose needs takes the platform's weight back slowly as it is wound: 2 N over 23 mm; a hand
+        makes it taut at once), is the hand, paid out again and probed end_hold later; every
         release wound back with |f_eq| quiet is the end (the probe's own transient may lift |f_eq| a while: it
         stops the probe only over severe_force)."""
         c, cfg, t = self.collision, self.cfg, inp.t
-        felt = [m.cable for m in c.managed if mean[m.cable] > cfg.probe_threshold]
+        if t - c.probe_past[-1][0] >= PROBE_SAMPLE_S - 1e-9:
+            c.probe_past.append((t, mean.copy()))
+            while len(c.probe_past) > 1 and t - c.probe_past[1][0] >= PROBE_LOOKBACK_S - 1e-9:
+                c.probe_past.pop(0)
+        past = c.probe_past[0][1]
+        felt = [i for i in c.probed if mean[i] > cfg.probe_threshold + max(0.0, float(past[i]))]
         if felt:
             i = max(felt, key=lambda k: mean[k])
             self._event(t, "hand_felt", i, dtau=float(mean[i]),

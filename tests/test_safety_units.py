@@ -161,14 +161,25 @@ def test_equivalent_force_and_severity(robot):
     assert severity(10.5, 10.0) == "severe" and severity(9.9, 10.0) == "minor"
 
 
-def slack_dtau(u, c, tau_d_c):
-    """Cable c slack (tension 0, dtau_c = -tau_d_c), the platform held by the others: statics
-    give U_{-c} dtau_{-c} = u_c tau_d_c (min norm)."""
-    others = [i for i in range(8) if i != c]
-    sol, *_ = np.linalg.lstsq(u[others].T, u[c] * tau_d_c, rcond=None)
-    dtau = np.zeros(8)
-    dtau[others], dtau[c] = sol, -tau_d_c
+def settled(w, stiffness, c, dtau_c):
+    """dtau (m,) N of a rig whose cable c carries dtau_c more than desired and whose other cables, drums held, settle
+    by their stiffness (N/m): the platform moves by the dx that balances it, W_o K_o W_o^T dx = -w_c dtau_c, and
+    the others change by K_o W_o^T dx (platform statics and Hooke, solved whole)."""
+    others = [i for i in range(w.shape[1]) if i != c]
+    wo, ko = w[:, others], stiffness[others]
+    dx = np.linalg.solve((wo * ko) @ wo.T, -w[:, c] * dtau_c)
+    dtau = np.zeros(w.shape[1])
+    dtau[others], dtau[c] = ko * (wo.T @ dx), dtau_c
     return dtau
+
+
+RIG_LENGTH = 5.0     # m: the unstretched length the synthetic rigs below give every cable (their stiffness ES / 5 m)
+
+
+def slack_dtau(geo, robot, c, tau_d_c):
+    """Cable c slack (tension 0, dtau_c = -tau_d_c), the platform held by the others (settled): its statics give
+    U_{-c} dtau_{-c} = u_c tau_d_c."""
+    return settled(geo.w, robot.stiffness / RIG_LENGTH, c, -tau_d_c)
 
 
 @pytest.mark.parametrize("c", [0, 3, 7])
@@ -178,7 +189,7 @@ def test_end_force_counts_a_released_cable_s_shortfall_back(robot, c):
     both are eq. (17)."""
     rng = np.random.default_rng(20 + c)
     geo, _ = pose_geometry(robot, c)
-    slack = slack_dtau(geo.u, c, 8.5)
+    slack = slack_dtau(geo, robot, c, 8.5)
     assert np.linalg.norm(equivalent_force(geo.u, slack, c)) == pytest.approx(8.5, rel=1e-9)
     assert np.linalg.norm(end_force(geo.u, slack, c)) < 1e-9
     loaded = consistent_dtau(geo.u, c, bent(geo.u[c], rng, 15), 12.0)
@@ -270,8 +281,8 @@ def test_the_state_machine_sequence(robot):
 def test_a_press_on_another_cable_while_one_recovers_is_detected_and_joins_the_managed_cables(robot):
     """Cable 6 pressed from 1 s to 3 s (end detected about 7.1 s, recovering until about 10.1 s), then cable 3 (not
     its twin) pressed from 8 s to 9.5 s, during that recovery: detected on the first tick, identified 3, and both
-    cables managed again until one end and one recovery (`detect_in_recovery`, off by default: without it, nothing
-    outside the recovering cables is looked at, and a real-time run detected such a press 3 s late)."""
+    cables managed again until one end and one recovery (`detect_in_recovery`: without it, nothing outside the
+    recovering cables is looked at, and a real-time run detected such a press 3 s late)."""
     rng = np.random.default_rng(4)
     geo, p = pose_geometry(robot, 4)
     lever = geo.anchors - p
@@ -285,9 +296,9 @@ def test_a_press_on_another_cable_while_one_recovers_is_detected_and_joins_the_m
     assert kinds[:end1 + 1] == ["detected", "identified", "classified", "strategy_started", "end_detected"]
     det2 = sup.events[end1 + 1]
     assert det2["kind"] == "detected" and det2["during"] == "another cable's recovery"
-    assert det2["t"] == pytest.approx(8.0)
+    assert 8.0 < det2["t"] <= 8.0 + 0.1 + 0.02 + 1e-3      # others_hold after the 20 ms window has risen
     ident = sup.events[end1 + 2]
-    assert ident["kind"] == "identified" and ident["cable"] == 3 and ident["identifier"] == "composite"
+    assert ident["kind"] == "identified" and ident["cable"] == 3 and ident["identifier"] == "excess"
     started = [e["cable"] for e in sup.events[end1 + 1:] if e["kind"] == "strategy_started"]
     assert sorted(started) == [3, 6]
     assert kinds[-2:] == ["end_detected", "recovered"] and kinds.count("recovered") == 1
@@ -322,15 +333,16 @@ def test_strategy_2_releases_only_above_the_desired_tension_and_ends_on_a_slack_
     geo, p = pose_geometry(robot, 4)
     lever = geo.anchors - p
     pressed = consistent_dtau(geo.u, c, bent(geo.u[c], rng, 10), 15.0)
-    under = slack_dtau(geo.u, c, 8.0)
-    slack = slack_dtau(geo.u, c, 20.0)
+    under = slack_dtau(geo, robot, c, 8.0)
+    slack = slack_dtau(geo, robot, c, 20.0)
     sup = CollisionSupervisor(machine_config(strategy="2", identify_delay=0.0, end_probe=False), robot.tau_min,
                               robot.tau_max, 1000.0)
     drive(sup, robot, geo, lever,
           lambda t: np.zeros(8) if t < 0.1 else pressed if t < 2.0 else under if t < 3.0 else slack, 9500)
     ev = {e["kind"]: e for e in reversed(sup.events)}       # the first of each kind
     assert ev["identified"]["cable"] == c + 1 and ev["strategy_started"]["strategy"] == "2"
-    extended = [e["t"] for e in sup.events if e["kind"] == "release_extended"]
+    # (the rig keeps the cable slack for ever: once recovered, the others' 20-25 N over their desired are a press)
+    extended = [e["t"] for e in sup.events if e["kind"] == "release_extended" and e["t"] < ev["end_detected"]["t"]]
     assert extended and max(extended) < 2.0 + 0.03          # none once the cable is under its desired + T_h
     assert np.linalg.norm(equivalent_force(geo.u, slack, c)) > 19.0
     assert ev["end_detected"]["t"] == pytest.approx(ev["strategy_started"]["t"] + 6.0, abs=2e-3)
@@ -357,8 +369,8 @@ def released_extensions(robot, least, **config):
     tau_d = np.full(8, 20.0)
     for k in range(3000):
         t = k * 1e-3
-        dtau = (np.zeros(8) if t < 0.1 else pressed if t < 0.5 else slack_dtau(geo.u, c, 4.0) if t < 2.0
-                else slack_dtau(geo.u, c, 8.0))
+        dtau = (np.zeros(8) if t < 0.1 else pressed if t < 0.5 else slack_dtau(geo, robot, c, 4.0) if t < 2.0
+                else slack_dtau(geo, robot, c, 8.0))
         sup.step(SafetyInputs(t, tau_d + dtau, tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
                               robot.drum_radius, {}, least))
     assert [e["strategy"] for e in sup.events if e["kind"] == "strategy_started"] == ["2"]
@@ -498,10 +510,10 @@ def recovery_run(robot, again: float) -> list[dict]:
         if 1.0 <= t < 3.0:
             tau_m += hit
         elif t >= 3.0:
-            tau_m[5] += max(5.0 - desired[5], 0.0)
+            tau_m += settled(geo.w, robot.stiffness / RIG_LENGTH, 5, max(5.0 - desired[5], 0.0))
         t_end = t_end or next((e["t"] for e in sup.events if e["kind"] == "end_detected"), None)
         if t_end is not None and t >= t_end + 0.5:
-            tau_m[5] += again
+            tau_m += settled(geo.w, robot.stiffness / RIG_LENGTH, 5, again)
         sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
                               robot.drum_radius))
     return sup.events
@@ -543,10 +555,13 @@ def test_the_paper_literal_switches(robot):
     assert end == pytest.approx(4.0, abs=0.05)                         # quiet from 3 s, held 1 s
 
 
-def probe_run(robot, leaves: float, **config) -> tuple[list[dict], list[tuple[float, float, float]]]:
+def probe_run(robot, leaves: float, needed: bool = False,
+              **config) -> tuple[list[dict], list[tuple[float, float, float]]]:
     """Strategy 2 on cable 6 against a toy of its physics: the cable carries its desired tension plus
     K_PROBE N/m of every metre of it the hand's bend takes up past its release (a 12 mm bend: 36 N at no release),
     none below 0; the other cables balance its load (eq. 13); noise 0.3 N. The hand is on from 1 s to `leaves`.
+    Without the hand the cable hangs slack once released, or (`needed`: a pose that needs it) stays taut, 2.5 N over
+    its desired tension and 90 N/m more of every metre wound back (the platform's weight taken back, slowly).
     The events, and (t, released m, the load the hand made) at every tick the hand was on."""
     c, bend = 5, 0.012
     rng = np.random.default_rng(11)
@@ -557,6 +572,7 @@ def probe_run(robot, leaves: float, **config) -> tuple[list[dict], list[tuple[fl
                               robot.tau_max, 1000.0)
     base = np.full(8, 20.0)
     touched = []
+    max_release = [0.0]
     for k in range(int((leaves + 12.0) * 1000)):
         t = k * 1e-3
         desired = base.copy()
@@ -567,8 +583,12 @@ def probe_run(robot, leaves: float, **config) -> tuple[list[dict], list[tuple[fl
             cable = max(desired[c] + K_PROBE * (bend - released), 0.0)
             tau_m += pull * (cable - desired[c])
             touched.append((t, released, max(cable - desired[c], 0.0)))
+        elif needed and t >= leaves:
+            wound = max(0.0, start_release - released) if (start_release := max_release[0]) else 0.0
+            tau_m += pull * (2.5 + 90.0 * wound)
         else:
             tau_m[c] = max(desired[c] - K_PROBE * released, 0.0)
+        max_release[0] = max(max_release[0], released)
         tau_m += rng.normal(0.0, 0.3, 8)
         sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
                               robot.drum_radius))
@@ -612,3 +632,136 @@ def test_without_a_hand_the_probe_winds_the_release_back_and_the_end_follows(rob
     assert "hand_felt" not in [e["kind"] for e in events]
     assert end["t"] - start["t"] == pytest.approx(start["released_m"][0] / 0.01, abs=0.1)
     assert end["probed"] is True and "recovered" in [e["kind"] for e in events]
+
+
+def test_a_released_cable_the_pose_needs_takes_the_weight_back_slowly_and_is_no_hand(robot):
+    """Released at a pose that needs it, the cable stays taut over its desired tension (2.5 N) and takes the
+    platform's weight back as it is wound (90 N/m, 2 N over its 20-odd mm): over probe_threshold from the start, and
+    rising, but never by 2 N within 0.5 s. No hand is felt and the end follows the wind-back; a hand on it, as
+    above, is still felt."""
+    events, _ = probe_run(robot, 2.0, needed=True)
+    assert "probe_started" in [e["kind"] for e in events] and "hand_felt" not in [e["kind"] for e in events]
+    assert next(e for e in events if e["kind"] == "end_detected")["probed"] is True
+    events, _ = probe_run(robot, 15.0, needed=True)
+    assert "hand_felt" in [e["kind"] for e in events]
+    assert next(e for e in events if e["kind"] == "end_detected")["t"] > 15.0
+
+
+# -- a second person: the others' expected errors (safety.others) ------------------------------------------------
+
+
+def _energy_minimum(w, k, sources, dtau_sources, drum_error, e):
+    """The same rig solved independently: the platform displacement dx minimising the taut cables' elastic energy
+    sum k_i (w_i . dx + drum_error_i)^2 / 2 less the work of the sources' and the model error's wrench, by scipy;
+    the taut cables' tension errors at that dx (Hooke: -k (w_i . dx + drum_error_i))."""
+    from scipy.optimize import minimize
+
+    o = ~sources
+    load = w[:, sources] @ dtau_sources - e
+
+    def energy(dx):
+        stretch = w[:, o].T @ dx + drum_error[o]
+        return 0.5 * float(np.sum(k[o] * stretch**2)) - float(load @ dx)
+
+    dx = minimize(energy, np.zeros(6), method="BFGS", options={"gtol": 1e-10}).x
+    out = np.full(len(k), np.nan)
+    out[o] = -k[o] * (w[:, o].T @ dx + drum_error[o])
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 3, 6])
+def test_the_others_expected_errors_are_the_rig_s_energy_minimum(robot, seed):
+    """safety.others.expected_errors against the platform's elastic energy minimised by scipy: one managed cable with
+    any tension error, a slack one, drum errors of a millimetre and a model error wrench."""
+    from safety.others import expected_errors
+
+    rng = np.random.default_rng(seed)
+    geo, _ = pose_geometry(robot, seed)
+    k = robot.stiffness / geo.length
+    sources = np.zeros(8, bool)
+    sources[[seed % 8, (seed + 3) % 8]] = True
+    dtau = np.zeros(8)
+    dtau[sources] = rng.uniform(-20, 10, 2)
+    drum = rng.normal(0, 1e-3, 8)
+    e = rng.normal(0, 2, 6)
+    got = expected_errors(geo.w, k, dtau, sources, e, drum)
+    want = _energy_minimum(geo.w, k, sources, dtau[sources], drum, e)
+    assert np.all(np.isnan(got[sources]))
+    np.testing.assert_allclose(got[~sources], want[~sources], atol=1e-3 * np.abs(want[~sources]).max())
+    balance = geo.w[:, ~sources] @ got[~sources] + geo.w[:, sources] @ dtau[sources]
+    np.testing.assert_allclose(balance, e, atol=1e-6 * np.abs(e).max() + 1e-9)     # the platform balanced
+
+
+def test_a_press_on_an_outside_cable_shows_over_the_expected_errors_and_a_release_does_not(robot):
+    """With cable 1 paid out 20 mm, the rig solved whole by the press response: the others carry what expected_errors
+    predicts from cable 1's tension. A 15 mm press on cable 4 on top leaves cable 4 and its twin 8 over it, alike, by
+    more than anyone else.
+    CRAFT's null space is two patterns, one on the odd cables and one on the even: with odd cable 1 taken as it is,
+    what remains of it lies on the even cables, and a press on an odd one (3) is explained by cable 1's tension
+    (under 0.1 N of excess): these sensors cannot tell it then."""
+    from safety.others import expected_errors, press_response
+
+    geo, _ = pose_geometry(robot, 2)
+    k = robot.stiffness / geo.length
+    r = press_response(geo.w, k)
+    sources = np.zeros(8, bool)
+    sources[0] = True
+
+    def excess(path: np.ndarray) -> np.ndarray:
+        dtau = r @ path
+        return dtau - expected_errors(geo.w, k, dtau, sources, np.zeros(6), np.zeros(8))
+
+    release = np.zeros(8)
+    release[0] = -0.02
+    assert np.nanmax(np.abs(excess(release))) < 1e-6
+    even, odd = release.copy(), release.copy()
+    even[3], odd[2] = 0.015, 0.015
+    top = np.argsort(np.nan_to_num(excess(even), nan=-np.inf))[::-1][:2]
+    assert sorted(top) == [3, 7] and excess(even)[3] > 5.0 and abs(excess(even)[7] / excess(even)[3] - 1) < 0.1
+    assert np.nanmax(np.abs(excess(odd))) < 0.1 and (r @ odd)[2] > 20.0
+
+
+def test_a_press_outside_a_managed_collision_joins_it_once_the_ramp_is_over(robot):
+    """Cable 6 pressed 1-3 s and managed; its locked drum holds it up to 4 N over its lowered bound, the others
+    settled (a physical rig). At 6.5 s (the ramp over at 6 s, the end not before 7 s) cable 3 is pressed: the
+    others carry what a press response gives. Detected within others_hold + the window, named 3, both managed. The
+    same press during the ramp (at 2.5 s) is not looked for then, and one without a hand raises nothing."""
+    from safety.others import press_response
+
+    rng = np.random.default_rng(9)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    k = robot.stiffness / RIG_LENGTH
+    r = press_response(geo.w, k)
+    hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
+    second = r[:, 2] * 0.01                      # 10 mm more path on cable 3
+
+    def run(t_second: float | None) -> list[dict]:
+        sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
+        tau_d = np.full(8, 20.0)
+        for j in range(12000):
+            t = j * 1e-3
+            desired = tau_d.copy()
+            desired[5] = min(20.0, float(sup.action.tau_max[5]))
+            tau_m = desired + rng.normal(0.0, 0.6, 8)
+            if 1.0 <= t < 3.0:
+                tau_m += hit
+            elif t >= 3.0 and sup.action.gamma_c_scale[5] == 0.0:      # the locked drum (Strategy 1) holds it
+                tau_m += settled(geo.w, k, 5, max(5.0 - desired[5], 0.0))
+            if t_second is not None and t_second <= t < t_second + 1.5:
+                tau_m += second
+            sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, RIG_LENGTH), robot.stiffness,
+                                  robot.drum_radius))
+        return sup.events
+
+    assert second[2] > 8.0
+    quiet = run(None)
+    assert [e["kind"] for e in quiet].count("detected") == 1 and quiet[-1]["kind"] == "recovered"
+    assert next(e["cable"] for e in quiet if e["kind"] == "identified") == 6
+    events = run(6.5)
+    joined = [e for e in events if e["kind"] == "detected" and e["during"] == "another cable's management"]
+    assert len(joined) == 1 and joined[0]["cable"] == 3 and 6.5 < joined[0]["t"] <= 6.5 + 0.1 + 0.02 + 1e-3
+    started = {e["cable"] for e in events if e["kind"] == "strategy_started"}
+    assert started == {3, 6}
+    early = run(2.5)
+    assert not [e for e in early if e["kind"] == "detected" and e["during"] == "another cable's management"]
