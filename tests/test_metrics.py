@@ -236,3 +236,21 @@ def test_recovery_figures_count_early_ends_recoveries_into_the_hand_redetections
     assert (m["recovered_into_hand"], m["redetected_in_recovery"]) == (2, 2)     # 0.1 N is under TOUCH_FORCE_N
     assert (m["probes"], m["hands_felt"], m["peak_contact_probing_n"]["max"]) == (2, 1, 0.6)
     assert m["peak_contact_recovering_n"]["max"] == 2.4
+
+
+def test_second_person_figures_count_the_hands_that_came_while_another_collision_was_handled():
+    """By hand: five collisions. Two arrived while monitoring (not counted); of the three that arrived while another
+    was handled (two managing, one recovering), two reached 5 N: one detected 0.3 s after reaching it (in time), one
+    1.2 s after (late); the third (3 N) was detected too."""
+    def press(state, force, after, detected=1.0):
+        c = col(3, 0.5, 5.0, detected, 3, None, "minor", "1", force, 1.0)
+        c.update(state_at_onset=state, detected_after_5n_s=after)
+        return c
+    runs = [{"duration_s": 60.0, "false_alarms": 0, "collisions": [
+        press("monitoring", 8.0, 0.0), press(None, 9.0, 0.1),
+        press("managing", 7.0, 0.3), press("managing", 3.0, None), press("recovering", 11.0, 1.2),
+    ]}]
+    m = metrics.second_person_metrics(runs)
+    assert (m["collisions"], m["while_managing"], m["while_recovering"]) == (3, 2, 1)
+    assert (m["detected"], m["reached_5n"], m["detected_in_time"]) == (3, 2, 1)
+    assert m["detected_after_5n_s"]["max"] == 1.2

@@ -187,11 +187,25 @@ def strategy_metrics(runs: Sequence[dict]) -> dict:
     return out
 
 
+def second_person_metrics(runs: Sequence[dict]) -> dict:
+    """The collisions whose hand arrived while another was handled (`state_at_onset` managing or recovering): how
+    many, of those reaching 5 N of contact how many detected, and within DETECT_WITHIN_S of reaching it."""
+    cols = [c for r in runs for c in r["collisions"] if c.get("state_at_onset") in ("managing", "recovering")]
+    pressed = [c for c in cols if (c["peak_contact_force_n"] or 0.0) >= PRESSED_FORCE_N]
+    return {"collisions": len(cols), "while_managing": sum(c["state_at_onset"] == "managing" for c in cols),
+            "while_recovering": sum(c["state_at_onset"] == "recovering" for c in cols),
+            "detected": sum(c["t_detected"] is not None for c in cols), "reached_5n": len(pressed),
+            "detected_in_time": sum(c.get("detected_after_5n_s") is not None
+                                    and c["detected_after_5n_s"] <= DETECT_WITHIN_S for c in pressed),
+            "detected_after_5n_s": stats(c.get("detected_after_5n_s") for c in pressed)}
+
+
 def aggregate(runs: Sequence[dict], identifiers: Sequence[str], truth_threshold: float = TRUE_SEVERE_CONTACT_N) -> dict:
     return {"runs": len(runs), "simulated_s": round(sum(r["duration_s"] for r in runs), 3),
             "detection": detection_metrics(runs),
             "identification": identification_metrics(runs, identifiers),
             "management": management_metrics(runs),
+            "second_person": second_person_metrics(runs),
             "severity": severity_metrics(runs, truth_threshold),
             "strategies": strategy_metrics(runs)}
 

@@ -254,6 +254,8 @@ class CollisionRecord:
     probes: int | None = None                 # probes of its released cables before the end (end_probe)
     hands_felt: int | None = None             # of them, those that felt the hand
     peak_contact_probing_n: float | None = None   # the most true contact force while a probe wound back
+    state_at_onset: str | None = None         # the pipeline's state when the hand arrived (managing, recovering:
+    #                                           another collision was being handled: a second person)
 
     def detected(self, events: list[dict], t_det: float, nxt: float, rec: Rows) -> None:
         """Fill in what the pipeline did between its detection at t_det and the next detection."""
@@ -261,9 +263,15 @@ class CollisionRecord:
         end = _first(events, "end_detected", t_det, nxt)
         until = _management_end(events, t_det, nxt)
         sev = [e["severity"] for e in events if e["kind"] in ("classified", "escalated") and t_det <= e["t"] <= until]
-        started = [e for e in events if e["kind"] == "strategy_started" and t_det <= e["t"] <= until]
+        # (not the next detection's own: a press that joins this collision during its management starts there)
+        started = [e for e in events if e["kind"] == "strategy_started" and t_det <= e["t"] <= until and e["t"] < nxt]
         strat = [e["strategy"] for e in started]
         self.cables_managed = sorted({e["cable"] for e in started}) or None
+        det = _first(events, "detected", t_det, t_det)
+        if det is not None and str(det.get("during", "")).startswith("another cable's"):
+            # a press that joined a collision being handled: its own cables, not those the collision already had
+            both = _first(events, "managing_both", t_det, t_det)
+            self.cables_managed = sorted(set(both["cables"]) if both else {det["cable"]})
         self.t_detected, self.detection_latency_s = _f(t_det), _f(t_det - self.t_onset)
         if ident:
             self.cable_identified, self.t_identified = ident["cable"], ident["t"]
@@ -275,6 +283,7 @@ class CollisionRecord:
         self.tracking_max_mm_managing = _managing_error_mm(rec, t_det, until)
 
 
+STATE_NAMES = {state.code: state.value for state in SafetyState}
 WINDOW_KEYS = ("contact_cable", "contact_force", "tension_true", "traj_t", "safety_state", "p_true", "p_des")
 CONTACT_TAIL_S = 2.0      # s: how long past its scheduled end a contact is looked for (the hand leaves on schedule)
 
@@ -313,6 +322,9 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
             record.detected(events, t_det, nxt, rows)
         else:
             rows = rec.window(c.start - 2 * period, hi, WINDOW_KEYS)
+        if rows.count:
+            k_on = min(int(np.searchsorted(rows["t"], c.start)), rows.count - 1)
+            record.state_at_onset = STATE_NAMES.get(int(rows["safety_state"][k_on]))
         # Its contact and what follows for 1 s, on the truth's time, up to the next collision.
         t_truth = rows["t"] + period
         contact = (t_truth >= c.start) & (t_truth <= t_end_true + 1.0) & (t_truth < until_next)

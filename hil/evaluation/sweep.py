@@ -361,6 +361,13 @@ def format_report(rep: dict) -> str:
               f"contact while recovering {_s(mg['peak_contact_recovering_n'], 'N')}",
               f"probes of released cables before the end {mg['probes']}, the hand felt {mg['hands_felt']}; "
               f"contact while probing {_s(mg['peak_contact_probing_n'], 'N')}"]
+    sp = a.get("second_person")
+    if sp and sp["collisions"]:
+        lines.append(f"a second person (a hand arriving while another collision was handled): {sp['collisions']} "
+                     f"({sp['while_managing']} while managing, {sp['while_recovering']} while recovering), detected "
+                     f"{sp['detected']}; reaching 5 N {sp['reached_5n']}, detected within "
+                     f"{mg['detected_within_s']} s of it {sp['detected_in_time']} (detection - 5 N: "
+                     f"{_s(sp['detected_after_5n_s'])})")
     sv = a["severity"]
     lines.append(f"severity against the truth (severe: peak contact >= {sv['truth_threshold_n']} N): "
                  f"{sv['right']}/{sv['of']} ({sv['accuracy']}); "
