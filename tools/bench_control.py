@@ -11,7 +11,9 @@ tau_min (the safety pipeline's Strategy 1), where osqp has active constraints; a
 least tension the pose allows cable 8 (hil.tension.min_feasible_tension), which the
 controller computes for a lowered bound whenever the pose moves; and the measured pose (hil.runtime.forward:
 the supervisor's forward kinematics, one Gauss-Newton step a tick from the last estimate) on the lengths and
-tensions of each tick, with its error against the pose they came from.
+tensions of each tick, with its error against the pose they came from; and the second-person check of the safety
+pipeline (hil.safety.others, cable 8 managed): the pseudo-inverse it keeps while the pose is held (others_pinv,
+recomputed every tick only when the trajectory goes on during management) and the others' expected errors.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from hil.runtime.joint import JointState, PidGains, pid_step
 from hil.runtime.model import build_robot, drum_angle, igem, inverse_dynamics, unstretched_length
 from hil.runtime.tension import TensionDistributor, min_feasible_tension
 from hil.runtime.trajectory import QuinticTrajectory
+from hil.safety.others import expected_errors, outside_pinv
 
 
 @contextlib.contextmanager
@@ -49,7 +52,7 @@ def quiet_stdout():
 
 
 STAGES = ("igem", "idm", "osqp_forced", "exact_compiled_forced", "exact", "tension_production", "joint",
-          "least_tension", "forward")
+          "least_tension", "forward", "others_pinv", "others_expected")
 
 
 def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
@@ -70,6 +73,9 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
     dt = cfg.period
     step = traj.duration / ticks
     worst = 0.0
+    stiffness, zero6, zero8 = robot.stiffness, np.zeros(6), np.zeros(8)
+    sources = np.zeros(8, bool)
+    sources[(held_cable or 8) - 1] = True      # the safety pipeline's second-person check, that cable managed
     for k in range(ticks):
         t = k * step
         des = traj(t)
@@ -100,10 +106,15 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
         est = tracker.update(q, tau)
         t9 = perf()
         fk_error[k] = np.linalg.norm(est.position - des.position)
+        t10 = perf()
+        pinv = outside_pinv(geo.w, stiffness / geo.length, sources)
+        t11 = perf()
+        expected_errors(geo.w, stiffness / geo.length, tau - prod.tau, sources, zero6, zero8, pinv)
+        t12 = perf()
         for key, a, b in (("igem", t0, t1), ("idm", t1, t2), ("osqp_forced", t2, t3),
                           ("exact_compiled_forced", t3, t3b), ("exact", t3b, t4),
                           ("tension_production", t4, t5), ("joint", t5, t6), ("least_tension", t6, t7),
-                          ("forward", t8, t9)):
+                          ("forward", t8, t9), ("others_pinv", t10, t11), ("others_expected", t11, t12)):
             times[key][k] = b - a
         if lam is not None and forced.ok:
             worst = max(worst, float(np.abs(forced.tau - (forced.particular + forced.null_basis @ lam)).max()))
