@@ -368,7 +368,7 @@ class CollisionSupervisor:
         self._event(t, "detected", cable, dtau_max=float(mean[cable]), excess=excess, during=during)
         picks = self._picks(inp, mean)
         self._event(t, "identified", cable, identifier="excess", margin=excess - cfg.threshold,
-                    all={name: k + 1 for name, (k, _) in picks.items()},
+                    all={name: k + 1 for name, (k, _) in picks.items()}, ranking=composite_ranking(inp.u, mean),
                     detail="a cable outside the collision carries more than the managed cables make it: it joins "
                            "the managed cables")
         cables = [cable]

@@ -146,7 +146,7 @@ def test_an_unmanaged_deep_press_loses_the_platform_and_the_sweep_cuts_the_run_t
     """Unmanaged, the press slackens three cables and tumbles the platform into a pose it
     never leaves: the sweep's unmanaged pass is cut at the first off-track tick after the
     collision window. Managed (the same press), the platform is back on track once the end's probe has wound the
-    paid-out cable back (released length / probe speed after the probe began; the run made 25 s long for it):
+    paid-out cables back (the longest release / probe speed after the probe began; the run made 30 s long for it):
     until then the pose, which needs that cable, sags by up to 3 cm."""
     from hil.evaluation.terms import MATCH_GRACE_S
     from hil.run import run
@@ -158,10 +158,14 @@ def test_an_unmanaged_deep_press_loses_the_platform_and_the_sweep_cuts_the_run_t
     sweep = ev._sweep_run(cfg, sc, tmp_path / "unmanaged", [5.0])
     assert window_end - c.release < sweep["lost_track_at_s"] <= window_end
     assert sweep["rows"][0]["latencies_s"][0] is not None and sweep["rows"][0]["false_alarms"] == 0
-    out = run(cfg, sc.model_copy(update={"duration": 25.0}), tmp_path / "managed", rerun_mode="off")
+    out = run(cfg, sc.model_copy(update={"duration": 30.0}), tmp_path / "managed", rerun_mode="off")
     rec = out.recorder
     off = ev.off_track(rec["p_true"], rec["p_des"], rec["angles_true"], rec["angles_des"])
     assert off[rec["t"] < window_end].any()              # the press itself moves it off track
+    # A known false second person (docs/safety.md, "A second person"): 0.4 s after the hand left, while the
+    # platform sags, cable 7 reads 8.5 N over what the released cable 4 makes it carry and joins the collision.
+    joins = [e for e in out.summary["events"] if e.get("during") == "another cable's management"]
+    assert [e["cable"] for e in joins] == [7] and joins[0]["t"] > c.start + c.ramp + c.hold + c.release
     probe = next(e for e in out.summary["events"] if e["kind"] == "probe_started")
-    wound = probe["t"] + probe["released_m"][0] / cfg.safety.probe_speed
-    assert wound < 25.0 and not off[rec["t"] > wound].any()
+    wound = probe["t"] + max(probe["released_m"]) / cfg.safety.probe_speed     # all in proportion, the longest
+    assert wound < 30.0 and not off[rec["t"] > wound].any()
