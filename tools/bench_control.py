@@ -109,7 +109,7 @@ def run(ticks: int, held_cable: int | None) -> dict[str, np.ndarray]:
         t10 = perf()
         pinv = outside_pinv(geo.w, stiffness / geo.length, sources)
         t11 = perf()
-        expected_errors(geo.w, stiffness / geo.length, tau - prod.tau, sources, zero6, zero8, pinv)
+        expected_errors(geo.w, stiffness / geo.length, tau - robot.tau_min, sources, zero6, zero8, pinv)
         t12 = perf()
         for key, a, b in (("igem", t0, t1), ("idm", t1, t2), ("osqp_forced", t2, t3),
                           ("exact_compiled_forced", t3, t3b), ("exact", t3b, t4),
