@@ -47,6 +47,7 @@ from .signals_kernel import signals_into
 PROBED_M = 5e-4     # m: a release wound back to within this is wound back (the probe is over)
 PROBE_SAMPLE_S = 0.05     # s between the probe's kept samples
 PROBE_LOOKBACK_S = 0.5    # s: a hand felt is a rise of probe_threshold within this (5 mm of wind-back at 10 mm/s)
+JOINED_DURING = ("another cable's management", "another cable's recovery")   # `during` of a press that joins
 QUIET_EVERY = 250   # ticks between the kept quiet dtau (the model's own error, before a detection)
 
 
@@ -230,7 +231,7 @@ class CollisionSupervisor:
         elif self.state == SafetyState.MANAGING:
             pressed = self._pressed_elsewhere(inp, mean, self._watching_in_management(inp.t))
             if pressed:
-                self._join(inp, mean, pressed, "another cable's management")
+                self._join(inp, mean, pressed, JOINED_DURING[0])
             else:
                 self._manage(inp, mean)
         elif self.state == SafetyState.RECOVERING:
@@ -239,7 +240,7 @@ class CollisionSupervisor:
             if again:
                 self._resume(inp, mean, again[0])
             elif pressed:
-                self._join(inp, mean, pressed, "another cable's recovery")
+                self._join(inp, mean, pressed, JOINED_DURING[1])
             else:
                 self._recover(inp)
         sig.state = self.state
@@ -348,6 +349,8 @@ class CollisionSupervisor:
         key = (sources.tobytes(), inp.w.tobytes())
         if key != self._pinv_key:
             self._pinv, self._pinv_key = outside_pinv(inp.w, stiffness, sources), key
+        # (the pseudo-inverse kept while the pose and the sources stand: the stiffness it was made with moves by
+        # the drums' few mm over metres of cable, under 0.1 %, while the trajectory is held)
         drum = inp.drum_error if inp.drum_error is not None else np.zeros_like(mean)
         np.subtract(mean, expected_errors(inp.w, stiffness, mean, sources, c.model_error, drum, self._pinv), out=res)
         limit = cfg.threshold if self.state == SafetyState.RECOVERING else cfg.managing_excess
@@ -483,8 +486,8 @@ class CollisionSupervisor:
             c.probe_past, c.probed = [(t, mean.copy())], tuple(m.cable for m in released)
             lengths = {m.cable: -m.offset * float(inp.drum_radius[m.cable]) for m in released}
             c.probe_scale = {i: v / max(lengths.values()) for i, v in lengths.items()}
-            self._event(t, "probe_started", c.cable, cables=[m.cable + 1 for m in released],
-                        released_m=[round(float(-m.offset * float(inp.drum_radius[m.cable])), 4) for m in released])
+            self._event(t, "probe_started", c.cable, cables=[i + 1 for i in lengths],
+                        released_m=[round(v, 4) for v in lengths.values()])
         else:
             self._end(inp, mean)
 

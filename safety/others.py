@@ -47,10 +47,3 @@ def outside_pinv(w: np.ndarray, stiffness: np.ndarray, sources: np.ndarray) -> n
     wo = w[:, o]
     return np.linalg.pinv((wo * stiffness[o]) @ wo.T, rcond=RCOND)
 
-
-def press_response(w: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
-    """(m, m): the tension change of every cable per metre of path a press adds to each (column j: a press on j),
-    with every drum held and the platform free to settle: K - K W^T (W K W^T)^-1 W K. The independent reference of
-    the tests (a press, solved whole)."""
-    k = np.diag(stiffness)
-    return k - k @ w.T @ np.linalg.solve(w @ k @ w.T, w @ k)

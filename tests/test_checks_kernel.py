@@ -46,12 +46,13 @@ def test_largest_over_equals_numpy(values, limits):
 
 def test_the_safety_geometry_equals_numpy():
     rng = np.random.default_rng(3)
-    anchors, position, l_ref, radius, q = (rng.normal(size=(8, 3)), rng.normal(size=3), rng.uniform(1, 4, 8),
-                                           rng.uniform(0.02, 0.1, 8), rng.normal(size=8))
-    lever, l_u = np.empty((8, 3)), np.empty(8)
-    checks.safety_geometry_into(anchors, position, l_ref, radius, q, lever, l_u)
+    anchors, position, l_ref, radius, q, q_ref = (rng.normal(size=(8, 3)), rng.normal(size=3), rng.uniform(1, 4, 8),
+                                                  rng.uniform(0.02, 0.1, 8), rng.normal(size=8), rng.normal(size=8))
+    lever, l_u, drum_error = np.empty((8, 3)), np.empty(8), np.empty(8)
+    checks.safety_geometry_into(anchors, position, l_ref, radius, q, q_ref, lever, l_u, drum_error)
     np.testing.assert_array_equal(lever, anchors - position)
     np.testing.assert_array_equal(l_u, l_ref - radius * q)
+    np.testing.assert_allclose(drum_error, l_u - (l_ref - radius * q_ref), rtol=0, atol=1e-12)   # l_u - l_u,ref
 
 
 @settings(max_examples=200, deadline=None)

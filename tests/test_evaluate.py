@@ -135,6 +135,25 @@ def test_the_long_holds_are_what_the_generator_writes_and_are_held_past_the_ramp
     assert again.read_text() == path.read_text()
 
 
+@pytest.mark.parametrize("name, offset", [("tuning", 11000), ("heldout", 12000)])
+def test_the_second_persons_are_what_the_generator_writes_and_come_while_the_first_is_handled(tmp_path, name, offset):
+    """seconds-*.yaml: pairs of presses of every kind, the second on another cable SECOND_AFTER_S after the first
+    hand left (while its collision is managed or recovering), seeds of their own."""
+    from hil.scenario import load_scenarios
+    from tools.make_sweep import SECOND_AFTER_S, seconds, write
+
+    path = DEFAULT_CONFIG.parent / "scenarios" / f"seconds-{name}.yaml"
+    scenarios = load_scenarios(path, 8)
+    pairs = [(a, b) for s in scenarios for a, b in zip(s.collisions[::2], s.collisions[1::2], strict=True)]
+    assert len(pairs) == 36 and all(a.cable != b.cable for a, b in pairs)
+    assert all(SECOND_AFTER_S[0] - 1e-3 <= b.start - a.end <= SECOND_AFTER_S[1] + 1e-3 for a, b in pairs)
+    assert sorted({a.cable for a, _ in pairs}) == list(range(1, 9))
+    again = tmp_path / path.name
+    write(again, seconds(2026 + offset, 12, f"seconds-{name}"),
+          f"tools/make_sweep.py --seed 2026 --seconds 12 (seconds-{name}.yaml: seed {2026 + offset})")
+    assert again.read_text() == path.read_text()
+
+
 # threshold-003's first press: 15.6 cm, near the platform (0.8 of the way), on cable 4.
 DEEP_NEAR_PLATFORM = {"name": "deep-near-platform", "seed": 2036, "duration": 20.0,
                       "collisions": [{"cable": 4, "start": 9.869, "position": 0.798, "depth": 0.1557,

@@ -491,32 +491,44 @@ def test_a_twin_pair_within_the_ratio_is_managed_both_and_recovered_both(robot):
     assert "managing_both" not in [e["kind"] for e in single.events]
 
 
-def recovery_run(robot, again: float) -> list[dict]:
-    """Cable 6 pressed 8 N from 1 s to 3 s; from then on its locked drum holds it at 5 N however low the bound
-    asks (4 N over a bound lowered to tau_min, 1 N), following the desired tension once that is higher;
-    noise of 0.6 N; from the end's declaration + 0.5 s, `again` N more (a hand)."""
+def locked_drum_rig(robot, ticks: int, extra=lambda t, sup: 0.0, while_locked: bool = False) -> CollisionSupervisor:
+    """Cable 6 pressed 8 N from 1 s to 3 s; from then on its locked drum holds it at 5 N however low the bound asks
+    (4 N over a bound lowered to tau_min, 1 N), following the desired tension once that is higher, the others
+    settled (with `while_locked`, only while its joint loop is scaled to 0: Strategy 1); noise of 0.6 N; extra(t,
+    sup) N more on top ((m,) or 0). The machine after `ticks` ticks at 1 kHz with tau_d = 20 N."""
     rng = np.random.default_rng(9)
     geo, p = pose_geometry(robot, 4)
     lever = geo.anchors - p
     hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
     sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
     tau_d = np.full(8, 20.0)
-    t_end = None
-    for k in range(11000):
+    for k in range(ticks):
         t = k * 1e-3
         desired = tau_d.copy()
         desired[5] = min(20.0, float(sup.action.tau_max[5]))
         tau_m = desired + rng.normal(0.0, 0.6, 8)
         if 1.0 <= t < 3.0:
             tau_m += hit
-        elif t >= 3.0:
+        elif t >= 3.0 and (not while_locked or sup.action.gamma_c_scale[5] == 0.0):
             tau_m += settled(geo.w, robot.stiffness / RIG_LENGTH, 5, max(5.0 - desired[5], 0.0))
-        t_end = t_end or next((e["t"] for e in sup.events if e["kind"] == "end_detected"), None)
-        if t_end is not None and t >= t_end + 0.5:
-            tau_m += settled(geo.w, robot.stiffness / RIG_LENGTH, 5, again)
-        sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
+        tau_m += extra(t, sup)
+        sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, RIG_LENGTH), robot.stiffness,
                               robot.drum_radius))
-    return sup.events
+    return sup
+
+
+def recovery_run(robot, again: float) -> list[dict]:
+    """locked_drum_rig for 11 s; from the end's declaration + 0.5 s, `again` N more on cable 6 (a hand)."""
+    geo, _ = pose_geometry(robot, 4)
+    t_end: list[float | None] = [None]
+
+    def hand_after_the_end(t: float, sup: CollisionSupervisor):
+        t_end[0] = t_end[0] or next((e["t"] for e in sup.events if e["kind"] == "end_detected"), None)
+        if t_end[0] is not None and t >= t_end[0] + 0.5:
+            return settled(geo.w, robot.stiffness / RIG_LENGTH, 5, again)
+        return 0.0
+
+    return locked_drum_rig(robot, 11000, hand_after_the_end).events
 
 
 def test_recovery_takes_a_locked_drums_offset_for_no_hand_and_a_new_press_for_one(robot):
@@ -699,11 +711,11 @@ def test_a_press_on_an_outside_cable_shows_over_the_expected_errors_and_a_releas
     CRAFT's null space is two patterns, one on the odd cables and one on the even: with odd cable 1 taken as it is,
     what remains of it lies on the even cables, and a press on an odd one (3) is explained by cable 1's tension
     (under 0.1 N of excess): these sensors cannot tell it then."""
-    from safety.others import expected_errors, press_response
+    from safety.others import expected_errors
 
     geo, _ = pose_geometry(robot, 2)
     k = robot.stiffness / geo.length
-    r = press_response(geo.w, k)
+    r = press_response(geo.w, robot.stiffness, geo.length)
     sources = np.zeros(8, bool)
     sources[0] = True
 
@@ -726,33 +738,13 @@ def test_a_press_outside_a_managed_collision_joins_it_once_the_ramp_is_over(robo
     settled (a physical rig). At 6.5 s (the ramp over at 6 s, the end not before 7 s) cable 3 is pressed: the
     others carry what a press response gives. Detected within others_hold + the window, named 3, both managed. The
     same press during the ramp (at 2.5 s) is not looked for then, and one without a hand raises nothing."""
-    from safety.others import press_response
-
-    rng = np.random.default_rng(9)
-    geo, p = pose_geometry(robot, 4)
-    lever = geo.anchors - p
-    k = robot.stiffness / RIG_LENGTH
-    r = press_response(geo.w, k)
-    hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
-    second = r[:, 2] * 0.01                      # 10 mm more path on cable 3
+    geo, _ = pose_geometry(robot, 4)
+    second = press_response(geo.w, robot.stiffness, RIG_LENGTH)[:, 2] * 0.01       # 10 mm more path on cable 3
 
     def run(t_second: float | None) -> list[dict]:
-        sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
-        tau_d = np.full(8, 20.0)
-        for j in range(12000):
-            t = j * 1e-3
-            desired = tau_d.copy()
-            desired[5] = min(20.0, float(sup.action.tau_max[5]))
-            tau_m = desired + rng.normal(0.0, 0.6, 8)
-            if 1.0 <= t < 3.0:
-                tau_m += hit
-            elif t >= 3.0 and sup.action.gamma_c_scale[5] == 0.0:      # the locked drum (Strategy 1) holds it
-                tau_m += settled(geo.w, k, 5, max(5.0 - desired[5], 0.0))
-            if t_second is not None and t_second <= t < t_second + 1.5:
-                tau_m += second
-            sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, RIG_LENGTH), robot.stiffness,
-                                  robot.drum_radius))
-        return sup.events
+        def press(t: float, _sup):
+            return second if t_second is not None and t_second <= t < t_second + 1.5 else 0.0
+        return locked_drum_rig(robot, 12000, press, while_locked=True).events
 
     assert second[2] > 8.0
     quiet = run(None)

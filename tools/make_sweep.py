@@ -70,6 +70,17 @@ def sweep(seed: int, runs: int, quiet: int, name: str) -> list[dict]:
 AROUND_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, -135.0, -90.0, -45.0)   # across, diagonal up, up, ... (hil.scenario)
 
 
+def press_of_every_kind(rng: np.random.Generator, cable: int, start: float, around: float,
+                        hold: tuple[float, float]) -> dict:
+    """One press of `presses`: on `cable` at `start` s, pushed `around` deg about the cable; its contact position
+    (0.15..0.85 of the free cable), depth (8..18 cm), press time (0.1..1 s, log-uniform) and hold (uniform in `hold`,
+    s) drawn from rng, in that order."""
+    return {"cable": cable, "start": round(start, 3), "position": round(float(rng.uniform(0.15, 0.85)), 3),
+            "depth": round(float(rng.uniform(0.08, 0.18)), 4),
+            "ramp": round(float(np.exp(rng.uniform(np.log(0.1), np.log(1.0)))), 3),
+            "hold": round(float(rng.uniform(*hold)), 3), "release": 0.5, "around": around}
+
+
 def presses(seed: int, runs: int, name: str, hold: tuple[float, float] = (0.5, 3.0), per_run: int = PER_RUN,
             spacing: float = SPACING_S, cables: int = 8) -> list[dict]:
     """Presses of every kind (docs/safety.md, "Presses of every kind"): `runs` runs of `per_run`, every cable and
@@ -87,16 +98,7 @@ def presses(seed: int, runs: int, name: str, hold: tuple[float, float] = (0.5, 3
         cols = []
         for k in range(per_run):
             j = r * per_run + k
-            cols.append({
-                "cable": int(cables[j]),
-                "start": round(first + k * spacing, 3),
-                "position": round(float(rng.uniform(0.15, 0.85)), 3),
-                "depth": round(float(rng.uniform(0.08, 0.18)), 4),
-                "ramp": round(float(np.exp(rng.uniform(np.log(0.1), np.log(1.0)))), 3),
-                "hold": round(float(rng.uniform(*hold)), 3),
-                "release": 0.5,
-                "around": float(around[j]),
-            })
+            cols.append(press_of_every_kind(rng, int(cables[j]), first + k * spacing, float(around[j]), hold))
         tail = 14.0 + max(0.0, hold[1] - 3.0)            # the last one's management, end and recovery
         out.append({"name": f"{name}-{r:03d}", "seed": seed + r, "duration": round(cols[-1]["start"] + tail, 3),
                     "collisions": cols})
@@ -115,23 +117,18 @@ def seconds(seed: int, runs: int, name: str, per_run: int = 3, spacing: float = 
     firsts = balanced(np.arange(1, 9), n, rng)
     around = balanced(np.array(AROUND_DEG), 2 * n, rng)
 
-    def press(cable: int, start: float, j: int, hold: tuple[float, float]) -> dict:
-        return {"cable": int(cable), "start": round(start, 3), "position": round(float(rng.uniform(0.15, 0.85)), 3),
-                "depth": round(float(rng.uniform(0.08, 0.18)), 4),
-                "ramp": round(float(np.exp(rng.uniform(np.log(0.1), np.log(1.0)))), 3),
-                "hold": round(float(rng.uniform(*hold)), 3), "release": 0.5, "around": float(around[j])}
-
     out = []
     for r in range(runs):
         t = float(rng.uniform(3.0, 13.0))
         cols = []
         for k in range(per_run):
             j = r * per_run + k
-            a = press(int(firsts[j]), t + k * spacing, 2 * j, (0.5, 2.0))
+            a = press_of_every_kind(rng, int(firsts[j]), t + k * spacing, float(around[2 * j]), (0.5, 2.0))
             others = [c for c in range(1, 9) if c != a["cable"]]
             gone = a["start"] + a["ramp"] + a["hold"] + a["release"]
-            cols += [a, press(int(rng.choice(others)), gone + float(rng.uniform(*SECOND_AFTER_S)), 2 * j + 1,
-                              (0.5, 3.0))]
+            second = int(rng.choice(others))
+            cols += [a, press_of_every_kind(rng, second, gone + float(rng.uniform(*SECOND_AFTER_S)),
+                                            float(around[2 * j + 1]), (0.5, 3.0))]
         out.append({"name": f"{name}-{r:03d}", "seed": seed + r, "duration": round(cols[-1]["start"] + 20.0, 3),
                     "collisions": cols})
     return out

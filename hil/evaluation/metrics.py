@@ -101,14 +101,18 @@ def identification_metrics(runs: Sequence[dict], identifiers: Sequence[str]) -> 
     return out
 
 
+def detected_in_time(c: dict) -> bool:
+    """A collision record detected within DETECT_WITHIN_S of its contact force reaching 5 N (or before)."""
+    return c.get("detected_after_5n_s") is not None and c["detected_after_5n_s"] <= DETECT_WITHIN_S
+
+
 def management_metrics(runs: Sequence[dict]) -> dict:
     """The touched cable managed, both of a pair managed, detection and relief against 5 N of contact (counts)."""
     cols = [c for r in runs for c in r["collisions"]]
     detected = [c for c in cols if c["t_detected"] is not None]
     managed = [c.get("cables_managed") or [] for c in detected]
     pressed = [c for c in cols if (c["peak_contact_force_n"] or 0.0) >= PRESSED_FORCE_N]
-    in_time = [c for c in pressed if c.get("detected_after_5n_s") is not None
-               and c["detected_after_5n_s"] <= DETECT_WITHIN_S]
+    in_time = [c for c in pressed if detected_in_time(c)]
 
     def relieved(cs: list[dict]) -> int:
         return sum(c["time_to_relief_s"] is not None and c["time_to_relief_s"] <= RELIEF_WITHIN_S for c in cs)
@@ -195,8 +199,7 @@ def second_person_metrics(runs: Sequence[dict]) -> dict:
     return {"collisions": len(cols), "while_managing": sum(c["state_at_onset"] == "managing" for c in cols),
             "while_recovering": sum(c["state_at_onset"] == "recovering" for c in cols),
             "detected": sum(c["t_detected"] is not None for c in cols), "reached_5n": len(pressed),
-            "detected_in_time": sum(c.get("detected_after_5n_s") is not None
-                                    and c["detected_after_5n_s"] <= DETECT_WITHIN_S for c in pressed),
+            "detected_in_time": sum(detected_in_time(c) for c in pressed),
             "detected_after_5n_s": stats(c.get("detected_after_5n_s") for c in pressed)}
 
 

@@ -18,7 +18,7 @@ from hil.evaluation.terms import (
     wrapped_difference,
 )
 from hil.runtime.loop import STAGES, LoopResult
-from hil.safety.machine import SafetyState
+from hil.safety.machine import JOINED_DURING, SafetyState
 from hil.scenario import Scenario
 
 
@@ -268,7 +268,7 @@ class CollisionRecord:
         strat = [e["strategy"] for e in started]
         self.cables_managed = sorted({e["cable"] for e in started}) or None
         det = _first(events, "detected", t_det, t_det)
-        if det is not None and str(det.get("during", "")).startswith("another cable's"):
+        if det is not None and det.get("during") in JOINED_DURING:
             # a press that joined a collision being handled: its own cables, not those the collision already had
             both = _first(events, "managing_both", t_det, t_det)
             self.cables_managed = sorted(set(both["cables"]) if both else {det["cable"]})

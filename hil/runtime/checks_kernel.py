@@ -74,13 +74,15 @@ def largest_over(values, limits):
 
 
 @njit(cache=True)
-def safety_geometry_into(anchors, position, l_ref, drum_radius, q, lever, l_u):
-    """What the collision pipeline needs of the pose: lever (m, 3) = anchors (m, 3) - position (3,) m, and the
-    unstretched lengths l_u (m,) = l_ref - drum_radius q (m, rad)."""
+def safety_geometry_into(anchors, position, l_ref, drum_radius, q, q_ref, lever, l_u, drum_error):
+    """What the collision pipeline needs of the pose: lever (m, 3) = anchors (m, 3) - position (3,) m, the
+    unstretched lengths l_u (m,) = l_ref - drum_radius q (m, rad), and each drum's unstretched length over its
+    reference's, drum_error (m,) = drum_radius (q_ref - q) m."""
     for i in range(anchors.shape[0]):
         for k in range(3):
             lever[i, k] = anchors[i, k] - position[k]
         l_u[i] = l_ref[i] - drum_radius[i] * q[i]
+        drum_error[i] = drum_radius[i] * (q_ref[i] - q[i])
 
 
 @njit(cache=True)

@@ -89,9 +89,9 @@ def safety_inputs(robot: CableRobot, t: float, tau_m: np.ndarray, q: np.ndarray,
     """What the collision pipeline is given at time t: the measured tensions (N) and drum angles (rad), and the
     control output's desired tensions and geometry."""
     geo = out.geometry
-    lever, l_u = np.empty_like(geo.anchors), np.empty_like(q)
-    checks.safety_geometry_into(geo.anchors, out.desired.position, robot.l_ref, robot.drum_radius, q, lever, l_u)
-    drum_error = robot.drum_radius * (out.reference.q - q)     # l_u - l_u,d = -r_d (q - q_d)
+    lever, l_u, drum_error = np.empty_like(geo.anchors), np.empty_like(q), np.empty_like(q)
+    checks.safety_geometry_into(geo.anchors, out.desired.position, robot.l_ref, robot.drum_radius, q,
+                                out.reference.q, lever, l_u, drum_error)
     return SafetyInputs(t, tau_m, out.tau_d, geo.u, geo.w, lever, l_u, robot.stiffness, robot.drum_radius,
                         out.tension_floor, out.least_tension, drum_error)
 

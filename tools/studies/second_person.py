@@ -1,6 +1,7 @@
 """A second person (issue 16, item 5), offline on kept runs: what the cables outside a handled collision carry beyond
 what the managed and slack cables make them carry (safety.others), with no second hand, per phase of the handling,
-against their raw dtau; and, for the hands that came while another collision was handled, how far over it they went.
+against their raw dtau; for the hands that came while another collision was handled, how far over it they went; and
+whether each join (a cable detected outside a handled collision) had a hand on an unmanaged cable just before it.
 
     python tools/studies/second_person.py DIR [DIR ...] [--hold-ms 50]
 
@@ -18,34 +19,31 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from numpy.lib.stride_tricks import sliding_window_view
 
 from hil.config import DEFAULT_CONFIG, load_config
+from hil.evaluation.chunks import RunRecord
 from hil.runtime.model import build_robot, igem
 from hil.runtime.pose import rotation
-from hil.safety.machine import QUIET_EVERY, SafetyState
+from hil.safety.machine import JOINED_DURING, QUIET_EVERY, SafetyState
 from hil.safety.others import expected_errors, outside_pinv
 
 WINDOW = 20          # ticks of the pipeline's window (identify_window at 1 kHz)
 REGEOMETRY = 20      # ticks between geometry updates (the pose is held while a collision is handled)
+JOIN_LOOKBACK_S = 0.5  # s before a join in which a hand on an unmanaged cable makes it a second person
 
 
 def load(run: Path, robot) -> dict:
-    df = pd.read_parquet(run / "record")
-    m = len(robot.l_ref)
-
-    def cols(key: str, n: int = m) -> np.ndarray:
-        return df[[f"{key}_{i + 1}" for i in range(n)]].to_numpy()
-
-    tau_m = cols("tau_m")
-    dtau = tau_m - cols("tau_d")
-    mean = np.vstack([np.convolve(dtau[:, i], np.ones(WINDOW) / WINDOW)[: len(df)] for i in range(m)]).T
-    q = cols("q")
-    return {"summary": json.loads((run / "summary.json").read_text()), "t": df["t"].to_numpy(), "mean": mean,
-            "tau_m": tau_m, "p": cols("p_des", 3), "a": cols("angles_des", 3), "q": q,
-            "drum": robot.drum_radius * (cols("q_d") - q), "l_u": robot.l_ref - robot.drum_radius * q,
-            "contact": df["contact_cable"].to_numpy().astype(int), "state": df["safety_state"].to_numpy()}
+    """A kept run's summary and the record columns the study needs (hil.evaluation.chunks.RunRecord)."""
+    rec = RunRecord(run / "record", len(robot.l_ref))
+    tau_m, q = rec["tau_m"], rec["q"]
+    dtau = tau_m - rec["tau_d"]
+    kernel = np.ones(WINDOW) / WINDOW
+    mean = np.column_stack([np.convolve(col, kernel)[: len(col)] for col in dtau.T])
+    return {"summary": json.loads((run / "summary.json").read_text()), "t": rec["t"], "mean": mean,
+            "tau_m": tau_m, "p": rec["p_des"], "a": rec["angles_des"], "q": q,
+            "drum": robot.drum_radius * (rec["q_d"] - q), "l_u": robot.l_ref - robot.drum_radius * q,
+            "contact": rec["contact_cable"].astype(int), "state": rec["safety_state"]}
 
 
 def handlings(events: list[dict], t: np.ndarray, m: int) -> list[tuple[int, int, np.ndarray]]:
@@ -61,6 +59,16 @@ def handlings(events: list[dict], t: np.ndarray, m: int) -> list[tuple[int, int,
             managed[int(np.searchsorted(t[k0:k1], e["t"])):, e["cable"] - 1] = True
         out.append((k0, k1, managed))
     return out
+
+
+def joined_with_a_hand(events: list[dict], join: dict, t: np.ndarray, contact: np.ndarray) -> bool:
+    """Whether the plant's truth had a hand on a cable its collision did not manage yet within JOIN_LOOKBACK_S
+    before the join (a detection `during` JOINED_DURING): a second person, not a false alarm."""
+    t0 = max(e["t"] for e in events if e["kind"] == "detected" and e.get("during") == "monitoring"
+             and e["t"] <= join["t"])
+    managed = {e["cable"] for e in events if e["kind"] == "strategy_started" and t0 <= e["t"] < join["t"]}
+    k0, k1 = np.searchsorted(t, [join["t"] - JOIN_LOOKBACK_S, join["t"] + 0.01])
+    return bool(set(int(c) for c in contact[k0:k1] if c > 0) - managed)
 
 
 def phases(events: list[dict], t: np.ndarray, state: np.ndarray, t0: float, ramp_s: float) -> np.ndarray:
@@ -122,10 +130,16 @@ def main() -> None:
     hold = args.hold_ms or round(s.others_hold * cfg.control.rate_hz)
     quiet: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     seconds = []
+    joins = {"with a hand": 0, "without": []}
     for d in args.dirs:
         for path in sorted(p for p in d.iterdir() if (p / "summary.json").exists()):
             run = load(path, robot)
             events, t = run["summary"]["events"], run["t"]
+            for j in (e for e in events if e["kind"] == "detected" and e.get("during") in JOINED_DURING):
+                hand = joined_with_a_hand(events, j, t, run["contact"])
+                joins["with a hand"] += hand
+                if not hand:
+                    joins["without"].append((path.name, j["t"], j["cable"]))
             for k0, k1, managed in handlings(events, t, len(robot.l_ref)):
                 x = sustained(excess(run, robot, k0, k1, managed, s.slack_tension), hold)
                 raw = sustained(np.where(managed, np.nan, run["mean"][k0:k1]), hold)
@@ -157,6 +171,8 @@ def main() -> None:
     print(f"\nsecond hands (a contact outside the handled collision): {len(seconds)}")
     for row in seconds:
         print(row)
+    print(f"\njoins (a cable detected outside a handled collision): {joins['with a hand']} with a hand on a cable not "
+          f"managed in the {JOIN_LOOKBACK_S} s before, {len(joins['without'])} without {joins['without']}")
 
 
 if __name__ == "__main__":
