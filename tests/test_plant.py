@@ -7,7 +7,9 @@ from scipy.optimize import brentq
 
 from hil.config import DEFAULT_CONFIG, load_config
 from hil.plant.physics import Plant, auto_direction
+from hil.runtime.model import igem
 from hil.scenario import Collision, Scenario
+from tests.test_safety_units import press_response
 
 CONSERVATIVE = {
     "winch": {"friction_coulomb": 0.0, "friction_viscous": 0.0},
@@ -213,3 +215,23 @@ def test_a_tick_without_a_hand_in_one_compiled_call_is_the_substep_by_substep_ti
         assert np.array_equal(getattr(fast.state, name), getattr(slow.state, name)), name
     assert fast.state.t == slow.state.t and np.array_equal(fast.truth.tension, slow.truth.tension)
     assert np.ptp(fast.state.q) > 0.1                  # the drums did turn: not a comparison of two rests
+
+
+def test_a_drum_paid_out_with_the_drums_held_settles_where_the_press_response_says(cfg):
+    """The plant against the quasi-static stiffness model (independent: K - K W^T (W K W^T)^-1 W K, the platform
+    rebalanced): 3 mm paid out on one drum, every drum else held by its non-backdrivable gear (zero torque), moves
+    the eight tensions as the press response's column predicts; tools/studies/probe_study.py reads the twins'
+    answers to such a probe."""
+    plant = Plant(cfg, Scenario(name="pay", seed=0, duration=3.0))
+    zero = np.zeros(8)
+    for _ in range(200):
+        plant.advance(zero)
+    before = plant.truth.tension.copy()
+    geo = igem(plant.robot, plant.state.position, plant.state.rot)
+    predicted = press_response(geo.w, plant.robot.stiffness, geo.length)[:, 2] * -0.003
+    plant.state.q[2] -= 0.003 / plant.robot.drum_radius[2]
+    for _ in range(1500):
+        plant.advance(zero)
+    change = plant.truth.tension - before
+    assert change[2] < -2.0                                    # the paid-out cable lost tension: a real step
+    assert np.abs(change - predicted).max() < 0.04 * np.abs(predicted).max(), (change, predicted)
