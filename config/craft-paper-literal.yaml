@@ -12,5 +12,6 @@ safety:
   release_ratchet: false      # Strategy 2: a single eq. (19) release
   end_rule: paper             # |f_eq| of eq. (17) under 5 N for 1 s, from the strategy's start
   end_probe: false            # the end declared on |f_eq| alone, a released cable slack or not
+  end_closure: false          # ... and a cable bent by a hand or not
   detect_in_recovery: false   # a press on another cable seen only once monitoring again
   detect_in_management: false

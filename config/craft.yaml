@@ -103,6 +103,9 @@ safety:
   managing_excess: 7.5        # ours: N of excess that is a press while managing (T_h while recovering): with no
                               # second hand it reached 6.1 N just after the ramp on presses-tuning (docs/safety.md)
   slack_tension: 2.0          # ours: N, a cable under this carries no stiffness: taken as it is, like a managed one
+  end_closure: true           # ours: the end waits while a managed taut cable's length does not close (a hand
+                              # bends it: safety/closure.py, decisions.md point 20)
+  closure_threshold: 0.0025   # ours: m of path excess that is a hand; no hand reads up to 1.5 mm (docs/safety.md)
   recovery_duration: 3.0      # assumption: s, tau_max, Gamma_c scale and release restored over this
   strategy: auto              # auto | 1 | 2 | none
   identifier: composite       # largest | gx | composite | wrench (docs/safety.md)

@@ -211,6 +211,8 @@ class Safety(Strict):
     others_hold: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.1        # s
     managing_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] = 7.5  # N
     slack_tension: Annotated[float, Field(ge=0, le=100.0, allow_inf_nan=False)] = 2.0    # N
+    end_closure: bool = True             # the end waits while a managed cable's length does not close
+    closure_threshold: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 0.0025   # m of path excess
     identify_window: PositiveFloat = 0.02
     identify_delay: NonNegFloat = 0.0
     pause: bool = True

@@ -39,6 +39,7 @@ import numpy as np
 
 from .action import Action
 from .classification import equivalent_force, severity
+from .closure import length_residual, path_excess
 from .identification import IDENTIFIERS, composite_ranking, identify, twins
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
 from .others import expected_errors, outside_pinv
@@ -96,6 +97,8 @@ class SafetyConfig:
     others_hold: float = 0.1             # s over T_h beyond what the others should carry (safety.others)
     managing_excess: float = 7.5         # N: the excess that is a press while managing (T_h while recovering)
     slack_tension: float = 2.0           # N: a cable under this carries no stiffness (a source, safety.others)
+    end_closure: bool = True             # the end waits while a managed taut cable's length does not close
+    closure_threshold: float = 0.0025    # m of path excess (safety.closure) that is a hand's bend
 
     @classmethod
     def from_config(cls, s) -> SafetyConfig:
@@ -120,6 +123,8 @@ class SafetyInputs:
     least_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} the least the pose allows the
     #                                                                 lowered cables
     drum_error: np.ndarray | None = None     # (m,) m: each drum's unstretched length over the controller's (None: 0)
+    length: np.ndarray | None = None         # (m,) m: the cables' straight lengths at the desired pose (None: the
+    #                                          length closure is not judged)
 
 
 @dataclass
@@ -151,6 +156,7 @@ class Collision:
     floor_reported: bool = False
     end_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} windowed, when the end was declared
     model_error: np.ndarray = field(default_factory=lambda: np.zeros(6))   # W dtau before the detection (N, N m)
+    length_before: np.ndarray | None = None   # (m,) m: the length residuals before the detection (safety.closure)
     cables: tuple[int, ...] = field(init=False)
 
     @property
@@ -193,6 +199,7 @@ class CollisionSupervisor:
         # The model's own error before a detection: the window's mean dtau kept every QUIET_EVERY ticks while
         # monitoring, the older of the last two used (0.25 to 0.5 s before the detection, before the press rose).
         self._before = np.zeros((2, len(tau_min)))
+        self._before_length = np.full((2, len(tau_min)), np.nan)   # the length residuals at the same ticks
         self._before_ticks = 0
         self._over = np.zeros(len(tau_min), np.int64)       # ticks each outside cable has been over (others_hold)
         self._hold_ticks = max(1, round(cfg.others_hold * rate_hz))
@@ -225,7 +232,7 @@ class CollisionSupervisor:
             if over:
                 self._detected(inp, dtau, mean)
             else:
-                self._keep_quiet(mean)
+                self._keep_quiet(inp, mean)
         elif self.state == SafetyState.IDENTIFYING and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
             self._start(inp, mean)
         elif self.state == SafetyState.MANAGING:
@@ -284,7 +291,8 @@ class CollisionSupervisor:
         strategy = cfg.strategy if cfg.strategy != "auto" else ("2" if sev == "severe" else "1")
         # v_col: the desired tension at detection, or the bound as it stands if lower (recovery).
         managed = [Managed(i, float(min(inp.tau_d[i], self._cable_action(i).tau_max))) for i in cables]
-        self.collision = Collision(managed, sev, strategy, t, model_error=inp.w @ self._before[0])
+        self.collision = Collision(managed, sev, strategy, t, model_error=inp.w @ self._before[0],
+                                   length_before=self._before_length[0].copy())
         if strategy == "2":
             for m in managed:
                 self._begin_release(inp, m)
@@ -320,13 +328,50 @@ class CollisionSupervisor:
         self._event(inp.t, "classified", cable, severity=sev, f_eq=f_eq)
         return sev
 
-    def _keep_quiet(self, mean: np.ndarray) -> None:
-        """While monitoring: every QUIET_EVERY ticks the window's mean dtau (m,) N is kept, the last two of them."""
+    def _keep_quiet(self, inp: SafetyInputs, mean: np.ndarray) -> None:
+        """While monitoring: every QUIET_EVERY ticks the window's mean dtau (m,) N is kept, the last two of them, and
+        the length residuals (m,) m of the same tick (NaN without inp.length)."""
         self._before_ticks += 1
         if self._before_ticks >= QUIET_EVERY:
             self._before_ticks = 0
             self._before[0] = self._before[1]
             self._before[1] = mean
+            self._before_length[0] = self._before_length[1]
+            self._before_length[1] = self._length_residual(inp, mean)
+
+    @staticmethod
+    def _length_residual(inp: SafetyInputs, mean: np.ndarray) -> np.ndarray:
+        """(m,) m: safety.closure.length_residual on the windowed tensions; NaN without inp.length."""
+        if inp.length is None:
+            return np.full(len(mean), np.nan)
+        return length_residual(inp.l_u, inp.tau_d + mean, inp.stiffness, inp.length)
+
+    def _bent(self, inp: SafetyInputs, mean: np.ndarray) -> dict[int, float]:
+        """{cable: path excess, m} of the collision's taut cables (windowed tension over slack_tension), released
+        ones left to the probe, whose length does not close by closure_threshold: a hand bends it (safety.closure).
+        Empty without end_closure, without inp.length or a residual from before the detection."""
+        c, cfg = self.collision, self.cfg
+        if not cfg.end_closure or inp.length is None or c.length_before is None:
+            return {}
+        tension = inp.tau_d + mean
+        taut = tension > cfg.slack_tension
+        e = length_residual(inp.l_u, tension, inp.stiffness, inp.length)
+        released = {m.cable for m in self._released(inp)}
+        excess = {i: path_excess(inp.w, e, c.length_before, taut, i) for i in c.cables if i not in released}
+        return {i: p for i, p in excess.items() if p > cfg.closure_threshold}
+
+    def _hand_bends(self, inp: SafetyInputs, mean: np.ndarray) -> bool:
+        """Before an end: whether a managed cable is bent by a hand still on it (event `hand_felt`, by its length);
+        then the end waits end_hold more, and a release is paid out again."""
+        bent = self._bent(inp, mean)
+        if not bent:
+            return False
+        i = max(bent, key=bent.get)
+        c = self.collision
+        self._event(inp.t, "hand_felt", i, path_excess_mm=1e3 * bent[i], by="length",
+                    detail="the cable's length does not close: bent by a hand still on it; the end waits")
+        c.probing_since, c.quiet_since = None, inp.t
+        return True
 
     def _watching_in_management(self, t: float) -> bool:
         """Whether a press outside the managed cables is looked for now: detect_in_management, the management's
@@ -488,7 +533,7 @@ class CollisionSupervisor:
             c.probe_scale = {i: v / max(lengths.values()) for i, v in lengths.items()}
             self._event(t, "probe_started", c.cable, cables=[i + 1 for i in lengths],
                         released_m=[round(v, 4) for v in lengths.values()])
-        else:
+        elif not self._hand_bends(inp, mean):
             self._end(inp, mean)
 
     def _probe(self, inp: SafetyInputs, mean: np.ndarray, quiet: bool) -> None:
@@ -512,7 +557,7 @@ class CollisionSupervisor:
                         detail="the cable is loaded before its release is wound back: the hand is still on it; "
                                "paid out again")
             c.probing_since, c.quiet_since = None, t
-        elif quiet and not self._released(inp):
+        elif quiet and not self._released(inp) and not self._hand_bends(inp, mean):
             self._end(inp, mean)
 
     def _end(self, inp: SafetyInputs, mean: np.ndarray) -> None:

@@ -235,3 +235,42 @@ def test_a_drum_paid_out_with_the_drums_held_settles_where_the_press_response_sa
     change = plant.truth.tension - before
     assert change[2] < -2.0                                    # the paid-out cable lost tension: a real step
     assert np.abs(change - predicted).max() < 0.04 * np.abs(predicted).max(), (change, predicted)
+
+
+@pytest.mark.parametrize("cable", [2, 5])
+def test_a_hand_s_bend_is_read_from_the_encoders_and_tensions_as_the_plant_bends_the_cable(cfg, cable):
+    """safety.closure.path_excess against the plant's own geometry (independent: the two straight segments through
+    the hand's contact point, over the straight line from the pulley exit to the anchor): a hand on a cable, the
+    drums held, the platform pushed off its pose by the press; the encoders and the noisy tensions, windowed over
+    20 ms as the pipeline does, read the bend (8.8 mm) within 0.3 mm, and nothing before the hand came."""
+    from hil.runtime.model import pulley_exit
+    from hil.safety.closure import length_residual, path_excess
+
+    col = Collision(cable=cable + 1, start=0.3, position=0.45, depth=0.12, ramp=0.3, hold=5.0, release=0.3)
+    plant = Plant(cfg, Scenario(name="bend", seed=2, duration=5.0, collisions=[col]))
+    rob, zero = plant.robot, np.zeros(8)
+    start = plant.state.position.copy()
+    geo0 = igem(rob, start, plant.state.rot.copy())     # the desired pose: where it started
+
+    def windowed_residual() -> np.ndarray:
+        taus = []
+        for _ in range(20):
+            plant.advance(zero)
+            taus.append(plant.measure()[1])
+        q = plant.measure()[0]
+        return length_residual(rob.l_ref - rob.drum_radius * q, np.mean(taus, axis=0), rob.stiffness, geo0.length)
+
+    e0 = windowed_residual()
+    for _ in range(900):
+        plant.advance(zero)
+    e = windowed_residual()
+    anchor = plant.state.position + plant.state.rot @ rob.anchors[cable]
+    exit_pt, _, free, _ = pulley_exit(rob.swivel_points[cable:cable + 1], rob.swivel_axes[cable:cable + 1],
+                                      rob.pulley_radius[cable:cable + 1], anchor[None])
+    c = plant.truth.contact_point
+    bend = np.linalg.norm(c - exit_pt[0]) + np.linalg.norm(anchor - c) - free[0]
+    assert plant.truth.contact_force > 3.0 and bend > 3e-3                    # a real press and a real bend
+    assert np.linalg.norm(plant.state.position - start) > 2e-4               # the pose error the residual leaves out
+    taut = np.ones(8, bool)
+    assert path_excess(geo0.w, e, e0, taut, cable) == pytest.approx(bend, abs=3e-4)
+    assert abs(path_excess(geo0.w, e0, e0, taut, cable)) < 1e-12

@@ -757,3 +757,80 @@ def test_a_press_outside_a_managed_collision_joins_it_once_the_ramp_is_over(robo
     assert started == {3, 6}
     early = run(2.5)
     assert not [e for e in early if e["kind"] == "detected" and e["during"] == "another cable's management"]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_bend_is_read_whatever_the_pose_error_and_a_slack_cable_is_left_out(robot, seed):
+    """safety.closure.path_excess on synthetic residuals: a pose error (any twist, W^T dx) and the model's own
+    calibration errors (in e0) read no bend; 6 mm more path on one cable reads 6 mm, to first order exactly; with
+    another cable slack (its residual garbage) the bend is still read from the seven taut ones; a slack cable's own
+    bend is not read (NaN)."""
+    from hil.safety.closure import path_excess
+
+    geo, _ = pose_geometry(robot, seed)
+    rng = np.random.default_rng(seed)
+    calibration = rng.normal(0.0, 2e-3, 8)
+    e0 = geo.w.T @ rng.normal(0.0, 3e-3, 6) + calibration
+    pose_error = geo.w.T @ rng.normal(0.0, 5e-3, 6)
+    taut = np.ones(8, bool)
+    assert abs(path_excess(geo.w, pose_error + calibration, e0, taut, 2)) < 1e-12
+    bend = np.zeros(8)
+    bend[2] = 6e-3
+    e = pose_error + calibration + bend
+    assert path_excess(geo.w, e, e0, taut, 2) == pytest.approx(6e-3, rel=1e-9)
+    assert path_excess(geo.w, e, e0, taut, 6) == pytest.approx(6e-3, rel=0.3)       # the twin reads it nearly alike
+    e[5] += 0.05                                                                      # cable 6 slack: garbage
+    taut[5] = False
+    assert path_excess(geo.w, e, e0, taut, 2) == pytest.approx(6e-3, rel=1e-9)
+    assert np.isnan(path_excess(geo.w, e, e0, taut, 5))
+
+
+def bent_rig(robot, bend_until: float | None, ticks: int = 14000, closure: bool = True) -> list[dict]:
+    """A Strategy 1 collision on cable 6 (a press of 8 N from 1 s to 3 s, then its locked drum holding it at 5 N, as
+    locked_drum_rig) whose lengths the machine is given: every cable's path closes on the straight line but cable
+    6's, bent 4 mm more than before the detection from 1 s until `bend_until` (None: never), a light hand resting on
+    it that loads neither it nor the platform enough for |f_eq|; `closure`: safety.end_closure. The events."""
+    rng = np.random.default_rng(9)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
+    sup = CollisionSupervisor(machine_config(end_closure=closure, closure_threshold=0.0025, strategy="1"),
+                              robot.tau_min, robot.tau_max, 1000.0)
+    tau_d, length = np.full(8, 20.0), np.full(8, RIG_LENGTH)
+    for k in range(ticks):
+        t = k * 1e-3
+        desired = tau_d.copy()
+        desired[5] = min(20.0, float(sup.action.tau_max[5]))
+        tension = desired.copy()
+        if 1.0 <= t < 3.0:
+            tension += hit
+        elif t >= 3.0:
+            tension += settled(geo.w, robot.stiffness / RIG_LENGTH, 5, max(5.0 - desired[5], 0.0))
+        path = length.copy()
+        if t >= 1.0 and (bend_until is None or t < bend_until):
+            path[5] += 4e-3
+        l_u = path / (1.0 + tension / robot.stiffness)          # the drums (encoders) against the true tensions
+        sup.step(SafetyInputs(t, tension + rng.normal(0.0, 0.6, 8), desired, geo.u, geo.w, lever, l_u,
+                              robot.stiffness, robot.drum_radius, length=length))
+    return sup.events
+
+
+def test_the_end_waits_while_a_managed_cable_s_length_does_not_close(robot):
+    """safety.end_closure: |f_eq| is quiet from 3 s and the ramp is over at 6.1 s, so the end would come at 7.1 s;
+    with a bend of 4 mm on the managed cable it waits (hand_felt by its length, checked again every end_hold) until
+    a check finds the bend gone; with no bend after the press at 7.1 s; with the bend for ever, never (and at 7.1 s
+    with end_closure off)."""
+    def end_of(events):
+        return next(e["t"] for e in events if e["kind"] == "end_detected")
+
+    closed = bent_rig(robot, bend_until=3.0)
+    assert end_of(closed) == pytest.approx(7.1, abs=0.02)
+    assert not [e for e in closed if e["kind"] == "hand_felt"]
+    held = bent_rig(robot, bend_until=10.0)
+    felt = [e for e in held if e["kind"] == "hand_felt"]
+    assert felt and felt[0]["by"] == "length" and felt[0]["cable"] == 6
+    assert felt[0]["t"] == pytest.approx(7.1, abs=0.02) and felt[0]["path_excess_mm"] == pytest.approx(4.0, abs=0.3)
+    assert 10.0 <= end_of(held) < 10.0 + 1.0 + 0.02       # at the first check (every end_hold) that finds it gone
+    never = bent_rig(robot, bend_until=None)
+    assert "end_detected" not in [e["kind"] for e in never]
+    assert end_of(bent_rig(robot, bend_until=None, ticks=7500, closure=False)) == pytest.approx(7.1, abs=0.02)

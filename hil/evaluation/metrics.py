@@ -147,6 +147,7 @@ def recovery_metrics(cols: Sequence[dict]) -> dict:
         "peak_contact_recovering_n": stats(c["peak_contact_recovering_n"] for c in ended),
         "probes": sum(c.get("probes") or 0 for c in cols),
         "hands_felt": sum(c.get("hands_felt") or 0 for c in cols),
+        "bends_felt": sum(c.get("bends_felt") or 0 for c in cols),
         "peak_contact_probing_n": stats(c.get("peak_contact_probing_n") for c in cols if c.get("probes")),
     }
 

@@ -252,7 +252,8 @@ class CollisionRecord:
     peak_contact_recovering_n: float | None = None   # the most while recovering (> 0: wound into the hand)
     redetected_in_recovery: int | None = None  # detections during its recovery (the hand felt again)
     probes: int | None = None                 # probes of its released cables before the end (end_probe)
-    hands_felt: int | None = None             # of them, those that felt the hand
+    hands_felt: int | None = None             # of them, those that felt the hand (and the ends held by a bend)
+    bends_felt: int | None = None             # ends held because a managed cable's length did not close
     peak_contact_probing_n: float | None = None   # the most true contact force while a probe wound back
     state_at_onset: str | None = None         # the pipeline's state when the hand arrived (managing, recovering:
     #                                           another collision was being handled: a second person)
@@ -379,6 +380,7 @@ def _probes(record: CollisionRecord, rec, events: list[dict], t_det: float, unti
     starts = [e["t"] for e in inside if e["kind"] == "probe_started"]
     record.probes = len(starts)
     record.hands_felt = sum(e["kind"] == "hand_felt" for e in inside)
+    record.bends_felt = sum(e["kind"] == "hand_felt" and e.get("by") == "length" for e in inside)
     peak = 0.0
     for t0 in starts:
         t1 = next((e["t"] for e in inside if e["kind"] in PROBE_OVER and e["t"] >= t0), until)

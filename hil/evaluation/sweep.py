@@ -312,7 +312,7 @@ def scenario_row(r: dict, identifiers: Sequence[str]) -> dict:
                                          "end_detection_delay_s", "tracking_max_mm_managing", "infeasible",
                                          "contact_at_end_n",
                                          "peak_contact_recovering_n", "redetected_in_recovery", "probes",
-                                         "hands_felt", "peak_contact_probing_n")} for c in cols],
+                                         "hands_felt", "bends_felt", "peak_contact_probing_n")} for c in cols],
     }
 
 
@@ -359,7 +359,8 @@ def format_report(rep: dict) -> str:
               f"{mg['ended_touching']}; recovered into the hand (contact over {mg['touch_force_n']} N while "
               f"recovering) {mg['recovered_into_hand']}, detected again in recovery {mg['redetected_in_recovery']}; "
               f"contact while recovering {_s(mg['peak_contact_recovering_n'], 'N')}",
-              f"probes of released cables before the end {mg['probes']}, the hand felt {mg['hands_felt']}; "
+              f"probes of released cables before the end {mg['probes']}, the hand felt {mg['hands_felt']} (of them "
+              f"by a managed cable's length not closing {mg['bends_felt']}); "
               f"contact while probing {_s(mg['peak_contact_probing_n'], 'N')}"]
     sp = a.get("second_person")
     if sp and sp["collisions"]:

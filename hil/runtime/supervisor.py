@@ -93,7 +93,7 @@ def safety_inputs(robot: CableRobot, t: float, tau_m: np.ndarray, q: np.ndarray,
     checks.safety_geometry_into(geo.anchors, out.desired.position, robot.l_ref, robot.drum_radius, q,
                                 out.reference.q, lever, l_u, drum_error)
     return SafetyInputs(t, tau_m, out.tau_d, geo.u, geo.w, lever, l_u, robot.stiffness, robot.drum_radius,
-                        out.tension_floor, out.least_tension, drum_error)
+                        out.tension_floor, out.least_tension, drum_error, geo.length)
 
 
 @dataclass(slots=True)
