@@ -148,10 +148,10 @@ def test_the_supervisor_killed_mid_run_the_drives_stop_and_the_winches_hold(tmp_
 
     cfg = two_process_config(tmp_path)
     truth = tmp_path / "truth.npz"
-    # The plant's 12 s begin at the first torque frame, which the supervisor's warm-up sends before its loop starts
+    # The plant's 20 s begin at the first torque frame, which the supervisor's warm-up sends before its loop starts
     # (seconds on a loaded machine: with 5 s the plant once ended before the loop had moved the platform at all; with
-    # 8 s, a clean clone's first run, where the warm-up compiles, once found the platform moving in its last second).
-    plant = subprocess.Popen([sys.executable, "-m", "hil.cli", "emulate", "--config", str(cfg), "--duration", "12",
+    # 8 s, and once with 12 s, a clean clone's run found the platform still supervised in the plant's last second).
+    plant = subprocess.Popen([sys.executable, "-m", "hil.cli", "emulate", "--config", str(cfg), "--duration", "20",
                               "--wait-for-supervisor", "--truth", str(truth)], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     sup = hil_run("--config", str(cfg), "--plant", "none", "--duration", "20", "--rerun", "off",
