@@ -40,6 +40,6 @@ def path_excess(w: np.ndarray, e: np.ndarray, e0: np.ndarray, taut: np.ndarray, 
     n = null_basis(w[:, idx])
     row = n[int(np.searchsorted(idx, cable))]
     norm = float(row @ row)
-    if n.shape[1] == 0 or norm < ROW_MIN:
+    if norm < ROW_MIN:                       # no null space left at all reads 0 here too
         return float("nan")
     return float(row @ (n.T @ (e[idx] - e0[idx])) / norm)

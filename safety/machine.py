@@ -353,9 +353,8 @@ class CollisionSupervisor:
         c, cfg = self.collision, self.cfg
         if not cfg.end_closure or inp.length is None or c.length_before is None:
             return {}
-        tension = inp.tau_d + mean
-        taut = tension > cfg.slack_tension
-        e = length_residual(inp.l_u, tension, inp.stiffness, inp.length)
+        taut = inp.tau_d + mean > cfg.slack_tension
+        e = self._length_residual(inp, mean)
         released = {m.cable for m in self._released(inp)}
         excess = {i: path_excess(inp.w, e, c.length_before, taut, i) for i in c.cables if i not in released}
         return {i: p for i, p in excess.items() if p > cfg.closure_threshold}

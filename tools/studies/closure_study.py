@@ -34,13 +34,19 @@ def columns(df: pd.DataFrame, key: str, n: int) -> np.ndarray:
     return df[[f"{key}_{i}" for i in range(1, n + 1)]].to_numpy()
 
 
-def excess(robot, k: int, q: np.ndarray, tau: np.ndarray, p: np.ndarray, angles: np.ndarray, e0: np.ndarray,
-           cable: int) -> tuple[float, np.ndarray]:
-    """(path excess of `cable` (m, NaN if slack), the length residuals (m,)) at row k, as the pipeline reads them
-    (safety.closure; the tensions as recorded, a cable under TAUT_N left out)."""
+def residual_at(robot, k: int, q: np.ndarray, tau: np.ndarray, p: np.ndarray, angles: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(W (6, m), the length residuals e (m,) m) at record row k, as the pipeline reads them (safety.closure), on
+    the tensions as recorded."""
     geo = igem(robot, p[k], rotation(angles[k]))
-    e = length_residual(robot.l_ref - robot.drum_radius * q[k], tau[k], robot.stiffness, geo.length)
-    return path_excess(geo.w, e, e0, tau[k] > TAUT_N, cable), e
+    return geo.w, length_residual(robot.l_ref - robot.drum_radius * q[k], tau[k], robot.stiffness, geo.length)
+
+
+def excess(robot, k: int, q: np.ndarray, tau: np.ndarray, p: np.ndarray, angles: np.ndarray, e0: np.ndarray,
+           cable: int) -> float:
+    """The path excess (m) of `cable` at row k against e0, a cable under TAUT_N left out (NaN if unreadable)."""
+    w, e = residual_at(robot, k, q, tau, p, angles)
+    return path_excess(w, e, e0, tau[k] > TAUT_N, cable)
 
 
 def collisions(run: Path, robot, every: int, baseline_s: float) -> list[dict]:
@@ -51,15 +57,14 @@ def collisions(run: Path, robot, every: int, baseline_s: float) -> list[dict]:
     q, tau = columns(df, "q", m), columns(df, "tau_m", m)
     p_des, a_des = columns(df, "p_des", 3), columns(df, "angles_des", 3)
     contact, contact_cable = df["contact_force"].to_numpy(), df["contact_cable"].to_numpy()
-    state = df["safety_state"].to_numpy() if "safety_state" in df else None
     out = []
     for c in summary["collisions"]:
         if c["t_detected"] is None:
             continue
         a = c["cables_managed"][0] - 1
         k0 = int(np.searchsorted(t, c["t_detected"] - baseline_s))
-        _, e0 = excess(robot, k0, q, tau, p_des, a_des, np.zeros(m), a)
-        pair = {a + 1, int(twins(igem(robot, p_des[k0], rotation(a_des[k0])).w)[a]) + 1}
+        w0, e0 = residual_at(robot, k0, q, tau, p_des, a_des)
+        pair = {a + 1, int(twins(w0)[a]) + 1}
         kd = int(np.searchsorted(t, c["t_detected"]))
         t_rec = next((e["t"] for e in summary["events"] if e["kind"] == "recovered" and e["t"] > c["t_detected"]),
                      t[-1])
@@ -69,13 +74,13 @@ def collisions(run: Path, robot, every: int, baseline_s: float) -> list[dict]:
         for k in range(kd, k1, every):
             if tau[k, a] < TAUT_N:
                 continue
-            p, _ = excess(robot, k, q, tau, p_des, a_des, e0, a)
+            p = excess(robot, k, q, tau, p_des, a_des, e0, a)
             hand = float(contact[k]) if int(contact_cable[k]) in pair else 0.0
             phase = "recovering" if ke is not None and k >= ke else "managing"
-            samples.append((t[k], p, hand, phase, None if state is None else state[k]))
+            samples.append((t[k], p, hand, phase))
         at_end = None
         if ke is not None and tau[ke, a] >= TAUT_N:
-            at_end = (excess(robot, ke, q, tau, p_des, a_des, e0, a)[0],
+            at_end = (excess(robot, ke, q, tau, p_des, a_des, e0, a),
                       float(contact[ke]) if int(contact_cable[ke]) in pair else 0.0)
         out.append({"run": run.name, "cable": c["cable_true"], "managed": c["cables_managed"],
                     "strategy": c["strategy"], "samples": samples, "at_end": at_end})
@@ -110,9 +115,9 @@ def main() -> None:
         print(f"Strategy {strategy}: {len(group)} collisions; path excess of the managed cable while taut")
         for phase in ("managing", "recovering"):
             s = [x for c in group for x in c["samples"] if x[3] == phase]
-            print(f"  {phase}, no hand:       {spread([p for _, p, h, _, _ in s if h <= 0.0])}")
+            print(f"  {phase}, no hand:       {spread([p for _, p, h, _ in s if h <= 0.0])}")
             for lo, hi in ((0.0, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 5.0), (5.0, 1e9)):
-                sel = [p for _, p, h, _, _ in s if lo < h <= hi]
+                sel = [p for _, p, h, _ in s if lo < h <= hi]
                 if sel:
                     print(f"  {phase}, hand {lo:g}-{hi:g} N: {spread(sel)}")
         ends = [c["at_end"] for c in group if c["at_end"] is not None]
