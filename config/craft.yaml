@@ -86,7 +86,8 @@ safety:
   end_hold: 1.0               # ... for this long ends the collision, s (paper)
   management_duration: 5.0    # s(t) of Strategy 1 ramps tau_max to tau_min over this, s (paper)
   release_alpha: 1.5          # alpha of eq. (19) (paper)
-  release_speed: 0.05         # assumption: m/s, top speed of Strategy 2's release (13 mm in about 0.3 s)
+  release_speed: 0.05         # assumption: m/s, top speed of Strategy 2's release (13 mm in about 0.3 s; 0.1 left a
+                              # collision of seconds-tuning.yaml unended: docs/safety.md)
   release_max: 0.15           # assumption: m, most cable Strategy 2 pays out for one collision
   release_until: pose_floor   # ours: release while the cable carries more than T_h over the least tension
                               # its pose allows (faster relief), or over its desired tension ("desired":
@@ -107,7 +108,10 @@ safety:
                               # bends it: safety/closure.py, decisions.md point 20)
   closure_threshold: 0.0025   # ours: m of path excess that is a hand; no hand reads up to 1.5 mm (docs/safety.md)
   recovery_duration: 3.0      # assumption: s, tau_max, Gamma_c scale and release restored over this
-  strategy: auto              # auto | 1 | 2 | none
+  strategy: "2"               # auto | 1 | 2 | none; ours: every collision released (Strategy 2), minor ones too.
+                              # auto is the paper's (minor: Strategy 1, severe: 2; config/craft-auto.yaml), which
+                              # relieved fewer presses within 1.5 s on presses-tuning.yaml (docs/safety.md)
+  release_after: null         # with auto: s of |f_eq| over end_force after which Strategy 1 releases (null: never)
   identifier: composite       # largest | gx | composite | wrench (docs/safety.md)
   both_within: 1.1            # ours: when the two largest dtau are twins (a pair a press raises alike) and the
                               # larger is under 1.1 times the other, both are managed (1: never); chosen on

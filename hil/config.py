@@ -213,6 +213,7 @@ class Safety(Strict):
     slack_tension: Annotated[float, Field(ge=0, le=100.0, allow_inf_nan=False)] = 2.0    # N
     end_closure: bool = True             # the end waits while a managed cable's length does not close
     closure_threshold: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 0.0025   # m of path excess
+    release_after: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] | None = None   # s; None: never
     identify_window: PositiveFloat = 0.02
     identify_delay: NonNegFloat = 0.0
     pause: bool = True

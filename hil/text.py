@@ -26,6 +26,7 @@ FIELDS: dict[str, tuple[str, str, float]] = {
     "end_s": ("at rest by", "s", 1.0),
     "trajectory_t": ("trajectory time", "s", 1.0),
     "duration_s": ("over", "s", 1.0),
+    "held_s": ("held", "s", 1.0),
     "off_mm": ("off the trajectory's start by", "mm", 1.0),
     "off_deg": ("off the trajectory's start by", "deg", 1.0),
     "residual_mm": ("residual", "mm RMS", 1.0),

@@ -17,8 +17,8 @@ managing: the strategy's action on every managed cable; |f_eq| (eq. 17 without t
     windowed dtau over probe_threshold (and over what it carried 0.5 s before, if taut then); one over it is
     the hand (event `hand_felt`): paid out again, probed end_hold later. |f_eq| over severe_force stops a probe
     (`probe_stopped`).
-recovering: back to nominal over recovery_duration (point 11); a recovering cable loaded T_h over both its
-    desired tension and the tension it held when the end was declared sends them back to managing (a managed
+recovering: back to nominal over recovery_duration (point 11); a recovering cable loaded T_h (windowed) over both
+    its desired tension and the tension it held when the end was declared sends them back to managing (a managed
     cable's locked drum can hold it a few N over its lowered desired tension: that is not a hand).
 A second person (point 12): while recovering (detect_in_recovery), and while managing once the management's ramp is
     over and no probe winds back (detect_in_management), a cable outside the collision whose windowed dtau exceeds
@@ -99,6 +99,7 @@ class SafetyConfig:
     slack_tension: float = 2.0           # N: a cable under this carries no stiffness (a source, safety.others)
     end_closure: bool = True             # the end waits while a managed taut cable's length does not close
     closure_threshold: float = 0.0025    # m of path excess (safety.closure) that is a hand's bend
+    release_after: float | None = None   # s of |f_eq| at or over end_force that releases a Strategy 1 collision
 
     @classmethod
     def from_config(cls, s) -> SafetyConfig:
@@ -147,6 +148,7 @@ class Collision:
     strategy: str
     t_strategy: float
     quiet_since: float | None = None
+    loaded_since: float | None = None    # |f_eq| at or over end_force under Strategy 1 since (release_after)
     probing_since: float | None = None   # the probe winding the releases back (end_probe), since when
     # The probed cables' windowed dtau (N, (m,)) every PROBE_SAMPLE_S since the probe began, newest last: a hand is a
     # rise within PROBE_LOOKBACK_S, not the slow one of a cable the pose needs taking the platform's weight back.
@@ -242,7 +244,9 @@ class CollisionSupervisor:
             else:
                 self._manage(inp, mean)
         elif self.state == SafetyState.RECOVERING:
-            again = [i for i in c.cables if inp.tau_m[i] - max(inp.tau_d[i], c.end_tension[i]) > self.cfg.threshold]
+            # windowed, as end_tension: one tick of noise on a cable taking the weight back is not a hand
+            again = [i for i in c.cables
+                     if mean[i] + inp.tau_d[i] - max(inp.tau_d[i], c.end_tension[i]) > self.cfg.threshold]
             pressed = self._pressed_elsewhere(inp, mean, self.cfg.detect_in_recovery and not again)
             if again:
                 self._resume(inp, mean, again[0])
@@ -441,7 +445,7 @@ class CollisionSupervisor:
     def _manage_again(self, inp: SafetyInputs, mean: np.ndarray) -> None:
         """Back to managing the collision's cables from the action as it stands (after a detection in recovery)."""
         c = self.collision
-        c.quiet_since, c.t_strategy = None, inp.t
+        c.quiet_since, c.loaded_since, c.t_strategy = None, None, inp.t
         for m in c.managed:
             now = self._cable_action(m.cable)
             m.v_col = float(min(inp.tau_d[m.cable], now.tau_max))
@@ -492,10 +496,12 @@ class CollisionSupervisor:
             c.severity = "severe"
             self._event(t, "escalated", c.cable, severity="severe", f_eq=f_eq)
             if cfg.strategy == "auto" and c.strategy == "1":
-                c.strategy = "2"
-                for m in c.managed:
-                    self._begin_release(inp, m)
-                    self._event(t, "strategy_started", m.cable, strategy="2", v_col=m.v_col)
+                self._release_all(inp)
+        elif self._unrelieved(t, f_eq):
+            self._event(t, "unrelieved", c.cable, f_eq=f_eq, held_s=t - c.loaded_since,
+                        detail=f"|f_eq| over {cfg.end_force:g} N for {cfg.release_after:g} s under Strategy 1: "
+                               "the locked drum does not relieve the hand, the cable is released")
+            self._release_all(inp)
         if inp.tension_floor and not c.floor_reported:
             c.floor_reported = True
             for cable, value in inp.tension_floor.items():
@@ -517,6 +523,23 @@ class CollisionSupervisor:
         else:
             c.quiet_since = None
         self._apply(inp, mean)
+
+    def _unrelieved(self, t: float, f_eq: float) -> bool:
+        """Whether a Strategy 1 collision of strategy `auto` has held |f_eq| at or over end_force for
+        release_after s (False with release_after None); keeps the hold's start in the collision."""
+        c, cfg = self.collision, self.cfg
+        if cfg.release_after is None or cfg.strategy != "auto" or c.strategy != "1":
+            return False
+        c.loaded_since = (t if c.loaded_since is None else c.loaded_since) if f_eq >= cfg.end_force else None
+        return c.loaded_since is not None and t - c.loaded_since >= cfg.release_after
+
+    def _release_all(self, inp: SafetyInputs) -> None:
+        """Strategy 1 -> 2 for every managed cable: each begins its eq. (19) release now."""
+        c = self.collision
+        c.strategy = "2"
+        for m in c.managed:
+            self._begin_release(inp, m)
+            self._event(inp.t, "strategy_started", m.cable, strategy="2", v_col=m.v_col)
 
     def _released(self, inp: SafetyInputs) -> list[Managed]:
         return [m for m in self.collision.managed if -m.offset * float(inp.drum_radius[m.cable]) > PROBED_M]

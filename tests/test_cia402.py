@@ -89,7 +89,11 @@ def test_a_press_is_handled_as_with_the_dbc_profile(both_profiles):
     a, b = dbc["collisions"][0], c402["collisions"][0]
     assert b["cable_identified"] == a["cable_identified"] == 8
     assert abs(b["t_detected"] - a["t_detected"]) <= 0.01 and b["strategy"] == a["strategy"]
-    assert b["time_to_relief_s"] is not None and abs(b["time_to_relief_s"] - a["time_to_relief_s"]) <= 0.05
+    assert abs(b["peak_contact_force_n"] - a["peak_contact_force_n"]) <= 0.3 and a["peak_contact_force_n"] > 2.0
+    if a["time_to_relief_s"] is None:                     # released before the contact reached 5 N: in both
+        assert b["time_to_relief_s"] is None and max(a["peak_contact_force_n"], b["peak_contact_force_n"]) < 5.0
+    else:
+        assert b["time_to_relief_s"] is not None and abs(b["time_to_relief_s"] - a["time_to_relief_s"]) <= 0.05
     assert abs(c402["tracking"]["position_max_mm"] - dbc["tracking"]["position_max_mm"]) <= 0.1
     assert c402["false_alarms"] == 0 and c402["supervisor_mode"] == "running"
     counters = c402["can"]["supervisor"]

@@ -90,16 +90,18 @@ def test_missing_file_and_bad_yaml(tmp_path):
 
 def test_the_shipped_configs_load():
     for name in ("craft.yaml", "two-process.yaml", "vcan.yaml", "craft-paper-literal.yaml",
-                 "craft-release-always.yaml"):
+                 "craft-auto.yaml"):
         cfg = load_config(DEFAULT_CONFIG.parent / name)
         assert len(cfg.can.channels) == 2
-    assert load_config(DEFAULT_CONFIG.parent / "craft-release-always.yaml").safety.strategy == "2"
+    assert load_config(DEFAULT_CONFIG.parent / "craft-auto.yaml").safety.strategy == "auto"
+    assert load_config().safety.strategy == "2"
     literal, ours = load_config(DEFAULT_CONFIG.parent / "craft-paper-literal.yaml").safety, load_config().safety
     assert (literal.pause, literal.escalate, literal.release_ratchet, literal.end_rule, literal.both_within) == (
         False, False, False, "paper", 1.0)
     assert (ours.pause, ours.escalate, ours.release_ratchet, ours.end_rule) == (True, True, True, "ours")
     assert (literal.end_probe, literal.end_closure, ours.end_probe, ours.end_closure) == (False, False, True, True)
     assert literal.identify_window * 1000 == pytest.approx(1.0)
+    assert literal.strategy == "auto"                 # the paper's classification decides, not ours
 
 
 ASSUMED = ["radius", "swivel_axis", "post_length", "drum_radius", "inertia", "friction_coulomb",

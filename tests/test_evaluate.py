@@ -41,7 +41,7 @@ def test_evaluate_cli_report_json_plots_and_sweep(scenario_file, tmp_path, capsy
     ident = rep["aggregate"]["identification"]
     assert set(ident) == {"largest", "gx", "composite", "wrench"}
     assert ident["composite"]["right"] == 1
-    assert rep["aggregate"]["strategies"]["1"]["collisions"] == 1
+    assert rep["aggregate"]["strategies"]["2"]["collisions"] == 1        # the default releases every collision
     # The sweep: a lower threshold never detects later, a higher one never earlier.
     sweep = rep["threshold_sweep"]
     assert [r["threshold_n"] for r in sweep] == [4.0, 5.0, 8.0]
@@ -181,10 +181,11 @@ def test_an_unmanaged_deep_press_loses_the_platform_and_the_sweep_cuts_the_run_t
     rec = out.recorder
     off = ev.off_track(rec["p_true"], rec["p_des"], rec["angles_true"], rec["angles_des"])
     assert off[rec["t"] < window_end].any()              # the press itself moves it off track
-    # A known false second person (docs/safety.md, "A second person"): 0.4 s after the hand left, while the
-    # platform sags, cable 7 reads 8.5 N over what the released cable 4 makes it carry and joins the collision.
+    # No second person: with the former default (Strategy 1 first, released on escalation) cable 7 read 8.5 N over
+    # what the released cable 4 made it carry, 0.4 s after the hand left, and joined (docs/safety.md, "A second
+    # person"); released at once, the platform's sag stays within what the others' model expects.
     joins = [e for e in out.summary["events"] if e.get("during") == "another cable's management"]
-    assert [e["cable"] for e in joins] == [7] and joins[0]["t"] > c.start + c.ramp + c.hold + c.release
+    assert joins == [] and out.summary["false_alarms"] == 0
     probe = next(e for e in out.summary["events"] if e["kind"] == "probe_started")
     wound = probe["t"] + max(probe["released_m"]) / cfg.safety.probe_speed     # all in proportion, the longest
     assert wound < 30.0 and not off[rec["t"] > wound].any()

@@ -81,7 +81,11 @@ def test_a_stalled_loop_skips_the_lost_periods_and_stops_after_n_missed(cfg, tmp
         real(self, now, periods, after_each)
 
     monkeypatch.setattr(EmulatedPlant, "step", stall_once)
-    out = run(cfg, Scenario(name="stall", seed=1, duration=1.5), tmp_path, clock="realtime", rerun_mode="off")
+    # The stall also ages the measurements by 150 ms: a grace past it keeps the stale-sensor stop, which a loaded
+    # machine's extra delay could bring first, out of what this test looks at.
+    patient = cfg.model_copy(update={"can": cfg.can.model_copy(update={"sensor_grace_ticks": 400,
+                                                                       "fault_after_ticks": 400})})
+    out = run(patient, Scenario(name="stall", seed=1, duration=1.5), tmp_path, clock="realtime", rerun_mode="off")
     s = out.summary
     stops = [e for e in s["events"] if e["kind"] == "protective_stop"]
     assert stops and "deadlines missed in a row" in stops[0]["reason"], s["events"]

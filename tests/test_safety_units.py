@@ -322,6 +322,35 @@ def test_a_severe_collision_escalates_to_strategy_2(robot):
     assert strategies[-1] == "2" and act.q_offset[2] < 0 and act.gamma_c_scale[2] == 1.0
 
 
+def test_a_minor_collision_still_loaded_after_release_after_is_released(robot):
+    """The minor press of the escalation test held at |f_eq| about 6 N (never severe): with release_after 0.4 s,
+    Strategy 1 becomes Strategy 2 0.4 s after |f_eq| passed end_force, event `unrelieved`; a press gone within
+    0.3 s stays on Strategy 1; without release_after the held press stays on Strategy 1 too."""
+    rng = np.random.default_rng(6)
+    geo, p = pose_geometry(robot, 6)
+    lever = geo.anchors - p
+    weak = consistent_dtau(geo.u, 2, bent(geo.u[2], rng, 10), 6.0)
+
+    def run(release_after, until):
+        sup = CollisionSupervisor(machine_config(release_after=release_after), robot.tau_min, robot.tau_max, 1000.0)
+        act = drive(sup, robot, geo, lever, lambda t: weak if 0.1 <= t < until else np.zeros(8), 2500)[-1]
+        return sup, act
+
+    held, act = run(0.4, 3.0)
+    kinds = [e["kind"] for e in held.events]
+    assert "escalated" not in kinds and kinds.count("unrelieved") == 1
+    unrelieved = next(e for e in held.events if e["kind"] == "unrelieved")
+    started = next(e for e in held.events if e["kind"] == "strategy_started")
+    assert started["strategy"] == "1" and unrelieved["f_eq"] >= 5.0
+    assert 0.4 <= unrelieved["t"] - started["t"] <= 0.4 + 0.03
+    assert [e["strategy"] for e in held.events if e["kind"] == "strategy_started"] == ["1", "2"]
+    assert act.q_offset[2] < 0                                   # paid out
+    gone, act = run(0.4, 0.1 + 0.3)
+    assert "unrelieved" not in [e["kind"] for e in gone.events] and act.q_offset[2] == 0.0
+    never, act = run(None, 3.0)
+    assert "unrelieved" not in [e["kind"] for e in never.events] and act.q_offset[2] == 0.0
+
+
 def test_strategy_2_releases_only_above_the_desired_tension_and_ends_on_a_slack_cable(robot):
     """Strategy 2 on cable 6 (a synthetic rig whose tensions do not answer the release):
     pressed 15 N over its desired 20 N until 2 s, then the cable 8 N under its desired tension
@@ -517,14 +546,15 @@ def locked_drum_rig(robot, ticks: int, extra=lambda t, sup: 0.0, while_locked: b
     return sup
 
 
-def recovery_run(robot, again: float) -> list[dict]:
-    """locked_drum_rig for 11 s; from the end's declaration + 0.5 s, `again` N more on cable 6 (a hand)."""
+def recovery_run(robot, again: float, lasting: float = np.inf) -> list[dict]:
+    """locked_drum_rig for 11 s; from the end's declaration + 0.5 s, `again` N more on cable 6 (a hand) for
+    `lasting` s."""
     geo, _ = pose_geometry(robot, 4)
     t_end: list[float | None] = [None]
 
     def hand_after_the_end(t: float, sup: CollisionSupervisor):
         t_end[0] = t_end[0] or next((e["t"] for e in sup.events if e["kind"] == "end_detected"), None)
-        if t_end[0] is not None and t >= t_end[0] + 0.5:
+        if t_end[0] is not None and t_end[0] + 0.5 <= t < t_end[0] + 0.5 + lasting:
             return settled(geo.w, robot.stiffness / RIG_LENGTH, 5, again)
         return 0.0
 
@@ -534,7 +564,7 @@ def recovery_run(robot, again: float) -> list[dict]:
 def test_recovery_takes_a_locked_drums_offset_for_no_hand_and_a_new_press_for_one(robot):
     """A managed cable whose drum holds it about 4 N over its lowered desired tension, plus noise, crosses dtau > T_h
     now and then (a 2.5-sigma event at 1 kHz): not a hand, the recovery goes on. A press of 6 N more during the
-    recovery is a hand: back to managing."""
+    recovery is a hand: back to managing; the same 6 N for two ticks (a spike of the measurement) is not."""
     quiet = recovery_run(robot, 0.0)
     assert "recovered" in [e["kind"] for e in quiet]
     assert not [e for e in quiet if e.get("during") == "recovery"]
@@ -542,6 +572,8 @@ def test_recovery_takes_a_locked_drums_offset_for_no_hand_and_a_new_press_for_on
     again = [e for e in pressed if e.get("during") == "recovery"]
     end = next(e["t"] for e in pressed if e["kind"] == "end_detected")
     assert again and end + 0.5 <= again[0]["t"] < end + 0.52
+    spike = recovery_run(robot, 6.0, lasting=0.002)
+    assert "recovered" in [e["kind"] for e in spike] and not [e for e in spike if e.get("during") == "recovery"]
 
 
 def test_the_paper_literal_switches(robot):

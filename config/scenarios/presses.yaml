@@ -1,6 +1,7 @@
 # The sixteen single presses of the end-to-end tests (tests/test_collisions.py) and of
 # tools/studies/safety_report.py: a 10 cm press at mid-cable, 0.5 s in, held 4 s, 0.5 s out,
-# horizontal and across the cable; the run lasts 12 s past the onset (the recovery included).
+# horizontal and across the cable; the run lasts 12 s past the onset (the recovery included; 15-16 s for
+# minor-c4-t44 and minor-c7-t5, whose end, after the release's probe, comes later).
 # Two trajectory times per cable where the pose stays feasible with the cable at tau_min
 # (hil check-trajectory), cable 3 excepted: it never is, and its cases exercise the
 # infeasible path (docs/decisions.md, point 4).
@@ -41,7 +42,7 @@
   - {cable: 4, start: 28.0, position: 0.5, depth: 0.1, ramp: 0.5, hold: 4.0, release: 0.5}
 - name: minor-c4-t44
   seed: 0
-  duration: 56.0
+  duration: 60.0
   collisions:
   - {cable: 4, start: 44.0, position: 0.5, depth: 0.1, ramp: 0.5, hold: 4.0, release: 0.5}
 - name: minor-c5-t5
@@ -66,7 +67,7 @@
   - {cable: 6, start: 52.0, position: 0.5, depth: 0.1, ramp: 0.5, hold: 4.0, release: 0.5}
 - name: minor-c7-t5
   seed: 0
-  duration: 17.0
+  duration: 20.0
   collisions:
   - {cable: 7, start: 5.0, position: 0.5, depth: 0.1, ramp: 0.5, hold: 4.0, release: 0.5}
 - name: minor-c7-t20

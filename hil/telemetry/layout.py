@@ -25,7 +25,7 @@ from hil.palette import HIGHLIGHT_RGB, RELEASED_RGB, SLACK_RGB
 CABLE_COLOURS = {"normal": None, "collided": HIGHLIGHT_RGB, "released": RELEASED_RGB, "slack": SLACK_RGB}
 SLACK_N = 0.5
 EVENT_LEVELS = {"detected": "WARN", "protective_stop": "WARN", "fault": "ERROR", "infeasible": "WARN",
-                "escalated": "WARN", "hand_felt": "WARN"}
+                "escalated": "WARN", "unrelieved": "WARN", "hand_felt": "WARN"}
 
 
 def blueprint() -> rrb.Blueprint:
