@@ -49,8 +49,7 @@ def test_seven_cables_run_the_trajectory_and_a_collision_end_to_end(cfg7, tmp_pa
     (c,) = s["collisions"]
     assert c["t_detected"] is not None and c["t_detected"] - c["t_onset"] < 0.5
     assert c["cable_identified"] == 7
-    # relieved within 1.5 s, or released before the contact ever reached 5 N
-    assert c["peak_contact_force_n"] < 5.0 if c["time_to_relief_s"] is None else c["time_to_relief_s"] < 1.5
+    assert c["time_to_relief_s"] is not None and c["time_to_relief_s"] < 1.5
     # Before the press it tracks as CRAFT does (README: 0.8 mm max over the 60 s trajectory).
     before = rec["t"] < press.start
     err_mm = 1e3 * np.linalg.norm(rec["p_true"][before] - rec["p_des"][before], axis=1)

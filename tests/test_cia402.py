@@ -90,7 +90,7 @@ def test_a_press_is_handled_as_with_the_dbc_profile(both_profiles):
     assert b["cable_identified"] == a["cable_identified"] == 8
     assert abs(b["t_detected"] - a["t_detected"]) <= 0.01 and b["strategy"] == a["strategy"]
     assert abs(b["peak_contact_force_n"] - a["peak_contact_force_n"]) <= 0.3 and a["peak_contact_force_n"] > 2.0
-    if a["time_to_relief_s"] is None:                     # released before the contact reached 5 N: in both
+    if a["time_to_relief_s"] is None:    # released (the default's Strategy 2) before the contact reached 5 N: in both
         assert b["time_to_relief_s"] is None and max(a["peak_contact_force_n"], b["peak_contact_force_n"]) < 5.0
     else:
         assert b["time_to_relief_s"] is not None and abs(b["time_to_relief_s"] - a["time_to_relief_s"]) <= 0.05

@@ -65,9 +65,11 @@ def test_severe_collision_strategy_1_against_strategy_2(cfg, tmp_path):
         (col,) = s["collisions"]
         assert col["cable_identified"] == 8 and col["strategy"] == strategy
         rows[strategy] = col
-    # Strategy 1 lets the press grow into a severe one (escalated: peak contact over 5 N); Strategy 2, forced from
-    # the detection, pays the cable out at release_speed while the same hand goes on pushing: less contact force.
-    assert rows["1"]["severity"] == "severe" and rows["1"]["peak_contact_force_n"] >= 5.0
+    # Strategy 1 lets the press grow into a severe one (escalated); Strategy 2, forced from the
+    # detection, releases the cable before |f_eq| reaches 10 N: it stays classified minor,
+    # though the press is as deep (the truth: peak contact over 5 N in both, less with Strategy 2).
+    assert rows["1"]["severity"] == "severe" and rows["2"]["severity"] == "minor"
+    assert min(rows[k]["peak_contact_force_n"] for k in rows) >= 5.0
     assert rows["2"]["peak_contact_force_n"] < rows["1"]["peak_contact_force_n"] - 1.0
     print("\nstrategy  peak contact force (N)  time to relief (s)  tension 5 s after detection (N)  peak tension (N)")
     for k, c in rows.items():

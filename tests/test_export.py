@@ -52,7 +52,7 @@ def test_an_exported_run_reads_back_with_the_record_s_values(pressed_run, tmp_pa
     np.testing.assert_allclose(col["true_yaw_deg"], np.degrees(whole_column(record, "angles_true")[:, 2]), atol=tol)
     np.testing.assert_allclose(col["measured_x_m"], whole_column(record, "p_meas")[:, 0], atol=tol, equal_nan=True)
     np.testing.assert_allclose(col["contact_force_true_N"], whole_column(record, "contact_force"), atol=tol)
-    assert col["contact_force_true_N"].max() > 3.0 and set(np.unique(col["safety_state"])) >= {0.0, 1.0}
+    assert col["contact_force_true_N"].max() > 5.0 and set(np.unique(col["safety_state"])) >= {0.0, 1.0}
     assert kinds == [e["kind"] for e in events] and np.allclose(ev_t, [e["t"] for e in events])
 
 

@@ -16,9 +16,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from hil.config import DEFAULT_CONFIG, load_config
+from hil.evaluation.chunks import RunRecord
 from hil.runtime.model import build_robot, igem
 from hil.runtime.pose import rotation
 from hil.safety.identification import twins
@@ -26,18 +26,12 @@ from hil.safety.identification import twins
 WINDOW_TICKS = 20
 
 
-def columns(df: pd.DataFrame, key: str, n: int) -> np.ndarray:
-    return df[[f"{key}_{i}" for i in range(1, n + 1)]].to_numpy()
-
-
 def releases(run_dir: Path, robot, after: float) -> list[dict]:
     """One row per single-cable Strategy 2 collision of a kept run: the truth, the released cable, its twin's dtau."""
     summary = json.loads((run_dir / "summary.json").read_text())
-    df = pd.read_parquet(run_dir / "record")
-    m = len(robot.tau_min)
-    t = df["t"].to_numpy()
-    dtau = columns(df, "tau_m", m) - columns(df, "tau_d", m)
-    p_des, a_des = columns(df, "p_des", 3), columns(df, "angles_des", 3)
+    rec = RunRecord(run_dir / "record", len(robot.tau_min))
+    t, dtau = rec["t"], rec["tau_m"] - rec["tau_d"]
+    p_des, a_des = rec["p_des"], rec["angles_des"]
     rows = []
     for c in summary["collisions"]:
         if c["t_detected"] is None or c["strategy"] != "2" or len(c["cables_managed"] or []) != 1:
