@@ -7,8 +7,11 @@ time of the frame, so that candump-style tools and pandas show real dates; the s
 the epoch back to whoever wants run time.
 
 Frames are queued by the endpoints during the tick and written by `write_pending`,
-which the loop calls after the tick's work, in the idle part of the period (about
-1.5 us a frame for .log): no writer thread competes with the tick for the GIL.
+which the loop calls after the tick's work, in the idle part of the period: no writer
+thread competes with the tick for the GIL. For .log the tick's data and remote frames are
+formatted here, a batch per write, as python-can's canutils writer formats them (a test
+holds the two equal); error, extended-id and FD frames, and the other formats, go through
+python-can's writer.
 
 The current file is always the path given (`can.log`). With `max_bytes`, python-can's
 `SizedRotatingLogger` starts a new one once it is that large, the full one renamed
@@ -21,10 +24,12 @@ line so that it still reads back.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 from pathlib import Path
 
 import can
+from can.io.canutils import CanutilsLogWriter
 
 
 class CanLog:
@@ -45,6 +50,7 @@ class CanLog:
         self.epoch = 0.0                      # s, Unix time of loop time 0: added to every frame's stamp
         # The current file's size when last asked, the frames in it then and the frames written since (_full).
         self._size_seen, self._frames_seen, self._since_seen = 0, 0, 0
+        self._names: dict[tuple[object, int], str] = {}     # (channel, id) -> "can0 020#", as canutils writes it
         if max_bytes > 0:
             self._writer = can.SizedRotatingLogger(str(self.path), max_bytes=max_bytes)
             self._writer.namer = self._part_name
@@ -101,6 +107,9 @@ class CanLog:
                     self._size_seen, self._frames_seen = 0, 0
                 self._since_seen += len(pending)
                 writer = writer.writer
+            if isinstance(writer, CanutilsLogWriter):
+                self._write_canutils(writer, pending)
+                return
             epoch = self.epoch
             for msg, stamp, channel, rx in pending:
                 msg.timestamp, msg.channel, msg.is_rx = epoch + stamp, channel, rx
@@ -108,6 +117,30 @@ class CanLog:
                 self.count += 1
         except OSError as exc:
             self._fail(exc)
+
+    def _write_canutils(self, writer: CanutilsLogWriter, pending: list) -> None:
+        """The batch as canutils lines, in one write (OSError as from the writer; nothing of the batch is counted
+        written when it fails)."""
+        epoch, lines, names = self.epoch, [], self._names
+        last_stamp, head = None, ""
+        for msg, stamp, channel, rx in pending:
+            ts = epoch + stamp
+            if writer.last_timestamp is None:
+                writer.last_timestamp = ts
+            if msg.is_error_frame or msg.is_extended_id or msg.is_fd:
+                lines.append(canutils_line_of(writer, msg, ts, channel, rx))
+                continue
+            if ts < writer.last_timestamp:        # canutils' rule: never before the first frame's time
+                ts = writer.last_timestamp
+            if ts != last_stamp:                  # a tick's frames share their stamp: formatted once
+                last_stamp, head = ts, f"({ts:f}) "
+            key = (channel, msg.arbitration_id)
+            if (name := names.get(key)) is None:
+                name = names[key] = f"{_channel_name(writer, channel)} {msg.arbitration_id:03X}#"
+            body = "R" if msg.is_remote_frame else msg.data.hex().upper()
+            lines.append(f"{head}{name}{body}{' R' if rx else ' T'}\n")
+        writer.file.write("".join(lines))
+        self.count += len(lines)
 
     def _fail(self, exc: OSError) -> None:
         """The log ends (`error`); its file is mended at `close`, off the loop's periods."""
@@ -136,6 +169,27 @@ class CanLog:
         return {"frames_logged": self.count, "frames_lost": self.lost, "log": self.path.name,
                 "log_parts": [p.name for p in self.parts], "log_parts_deleted": self.deleted,
                 "log_error": self.error}
+
+
+def _channel_name(writer: CanutilsLogWriter, channel) -> str:
+    """A channel as canutils writes it: can<N> for a number, the writer's own for None."""
+    if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
+        return f"can{channel}"
+    return str(writer.channel if channel is None else channel)
+
+
+def canutils_line_of(writer: CanutilsLogWriter, msg: can.Message, ts: float, channel, rx: bool) -> str:
+    """The line python-can's canutils writer writes for msg at time ts, on channel, in direction rx."""
+    line, file = io.StringIO(), writer.file
+    keep = msg.timestamp, msg.channel, msg.is_rx
+    msg.timestamp, msg.channel, msg.is_rx = ts, channel, rx
+    writer.file = line
+    try:
+        writer.on_message_received(msg)
+    finally:
+        writer.file = file
+        msg.timestamp, msg.channel, msg.is_rx = keep
+    return line.getvalue()
 
 
 def cut_to_last_line(path: Path, block: int = 1 << 20) -> int:

@@ -17,6 +17,7 @@ per frame.
 
 from __future__ import annotations
 
+import operator
 import re
 import struct
 from dataclasses import dataclass
@@ -47,10 +48,15 @@ _CRC8 = _crc8_table()
 def crc8_sae_j1850(data: bytes) -> int:
     """CRC-8 SAE J1850 (polynomial 0x1D, initial value and final XOR 0xFF; its check value on b"123456789" is
     0x4B), the CRC of AUTOSAR's E2E profile 1."""
-    crc = 0xFF
+    return _crc8_run(0xFF, data) ^ 0xFF
+
+
+def _crc8_run(crc: int, data) -> int:
+    """The CRC-8 SAE J1850 register after `data` from register value `crc` (no final XOR)."""
+    table = _CRC8
     for b in data:
-        crc = _CRC8[crc ^ b]
-    return crc ^ 0xFF
+        crc = table[crc ^ b]
+    return crc
 
 
 @dataclass(frozen=True)
@@ -131,7 +137,12 @@ class MessageCodec:
         object.__setattr__(self, "_offset", self.offset.tolist())
         object.__setattr__(self, "_lo", self.raw_min.tolist())
         object.__setattr__(self, "_hi", self.raw_max.tolist())
-        object.__setattr__(self, "_id_bytes", self.frame_id.to_bytes(2, "little"))     # the E2E CRC's data id
+        # The E2E CRC's register after the frame id's two bytes (its data id), which every frame of the id starts with.
+        object.__setattr__(self, "_crc_after_id", _crc8_run(0xFF, self.frame_id.to_bytes(2, "little")))
+        # Decoded as raw * scale alone: the struct path with offsets 0 and positive scales (adding an offset of 0
+        # would only turn a -0.0 into 0.0, which a positive scale never makes).
+        object.__setattr__(self, "_scaled_only", self._struct is not None and not self.offset.any()
+                           and bool((self.scale > 0).all()))
 
     @property
     def signal_names(self) -> list[str]:
@@ -177,7 +188,7 @@ class MessageCodec:
     def crc_of(self, data: bytes | bytearray) -> int:
         """The E2E CRC of a frame's data: over the frame id (2 bytes, little-endian) and every byte but the CRC's."""
         k = self.e2e.crc_byte
-        return crc8_sae_j1850(self._id_bytes + data[:k] + data[k + 1:])
+        return _crc8_run(_crc8_run(self._crc_after_id, data[:k]), data[k + 1:]) ^ 0xFF
 
     def protection(self, data: bytes | bytearray) -> tuple[int, bool]:
         """An E2E frame's rolling counter and whether its CRC holds (FrameError on a frame of the wrong length)."""
@@ -195,12 +206,14 @@ class MessageCodec:
             return values.tolist(), bool(np.all(np.isfinite(values)))
         if len(data) != self.length:
             raise FrameError(f"{self.name}: {len(data)} bytes, expected {self.length}")
+        if self._scaled_only:
+            return list(map(operator.mul, self._struct.unpack(data), self._scale)), True
         return [r * s + o for r, s, o in zip(self._raw(data), self._scale, self._offset, strict=True)], True
 
     def _raw(self, data: bytes | bytearray) -> tuple[int, ...] | list[int]:
         """The raw integers of a frame of the right length (struct or bit-field path)."""
         if self._struct is not None:
-            return self._struct.unpack(bytes(data))
+            return self._struct.unpack(data)
         word, out = int.from_bytes(data, "little"), []
         for start, length, signed in self._bits:
             v = (word >> start) & ((1 << length) - 1)

@@ -191,7 +191,8 @@ class Endpoint:
         self.layout, self.buses, self.log = layout, buses, log
         self.rate_hz = rate_hz
         self.counters = FrameCounters()
-        self._tx = {m.frame_id: (m, buses[layout.channel_of[m.frame_id]]) for m in layout.messages.values()}
+        self._tx = {m.frame_id: (buses[layout.channel_of[m.frame_id]], layout.channel_of[m.frame_id])
+                    for m in layout.messages.values()}
         self._tx_ids: frozenset[int] = frozenset()      # the ids this endpoint sends (set by each side)
         self.foreign_last: tuple[int, str] | None = None  # (id, channel) of the last frame a second talker sent
         self._tx_counter: dict[int, int] = {}     # E2E: the next rolling counter per id sent
@@ -210,15 +211,13 @@ class Endpoint:
     def _send(self, codec: MessageCodec, values: np.ndarray | list[float], now: float, protect: bool = True) -> None:
         """One frame of `codec` with `values`; an E2E message with the next rolling counter and its CRC (protect=False:
         without them, as a node that does not know the protection)."""
-        _, bus = self._tx[codec.frame_id]
+        bus, channel = self._tx[codec.frame_id]
         counter = 0
         if codec.e2e is not None:
             counter = self._tx_counter.get(codec.frame_id, 0)
             self._tx_counter[codec.frame_id] = (counter + 1) % codec.e2e.modulo
-        self._put(bus, can.Message(
-            arbitration_id=codec.frame_id, data=codec.encode(values, counter, protect), is_extended_id=False,
-            timestamp=now, channel=self.layout.channel_of[codec.frame_id], is_rx=False,
-        ))
+        self._put(bus, can.Message(arbitration_id=codec.frame_id, data=codec.encode(values, counter, protect),
+                                   is_extended_id=False, timestamp=now, channel=channel, is_rx=False))
 
     def _send_raw(self, channel: str, frame_id: int, data: bytes, now: float) -> None:
         """One frame outside the layout (a profile's own, hil.drivers.cia402) on `channel`, counted and logged."""
@@ -438,7 +437,7 @@ class PlantEndpoint(Endpoint):
         self.supervisor_state: int | None = None       # SUP_STATE of the supervisor's last status frame
         self._encoder = layout.of_kind("ENCODER")
         self._tension = layout.of_kind("TENSION")
-        self._cables = {m.frame_id: np.array(m.cables, int) for m in layout.of_kind("TORQUE")}
+        self._cables = {m.frame_id: _index_of(m.cables) for m in layout.of_kind("TORQUE")}
         self._status = layout.by_name("PLANT_STATUS") if "PLANT_STATUS" in _names(layout) else None
         self._estop = layout.by_name("ESTOP_STATUS") if "ESTOP_STATUS" in _names(layout) else None
         self.estop_counter = 0
@@ -450,7 +449,8 @@ class PlantEndpoint(Endpoint):
         """Every waiting frame: the torques kept (`torque`), the supervisor's state from its status frame."""
         for codec, values in self._drain(now):
             if codec.kind == "TORQUE":
-                self.torque.update(self._cables[codec.frame_id], np.asarray(values), now)
+                at = self._cables[codec.frame_id]
+                self.torque.value[at], self.torque.stamp[at] = values, now
             elif codec.name == "SUPERVISOR_STATUS":
                 self.supervisor_state = int(values[1])
 
@@ -459,12 +459,13 @@ class PlantEndpoint(Endpoint):
 
     def write(self, q: np.ndarray, tau: np.ndarray, now: float, tick: int, flags: int = 0) -> None:
         """A frame is sent when every value it carries exists (NaN: a dropped sensor, hil.faults)."""
-        by_kind = {"ENCODER": q.tolist(), "TENSION": tau.tolist()}      # plain floats: a frame's few values
-        for codec in (*self._encoder, *self._tension):
-            source = by_kind[codec.kind]
-            values = [source[i] for i in codec.cables]
-            if not any(v != v for v in values):                          # no NaN
-                self._send(codec, values, now)
+        for codecs, source in ((self._encoder, q.tolist()), (self._tension, tau.tolist())):  # plain floats
+            total = sum(source)
+            whole = total == total                                       # no NaN in the tick (a NaN sum has one)
+            for codec in codecs:
+                values = [source[i] for i in codec.cables]
+                if whole or not any(v != v for v in values):             # a frame with a NaN is not sent
+                    self._send(codec, values, now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, flags], float), now)
 
@@ -474,6 +475,13 @@ class PlantEndpoint(Endpoint):
         if self._estop is not None and tick % self._every(self._estop) == 0:
             self.estop_counter = (self.estop_counter + advance) % 256
             self._send(self._estop, np.array([float(pressed), self.estop_counter]), now)
+
+
+def _index_of(cables: tuple[int, ...]) -> slice | np.ndarray:
+    """Where a frame's cables sit in an (m,) array: a slice when they are consecutive (cheaper to assign)."""
+    if list(cables) == list(range(cables[0], cables[0] + len(cables))):
+        return slice(cables[0], cables[0] + len(cables))
+    return np.array(cables, int)
 
 
 def _names(layout: Layout) -> set[str]:

@@ -65,6 +65,8 @@ def test_fast_codec_equals_cantools(layout, data):
         assert fast == ref
         decoded = m.message.decode(ref, decode_choices=False)
         assert np.allclose(m.decode(fast), [decoded[n] for n in m.signal_names], rtol=0, atol=1e-9)
+        values, finite = m.decode_values(bytearray(fast))                  # the loop's path, on what python-can holds
+        assert finite and values == m.decode(fast).tolist()
 
 
 def test_out_of_range_values_saturate(layout):

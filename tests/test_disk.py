@@ -11,6 +11,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 
 from hil.drivers.canlog import CanLog, cut_to_last_line
@@ -66,24 +67,69 @@ def test_the_log_asks_its_file_size_only_near_the_limit(tmp_path, monkeypatch):
 
 def test_a_write_that_fails_ends_the_log_and_what_is_on_disk_reads_back(tmp_path):
     log = CanLog(tmp_path / "can.log")
-    real = log._writer.on_message_received
+    real = log._writer.file
     calls = []
 
-    def full_after_3000(msg):
-        calls.append(1)
-        if len(calls) > 3000:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        real(msg)
+    class FullAfter60Batches:
+        def write(self, text):
+            calls.append(1)
+            if len(calls) > 60:
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return real.write(text)
 
-    log._writer.on_message_received = full_after_3000
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+    log._writer.file = FullAfter60Batches()
     for i in range(4000):
         log.add(_frame(i))
         if i % 50 == 49:
             log.write_pending()
+    log._writer.file = real
     log.close()
     assert log.error == f"{tmp_path / 'can.log'}: No space left on device"
-    assert log.count == _frames_in(log.path) <= 3000
+    assert log.count == _frames_in(log.path) == 3000
     assert log.lost == 4000 - log.count > 0
+
+
+def _odd_frames(rng) -> list[tuple[can.Message, float, object, bool]]:
+    """Frames of every kind the canutils writer knows, with the stamp, channel and direction the log is given."""
+    out = []
+    for i in range(400):
+        kind = rng.integers(6)
+        data = bytes(rng.integers(0, 256, rng.integers(0, 9)).tolist())
+        msg = can.Message(arbitration_id=int(rng.integers(0, 0x800)), data=data, is_extended_id=False)
+        if kind == 1:
+            msg = can.Message(arbitration_id=int(rng.integers(0, 1 << 29)), data=data, is_extended_id=True)
+        elif kind == 2:
+            msg = can.Message(arbitration_id=0x123, is_remote_frame=True, dlc=len(data), is_extended_id=False)
+        elif kind == 3:
+            msg = can.Message(is_error_frame=True, data=data)
+        elif kind == 4:
+            msg = can.Message(arbitration_id=0x321, data=bytes(12), is_fd=True, bitrate_switch=bool(i % 2),
+                              is_extended_id=False)
+        channel = ["can0", "vcan1", 3, "2", None][i % 5]
+        stamp = float(rng.uniform(-0.5, 2.0)) if i else 0.25          # some before the first frame's time
+        out.append((msg, stamp, channel, bool(i % 3)))
+    return out
+
+
+def test_the_logs_own_lines_are_python_cans_canutils_lines(tmp_path):
+    """The batch path writes what python-can's CanutilsLogWriter writes for the same frames, byte for byte, for every
+    kind of frame, channel and stamp; and the file reads back through can.LogReader."""
+    frames = _odd_frames(np.random.default_rng(7))
+    log = CanLog(tmp_path / "can.log")
+    log.epoch = 1.8e9
+    for f in frames:
+        log._pending.append(f)
+    log.write_pending()
+    log.close()
+    with can.io.canutils.CanutilsLogWriter(str(tmp_path / "reference.log")) as ref:
+        for msg, stamp, channel, rx in frames:
+            msg.timestamp, msg.channel, msg.is_rx = 1.8e9 + stamp, channel, rx
+            ref.on_message_received(msg)
+    assert (tmp_path / "can.log").read_text() == (tmp_path / "reference.log").read_text()
+    assert log.count == _frames_in(log.path) == len(frames)
 
 
 @pytest.mark.parametrize("block", [1, 7, 64, 1 << 20])

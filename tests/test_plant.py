@@ -146,6 +146,23 @@ def test_measurements_are_quantised_and_noisy():
     assert not np.allclose(other.measure()[1], plant_with(seed=5).measure()[1])
 
 
+def test_the_compiled_measurement_is_numpy_s_to_the_bit():
+    """Same state, same noise stream: kernel.measure_into against round / clip in numpy, with angles on a count's
+    half (round half to even), tensions pushed under 0 and over the range, and encoder offsets."""
+    a, b = plant_with(seed=9), plant_with(seed=9)
+    rng = np.random.default_rng(1)
+    step = 2 * np.pi / a.cfg.plant.encoder_counts_per_rev
+    for k in range(300):
+        q = rng.uniform(-50, 50, 8)
+        q[: k % 4] = (np.round(q[: k % 4] / step) + 0.5) * step          # exactly halfway between two counts
+        tension = rng.uniform(-5, a.tension_range + 5, 8)
+        offsets = rng.uniform(-1, 1, 8) * (k % 2)
+        for p in (a, b):
+            p.state.q, p.truth.tension, p.encoder_offsets = q.copy(), tension.copy(), offsets.copy()
+        (qa, ta), (qb, tb) = a.measure(), b.measure_reference()
+        assert np.array_equal(qa, qb) and np.array_equal(ta, tb)
+
+
 def test_a_push_turned_about_the_cable_stays_across_it():
     """pushed_direction: unit, perpendicular to the cable at every angle; 0 is auto's horizontal push, 180 its
     opposite, +90 has the larger height and -90 the mirror of it; a turn by a then by b is a turn by a + b."""

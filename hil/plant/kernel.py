@@ -192,3 +192,14 @@ def advance_free(n_sub, sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, hand_
                   fc, fv, h, p, rot, v, w, q, qd)
     evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q, qd,
              -1, zero3, zero3, 0.0, 0.0, 0.0, 1.0, hand_k, hand_c, h, tension, pull, lever)
+
+
+@njit(cache=True)
+def measure_into(q, offsets, counts_per_rad, tension, noise, normal, tension_range, q_out, tau_out):
+    """What the sensors read, into q_out and tau_out ((m,) each): encoder angles (rad) quantised to counts_per_rad
+    (round half to even, np.rint's rule), tensions (N) with noise * normal added, clipped to [0, tension_range]
+    (a NaN stays NaN, as np.clip leaves it)."""
+    for i in range(q.shape[0]):
+        q_out[i] = np.rint((q[i] + offsets[i]) * counts_per_rad) / counts_per_rad
+        t = tension[i] + noise * normal[i]
+        tau_out[i] = t if t != t else min(max(t, 0.0), tension_range)

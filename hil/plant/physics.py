@@ -265,6 +265,14 @@ class Plant:
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """Encoder angles (quantised, offset by the scenario's encoder_offsets) and dynamometer tensions (noisy,
         within range)."""
+        m = len(self.state.q)
+        q, tau = np.empty(m), np.empty(m)
+        kernel.measure_into(self.state.q, self.encoder_offsets, self.counts_per_rad, self.truth.tension,
+                            self.noise, self.rng.standard_normal(m), self.tension_range, q, tau)
+        return q, tau
+
+    def measure_reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """`measure` in numpy (the test's reference; draws the same noise from the same stream)."""
         q = np.round((self.state.q + self.encoder_offsets) * self.counts_per_rad) / self.counts_per_rad
         tau = self.truth.tension + self.noise * self.rng.standard_normal(len(self.state.q))
         return q, np.clip(tau, 0.0, self.tension_range)
