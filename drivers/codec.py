@@ -137,6 +137,11 @@ class MessageCodec:
         object.__setattr__(self, "_offset", self.offset.tolist())
         object.__setattr__(self, "_lo", self.raw_min.tolist())
         object.__setattr__(self, "_hi", self.raw_max.tolist())
+        bits = self._bits or ()
+        object.__setattr__(self, "_starts", [start for start, _, _ in bits])
+        object.__setattr__(self, "_masks", [(1 << length) - 1 for _, length, _ in bits])
+        object.__setattr__(self, "_lo_int", [int(v) for v in self._lo])
+        object.__setattr__(self, "_hi_int", [int(v) for v in self._hi])
         # The E2E CRC's register after the frame id's two bytes (its data id), which every frame of the id starts with.
         object.__setattr__(self, "_crc_after_id", _crc8_run(0xFF, self.frame_id.to_bytes(2, "little")))
         # Decoded as raw * scale alone: the struct path with offsets 0 and positive scales (adding an offset of 0
@@ -161,28 +166,31 @@ class MessageCodec:
             return self._struct.pack(*raw)
         if self._bits is not None:
             word = 0
-            for r, (start, length, _signed) in zip(raw, self._bits, strict=True):
-                word |= (r & ((1 << length) - 1)) << start
+            for r, start, mask in zip(raw, self._starts, self._masks, strict=False):     # raw: one per signal
+                word |= (r & mask) << start
             e2e = self.e2e
-            if e2e is not None and protect:
-                word |= (counter % e2e.modulo) << e2e.counter_start
-            data = bytearray(word.to_bytes(self.length, "little"))
-            if e2e is not None and protect:
-                data[e2e.crc_byte] = self.crc_of(data)
-            return bytes(data)
+            if e2e is None or not protect:
+                return word.to_bytes(self.length, "little")
+            word |= (counter % e2e.modulo) << e2e.counter_start
+            # The CRC byte is 0 in word: the CRC over the others, then or-ed into its place.
+            return (word | self.crc_of(word.to_bytes(self.length, "little")) << (8 * e2e.crc_byte)).to_bytes(
+                self.length, "little")
         return self.message.encode(dict(zip(self.signal_names, raw * self.scale + self.offset, strict=True)))
 
     def _raw_of(self, values) -> list[int]:
         """The raw integers of physical values: (value - offset) / scale saturated to the raw range, then rounded
         half to even (np.rint's rule), in plain Python: a frame's few values cost less than numpy's calls on them.
         ValueError for a NaN (no raw value stands for it)."""
-        vals = values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+        vals = values.tolist() if isinstance(values, np.ndarray) else values if type(values) is list else [
+            float(v) for v in values]
+        if len(vals) != len(self._scale):
+            raise ValueError(f"{self.name}: {len(vals)} values for {len(self._scale)} signals")
         out = []
-        for v, sc, off, lo, hi in zip(vals, self._scale, self._offset, self._lo, self._hi, strict=True):
+        for v, sc, off, lo, hi in zip(vals, self._scale, self._offset, self._lo_int, self._hi_int, strict=False):
             x = (v - off) / sc
             if x != x:
                 raise ValueError(f"{self.name}: NaN has no raw value")
-            out.append(int(lo) if x <= lo else int(hi) if x >= hi else round(x))
+            out.append(lo if x <= lo else hi if x >= hi else round(x))
         return out
 
     def crc_of(self, data: bytes | bytearray) -> int:

@@ -324,7 +324,7 @@ class SupervisorEndpoint(Endpoint):
         self.estop_heard = -np.inf
         self._estop_counter: int | None = None
         self._torque = layout.of_kind("TORQUE")
-        self._torque_index = [list(c.cables) for c in self._torque]
+        self._torque_index = [_index_of(c.cables) for c in self._torque]
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
         self._tx_ids = frozenset(c.frame_id for c in (*self._torque, *([self._status] if self._status else [])))
         # One tick's values per sensor kind before they are checked: plain lists (cheaper than numpy per frame).
@@ -411,8 +411,9 @@ class SupervisorEndpoint(Endpoint):
 
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
         """The torque frames (N m, (m,)), and every cycle of SUPERVISOR_STATUS the tick and the mode's code."""
-        for codec, idx in zip(self._torque, self._torque_index, strict=True):
-            self._send(codec, torque[idx], now)
+        values = torque.tolist()                  # plain floats: a frame's few values
+        for codec, at in zip(self._torque, self._torque_index, strict=True):
+            self._send(codec, values[at] if isinstance(at, slice) else [values[i] for i in at], now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, state], float), now)
 
