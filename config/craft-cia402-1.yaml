@@ -18,3 +18,4 @@ drives:
   rated_torque_mnm: 1270                   # assumption, as in craft-cia402.yaml
   gear_ratio: 10.0                         # assumption
   encoder_counts_per_rev: 4096             # assumption
+  eds: cia402-drive.eds                    # as in craft-cia402.yaml

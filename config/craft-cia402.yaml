@@ -2,8 +2,8 @@
 # classic 1 Mbit/s buses as 1 kHz needs under the 70 % ceiling, four, two drives on each (`hil bus-load --config
 # config/craft-cia402.yaml`: 51.5-68.6 %). config/craft-cia402-2.yaml and -1.yaml put them on two buses and one
 # (they fit at 500 Hz and at 250 Hz). `hil run --config config/craft-cia402.yaml` runs against emulated CiA 402
-# drives in the plant (hil.drivers.cia402); on a rig (`--plant none`) it is refused: the CANopen start-up is not
-# built yet. The DBC's encoder and torque frames stay assigned to a channel (the layout needs every message
+# drives in the plant (hil.drivers.cia402), whose dictionary is config/cia402-drive.eds; on a rig (`--plant none`)
+# it is refused: not tried on real drives yet. The DBC's encoder and torque frames stay assigned to a channel (the layout needs every message
 # placed); with CiA 402 drives they are not sent, the PDOs are.
 extends: craft.yaml
 
@@ -37,3 +37,4 @@ drives:
   rated_torque_mnm: 1270                   # assumption: 0x6076 of a 200 W servo (an EPOS4-class drive)
   gear_ratio: 10.0                         # assumption: motor turns per drum turn
   encoder_counts_per_rev: 4096             # assumption: 0x6064 counts per motor turn
+  eds: cia402-drive.eds                    # the emulated drive's (config/cia402-drive.eds); a rig names its drive's own

@@ -1,9 +1,14 @@
 """The CiA 402 drives' start-up with `canopen`, before the loop ticks: NMT pre-operational, the SDO configuration (cycle
 and interpolation period, heartbeat producer and consumer, max torque, cyclic synchronous torque mode, the PDO
-mapping of hil.drivers.cia402), NMT operational. The emulated drives answer it through canopen's own SDO server
-(LocalNode), on their side of the buses, in lock-step too. The cyclic path never goes through canopen.
+mapping of hil.drivers.cia402), the motor's rated torque read back (0x6076, against drives.rated_torque_mnm: the
+torques' scale), NMT operational. The emulated drives answer it through canopen's own SDO server (LocalNode), on
+their side of the buses, in lock-step too. The cyclic path never goes through canopen.
 
-Errors are StartupError, one line naming the node, its bus and the object.
+With an EDS (drives.eds, CiA 306, read by canopen's import_od), every object the start-up writes is checked against
+it before any frame is sent (present, writable, of the size written; the PDOs' objects mappable and of the mapped
+length), and the emulated drives take their dictionary from it.
+
+Errors are StartupError, one line naming the node, its bus and the object (EdsError for an EDS that cannot be read).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import can
 
@@ -32,6 +38,13 @@ SDO_TIMEOUT_S = 0.5
 
 class StartupError(Exception):
     """A drive's start-up failed: one line naming the node, its bus and the object."""
+
+
+class EdsError(ValueError):
+    """An EDS that cannot be read: one line naming the file and why."""
+
+
+RATED_TORQUE = 0x6076         # motor rated torque, mN m (u32): the unit of 0x6071 and 0x6077 (per mille of it)
 
 
 @dataclass(frozen=True)
@@ -129,12 +142,86 @@ def _network(bus: can.BusABC, log=None, channel: str = "") -> Iterator:
         net.notifier.stop(1.0)
 
 
-def configure(buses: dict[str, can.BusABC], drives: Drives, rate_hz: float, max_torque_per_mille: int,
-              log=None) -> list[str]:
-    """The supervisor's start-up of every drive: NMT pre-operational, each object of startup_objects by SDO
-    download, NMT operational; a line said per drive. StartupError on the first failure."""
+def load_eds(path: Path, node_id: int | None = None):
+    """The object dictionary of an EDS (canopen's import_od; $NODEID resolved for node_id). EdsError when the file is
+    missing or not an EDS canopen reads."""
     import canopen
 
+    if not path.is_file():
+        raise EdsError(f"{path}: no such EDS file (drives.eds)")
+    try:
+        return canopen.import_od(str(path), node_id)
+    except Exception as exc:          # canopen raises what its parsers raise (configparser's, ValueError, ...)
+        raise EdsError(f"{path}: not an EDS canopen can read: {type(exc).__name__}: {exc}") from None
+
+
+def _entry_of(od, index: int, sub: int):
+    """The dictionary's variable at index:sub, or None."""
+    from canopen.objectdictionary import ODVariable
+
+    if index not in od:
+        return None
+    obj = od[index]
+    if isinstance(obj, ODVariable):
+        return obj if sub == 0 else None
+    return obj.get(sub)
+
+
+def eds_problems(od, objects: list[Entry], eds_name: str) -> list[str]:
+    """What the EDS says against a start-up (startup_objects): each object written that it lacks, holds read-only or
+    at another size, and each PDO-mapped object it lacks, does not let be mapped or holds at another length. One
+    line each, naming the object; [] when the drive takes it all."""
+    out = []
+    for e in objects:
+        where = f"0x{e.index:04X}:{e.sub:02X} ({e.name})"
+        var = _entry_of(od, e.index, e.sub)
+        if var is None:
+            out.append(f"{where} is not in {eds_name}")
+        elif not var.writable:
+            out.append(f"{where} is {var.access_type} in {eds_name}: the start-up writes it")
+        elif var.fixed_size and len(var) != 8 * e.size:
+            out.append(f"{where} is {len(var)} bits in {eds_name}, the start-up writes {8 * e.size}")
+    for name, mapping in (("RPDO1", RPDO_MAPPING), ("TPDO1", TPDO_MAPPING)):
+        for index, bits in mapping:
+            where = f"0x{index:04X}:00 ({name} maps it)"
+            var = _entry_of(od, index, 0)
+            if var is None:
+                out.append(f"{where} is not in {eds_name}")
+            elif not var.pdo_mappable:
+                out.append(f"{where} cannot be mapped into a PDO in {eds_name} (PDOMapping=0)")
+            elif len(var) != bits:
+                out.append(f"{where} is {len(var)} bits in {eds_name}, the mapping has {bits}")
+    return out
+
+
+def check_eds(drives: Drives, eds: Path, rate_hz: float, max_torque_per_mille: int) -> list[str]:
+    """eds_problems for every drive (its node id resolved in the EDS), each line naming the node and its bus; EdsError
+    for an EDS that cannot be read."""
+    out = []
+    for bus_name, nodes in by_bus(drives).items():
+        for node_id in nodes:
+            od = load_eds(eds, node_id)
+            objects = startup_objects(drives, node_id, rate_hz, max_torque_per_mille)
+            out += [f"drive node {node_id} on {bus_name}: {p}" for p in eds_problems(od, objects, eds.name)]
+    return out
+
+
+def configure(buses: dict[str, can.BusABC], drives: Drives, rate_hz: float, max_torque_per_mille: int,
+              log=None, eds: Path | None = None) -> list[str]:
+    """The supervisor's start-up of every drive: with an EDS, every drive's objects checked against it first (no
+    start-up frame sent when one is not taken); then per drive NMT pre-operational, each object of startup_objects by
+    SDO download, 0x6076 read back against drives.rated_torque_mnm, NMT operational; a line said per drive.
+    StartupError on the first failure (EdsError turned into one)."""
+    import canopen
+
+    if eds is not None:
+        try:
+            problems = check_eds(drives, eds, rate_hz, max_torque_per_mille)
+        except EdsError as exc:
+            raise StartupError(str(exc)) from None
+        if problems:
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise StartupError(f"{problems[0]}{more}: no start-up frame sent")
     said = []
     for bus_name, nodes in by_bus(drives).items():
         with _network(buses[bus_name], log, bus_name) as net:
@@ -150,16 +237,38 @@ def configure(buses: dict[str, can.BusABC], drives: Drives, rate_hz: float, max_
                     except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as exc:
                         raise StartupError(f"drive node {node_id} on {bus_name}: SDO download 0x{e.index:04X}:"
                                            f"{e.sub:02X} ({e.name}) failed: {exc}") from None
+                _check_rated_torque(node, node_id, bus_name, drives)
                 node.nmt.send_command(NMT_START)
-                said.append(f"drive node {node_id} on {bus_name}: {len(objects)} objects written by SDO, operational")
+                said.append(f"drive node {node_id} on {bus_name}: {len(objects)} objects written by SDO, rated torque "
+                            f"{drives.rated_torque_mnm:g} mN m read back, operational")
     return said
+
+
+def _check_rated_torque(node, node_id: int, bus_name: str, drives: Drives) -> None:
+    """0x6076 read from the drive: StartupError unless it is drives.rated_torque_mnm (to the mN m), which scales every
+    torque the supervisor sends and reads."""
+    import canopen
+
+    try:
+        data = node.sdo.upload(RATED_TORQUE, 0)
+    except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as exc:
+        raise StartupError(f"drive node {node_id} on {bus_name}: SDO upload 0x{RATED_TORQUE:04X}:00 (motor rated "
+                           f"torque) failed: {exc}") from None
+    rated = int.from_bytes(data, "little")
+    if rated != round(drives.rated_torque_mnm):
+        raise StartupError(f"drive node {node_id} on {bus_name}: motor rated torque 0x{RATED_TORQUE:04X} reads {rated} "
+                           f"mN m, drives.rated_torque_mnm says {drives.rated_torque_mnm:g}: every torque would be "
+                           "scaled wrong")
 
 
 class DriveServers:
     """The emulated drives' SDO servers (canopen LocalNode per drive) on the plant's buses while the start-up runs;
     `stop()` ends their listener threads and says what the start-up made of each drive."""
 
-    def __init__(self, buses: dict[str, can.BusABC], drives: Drives, rate_hz: float, max_torque_per_mille: int):
+    def __init__(self, buses: dict[str, can.BusABC], drives: Drives, rate_hz: float, max_torque_per_mille: int,
+                 eds: Path | None = None):
+        """eds: the drives' dictionary from this EDS (drives.eds); None: the start-up's objects and 0x6076, built in
+        code (drive_dictionary)."""
         import canopen
 
         self._stacks = contextlib.ExitStack()
@@ -169,7 +278,7 @@ class DriveServers:
             net = self._stacks.enter_context(_network(buses[bus_name]))
             for node_id in nodes:
                 objects = startup_objects(drives, node_id, rate_hz, max_torque_per_mille)
-                local = canopen.LocalNode(node_id, drive_dictionary(objects))
+                local = canopen.LocalNode(node_id, emulated_dictionary(drives, objects, node_id, eds))
                 # Its heartbeat is the emulated drive's own, sent in the loop's periods (hil.drivers.cia402):
                 # canopen's would come from a thread of its own, on the wall clock, into a lock-step run.
                 local.nmt.start_heartbeat = lambda _ms: None
@@ -188,8 +297,16 @@ class DriveServers:
         return out
 
 
-def drive_dictionary(objects: list[Entry]):
-    """The object dictionary of an emulated CiA 402 drive: the objects of a start-up (startup_objects), writable."""
+def emulated_dictionary(drives: Drives, objects: list[Entry], node_id: int, eds: Path | None):
+    """An emulated drive's object dictionary: from the EDS when there is one, else drive_dictionary."""
+    if eds is not None:
+        return load_eds(eds, node_id)
+    return drive_dictionary(objects, round(drives.rated_torque_mnm))
+
+
+def drive_dictionary(objects: list[Entry], rated_torque_mnm: int):
+    """The object dictionary of an emulated CiA 402 drive: the objects of a start-up (startup_objects), writable, and
+    0x6076 (motor rated torque, mN m) read-only at rated_torque_mnm."""
     from canopen import ObjectDictionary
     from canopen import objectdictionary as odm
 
@@ -205,6 +322,9 @@ def drive_dictionary(objects: list[Entry]):
         var.data_type, var.access_type = types[(e.size, e.signed)], "rw"
         return var
 
+    rated = odm.ODVariable("motor rated torque", RATED_TORQUE, 0)
+    rated.data_type, rated.access_type, rated.default = odm.UNSIGNED32, "ro", rated_torque_mnm
+    od.add_object(rated)
     for index, subs in by_index.items():
         if list(subs) == [0]:
             od.add_object(variable(subs[0]))

@@ -61,6 +61,9 @@ class Drives(Strict):
     rated_torque_mnm: PositiveFloat | None = None   # 0x6076, mN m: targets, actuals (0x6071, 0x6077) per mille of it
     gear_ratio: PositiveFloat = 1.0                 # motor turns per drum turn
     encoder_counts_per_rev: Annotated[int, Field(gt=0)] | None = None   # 0x6064's counts per motor turn
+    eds: str | None = None      # the drives' EDS (CiA 306), relative to the config file: the start-up's objects are
+    #                             checked against it before any frame, and the emulated drives take their dictionary
+    #                             from it; None: no check, the emulated dictionary built in code
     heartbeat_ms: Annotated[int, Field(ge=1, le=65535)] = 100   # 0x1017 of every drive, and the supervisor's own
     sdo_per_s: Annotated[float, Field(ge=0.0, le=1000.0)] = 10.0  # SDO requests a second per bus while running
     #                                                               (each a request and a reply)

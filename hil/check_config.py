@@ -11,7 +11,8 @@ What is checked (one Finding each, `ok` or not, with the value seen and what to 
 - frame ids outside CANopen's predefined connection set (NMT, SYNC, EMCY, TIME, PDOs, SDOs, heartbeat of node ids
   1-127), so that CANopen drives can share the bus;
 - the bus load of every channel (hil.drivers.busload: over 70 % warned, over 100 % refused);
-- the optional frames present or not (SUPERVISOR_STATUS, PLANT_STATUS, ESTOP_STATUS), and what their absence means.
+- the optional frames present or not (SUPERVISOR_STATUS, PLANT_STATUS, ESTOP_STATUS), and what their absence means;
+- with CiA 402 drives, their EDS (drives.eds) against the objects their start-up writes and maps.
 """
 
 from __future__ import annotations
@@ -115,16 +116,38 @@ def check(cfg: Config, layout: Layout) -> list[Finding]:
 
 
 def cia402_findings(cfg: Config, layout: Layout) -> list[Finding]:
-    """The buses of CiA 402 drives against drives.ceiling at the loop rate, with what fits when they do not."""
+    """The drives' EDS against their start-up (hil.drivers.cia402_startup.check_eds), and the buses of CiA 402 drives
+    against drives.ceiling at the loop rate, with what fits when they do not."""
     from hil.drivers.busload import cia402_advice, cia402_loads
 
-    d, out = cfg.drives, []
+    d, out = cfg.drives, [eds_finding(cfg)]
     advice = cia402_advice(layout, cfg.can.channels, cfg.control.rate_hz, d)
     for load in cia402_loads(layout, cfg.can.channels, cfg.control.rate_hz, d):
         ok = load.load <= d.ceiling
         out.append(Finding(f"bus load {load.channel} (CiA 402)", f"{100 * load.load:.1f} % of "
                            f"{load.bitrate / 1e6:g} Mbit/s", ok, "" if ok else advice))
     return out
+
+
+def eds_finding(cfg: Config) -> Finding:
+    """Whether every drive takes its start-up's objects, by the EDS drives.eds names (none named: said, not refused)."""
+    from hil.drivers.cia402 import Scaling
+    from hil.drivers.cia402_startup import EdsError, check_eds
+
+    d = cfg.drives
+    if d.eds is None:
+        return Finding("drives' EDS", "none (drives.eds): the start-up's objects are not checked before it runs", True)
+    eds = cfg.resolve(d.eds)
+    try:
+        problems = check_eds(d, eds, cfg.control.rate_hz, Scaling(d).torque_per_mille(cfg.winch.torque_max))
+    except EdsError as exc:
+        return Finding("drives' EDS", str(exc), False, "drives.eds: the drives' EDS file, relative to the config")
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        return Finding("drives' EDS", f"{problems[0]}{more}", False,
+                       "a drive that lacks an object cannot run cyclic synchronous torque as configured: "
+                       "its manual's equivalent, or another drive")
+    return Finding("drives' EDS", f"{eds.name}: every drive takes its start-up's objects and PDO mappings", True)
 
 
 def format_findings(findings: list[Finding]) -> str:

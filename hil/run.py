@@ -278,13 +278,17 @@ def start_drives(cfg: Config, sup: Supervisor, peer: EmulatedPlant | None, log: 
     answered by the emulated drives' SDO servers when the plant is inline; said in a `drives_started` event.
     RunError (one line naming the node, its bus and the object) when a drive does not take it."""
     from hil.drivers.cia402 import Scaling
-    from hil.drivers.cia402_startup import DriveServers, StartupError, configure
+    from hil.drivers.cia402_startup import DriveServers, EdsError, StartupError, configure
 
     d, rate = cfg.drives, cfg.control.rate_hz
     top = Scaling(d).torque_per_mille(cfg.winch.torque_max)
-    servers = DriveServers(peer.endpoint.buses, d, rate, top) if peer is not None else None
+    eds = cfg.resolve(d.eds) if d.eds else None
     try:
-        said = configure(sup.endpoint.buses, d, rate, top, log)
+        servers = DriveServers(peer.endpoint.buses, d, rate, top, eds) if peer is not None else None
+    except EdsError as exc:
+        raise RunError(f"CiA 402 start-up: {exc}") from None
+    try:
+        said = configure(sup.endpoint.buses, d, rate, top, log, eds)
     except StartupError as exc:
         raise RunError(f"CiA 402 start-up: {exc}") from None
     finally:

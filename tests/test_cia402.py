@@ -141,10 +141,14 @@ def test_the_can_log_shows_the_start_up_the_walk_and_the_shut_down_decoded_by_th
         objects = [(e.index, e.sub) for e in startup_objects(cfg.drives, node, cfg.control.rate_hz, 0)]
         assert seq[0] == ("nmt", c4.NMT_PRE_OPERATIONAL) and seq[-2] == ("nmt", c4.NMT_START), (bus, node)
         assert seq[-1] == ("nmt", c4.NMT_PRE_OPERATIONAL)                  # the shut-down
-        writes = [x for x in seq if x[0] == "sdo"]
-        replies = [x for x in seq if x[0] == "reply"]
+        writes = [x for x in seq if x[0] == "sdo" and x[3] & 0xE0 == 0x20]          # download requests
+        replies = [x for x in seq if x[0] == "reply" and x[3] == 0x60]
+        uploads = [x[1:3] for x in seq if x[0] == "sdo" and x[3] == 0x40]          # upload requests
+        read = [x[1:3] for x in seq if x[0] == "reply" and x[3] & 0xE0 == 0x40]
         assert [(i, s) for _, i, s, _ in writes] == objects
-        assert [(i, s) for _, i, s, _ in replies] == objects and all(c == 0x60 for *_, c in replies)
+        assert [(i, s) for _, i, s, _ in replies] == objects
+        assert uploads == read == [(0x6076, 0)]                             # the rated torque read back
+        assert len(writes) + len(uploads) == len([x for x in seq if x[0] == "sdo"])
     assert len(sequence) == 8
     for key, w in words.items():
         assert w[:4] == [c4.SHUTDOWN, c4.SWITCH_ON, c4.ENABLE_OPERATION, c4.ENABLE_OPERATION], key
@@ -244,14 +248,14 @@ def test_a_drive_that_refuses_an_object_stops_the_start_up_in_one_line(tmp_path,
     before the first tick, exit 1, one line naming the node, the bus and the object."""
     from hil.drivers import cia402_startup as su
 
-    full = su.drive_dictionary
+    full = su.emulated_dictionary
 
-    def without_mode(objects):
-        od = full(objects)
+    def without_mode(*args):
+        od = full(*args)
         del od[0x6060]
         return od
 
-    monkeypatch.setattr(su, "drive_dictionary", without_mode)
+    monkeypatch.setattr(su, "emulated_dictionary", without_mode)
     assert main(["run", "--config", CIA402, "--duration", "1", "--rerun", "off", "--out", str(tmp_path / "r")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "CiA 402 start-up: drive node 1 on can0: SDO download 0x6060:00 (modes of operation) " \
@@ -307,3 +311,108 @@ def test_a_malformed_pdo_or_nmt_frame_is_counted_not_taken():
             b.shutdown()
     assert sup.counters.bad_length == 1 and sup.statusword[0] == 0
     assert drives.counters.bad_length == 1 and all(drives.operational)
+
+
+EDS = "config/cia402-drive.eds"
+
+
+def _eds_with(tmp_path, section: str, key: str | None, value: str | None, name: str = "drive.eds"):
+    """The project's EDS with one key of one object's section changed, or (key None) the section dropped (canopen
+    reads every object section, whatever the object lists say)."""
+    import re
+
+    with open(EDS) as f:
+        text = f.read()
+    if key is None:
+        text, n = re.subn(rf"\[{section}\]\n(?:[^\[\n][^\n]*\n)*", "", text)
+    else:
+        text, n = re.subn(rf"(\[{section}\]\n(?:[^\[\n][^\n]*\n)*?){key}=[^\n]*", rf"\g<1>{key}={value}", text)
+    assert n == 1, (section, key)
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _config_with_eds(tmp_path, eds) -> str:
+    path = tmp_path / "cia402.yaml"
+    path.write_text(f"extends: {load_config(CIA402).source}\ndrives:\n  eds: {eds}\n")
+    return str(path)
+
+
+def test_the_project_eds_is_read_by_canopen_and_takes_every_start_up():
+    """config/cia402-drive.eds: canopen's import_od reads it, $NODEID resolved per node; every cia402 config's drives
+    take their start-up's objects by it, none missing, read-only or of another size."""
+    from hil.drivers.cia402_startup import check_eds, load_eds, startup_objects
+
+    od = load_eds(load_config(CIA402).resolve("cia402-drive.eds"), 5)
+    assert od[0x1400][1].default == c4.RPDO1 + 5 and od[0x1800][1].default == c4.TPDO1 + 5
+    assert od[0x6071].pdo_mappable and od[0x6072].writable and not od[0x6041].writable
+    for name in ("config/craft-cia402.yaml", "config/craft-cia402-1.yaml", "config/craft-cia402-2.yaml"):
+        cfg = load_config(name)
+        assert cfg.drives.eds == "cia402-drive.eds"
+        assert check_eds(cfg.drives, cfg.resolve(cfg.drives.eds), cfg.control.rate_hz, 1000) == []
+        objects = startup_objects(cfg.drives, 1, cfg.control.rate_hz, 1000)
+        assert all(od[e.index] is not None for e in objects)
+
+
+@pytest.mark.parametrize(("section", "key", "value", "says"), [
+    ("6060", None, None, "0x6060:00 (modes of operation) is not in drive.eds"),
+    ("6072", "AccessType", "ro", "0x6072:00 (max torque (per mille)) is ro in drive.eds: the start-up writes it"),
+    ("6072", "DataType", "0x0007",
+     "0x6072:00 (max torque (per mille)) is 32 bits in drive.eds, the start-up writes 16"),
+    ("6071", "PDOMapping", "0", "0x6071:00 (RPDO1 maps it) cannot be mapped into a PDO in drive.eds (PDOMapping=0)"),
+    ("6064", "DataType", "0x0003", "0x6064:00 (TPDO1 maps it) is 16 bits in drive.eds, the mapping has 32"),
+])
+def test_an_eds_that_lacks_what_the_start_up_needs_stops_it_before_any_frame(tmp_path, capsys, section, key, value,
+                                                                             says):
+    """Each fault of a drive's EDS is named, node and object, by `hil check-config` (a fix, exit 1) and by `hil run`
+    (exit 1 before the first tick, one line, not one frame on the buses)."""
+    cfg = _config_with_eds(tmp_path, _eds_with(tmp_path, section, key, value))
+    assert main(["check-config", "--config", cfg]) == 1
+    out = capsys.readouterr().out
+    assert f"fix  drives' EDS: drive node 1 on can0: {says} (and " in out
+    run_dir = tmp_path / "r"
+    assert main(["run", "--config", cfg, "--duration", "1", "--rerun", "off", "--out", str(run_dir)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"CiA 402 start-up: drive node 1 on can0: {says} (and " in err[0]
+    assert err[0].endswith(": no start-up frame sent")
+    with can.LogReader(str(run_dir / "can.log")) as reader:       # the shut-down's Quick stop only: no SDO request
+        ids = {m.arbitration_id for m in reader}
+    assert ids and not [i for i in ids if c4.SDO_RX < i < c4.SDO_RX + 0x80]
+
+
+def test_a_drive_whose_rated_torque_is_not_the_configs_is_refused_before_the_first_tick(tmp_path, capsys):
+    """0x6076 scales every torque: a drive that reads back 1500 mN m against the config's 1270 ends the start-up, one
+    line naming the node and both values."""
+    cfg = _config_with_eds(tmp_path, _eds_with(tmp_path, "6076", "DefaultValue", "1500"))
+    assert main(["run", "--config", cfg, "--duration", "1", "--rerun", "off", "--out", str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ("CiA 402 start-up: drive node 1 on can0: motor rated torque 0x6076 reads 1500 mN m, "
+                              "drives.rated_torque_mnm says 1270: every torque would be scaled wrong") in err[0]
+
+
+def test_a_missing_or_broken_eds_is_one_line(tmp_path, capsys):
+    broken = tmp_path / "broken.eds"
+    broken.write_text("[1000]\nParameterName=x\nObjectType=0x7\nDataType=0x9999\n")
+    for eds, says in ((tmp_path / "none.eds", "no such EDS file (drives.eds)"),
+                      (broken, "not an EDS canopen can read")):
+        cfg = _config_with_eds(tmp_path, eds)
+        assert main(["run", "--config", cfg, "--duration", "1", "--rerun", "off", "--out",
+                     str(tmp_path / eds.stem)]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"CiA 402 start-up: {eds}: {says}" in err[0]
+        assert main(["check-config", "--config", cfg]) == 1
+        assert f"fix  drives' EDS: {eds}: {says}" in capsys.readouterr().out
+
+
+def test_without_an_eds_the_start_up_runs_unchecked_against_a_dictionary_built_in_code(tmp_path):
+    """drives.eds null: check-config says it is not checked; the emulated drives' dictionary is the start-up's objects
+    and 0x6076; the run starts every drive as with the EDS."""
+    path = tmp_path / "no-eds.yaml"
+    path.write_text(f"extends: {load_config(CIA402).source}\ndrives:\n  eds: null\n")
+    cfg = load_config(path)
+    assert cfg.drives.eds is None
+    result = run(cfg, Scenario(name="n", seed=1, duration=0.3), tmp_path / "r", rerun_mode="off")
+    (ev,) = [e for e in result.summary["events"] if e["kind"] == "drives_started"]
+    assert ev["detail"].count("rated torque 1270 mN m read back, operational") == 8
+    assert result.summary["supervisor_mode"] != "fault"

@@ -162,15 +162,24 @@ def off_track(p_true: np.ndarray, p_des: np.ndarray, angles_true: np.ndarray, an
 
 
 def job_files(config: str | Path) -> tuple[str, tuple[tuple[str, str], ...]]:
-    """The config as a job carries it: its YAML with the extends chain merged and the DBC named by file name, and
-    the DBC's text: (config file name, ((name, text), ...)). ConfigError as load_config raises it."""
+    """The config as a job carries it: its YAML with the extends chain merged and the files it names (the DBC, the
+    drives' EDS) named by file name, and their texts: (config file name, ((name, text), ...)). ConfigError as
+    load_config raises it."""
     import yaml
 
     cfg = load_config(config)
     data = read_config_data(config)
     dbc = Path(cfg.resolve(cfg.can.dbc))
     data.setdefault("can", {})["dbc"] = dbc.name
-    return "config.yaml", (("config.yaml", yaml.safe_dump(data, sort_keys=False)), (dbc.name, dbc.read_text()))
+    files = [(dbc.name, dbc.read_text())]
+    if cfg.drives.eds is not None:
+        eds = Path(cfg.resolve(cfg.drives.eds))
+        if eds.is_file():
+            data["drives"]["eds"] = eds.name
+            files.append((eds.name, eds.read_text()))
+        else:                       # each job then says so, naming the file where the config put it
+            data["drives"]["eds"] = str(eds)
+    return "config.yaml", (("config.yaml", yaml.safe_dump(data, sort_keys=False)), *files)
 
 
 @contextlib.contextmanager
