@@ -286,6 +286,10 @@ class DriveServers:
                 self.nodes[(bus_name, node_id)] = local
                 self.expected[(bus_name, node_id)] = {(e.index, e.sub): e.data() for e in objects}   # last writes
 
+    def all_operational(self) -> bool:
+        """Every drive told NMT start (the supervisor's start-up is over)."""
+        return all(local.nmt.state == "OPERATIONAL" for local in self.nodes.values())
+
     def stop(self) -> dict[tuple[str, int], tuple[bool, bool]]:
         """{(bus, node): (operational, configured)}: in NMT operational, and holding every object as the start-up
         wrote it last (cyclic synchronous torque, the PDO mapping, the periods)."""

@@ -466,9 +466,10 @@ def read_config_data(path: str | Path, depth: int = 0) -> dict:
         raise ConfigError(path, "extends", "more than 8 levels: a cycle?")
     base_path = Path(path).parent / str(data.pop("extends"))
     base = read_config_data(base_path, depth + 1)
-    can = base.get("can")
-    if isinstance(can, dict) and isinstance(can.get("dbc"), str):
-        can["dbc"] = str((base_path.parent / can["dbc"]).resolve())
+    for section, key in (("can", "dbc"), ("drives", "eds")):          # the files a base names
+        part = base.get(section)
+        if isinstance(part, dict) and isinstance(part.get(key), str):
+            part[key] = str((base_path.parent / part[key]).resolve())
     return _merge(base, data)
 
 

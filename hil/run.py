@@ -146,9 +146,11 @@ def scenario_file(scenario: Scenario, path: Path) -> Path:
 
 
 def config_file(cfg: Config, path: Path) -> Path:
-    """The config as a file that stands alone (its DBC by absolute path)."""
+    """The config as a file that stands alone (its DBC and the drives' EDS by absolute path)."""
     data = cfg.model_dump(mode="json", exclude={"source"})
     data["can"]["dbc"] = str(cfg.resolve(cfg.can.dbc))
+    if cfg.drives.eds is not None:
+        data["drives"]["eds"] = str(cfg.resolve(cfg.drives.eds))
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
@@ -309,6 +311,33 @@ def emulated_plant(cfg: Config, scenario: Scenario, layout) -> tuple[EmulatedPla
     return plant, [*buses.values(), *intruder.values()]
 
 
+STARTUP_WAIT_S = 60.0     # s: how long a plant process's CiA 402 drives wait for their supervisor's start-up
+
+
+def drive_servers(cfg: Config, plant: EmulatedPlant):
+    """The emulated CiA 402 drives' SDO servers on the plant's buses (hil.drivers.cia402_startup.DriveServers)."""
+    from hil.drivers.cia402 import Scaling
+    from hil.drivers.cia402_startup import DriveServers
+
+    d = cfg.drives
+    return DriveServers(plant.endpoint.buses, d, cfg.control.rate_hz, Scaling(d).torque_per_mille(cfg.winch.torque_max),
+                        cfg.resolve(d.eds) if d.eds else None)
+
+
+def serve_startup(servers, plant: EmulatedPlant, should_stop: Callable[[], bool],
+                  timeout: float = STARTUP_WAIT_S) -> dict:
+    """A plant process's drives answer the supervisor's start-up (in its own process) until every one is in NMT
+    operational (or should_stop, or `timeout` s); then the servers stop and the drives take what it made of them.
+    Returns {"operational": n, "configured": n, "drives": m}."""
+    deadline = time.monotonic() + timeout
+    while not should_stop() and time.monotonic() < deadline and not servers.all_operational():
+        time.sleep(0.005)
+    outcome = servers.stop()
+    plant.endpoint.apply_startup(outcome)
+    return {"operational": sum(op for op, _ in outcome.values()), "configured": sum(c for _, c in outcome.values()),
+            "drives": len(outcome)}
+
+
 def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = False,
                   wait_for_supervisor: bool = False, truth: Path | None = None) -> dict:
     """`hil emulate`: the plant on the configured buses in real time until its duration or SIGINT / SIGTERM."""
@@ -323,12 +352,15 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
         state = realtime.enter(settings)
         for w in state.warnings:
             print(f"warning: real time: {w}", file=sys.stderr)
+    servers = drive_servers(cfg, plant) if cfg.drives.profile == "cia402" else None
     print(f"emulating {scenario.name} for {n} ticks on {[c.channel for c in cfg.can.channels]}", flush=True)
     report: dict = {}
     try:
         with _Signals() as sigs:
-            report = emulate(plant, cfg.period, n, wait_for_supervisor, log, lambda: sigs.received is not None,
-                             cfg.realtime.spin_us * 1e-6)
+            if servers is not None:
+                report["drives_started"] = serve_startup(servers, plant, lambda: sigs.received is not None)
+            report |= emulate(plant, cfg.period, n, wait_for_supervisor, log, lambda: sigs.received is not None,
+                              cfg.realtime.spin_us * 1e-6)
     finally:
         if state is not None:
             realtime.leave(state)
@@ -376,9 +408,10 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     if cfg.drives.profile != "cia402" and any(f.sensor == "drive" for f in scenario.faults):
         raise ConfigError(f"scenario {scenario.name}", "faults", "a fault on sensor drive needs CiA 402 drives "
                                                               f"(drives.profile cia402 in {cfg.source})")
-    if cfg.drives.profile == "cia402" and plant != "inline":
-        raise ConfigError(cfg.source, "drives.profile", f"cia402 with --plant {plant}: not tried yet (the start-up "
-                                                        "and the cyclic path are tested against inline drives only)")
+    if cfg.drives.profile == "cia402" and plant == "none":
+        raise ConfigError(cfg.source, "drives.profile", "cia402 with --plant none: not tried on real drives yet (the "
+                                                        "start-up and the cyclic path are tested against emulated "
+                                                        "drives, inline and in a process of their own)")
     layout = layout_of(cfg)
     warnings = check_loads(bus_loads(layout, cfg.can.channels, cfg.control.rate_hz))
     for w in warnings:

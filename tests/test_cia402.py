@@ -156,12 +156,11 @@ def test_the_can_log_shows_the_start_up_the_walk_and_the_shut_down_decoded_by_th
         assert last_rpdo[key] == {"controlword": c4.QUICK_STOP, "target_torque": 0}
 
 
-@pytest.mark.parametrize("plant", ["none", "process"])
-def test_a_rig_or_a_plant_process_with_cia402_drives_is_refused_in_one_line(capsys, tmp_path, plant):
-    assert main(["run", "--config", CIA402, "--plant", plant, "--duration", "1", "--rerun", "off", "--out",
+def test_a_rig_with_cia402_drives_is_refused_in_one_line(capsys, tmp_path):
+    assert main(["run", "--config", CIA402, "--plant", "none", "--duration", "1", "--rerun", "off", "--out",
                  str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"cia402 with --plant {plant}: not tried yet" in err[0]
+    assert len(err) == 1 and "cia402 with --plant none: not tried on real drives yet" in err[0]
     assert not (tmp_path / "r").exists()
 
 

@@ -176,3 +176,30 @@ def test_the_supervisor_killed_mid_run_the_drives_stop_and_the_winches_hold(tmp_
     held = t > t[-1] - 1.0
     assert np.ptp(p[held], axis=0).max() < 1e-4                      # m: held where it stopped, not falling
     assert np.ptp(p, axis=0).max() > 1e-3                            # and it did move while supervised
+
+
+def test_cia402_drives_in_a_plant_process_take_the_start_up_over_the_bus_and_run(tmp_path):
+    """config/craft-cia402.yaml's four buses over unix datagrams, the emulated drives in the plant process: each
+    drive answers the supervisor's canopen start-up from the other process (every object, 0x6076 read back, NMT
+    start), then the cyclic path runs (SYNC, RPDO, TPDO) and the end's Quick stop reaches the drives."""
+    buses = "\n".join(
+        f"    - {{name: can{i}, interface: unix_datagram, channel: {tmp_path / f'bus{i}'}, bitrate: 1000000, "
+        f"messages: [{names}]}}"
+        for i, names in enumerate(["ESTOP_STATUS, TORQUE_CMD_1_4, ENCODER_1_2, TENSION_1_4, SUPERVISOR_STATUS, "
+                                   "PLANT_STATUS", "ENCODER_3_4", "TORQUE_CMD_5_8, ENCODER_5_6, TENSION_5_8",
+                                   "ENCODER_7_8"]))
+    cfg = tmp_path / "cia402-process.yaml"
+    cfg.write_text(f"extends: {DATA / 'craft-cia402.yaml'}\ncan:\n  channels:\n{buses}\n")
+    proc = hil_run("--config", str(cfg), "--plant", "process", "--duration", "3", "--rerun", "off",
+                   "--out", str(tmp_path / "run"))
+    _out, err = proc.communicate(timeout=600)
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    plant = s["plant"]["process"]
+    assert plant["drives_started"] == {"operational": 8, "configured": 8, "drives": 8}, err
+    (started,) = [e for e in s["events"] if e["kind"] == "drives_started"]
+    assert started["detail"].count("rated torque 1270 mN m read back, operational") == 8
+    assert plant["ticks"] > 2500 and s["ticks"] > 2500, err
+    assert not [e for e in s["events"] if e["kind"] == "fault" and "Operation enabled" in e.get("reason", "")]
+    assert s["tracking"]["position_max_mm"] is not None and s["tracking"]["position_max_mm"] < 5.0
+    assert plant["drives_holding"], err
+    assert proc.returncode in (0, 3), err
