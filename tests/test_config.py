@@ -149,3 +149,18 @@ def test_cli_prints_one_line_and_exits_2(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr
     assert lines[0].startswith(f"error: {path}: tension: ")
+
+
+def test_a_variant_elsewhere_keeps_the_files_its_base_names_relative_to_the_base(tmp_path):
+    """The DBC and the drives' EDS a base names stay the base's, wherever the variant that extends it lives; a file the
+    variant names itself is relative to the variant."""
+    base = load_config("config/craft-cia402.yaml")
+    (tmp_path / "v").mkdir()
+    variant = tmp_path / "v" / "variant.yaml"
+    variant.write_text(f"extends: {base.source}\n")
+    cfg = load_config(variant)
+    assert cfg.resolve(cfg.can.dbc) == base.resolve(base.can.dbc)
+    assert cfg.resolve(cfg.drives.eds) == base.resolve("cia402-drive.eds") and cfg.resolve(cfg.drives.eds).is_file()
+    variant.write_text(f"extends: {base.source}\ndrives:\n  eds: mine.eds\n")
+    assert load_config(variant).resolve("mine.eds") == tmp_path / "v" / "mine.eds"
+    assert load_config(variant).drives.eds == "mine.eds"
