@@ -116,6 +116,9 @@ safety:
   both_within: 1.1            # ours: when the two largest dtau are twins (a pair a press raises alike) and the
                               # larger is under 1.1 times the other, both are managed (1: never); chosen on
                               # presses-tuning.yaml (docs/safety.md)
+  twin_lead: 0.0              # ours, off: s; when the two largest dtau are twins, the one whose dtau rose at least
+                              # this much before the other's is the touched one, managed alone (0.015 with
+                              # identifier largest measured in docs/safety.md, "The first to rise")
   identify_window: 0.02       # assumption: s, dtau averaged over this for identification and f_eq (noise down ~4.5x)
   identify_delay: 0.0         # assumption: s from detection to identification (0: at once, as the paper; see docs/safety.md)
   pause: true                 # assumption: the trajectory is brought to rest while a collision is handled (see safety/machine.py)

@@ -111,6 +111,31 @@ def wrench(w: np.ndarray, lever: np.ndarray, dtau: np.ndarray, tau_m: np.ndarray
     return int(order[0]), float(np.sqrt(s[order[1]]) - np.sqrt(s[order[0]]))
 
 
+RISE_WINDOW_S, RISE_BASE_S, RISE_SMOOTH_S, RISE_FRACTION = 0.3, 0.05, 0.01, 0.25
+
+
+def rise_time(x: np.ndarray, smooth: int, fraction: float = RISE_FRACTION) -> int:
+    """When a rise ended up at its last value: the last index of x (n,) whose trailing mean over `smooth` samples is
+    under `fraction` of the final trailing mean (0 if none is), in samples from x's start."""
+    c = np.concatenate(([0.0], np.cumsum(x)))
+    ma = (c[smooth:] - c[:-smooth]) / smooth
+    under = np.flatnonzero(ma < fraction * ma[-1])
+    return int(under[-1]) if len(under) else 0
+
+
+def rise_lead(history: np.ndarray, a: int, b: int, rate_hz: float) -> int | None:
+    """How many ticks cable a's dtau rose before cable b's (negative: a first) over the RISE_WINDOW_S before the
+    history's last row: history (n, m) N of dtau, oldest row first; each cable's rise taken from its mean over the
+    RISE_BASE_S before that window to its last value, timed where its RISE_SMOOTH_S trailing mean passes
+    RISE_FRACTION of it. None when the history is shorter than the window and its base."""
+    window, base = round(RISE_WINDOW_S * rate_hz), round(RISE_BASE_S * rate_hz)
+    if len(history) < window + base + 1:
+        return None
+    seg, before = history[-window - 1:], history[-window - base - 1:-window - 1].mean(axis=0)
+    smooth = max(1, round(RISE_SMOOTH_S * rate_hz))
+    return rise_time(seg[:, a] - before[a], smooth) - rise_time(seg[:, b] - before[b], smooth)
+
+
 def identify(name: str, u: np.ndarray, w: np.ndarray, lever: np.ndarray, dtau: np.ndarray, tau_m: np.ndarray,
              tau_d: np.ndarray) -> tuple[int, float]:
     """The identifier `name` (one of IDENTIFIERS) on one tick's arrays; ValueError for an unknown name."""

@@ -40,7 +40,15 @@ import numpy as np
 from .action import Action
 from .classification import equivalent_force, severity
 from .closure import length_residual, path_excess
-from .identification import IDENTIFIERS, composite_ranking, identify, twins
+from .identification import (
+    IDENTIFIERS,
+    RISE_BASE_S,
+    RISE_WINDOW_S,
+    composite_ranking,
+    identify,
+    rise_lead,
+    twins,
+)
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
 from .others import expected_errors, outside_pinv
 from .signals_kernel import signals_into
@@ -86,6 +94,7 @@ class SafetyConfig:
     pause: bool
     release_until: str = "pose_floor"    # or "desired" (safety.management.release_floor)
     both_within: float = 1.0             # manage both twins when the larger dtau is under this times the other
+    twin_lead: float = 0.0               # s: of two twins, the one whose dtau rose this much earlier (0: off)
     escalate: bool = True                # a minor collision whose |f_eq| passes severe_force becomes severe
     release_ratchet: bool = True         # Strategy 2 releases again while the cable stays loaded (point 9)
     end_rule: str = "ours"               # "ours" (points 10: shortfall counted, after the ramp) or "paper"
@@ -208,6 +217,10 @@ class CollisionSupervisor:
         self._pinv_key: tuple | None = None
         self._pinv = np.zeros((6, 6))
         self.residual = np.full(len(tau_min), np.nan)       # the last tick's outside excess (N), NaN when not watched
+        # dtau's last RISE_WINDOW_S + RISE_BASE_S (a ring, row k % n), for the twins' rise times (twin_lead only).
+        self.rate_hz = rate_hz
+        n_rise = round((RISE_WINDOW_S + RISE_BASE_S) * rate_hz) + 1 if cfg.twin_lead > 0 else 0
+        self._rise, self._rise_rows = np.zeros((n_rise, len(tau_min))), 0
 
     # -- events -----------------------------------------------------------------------
 
@@ -230,6 +243,9 @@ class CollisionSupervisor:
                                   c is not None and self.cfg.end_rule != "paper", self.cfg.threshold, dtau, g, mean)
         sig = self.signals
         sig.dtau, sig.g, sig.f_eq = dtau, g, f_eq
+        if len(self._rise):
+            self._rise[self._rise_rows % len(self._rise)] = dtau
+            self._rise_rows += 1
         if self.state == SafetyState.MONITORING:
             if over:
                 self._detected(inp, dtau, mean)
@@ -282,9 +298,16 @@ class CollisionSupervisor:
         # Every identifier on the same signal (for the reports); the configured one decides.
         picks = self._picks(inp, mean)
         cable, margin = picks[cfg.identifier]
-        self._identified(inp, mean, picks, cable, margin)
+        first = self._twin_first(inp, mean) if cfg.twin_lead > 0 else None
+        if first is not None:
+            cable, lead_s = first
+            self._identified(inp, mean, picks, cable, margin, identifier="twin_lead",
+                             detail=f"rose {1e3 * lead_s:.0f} ms before its twin "
+                                    f"(twin_lead {1e3 * cfg.twin_lead:g} ms)")
+        else:
+            self._identified(inp, mean, picks, cable, margin)
         cables = [cable]
-        partner = pair_partner(mean, inp.w, cable, cfg.both_within)
+        partner = None if first is not None else pair_partner(mean, inp.w, cable, cfg.both_within)
         if partner is not None:
             cables.append(partner)
             ratio = float(max(mean[cable], mean[partner]) / min(mean[cable], mean[partner]))
@@ -306,6 +329,22 @@ class CollisionSupervisor:
         self.recovery_start = None
         self._apply(inp, mean)
 
+    def _twin_first(self, inp: SafetyInputs, mean: np.ndarray) -> tuple[int, float] | None:
+        """When the two largest windowed dtau (mean (m,) N) are twins at this pose: of the two, the one whose dtau rose
+        at least twin_lead s before the other's (identification.rise_lead over the ring), with how much earlier (s);
+        None when they rose closer together than that (or the ring is not full yet): the configured identifier and
+        the pair rule decide then."""
+        a, b = (int(i) for i in np.argsort(mean)[::-1][:2])
+        if int(twins(inp.w)[a]) != b:
+            return None
+        n = len(self._rise)
+        k = self._rise_rows
+        history = np.roll(self._rise, -(k % n), axis=0) if k >= n else self._rise[:k]
+        lead = rise_lead(history, a, b, self.rate_hz)
+        if lead is None or abs(lead) < self.cfg.twin_lead * self.rate_hz - 1e-9:
+            return None
+        return (a, -lead / self.rate_hz) if lead < 0 else (b, lead / self.rate_hz)
+
     def _resume(self, inp: SafetyInputs, mean: np.ndarray, loaded: int) -> None:
         """A recovering cable (`loaded`) is loaded again: the hand is still (or again) on it. Back to managing the
         collision's cables, from the action as it stands."""
@@ -320,8 +359,8 @@ class CollisionSupervisor:
         return {name: identify(name, inp.u, inp.w, inp.lever, mean, inp.tau_m, inp.tau_d) for name in IDENTIFIERS}
 
     def _identified(self, inp: SafetyInputs, mean: np.ndarray, picks: dict[str, tuple[int, float]], cable: int,
-                    margin: float, **detail: str) -> None:
-        self._event(inp.t, "identified", cable, identifier=self.cfg.identifier, margin=margin,
+                    margin: float, identifier: str | None = None, **detail: str) -> None:
+        self._event(inp.t, "identified", cable, identifier=identifier or self.cfg.identifier, margin=margin,
                     all={name: c + 1 for name, (c, _) in picks.items()}, ranking=composite_ranking(inp.u, mean),
                     **detail)
 

@@ -16,6 +16,8 @@ from hil.safety.identification import (
     gx,
     identify,
     largest,
+    rise_lead,
+    rise_time,
     twins,
     wrench,
     wrench_scores,
@@ -866,3 +868,63 @@ def test_the_end_waits_while_a_managed_cable_s_length_does_not_close(robot):
     never = bent_rig(robot, bend_until=None)
     assert "end_detected" not in [e["kind"] for e in never]
     assert end_of(bent_rig(robot, bend_until=None, ticks=7500, closure=False)) == pytest.approx(7.1, abs=0.02)
+
+
+def test_the_rise_time_is_where_a_ramp_passes_a_quarter_of_its_last_value():
+    """A ramp x[199 + i] = i / 100 (i = 1..100), then held at 1: with no smoothing the last sample under a quarter of
+    its end is 223 (0.24); with a trailing mean of 10 samples, indexed by each window's first sample, the last window
+    under it starts at 219 (its mean (j - 199 + 4.5) / 100 < 0.25); a step, the sample before the step."""
+    x = np.concatenate((np.zeros(200), np.linspace(0.0, 1.0, 101)[1:], np.ones(100)))
+    assert rise_time(x, 1) == 223
+    assert rise_time(x, 10) == 219
+    step = np.concatenate((np.zeros(150), np.ones(150)))
+    assert rise_time(step, 1) == 149
+
+
+@pytest.mark.parametrize("shift", [-40, -15, 0, 15, 40])
+def test_the_lead_of_one_rise_over_another_is_their_shift_in_ticks(shift):
+    """Two cables' dtau rising alike, cable 2's `shift` ticks after cable 6's (negative: before), over a noisy base:
+    rise_lead(2, 6) is the shift within 2 ticks, whatever the two rises' sizes (6 rises to 0.7 of 2); None on a
+    history shorter than the window and its base."""
+    rng = np.random.default_rng(3)
+    n, m = 400, 8
+    t = np.arange(n)
+    ramp = np.clip((t - 250) / 100.0, 0.0, 1.0)
+    hist = rng.normal(0.0, 0.05, (n, m))
+    hist[:, 1] += 8.0 * np.clip((t - 250 - shift) / 100.0, 0.0, 1.0) if shift else 8.0 * ramp
+    hist[:, 5] += 5.6 * ramp
+    assert abs(rise_lead(hist, 1, 5, 1000.0) - shift) <= 2
+    assert abs(rise_lead(hist, 5, 1, 1000.0) + shift) <= 2
+    assert rise_lead(hist[-300:], 1, 5, 1000.0) is None
+
+
+def test_of_two_twins_the_one_that_rose_first_is_managed_alone(robot):
+    """A synthetic press on cable 2 whose twin (6) follows 30 ms later and rises higher (1.05 times: the twin of a
+    slow press): with twin_lead 15 ms the machine manages cable 2 alone and says why (a lead of 22 ms: both still
+    rising at detection, a quarter of each one's level is passed 0.75 x 30 ms apart); without it, the pair rule
+    manages both; a lag of 5 ms is under 15: the pair rule as without it."""
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    resp = press_response(geo.w, robot.stiffness, geo.length)[:, 1]
+
+    def press(lag: float):
+        def dtau(t: float) -> np.ndarray:
+            out = 8.0 * np.clip((t - 1.0) / 0.4, 0.0, 1.0) * resp / resp[1]
+            out[5] = 8.4 * np.clip((t - 1.0 - lag) / 0.4, 0.0, 1.0)
+            return out
+        return dtau
+
+    def managed(twin_lead: float, lag: float) -> tuple[list[int], list[dict]]:
+        sup = CollisionSupervisor(machine_config(both_within=1.1, identifier="largest", twin_lead=twin_lead,
+                                                 identify_delay=0.0), robot.tau_min, robot.tau_max, 1000.0)
+        drive(sup, robot, geo, lever, press(lag), 2000)
+        started = [e["cable"] for e in sup.events if e["kind"] == "strategy_started"]
+        return started, sup.events
+
+    cables, events = managed(0.015, 0.03)
+    assert cables == [2]
+    (ident,) = [e for e in events if e["kind"] == "identified"]
+    assert ident["identifier"] == "twin_lead" and "before its twin" in ident["detail"]
+    assert 19 <= float(ident["detail"].split("rose ")[1].split(" ms")[0]) <= 26
+    assert sorted(managed(0.0, 0.03)[0]) == [2, 6]
+    assert sorted(managed(0.015, 0.005)[0]) == [2, 6]

@@ -40,8 +40,8 @@ def one(job) -> list[dict]:
     scenario, safety, records = job
     with tempfile.TemporaryDirectory() as d:
         out = run(load_config(overrides={"safety": safety}), scenario, Path(d), rerun_mode="off")
-    if records is not None:       # for studying identifiers offline on the same signals
-        np.savez_compressed(records / f"{scenario.name}.npz", **{k: out.recorder[k] for k in RECORDED})
+        if records is not None:   # for studying identifiers offline on the same signals (read while DIR/record is)
+            np.savez_compressed(records / f"{scenario.name}.npz", **{k: out.recorder[k] for k in RECORDED})
     return [{"scenario": scenario.name, **c, "false_alarms": out.summary["false_alarms"]}
             for c in out.summary["collisions"]]
 
