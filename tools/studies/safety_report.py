@@ -46,15 +46,23 @@ def one(job) -> list[dict]:
             for c in out.summary["collisions"]]
 
 
+def _value(text: str) -> float | str:
+    """A --safety value: a number, else the text (identifier=largest)."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--records", type=Path, help="save each run's tensions and desired pose here (.npz)")
     ap.add_argument("--safety", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="override safety settings, e.g. identify_margin=1.0")
+                    help="override safety settings, e.g. twin_lead=0.015 identifier=largest")
     args = ap.parse_args()
-    safety = {k: [float(x) for x in v.split(",")] if "," in v else float(v)
+    safety = {k: [float(x) for x in v.split(",")] if "," in v else _value(v)
               for k, v in (kv.split("=", 1) for kv in args.safety)}
     if args.records:
         args.records.mkdir(parents=True, exist_ok=True)
