@@ -206,6 +206,11 @@ def check_eds(drives: Drives, eds: Path, rate_hz: float, max_torque_per_mille: i
     return out
 
 
+def first_of(problems: list[str]) -> str:
+    """The first of check_eds's lines, with how many more there are."""
+    return problems[0] + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
+
+
 def configure(buses: dict[str, can.BusABC], drives: Drives, rate_hz: float, max_torque_per_mille: int,
               log=None, eds: Path | None = None) -> list[str]:
     """The supervisor's start-up of every drive: with an EDS, every drive's objects checked against it first (no
@@ -220,8 +225,7 @@ def configure(buses: dict[str, can.BusABC], drives: Drives, rate_hz: float, max_
         except EdsError as exc:
             raise StartupError(str(exc)) from None
         if problems:
-            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-            raise StartupError(f"{problems[0]}{more}: no start-up frame sent")
+            raise StartupError(f"{first_of(problems)}: no start-up frame sent")
     said = []
     for bus_name, nodes in by_bus(drives).items():
         with _network(buses[bus_name], log, bus_name) as net:

@@ -132,7 +132,7 @@ def cia402_findings(cfg: Config, layout: Layout) -> list[Finding]:
 def eds_finding(cfg: Config) -> Finding:
     """Whether every drive takes its start-up's objects, by the EDS drives.eds names (none named: said, not refused)."""
     from hil.drivers.cia402 import Scaling
-    from hil.drivers.cia402_startup import EdsError, check_eds
+    from hil.drivers.cia402_startup import EdsError, check_eds, first_of
 
     d = cfg.drives
     if d.eds is None:
@@ -143,8 +143,7 @@ def eds_finding(cfg: Config) -> Finding:
     except EdsError as exc:
         return Finding("drives' EDS", str(exc), False, "drives.eds: the drives' EDS file, relative to the config")
     if problems:
-        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        return Finding("drives' EDS", f"{problems[0]}{more}", False,
+        return Finding("drives' EDS", first_of(problems), False,
                        "a drive that lacks an object cannot run cyclic synchronous torque as configured: "
                        "its manual's equivalent, or another drive")
     return Finding("drives' EDS", f"{eds.name}: every drive takes its start-up's objects and PDO mappings", True)

@@ -455,6 +455,9 @@ def validation_error(path: str | Path, err: ValidationError) -> ConfigError:
     return ConfigError(path, _key(loc), first["msg"].removeprefix("Value error, "))
 
 
+NAMED_FILES = (("can", "dbc"), ("drives", "eds"))     # (section, key) of the files a config names, relative to it
+
+
 def read_config_data(path: str | Path, depth: int = 0) -> dict:
     """The YAML of a config with its `extends:` chain merged (a variant names its base file;
     the base's relative paths stay relative to the base)."""
@@ -467,7 +470,7 @@ def read_config_data(path: str | Path, depth: int = 0) -> dict:
         raise ConfigError(path, "extends", "more than 8 levels: a cycle?")
     base_path = Path(path).parent / str(data.pop("extends"))
     base = read_config_data(base_path, depth + 1)
-    for section, key in (("can", "dbc"), ("drives", "eds")):          # the files a base names
+    for section, key in NAMED_FILES:                                   # the files a base names
         part = base.get(section)
         if isinstance(part, dict) and isinstance(part.get(key), str):
             part[key] = str((base_path.parent / part[key]).resolve())

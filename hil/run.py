@@ -24,7 +24,7 @@ from urllib.parse import quote
 import numpy as np
 import yaml
 
-from hil.config import Config
+from hil.config import NAMED_FILES, Config
 from hil.drivers.bus import open_buses
 from hil.drivers.busload import bus_loads, check_loads
 from hil.drivers.canlog import CanLog
@@ -148,9 +148,9 @@ def scenario_file(scenario: Scenario, path: Path) -> Path:
 def config_file(cfg: Config, path: Path) -> Path:
     """The config as a file that stands alone (its DBC and the drives' EDS by absolute path)."""
     data = cfg.model_dump(mode="json", exclude={"source"})
-    data["can"]["dbc"] = str(cfg.resolve(cfg.can.dbc))
-    if cfg.drives.eds is not None:
-        data["drives"]["eds"] = str(cfg.resolve(cfg.drives.eds))
+    for section, key in NAMED_FILES:
+        if (named := data[section].get(key)) is not None:
+            data[section][key] = str(cfg.resolve(named))
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
@@ -280,15 +280,12 @@ def start_drives(cfg: Config, sup: Supervisor, peer: EmulatedPlant | None, log: 
     answered by the emulated drives' SDO servers when the plant is inline; said in a `drives_started` event.
     RunError (one line naming the node, its bus and the object) when a drive does not take it."""
     from hil.drivers.cia402 import Scaling
-    from hil.drivers.cia402_startup import DriveServers, EdsError, StartupError, configure
+    from hil.drivers.cia402_startup import StartupError, configure
 
     d, rate = cfg.drives, cfg.control.rate_hz
     top = Scaling(d).torque_per_mille(cfg.winch.torque_max)
     eds = cfg.resolve(d.eds) if d.eds else None
-    try:
-        servers = DriveServers(peer.endpoint.buses, d, rate, top, eds) if peer is not None else None
-    except EdsError as exc:
-        raise RunError(f"CiA 402 start-up: {exc}") from None
+    servers = drive_servers(cfg, peer) if peer is not None else None
     try:
         said = configure(sup.endpoint.buses, d, rate, top, log, eds)
     except StartupError as exc:
@@ -315,13 +312,17 @@ STARTUP_WAIT_S = 60.0     # s: how long a plant process's CiA 402 drives wait fo
 
 
 def drive_servers(cfg: Config, plant: EmulatedPlant):
-    """The emulated CiA 402 drives' SDO servers on the plant's buses (hil.drivers.cia402_startup.DriveServers)."""
+    """The emulated CiA 402 drives' SDO servers on the plant's buses (hil.drivers.cia402_startup.DriveServers);
+    RunError (one line) for an EDS that cannot be read."""
     from hil.drivers.cia402 import Scaling
-    from hil.drivers.cia402_startup import DriveServers
+    from hil.drivers.cia402_startup import DriveServers, EdsError
 
     d = cfg.drives
-    return DriveServers(plant.endpoint.buses, d, cfg.control.rate_hz, Scaling(d).torque_per_mille(cfg.winch.torque_max),
-                        cfg.resolve(d.eds) if d.eds else None)
+    try:
+        return DriveServers(plant.endpoint.buses, d, cfg.control.rate_hz,
+                            Scaling(d).torque_per_mille(cfg.winch.torque_max), cfg.resolve(d.eds) if d.eds else None)
+    except EdsError as exc:
+        raise RunError(f"CiA 402 start-up: {exc}") from None
 
 
 def serve_startup(servers, plant: EmulatedPlant, should_stop: Callable[[], bool],
@@ -352,10 +353,10 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
         state = realtime.enter(settings)
         for w in state.warnings:
             print(f"warning: real time: {w}", file=sys.stderr)
-    servers = drive_servers(cfg, plant) if cfg.drives.profile == "cia402" else None
-    print(f"emulating {scenario.name} for {n} ticks on {[c.channel for c in cfg.can.channels]}", flush=True)
     report: dict = {}
     try:
+        servers = drive_servers(cfg, plant) if cfg.drives.profile == "cia402" else None
+        print(f"emulating {scenario.name} for {n} ticks on {[c.channel for c in cfg.can.channels]}", flush=True)
         with _Signals() as sigs:
             if servers is not None:
                 report["drives_started"] = serve_startup(servers, plant, lambda: sigs.received is not None)

@@ -341,7 +341,7 @@ def _config_with_eds(tmp_path, eds) -> str:
 def test_the_project_eds_is_read_by_canopen_and_takes_every_start_up():
     """config/cia402-drive.eds: canopen's import_od reads it, $NODEID resolved per node; every cia402 config's drives
     take their start-up's objects by it, none missing, read-only or of another size."""
-    from hil.drivers.cia402_startup import check_eds, load_eds, startup_objects
+    from hil.drivers.cia402_startup import check_eds, load_eds
 
     od = load_eds(load_config(CIA402).resolve("cia402-drive.eds"), 5)
     assert od[0x1400][1].default == c4.RPDO1 + 5 and od[0x1800][1].default == c4.TPDO1 + 5
@@ -350,8 +350,6 @@ def test_the_project_eds_is_read_by_canopen_and_takes_every_start_up():
         cfg = load_config(name)
         assert cfg.drives.eds == "cia402-drive.eds"
         assert check_eds(cfg.drives, cfg.resolve(cfg.drives.eds), cfg.control.rate_hz, 1000) == []
-        objects = startup_objects(cfg.drives, 1, cfg.control.rate_hz, 1000)
-        assert all(od[e.index] is not None for e in objects)
 
 
 @pytest.mark.parametrize(("section", "key", "value", "says"), [
@@ -402,6 +400,9 @@ def test_a_missing_or_broken_eds_is_one_line(tmp_path, capsys):
         assert len(err) == 1 and f"CiA 402 start-up: {eds}: {says}" in err[0]
         assert main(["check-config", "--config", cfg]) == 1
         assert f"fix  drives' EDS: {eds}: {says}" in capsys.readouterr().out
+        assert main(["emulate", "--config", cfg, "--duration", "0.1"]) == 1        # the plant alone: the same line
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"CiA 402 start-up: {eds}: {says}" in err[0]
 
 
 def test_without_an_eds_the_start_up_runs_unchecked_against_a_dictionary_built_in_code(tmp_path):

@@ -179,17 +179,11 @@ def test_the_supervisor_killed_mid_run_the_drives_stop_and_the_winches_hold(tmp_
 
 
 def test_cia402_drives_in_a_plant_process_take_the_start_up_over_the_bus_and_run(tmp_path):
-    """config/craft-cia402.yaml's four buses over unix datagrams, the emulated drives in the plant process: each
-    drive answers the supervisor's canopen start-up from the other process (every object, 0x6076 read back, NMT
-    start), then the cyclic path runs (SYNC, RPDO, TPDO) and the end's Quick stop reaches the drives."""
-    buses = "\n".join(
-        f"    - {{name: can{i}, interface: unix_datagram, channel: {tmp_path / f'bus{i}'}, bitrate: 1000000, "
-        f"messages: [{names}]}}"
-        for i, names in enumerate(["ESTOP_STATUS, TORQUE_CMD_1_4, ENCODER_1_2, TENSION_1_4, SUPERVISOR_STATUS, "
-                                   "PLANT_STATUS", "ENCODER_3_4", "TORQUE_CMD_5_8, ENCODER_5_6, TENSION_5_8",
-                                   "ENCODER_7_8"]))
-    cfg = tmp_path / "cia402-process.yaml"
-    cfg.write_text(f"extends: {DATA / 'craft-cia402.yaml'}\ncan:\n  channels:\n{buses}\n")
+    """config/two-process-cia402.yaml (craft-cia402.yaml's four buses over unix datagrams), the emulated drives in
+    the plant process: each drive answers the supervisor's canopen start-up from the other process (every object,
+    0x6076 read back, NMT start), then the cyclic path runs (SYNC, RPDO, TPDO) and the end's Quick stop reaches the
+    drives. The run puts the buses in a folder of its own (hil.run.private_buses)."""
+    cfg = DATA / "two-process-cia402.yaml"
     proc = hil_run("--config", str(cfg), "--plant", "process", "--duration", "3", "--rerun", "off",
                    "--out", str(tmp_path / "run"))
     _out, err = proc.communicate(timeout=600)
