@@ -8,6 +8,7 @@ safety:
   identify_window: 0.001      # raw dtau: one tick, no 20 ms window
   identifier: composite       # eq. (16) and the composite criterion (with our rule for its open cases, point 2)
   both_within: 1.0            # one cable managed, always
+  twin_lead: 0.0              # no first-to-rise rule
   strategy: auto              # the paper's choice: minor -> Strategy 1, severe -> Strategy 2
   escalate: false             # classification once, at identification
   release_ratchet: false      # Strategy 2: a single eq. (19) release

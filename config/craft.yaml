@@ -112,13 +112,17 @@ safety:
                               # auto is the paper's (minor: Strategy 1, severe: 2; config/craft-auto.yaml), which
                               # relieved fewer presses within 1.5 s on presses-tuning.yaml (docs/safety.md)
   release_after: null         # with auto: s of |f_eq| over end_force after which Strategy 1 releases (null: never)
-  identifier: composite       # largest | gx | composite | wrench (docs/safety.md)
+  identifier: largest         # largest | gx | composite | wrench; ours: largest dtau with twin_lead (composite,
+                              # the paper's, touched fewer on presses-tuning.yaml: docs/safety.md)
   both_within: 1.1            # ours: when the two largest dtau are twins (a pair a press raises alike) and the
                               # larger is under 1.1 times the other, both are managed (1: never); chosen on
                               # presses-tuning.yaml (docs/safety.md)
-  twin_lead: 0.0              # ours, off: s; when the two largest dtau are twins, the one whose dtau rose at least
-                              # this much before the other's is the touched one, managed alone (0.015 with
-                              # identifier largest measured in docs/safety.md, "The first to rise")
+  twin_lead: 0.015            # ours: s; when the two largest dtau are twins, the one whose dtau rose at least
+                              # this much before the other's is the touched one, managed alone (0: off); chosen
+                              # on presses-tuning.yaml (docs/safety.md, "The first to rise")
+  twin_lead_within: .inf      # ours, off: the smaller dtau rising first overrides the larger only when the larger is
+                              # under this times it (1.2: one more touched on presses-tuning.yaml, two fewer on the
+                              # held-out sets, Fig. 5's press on 8 named 4: docs/safety.md)
   identify_window: 0.02       # assumption: s, dtau averaged over this for identification and f_eq (noise down ~4.5x)
   identify_delay: 0.0         # assumption: s from detection to identification (0: at once, as the paper; see docs/safety.md)
   pause: true                 # assumption: the trajectory is brought to rest while a collision is handled (see safety/machine.py)

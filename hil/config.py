@@ -201,6 +201,7 @@ class Safety(Strict):
     identifier: Literal["largest", "gx", "composite", "wrench"]
     both_within: Annotated[float, Field(ge=1.0, le=10.0, allow_inf_nan=False)] = 1.0   # 1: never both
     twin_lead: Annotated[float, Field(ge=0.0, le=0.3, allow_inf_nan=False)] = 0.0   # s; 0: off
+    twin_lead_within: Annotated[float, Field(ge=1.0)] = float("inf")   # the smaller first: larger under this times it
     escalate: bool = True
     release_ratchet: bool = True
     end_rule: Literal["ours", "paper"] = "ours"

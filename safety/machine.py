@@ -95,6 +95,7 @@ class SafetyConfig:
     release_until: str = "pose_floor"    # or "desired" (safety.management.release_floor)
     both_within: float = 1.0             # manage both twins when the larger dtau is under this times the other
     twin_lead: float = 0.0               # s: of two twins, the one whose dtau rose this much earlier (0: off)
+    twin_lead_within: float = float("inf")  # ... over the larger dtau only when that is under this times its own
     escalate: bool = True                # a minor collision whose |f_eq| passes severe_force becomes severe
     release_ratchet: bool = True         # Strategy 2 releases again while the cable stays loaded (point 9)
     end_rule: str = "ours"               # "ours" (points 10: shortfall counted, after the ramp) or "paper"
@@ -333,7 +334,8 @@ class CollisionSupervisor:
         """When the two largest windowed dtau (mean (m,) N) are twins at this pose: of the two, the one whose dtau rose
         at least twin_lead s before the other's (identification.rise_lead over the ring), with how much earlier (s);
         None when they rose closer together than that (or the ring is not full yet): the configured identifier and
-        the pair rule decide then."""
+        the pair rule decide then, and when the smaller rose first but the larger is twin_lead_within times it or
+        more."""
         a, b = (int(i) for i in np.argsort(mean)[::-1][:2])
         if int(twins(inp.w)[a]) != b:
             return None
@@ -343,7 +345,11 @@ class CollisionSupervisor:
         lead = rise_lead(history, a, b, self.rate_hz)
         if lead is None or abs(lead) < self.cfg.twin_lead * self.rate_hz - 1e-9:
             return None
-        return (a, -lead / self.rate_hz) if lead < 0 else (b, lead / self.rate_hz)
+        if lead < 0:
+            return a, -lead / self.rate_hz
+        if mean[a] >= self.cfg.twin_lead_within * mean[b]:
+            return None
+        return b, lead / self.rate_hz
 
     def _resume(self, inp: SafetyInputs, mean: np.ndarray, loaded: int) -> None:
         """A recovering cable (`loaded`) is loaded again: the hand is still (or again) on it. Back to managing the

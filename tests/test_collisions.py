@@ -10,10 +10,13 @@ from hil.config import DATA, DEFAULT_CONFIG, load_config
 from hil.run import run
 from hil.scenario import Collision, Scenario, load_scenarios
 
-# Measured misidentifications by `composite` (docs/safety.md): the diagonal pairs the paper
-# warns about; in each the twins rise alike and both are managed (safety.both_within). Strict: if one of them
-# starts to pass, the doc and this list must change.
-KNOWN_MISIDENTIFIED = {(3, 33.0): 7, (4, 28.0): 8, (8, 5.0): 4}
+# Measured misidentifications by the default (largest dtau, the first of two twins to rise deciding between them;
+# docs/safety.md, "The first to rise"): the diagonal pairs the paper warns about. In the first two the twins rose
+# within 15 ms of each other and alike, and both are managed (safety.both_within); in KNOWN_MISSED they rose 4 ms
+# and 1.13 times apart, and only the twin is managed (a 2.6 N press: the twin's release lowers the pressed cable's
+# tension too). Strict: if one of them starts to pass, the doc and these lists must change.
+KNOWN_MISIDENTIFIED = {(3, 33.0): 7, (4, 28.0): 8}
+KNOWN_MISSED = {(3, 6.0): 7}
 
 PRESSES = {(s.collisions[0].cable, s.collisions[0].start): s
            for s in load_scenarios(DATA / "scenarios" / "presses.yaml", 8)}
@@ -33,13 +36,16 @@ def test_minor_collision(cfg, tmp_path, cable, start):
     (col,) = s["collisions"]
     kinds = [e["kind"] for e in s["events"]]
     assert col["t_detected"] is not None and 0.0 < col["detection_latency_s"] < 0.8
-    assert cable in col["cables_managed"]
-    if (cable, start) in KNOWN_MISIDENTIFIED:
+    if (cable, start) in KNOWN_MISSED:
+        twin = KNOWN_MISSED[cable, start]
+        assert col["cable_identified"] == twin and col["cables_managed"] == [twin]
+        assert col["peak_contact_force_n"] < 5.0
+    elif (cable, start) in KNOWN_MISIDENTIFIED:
         # The measured failure of the identifier, kept as it is; the pair rule manages the touched cable too.
         assert col["cable_identified"] == KNOWN_MISIDENTIFIED[cable, start]
         assert "managing_both" in kinds and len(col["cables_managed"]) == 2
     else:
-        assert col["cable_identified"] == cable
+        assert col["cable_identified"] == cable and cable in col["cables_managed"]
     assert col["strategy"] == cfg.safety.strategy == "2"          # the default releases every collision
     # The collided cable's measured tension is brought under 10 N while it is managed.
     managed = rec["safety_state"] == 1
@@ -86,19 +92,26 @@ def test_severe_collision_strategy_1_against_strategy_2(cfg, tmp_path):
 
 @pytest.mark.slow
 def test_fig5_largest_against_composite(cfg, tmp_path):
-    """The paper's Fig. 5 / Table I: pushes on cable 8, then 4, then 7. The largest-dtau
-    heuristic misidentifies the diagonal pair; the composite criterion gets all three."""
+    """The paper's Fig. 5 / Table I: pushes on cable 8, then 4, then 7. The paper's two identifiers as printed (no
+    first-to-rise rule): the largest-dtau heuristic misidentifies the diagonal pair, the composite criterion gets
+    all three. The default (largest dtau, the first of two twins to rise deciding between them) gets all three,
+    each managed alone."""
     sc = next(s for s in load_scenarios(cfg.resolve("scenarios/paper.yaml"), 8) if s.name == "fig5-sequence-8-4-7")
-    got = {}
-    for ident in ("largest", "composite"):
-        _, s = run_case(cfg, tmp_path / ident, sc, identifier=ident)
-        got[ident] = [c["cable_identified"] for c in s["collisions"]]
-    print("\ncollided  largest  composite")
-    for true, a, b in zip((8, 4, 7), got["largest"], got["composite"], strict=True):
-        print(f"   {true}        {a}        {b}")
+    as_printed = load_config(overrides={"safety": {"twin_lead": 0.0}})
+    got, managed = {}, {}
+    for name, c, ident in (("largest", as_printed, "largest"), ("composite", as_printed, "composite"),
+                           ("default", cfg, None)):
+        _, s = run_case(c, tmp_path / name, sc, identifier=ident)
+        got[name] = [c["cable_identified"] for c in s["collisions"]]
+        managed[name] = [c["cables_managed"] for c in s["collisions"]]
+    print("\ncollided  largest  composite  default")
+    for true, a, b, d in zip((8, 4, 7), got["largest"], got["composite"], got["default"], strict=True):
+        print(f"   {true}        {a}        {b}        {d}")
     assert got["composite"] == [8, 4, 7]
     assert got["largest"] != [8, 4, 7]
     assert got["largest"][0] == 4 or got["largest"][1] == 8          # the diagonal pair 4-8
+    assert cfg.safety.identifier == "largest" and cfg.safety.twin_lead > 0
+    assert got["default"] == [8, 4, 7] and managed["default"] == [[8], [4], [7]]
 
 
 @pytest.mark.slow

@@ -902,22 +902,25 @@ def test_of_two_twins_the_one_that_rose_first_is_managed_alone(robot):
     """A synthetic press on cable 2 whose twin (6) follows 30 ms later and rises higher (1.05 times: the twin of a
     slow press): with twin_lead 15 ms the machine manages cable 2 alone and says why (a lead of 22 ms: both still
     rising at detection, a quarter of each one's level is passed 0.75 x 30 ms apart); without it, the pair rule
-    manages both; a lag of 5 ms is under 15: the pair rule as without it."""
+    manages both; a lag of 5 ms is under 15: the pair rule as without it. A twin rising to 12 N is the larger at
+    detection (about 1.27 times): the first riser overrides it with twin_lead_within 1.5, not with 1.2."""
     geo, p = pose_geometry(robot, 4)
     lever = geo.anchors - p
     resp = press_response(geo.w, robot.stiffness, geo.length)[:, 1]
 
-    def press(lag: float):
+    def press(lag: float, twin_level: float = 8.4):
         def dtau(t: float) -> np.ndarray:
             out = 8.0 * np.clip((t - 1.0) / 0.4, 0.0, 1.0) * resp / resp[1]
-            out[5] = 8.4 * np.clip((t - 1.0 - lag) / 0.4, 0.0, 1.0)
+            out[5] = twin_level * np.clip((t - 1.0 - lag) / 0.4, 0.0, 1.0)
             return out
         return dtau
 
-    def managed(twin_lead: float, lag: float) -> tuple[list[int], list[dict]]:
+    def managed(twin_lead: float, lag: float, within: float = 1.2, twin_level: float = 8.4) \
+            -> tuple[list[int], list[dict]]:
         sup = CollisionSupervisor(machine_config(both_within=1.1, identifier="largest", twin_lead=twin_lead,
-                                                 identify_delay=0.0), robot.tau_min, robot.tau_max, 1000.0)
-        drive(sup, robot, geo, lever, press(lag), 2000)
+                                                 twin_lead_within=within, identify_delay=0.0),
+                                  robot.tau_min, robot.tau_max, 1000.0)
+        drive(sup, robot, geo, lever, press(lag, twin_level), 2000)
         started = [e["cable"] for e in sup.events if e["kind"] == "strategy_started"]
         return started, sup.events
 
@@ -928,3 +931,8 @@ def test_of_two_twins_the_one_that_rose_first_is_managed_alone(robot):
     assert 19 <= float(ident["detail"].split("rose ")[1].split(" ms")[0]) <= 26
     assert sorted(managed(0.0, 0.03)[0]) == [2, 6]
     assert sorted(managed(0.015, 0.005)[0]) == [2, 6]
+    for within, cables_then, by in ((1.5, [2], "twin_lead"), (1.2, [6], "largest")):
+        cables, events = managed(0.015, 0.03, within, twin_level=12.0)
+        (ident,) = [e for e in events if e["kind"] == "identified"]
+        assert (sorted(set(cables)), ident["identifier"]) == (cables_then, by), within
+        assert 1.2 < ident["ranking"]["largest_dtau"][0][1] / ident["ranking"]["largest_dtau"][1][1] < 1.5

@@ -447,9 +447,11 @@ class Supervisor:
         ctl = Controller(self.cfg, self.robot, self.trajectory)
         safety_cfg = SafetyConfig.from_config(self.cfg.safety)
         if collision:
-            # auto: a minor press on Strategy 1, escalated to 2, walks both strategies' code whatever the config's
-            safety_cfg = replace(safety_cfg, strategy="auto", end_hold=0.05, management_duration=0.1,
-                                 recovery_duration=0.1)
+            # auto: a minor press on Strategy 1, escalated to 2, walks both strategies' code whatever the config's;
+            # composite names the pressed cable's neighbour on this one-cable step, whose |f_eq| then grows past
+            # severe_force (the pressed cable's own stays near 0: with largest it would end minor)
+            safety_cfg = replace(safety_cfg, strategy="auto", identifier="composite", twin_lead=0.0, end_hold=0.05,
+                                 management_duration=0.1, recovery_duration=0.1)
         safety = CollisionSupervisor(safety_cfg, self.robot.tau_min, self.robot.tau_max, self.cfg.control.rate_hz)
         action, q = Action.nominal(self.robot.tau_max), np.zeros(len(self.robot.l_ref))
         tracker = PoseTracker(self.robot, self.cfg.period)
