@@ -38,3 +38,5 @@ drives:
   gear_ratio: 10.0                         # assumption: motor turns per drum turn
   encoder_counts_per_rev: 4096             # assumption: 0x6064 counts per motor turn
   eds: cia402-drive.eds                    # the emulated drive's (config/cia402-drive.eds); a rig names its drive's own
+  try_drives_elsewhere: false              # --plant none (a rig's drives, or hil emulate's) refused unless true: not
+                                           # tried on a commercial drive yet (docs/rig.md, "CiA 402 drives on a rig")

@@ -53,7 +53,8 @@ class Checks(Strict):
 class Drives(Strict):
     """The winch drives. `dbc`: the project's own frames (can.dbc), as behind a gateway. `cia402`: CANopen servo drives
     (CiA 402, cyclic synchronous torque) straight on the bus: one node per cable, each on one of can.channels
-    (hil.drivers.cia402; emulated drives in the plant; on a rig refused until the CANopen start-up exists)."""
+    (hil.drivers.cia402; emulated drives in the plant, inline or in a process of their own; drives elsewhere, a rig's
+    or `hil emulate`'s, only with try_drives_elsewhere)."""
 
     profile: Literal["dbc", "cia402"] = "dbc"
     node_ids: list[Annotated[int, Field(ge=1, le=127)]] | None = None   # per cable 1..m
@@ -69,6 +70,9 @@ class Drives(Strict):
     #                                                               (each a request and a reply)
     ceiling: Annotated[float, Field(gt=0.0, le=1.0)] = 0.70     # of each bus's bitrate: classic CAN's practical
     #                                                             limit for bounded latency, not 100 %
+    try_drives_elsewhere: bool = False   # cia402 with --plant none (a rig's drives, or hil emulate's): refused unless
+    #                                      true; that path is tested against emulated drives in another process, not
+    #                                      yet against a commercial drive (docs/rig.md, "CiA 402 drives on a rig")
 
     @model_validator(mode="after")
     def _cia402(self) -> Drives:

@@ -122,10 +122,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         if taken := taken_ports(SERVE_GRPC_PORT, SERVE_WEB_PORT):
             raise OptionError("--rerun", f"serve needs 127.0.0.1 ports {SERVE_GRPC_PORT} (gRPC) and {SERVE_WEB_PORT} "
                                          f"(web viewer); taken: {', '.join(map(str, taken))} (another viewer or run?)")
-    wall = args.rt or args.plant == "process"
+    wall = args.rt or args.plant in ("process", "none")       # a plant elsewhere lives on the wall clock
     clock = args.clock or ("realtime" if wall else "lockstep")
     if clock == "lockstep" and wall:
-        raise OptionError("--clock", "lockstep cannot run with --rt or --plant process: both need the wall clock")
+        raise OptionError("--clock", "lockstep cannot run with --rt, --plant process or --plant none: they need the "
+                                     "wall clock")
     args.clock = clock
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     earlier = [n for n in ("summary.json", "can.log", "recording.rrd", "record") if (out / n).exists()]
@@ -431,7 +432,7 @@ def parser() -> argparse.ArgumentParser:
     common(r)
     r.add_argument("--clock", choices=("lockstep", "realtime"),
                    help="lockstep: simulated time, as fast as the CPU allows (the default); realtime: the wall clock "
-                        "(the default with --rt or --plant process)")
+                        "(the default, and the only one, with --rt, --plant process or --plant none)")
     r.add_argument("--rerun", choices=("off", "spawn", "serve", "save"), default="save",
                    help="Rerun recording: save to DIR/recording.rrd (default), spawn a local viewer, serve a web "
                         "viewer on 127.0.0.1, or off")

@@ -409,10 +409,11 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     if cfg.drives.profile != "cia402" and any(f.sensor == "drive" for f in scenario.faults):
         raise ConfigError(f"scenario {scenario.name}", "faults", "a fault on sensor drive needs CiA 402 drives "
                                                               f"(drives.profile cia402 in {cfg.source})")
-    if cfg.drives.profile == "cia402" and plant == "none":
+    if cfg.drives.profile == "cia402" and plant == "none" and not cfg.drives.try_drives_elsewhere:
         raise ConfigError(cfg.source, "drives.profile", "cia402 with --plant none: not tried on real drives yet (the "
                                                         "start-up and the cyclic path are tested against emulated "
-                                                        "drives, inline and in a process of their own)")
+                                                        "drives, inline and in a process of their own); "
+                                                        "drives.try_drives_elsewhere: true to try (docs/rig.md)")
     layout = layout_of(cfg)
     warnings = check_loads(bus_loads(layout, cfg.can.channels, cfg.control.rate_hz))
     for w in warnings:

@@ -45,6 +45,18 @@ def test_bad_run_options(capsys, option, value, said):
     assert exit_.value.code == 2 and len(err) == 1 and err[0].startswith("error: --duration: ") and said in err[0]
 
 
+@pytest.mark.parametrize("plant", ["none", "process"])
+def test_a_plant_elsewhere_runs_on_the_wall_clock_only(capsys, tmp_path, plant):
+    """A plant in another process or the rig lives on the wall clock: lock-step against it would send torques as
+    fast as the CPU allows. Asked for, it is one line, exit 2, before anything is written."""
+    code = main(["run", "--clock", "lockstep", "--plant", plant, "--duration", "1", "--rerun", "off", "--out",
+                 str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == ["error: --clock: lockstep cannot run with --rt, --plant process or --plant none: "
+                                 "they need the wall clock"]
+    assert not (tmp_path / "r").exists()
+
+
 def test_bad_evaluate_options(capsys):
     for args, said in ((["--jobs", "-1"], "--jobs: -1: at least 1 worker"),
                        (["--thresholds", "nan,-5"], "--thresholds: thresholds must be finite newtons above 0"),

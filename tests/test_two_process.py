@@ -197,3 +197,42 @@ def test_cia402_drives_in_a_plant_process_take_the_start_up_over_the_bus_and_run
     assert s["tracking"]["position_max_mm"] is not None and s["tracking"]["position_max_mm"] < 5.0
     assert plant["drives_holding"], err
     assert proc.returncode in (0, 3), err
+
+
+def test_cia402_drives_elsewhere_a_rig_run_against_hil_emulate(tmp_path):
+    """`hil run --plant none` with CiA 402 drives, as on a rig, against `hil emulate` started by hand: refused in one
+    line without drives.try_drives_elsewhere; with it, the start-up walks the other process's drives (8 operational),
+    the cyclic path runs and the end reaches them (holding)."""
+    chans = "\n".join(
+        f"    - {{name: can{i}, interface: unix_datagram, channel: {tmp_path / f'bus{i}'}, bitrate: 1000000, "
+        f"messages: [{', '.join(names)}]}}"
+        for i, names in enumerate((["ESTOP_STATUS", "TORQUE_CMD_1_4", "ENCODER_1_2", "TENSION_1_4",
+                                    "SUPERVISOR_STATUS", "PLANT_STATUS"], ["ENCODER_3_4"],
+                                   ["TORQUE_CMD_5_8", "ENCODER_5_6", "TENSION_5_8"], ["ENCODER_7_8"])))
+    base = f"extends: {DATA / 'craft-cia402.yaml'}\ncan:\n  channels:\n{chans}\n"
+    refused, cfg = tmp_path / "refused.yaml", tmp_path / "rig.yaml"
+    refused.write_text(base)
+    cfg.write_text(base + "drives:\n  try_drives_elsewhere: true\n")
+    proc = hil_run("--config", str(refused), "--plant", "none", "--duration", "1", "--rerun", "off",
+                   "--out", str(tmp_path / "no"))
+    _out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 2 and len(err.strip().splitlines()) == 1 and "try_drives_elsewhere" in err, err
+    plant = subprocess.Popen([sys.executable, "-m", "hil.cli", "emulate", "--config", str(cfg), "--duration", "30",
+                              "--wait-for-supervisor"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        sup = hil_run("--config", str(cfg), "--plant", "none", "--duration", "3", "--rerun", "off",
+                      "--out", str(tmp_path / "run"))
+        _out, err = sup.communicate(timeout=600)
+    finally:
+        plant.send_signal(signal.SIGINT)
+        p_out, p_err = plant.communicate(timeout=120)
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    (started,) = [e for e in s["events"] if e["kind"] == "drives_started"]
+    assert started["detail"].count("rated torque 1270 mN m read back, operational") == 8, err
+    assert s["plant"]["mode"] == "none" and s["ticks"] > 2500, err
+    assert not [e for e in s["events"] if e["kind"] == "fault"], s["events"]
+    measured = s["tracking"]["measured"]["position_max_mm"]        # no truth on a rig: the measured pose's tracking
+    assert measured is not None and measured < 5.0, s["tracking"]
+    report = json.loads(p_out.strip().splitlines()[-1])
+    assert report["drives_started"] == {"operational": 8, "configured": 8, "drives": 8}, p_err
+    assert sup.returncode in (0, 3), err
