@@ -250,6 +250,50 @@ def _e2e_of(m: cantools.database.can.Message, pair: dict) -> E2E:
     return E2E(counter.start, counter.length, crc.start // 8)
 
 
+class KindPacker:
+    """Every frame of one kind packed from a tick's values in one compiled call (hil.drivers.codec_kernel): frame k's
+    data is byte for byte codecs[k].encode(its values), for codecs on the struct path without E2E (`fits`)."""
+
+    def __init__(self, codecs: list[MessageCodec] | tuple[MessageCodec, ...]):
+        """ValueError for a codec that does not fit."""
+        if not self.fits(codecs):
+            raise ValueError("KindPacker: every codec must be on the struct path, without E2E")
+        self.codecs = tuple(codecs)
+        cable, scale, offset, lo, hi, at, nbytes, spans = [], [], [], [], [], [], [], []
+        base = 0
+        for c in self.codecs:
+            sigs = sorted((s for s in c.message.signals if not _E2E_SIGNAL.match(s.name)), key=lambda s: s.start)
+            for j, s in enumerate(sigs):
+                cable.append(c.cables[j])
+                at.append(base + s.start // 8)
+                nbytes.append(s.length // 8)
+            scale += c._scale
+            offset += c._offset
+            lo += c._lo
+            hi += c._hi
+            spans.append((base, base + c.length))
+            base += c.length
+        self._slots = (np.array(cable, np.int64), np.array(scale), np.array(offset), np.array(lo), np.array(hi),
+                       np.array(at, np.int64), np.array(nbytes, np.int64))
+        self._buf = bytearray(base)
+        self._spans = spans
+
+    @staticmethod
+    def fits(codecs) -> bool:
+        """True when every codec is a cable frame on the struct path, without E2E (and there is one at least)."""
+        return bool(codecs) and all(c._struct is not None and c.e2e is None and c.kind is not None for c in codecs)
+
+    def pack(self, values: np.ndarray) -> list[bytearray] | None:
+        """Each codec's frame data from values ((m,) float64, physical units, by cable index); None when a value one
+        of the frames carries is NaN (no raw value stands for it)."""
+        from .codec_kernel import pack_into
+
+        buf = self._buf
+        if pack_into(values, *self._slots, buf) >= 0:
+            return None
+        return [buf[a:b] for a, b in self._spans]
+
+
 @dataclass(frozen=True)
 class Layout:
     """The DBC, compiled, with the channel that carries each message."""

@@ -26,7 +26,7 @@ import can
 import numpy as np
 
 from .canlog import CanLog
-from .codec import FrameError, Layout, MessageCodec
+from .codec import FrameError, KindPacker, Layout, MessageCodec
 
 DRIVES_TIMED_OUT = 1         # PLANT_FLAGS bit 0: a drive heard no torque frame within its timeout (and holds at zero)
 DRIVES_HOLDING = 2           # PLANT_FLAGS bit 1: the drives are in their holding state (asked by HOLD_STATE)
@@ -218,6 +218,12 @@ class Endpoint:
             self._tx_counter[codec.frame_id] = (counter + 1) % codec.e2e.modulo
         self._put(bus, can.Message(arbitration_id=codec.frame_id, data=codec.encode(values, counter, protect),
                                    is_extended_id=False, timestamp=now, channel=channel, is_rx=False))
+
+    def _send_data(self, codec: MessageCodec, data: bytes | bytearray, now: float) -> None:
+        """One frame of `codec` whose data is packed already (a codec without E2E: no counter to move on)."""
+        bus, channel = self._tx[codec.frame_id]
+        self._put(bus, can.Message(arbitration_id=codec.frame_id, data=data, is_extended_id=False, timestamp=now,
+                                   channel=channel, is_rx=False))
 
     def _send_raw(self, channel: str, frame_id: int, data: bytes, now: float) -> None:
         """One frame outside the layout (a profile's own, hil.drivers.cia402) on `channel`, counted and logged."""
@@ -438,6 +444,9 @@ class PlantEndpoint(Endpoint):
         self.supervisor_state: int | None = None       # SUP_STATE of the supervisor's last status frame
         self._encoder = layout.of_kind("ENCODER")
         self._tension = layout.of_kind("TENSION")
+        # Each sensor kind's frames packed in one compiled call where the DBC allows it (struct path, no E2E); made at
+        # the first write, from the kinds' frames as a profile left them (cia402 sends the positions in its TPDOs).
+        self._packers: list[KindPacker | None] | None = None
         self._cables = {m.frame_id: _index_of(m.cables) for m in layout.of_kind("TORQUE")}
         self._status = layout.by_name("PLANT_STATUS") if "PLANT_STATUS" in _names(layout) else None
         self._estop = layout.by_name("ESTOP_STATUS") if "ESTOP_STATUS" in _names(layout) else None
@@ -459,14 +468,22 @@ class PlantEndpoint(Endpoint):
         """Faults of CiA 402 drives ({cable: EMCY code}, cables whose heartbeat is silent): none with DBC frames."""
 
     def write(self, q: np.ndarray, tau: np.ndarray, now: float, tick: int, flags: int = 0) -> None:
-        """A frame is sent when every value it carries exists (NaN: a dropped sensor, hil.faults)."""
-        for codecs, source in ((self._encoder, q.tolist()), (self._tension, tau.tolist())):  # plain floats
+        """A frame is sent when every value it carries exists (NaN: a dropped sensor, hil.faults). q and tau (m,)
+        float64 (rad, N)."""
+        if self._packers is None:
+            self._packers = [KindPacker(c) if KindPacker.fits(c) else None for c in (self._encoder, self._tension)]
+        for codecs, packer, values in ((self._encoder, self._packers[0], q), (self._tension, self._packers[1], tau)):
+            if packer is not None and (frames := packer.pack(values)) is not None:    # None: a NaN in the tick
+                for codec, data in zip(codecs, frames, strict=True):
+                    self._send_data(codec, data, now)
+                continue
+            source = values.tolist()                                     # plain floats
             total = sum(source)
             whole = total == total                                       # no NaN in the tick (a NaN sum has one)
             for codec in codecs:
-                values = [source[i] for i in codec.cables]
-                if whole or not any(v != v for v in values):             # a frame with a NaN is not sent
-                    self._send(codec, values, now)
+                carried = [source[i] for i in codec.cables]
+                if whole or not any(v != v for v in carried):            # a frame with a NaN is not sent
+                    self._send(codec, carried, now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, flags], float), now)
 

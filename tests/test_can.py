@@ -69,6 +69,39 @@ def test_fast_codec_equals_cantools(layout, data):
         assert finite and values == m.decode(fast).tolist()
 
 
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_a_kind_packed_in_one_call_is_each_frame_encoded_and_cantools(layout, data):
+    """KindPacker (the plant's sensor frames in one compiled call) against the per-frame codec and cantools, on
+    values from each signal's range, past it (saturation), on half steps of the raw value (round half to even) and
+    infinities; a NaN anywhere is None (the per-frame path then drops the frame that carries it)."""
+    from hil.drivers.codec import KindPacker
+
+    for kind in ("ENCODER", "TENSION"):
+        codecs = layout.of_kind(kind)
+        packer = KindPacker(codecs)
+        m = sum(len(c.cables) for c in codecs)
+        values = np.empty(m)
+        for c in codecs:
+            sigs = {s.name: s for s in c.message.signals}
+            for i, name in zip(c.cables, c.signal_names, strict=True):
+                s = sigs[name]
+                half = (data.draw(st.integers(-(2**20), 2**20)) + 0.5) * s.scale + s.offset
+                values[i] = data.draw(st.one_of(st.floats(s.minimum, s.maximum), st.just(half),
+                                                st.floats(-1e12, 1e12), st.sampled_from([np.inf, -np.inf])))
+        frames = packer.pack(values)
+        for c, got in zip(codecs, frames, strict=True):
+            carried = [float(values[i]) for i in c.cables]
+            assert bytes(got) == c.encode(carried)
+            raw = np.clip(np.rint((np.array(carried) - c.offset) / c.scale), c.raw_min, c.raw_max)
+            assert bytes(got) == c.message.encode(dict(zip(c.signal_names, raw * c.scale + c.offset, strict=True)))
+        values[data.draw(st.integers(0, m - 1))] = np.nan
+        assert packer.pack(values) is None
+    assert not KindPacker.fits(layout.of_kind("TORQUE"))                     # E2E frames: not this path
+    with pytest.raises(ValueError, match="struct path"):
+        KindPacker(layout.of_kind("TORQUE"))
+
+
 def test_out_of_range_values_saturate(layout):
     m = layout.by_name("TORQUE_CMD_1_4")
     assert np.allclose(m.decode(m.encode([100.0, -100.0, 0.0, 1.0])), [8.19, -8.192, 0.0, 1.0])
