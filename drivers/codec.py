@@ -43,6 +43,7 @@ def _crc8_table() -> list[int]:
 
 
 _CRC8 = _crc8_table()
+_CRC8_TABLE = np.array(_CRC8, np.int64)       # the same, for the compiled E2E packing
 
 
 def crc8_sae_j1850(data: bytes) -> int:
@@ -144,6 +145,13 @@ class MessageCodec:
         object.__setattr__(self, "_hi_int", [int(v) for v in self._hi])
         # The E2E CRC's register after the frame id's two bytes (its data id), which every frame of the id starts with.
         object.__setattr__(self, "_crc_after_id", _crc8_run(0xFF, self.frame_id.to_bytes(2, "little")))
+        # The compiled E2E packing's per-signal arrays (hil.drivers.codec_kernel.pack_e2e_into).
+        object.__setattr__(self, "_e2e_arrays", None if self._bits is None or self.e2e is None else (
+            self.scale.copy(), self.offset.copy(), self.raw_min.copy(), self.raw_max.copy(),
+            np.array(self._starts, np.int64), np.array(self._masks, np.int64)))
+        object.__setattr__(self, "_e2e_unpack", None if self._bits is None or self.e2e is None else (
+            self.scale.copy(), self.offset.copy(), np.array(self._starts, np.int64), np.array(self._masks, np.int64),
+            np.array([signed for _, _, signed in self._bits], np.bool_)))
         # Decoded as raw * scale alone: the struct path with offsets 0 and positive scales (adding an offset of 0
         # would only turn a -0.0 into 0.0, which a positive scale never makes).
         object.__setattr__(self, "_scaled_only", self._struct is not None and not self.offset.any()
@@ -158,6 +166,8 @@ class MessageCodec:
         """Physical values, in signal order, saturated to the signals' raw range; with E2E, the rolling counter
         (taken modulo its range) and the CRC (protect=False: counter and CRC bytes left 0, as a node that does not
         know the protection would send)."""
+        if self._e2e_arrays is not None and protect:
+            return self._encode_e2e(values, counter)
         if self._struct is not None or self._bits is not None:
             raw = self._raw_of(values)
         else:
@@ -176,6 +186,20 @@ class MessageCodec:
             return (word | self.crc_of(word.to_bytes(self.length, "little")) << (8 * e2e.crc_byte)).to_bytes(
                 self.length, "little")
         return self.message.encode(dict(zip(self.signal_names, raw * self.scale + self.offset, strict=True)))
+
+    def _encode_e2e(self, values, counter: int) -> bytes:
+        """encode of an E2E frame, in one compiled call (the bit field, the counter and the CRC)."""
+        from .codec_kernel import pack_e2e_into
+
+        vals = np.asarray(values, np.float64)
+        if vals.shape != (len(self._scale),):
+            raise ValueError(f"{self.name}: {vals.size} values for {len(self._scale)} signals")
+        out = bytearray(self.length)
+        e2e = self.e2e
+        if pack_e2e_into(vals, *self._e2e_arrays, counter % e2e.modulo, e2e.counter_start, e2e.crc_byte,
+                         self._crc_after_id, _CRC8_TABLE, out) >= 0:
+            raise ValueError(f"{self.name}: NaN has no raw value")
+        return bytes(out)
 
     def _raw_of(self, values) -> list[int]:
         """The raw integers of physical values: (value - offset) / scale saturated to the raw range, then rounded
@@ -205,6 +229,18 @@ class MessageCodec:
         e2e = self.e2e
         counter = (int.from_bytes(data, "little") >> e2e.counter_start) & (e2e.modulo - 1)
         return counter, data[e2e.crc_byte] == self.crc_of(data)
+
+    def unpack_protected(self, data: bytes | bytearray) -> tuple[int, bool, list[float]]:
+        """An E2E frame's rolling counter, whether its CRC holds, and its values (those of decode_values), in one
+        compiled call; FrameError on a frame of the wrong length. Only for a codec with E2E."""
+        from .codec_kernel import unpack_e2e_into
+
+        if len(data) != self.length:
+            raise FrameError(f"{self.name}: {len(data)} bytes, expected {self.length}")
+        e2e, out = self.e2e, np.empty(len(self._scale))
+        word = unpack_e2e_into(data, *self._e2e_unpack, e2e.counter_start, e2e.modulo - 1, e2e.crc_byte,
+                               self._crc_after_id, _CRC8_TABLE, out)
+        return word >> 1, bool(word & 1), out.tolist()
 
     def decode_values(self, data: bytes | bytearray) -> tuple[list[float], bool]:
         """decode as a list of floats, and whether every value is finite for sure (the struct path's integers

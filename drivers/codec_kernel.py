@@ -26,3 +26,57 @@ def pack_into(values, cable, scale, offset, lo, hi, at, nbytes, out) -> int:
         for b in range(nbytes[j]):
             out[k + b] = (r >> (8 * b)) & 0xFF
     return -1
+
+
+@njit(cache=True)
+def pack_e2e_into(values, scale, offset, lo, hi, start, mask, counter, counter_start, crc_byte, crc_register, table,
+                  out) -> int:
+    """An E2E frame (one little-endian bit field) into out (uint8, the frame's length): for each value j, raw as in
+    pack_into, its low bits (mask[j]) at bit start[j]; the rolling counter at counter_start; then the CRC-8 SAE J1850
+    over every byte but crc_byte, from the register crc_register (the frame id's bytes already run through `table`),
+    final XOR 0xFF, into crc_byte. Returns -1, or the first value that is NaN (out then not a frame)."""
+    word = np.uint64(0)
+    for j in range(values.shape[0]):
+        x = (values[j] - offset[j]) / scale[j]
+        if x != x:
+            return j
+        if x <= lo[j]:
+            r = np.int64(lo[j])
+        elif x >= hi[j]:
+            r = np.int64(hi[j])
+        else:
+            r = np.int64(np.rint(x))
+        word |= np.uint64(r & mask[j]) << np.uint64(start[j])
+    word |= np.uint64(counter) << np.uint64(counter_start)
+    n = len(out)
+    for b in range(n):
+        out[b] = (word >> np.uint64(8 * b)) & np.uint64(0xFF)
+    crc = crc_register
+    for b in range(n):
+        if b != crc_byte:
+            crc = table[crc ^ out[b]]
+    out[crc_byte] = crc ^ 0xFF
+    return -1
+
+
+@njit(cache=True)
+def unpack_e2e_into(data, scale, offset, start, mask, signed, counter_start, counter_mask, crc_byte, crc_register,
+                    table, out) -> int:
+    """An E2E frame's data (uint8 buffer, the frame's length) read: each value j, the bits mask[j] at start[j] (two's
+    complement where signed[j]) times scale[j] plus offset[j], into out (float64); returns counter * 2 + 1 when the
+    CRC (as pack_e2e_into computes it) holds, counter * 2 when it does not."""
+    n = len(data)
+    word = np.uint64(0)
+    for b in range(n):
+        word |= np.uint64(data[b]) << np.uint64(8 * b)
+    for j in range(out.shape[0]):
+        v = np.int64((word >> np.uint64(start[j])) & np.uint64(mask[j]))
+        if signed[j] and v > (mask[j] >> 1):
+            v -= mask[j] + 1
+        out[j] = v * scale[j] + offset[j]
+    crc = crc_register
+    for b in range(n):
+        if b != crc_byte:
+            crc = table[crc ^ data[b]]
+    counter = np.int64((word >> np.uint64(counter_start)) & np.uint64(counter_mask))
+    return counter * 2 + (1 if (crc ^ 0xFF) == data[crc_byte] else 0)

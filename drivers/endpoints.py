@@ -278,9 +278,13 @@ class Endpoint:
                     self.counters.unknown_id += 1
                     continue
                 try:
-                    if codec.e2e is not None and not self._in_sequence(codec, msg.data):
-                        continue
-                    values, finite = codec.decode_values(msg.data)
+                    if codec.e2e is not None:
+                        counter, crc_ok, values = codec.unpack_protected(msg.data)
+                        if not self._in_sequence(codec, counter, crc_ok):
+                            continue
+                        finite = True                 # integers times a finite scale
+                    else:
+                        values, finite = codec.decode_values(msg.data)
                 except FrameError:
                     self.counters.bad_length += 1
                     continue
@@ -292,10 +296,9 @@ class Endpoint:
             c.flooded_reads += 1
 
 
-    def _in_sequence(self, codec: MessageCodec, data: bytes | bytearray) -> bool:
+    def _in_sequence(self, codec: MessageCodec, counter: int, crc_ok: bool) -> bool:
         """An E2E frame's check: its CRC holds and its counter is 1..MAX_COUNTER_STEP past the last one taken (any,
-        for the first); counted when not. FrameError on a frame of the wrong length."""
-        counter, crc_ok = codec.protection(data)
+        for the first); counted when not."""
         if not crc_ok:
             self.counters.bad_crc += 1
             return False
@@ -417,9 +420,9 @@ class SupervisorEndpoint(Endpoint):
 
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
         """The torque frames (N m, (m,)), and every cycle of SUPERVISOR_STATUS the tick and the mode's code."""
-        values = torque.tolist()                  # plain floats: a frame's few values
+        values = np.asarray(torque, np.float64)
         for codec, at in zip(self._torque, self._torque_index, strict=True):
-            self._send(codec, values[at] if isinstance(at, slice) else [values[i] for i in at], now)
+            self._send(codec, values[at], now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, state], float), now)
 

@@ -61,6 +61,11 @@ def test_fast_codec_equals_cantools(layout, data):
             unsealed = m.message.encode(fields)
             fields["CMD_CRC"] = crc8_bitwise(m.frame_id.to_bytes(2, "little") + unsealed[:7])
             assert m.protection(fast) == (counter, True)
+            got_counter, got_ok, got = m.unpack_protected(bytearray(fast))      # the loop's path: compiled
+            assert (got_counter, got_ok) == (counter, True) and got == m.decode(fast).tolist()
+            spoilt = bytearray(fast)
+            spoilt[data.draw(st.integers(0, m.length - 1))] ^= 1 << data.draw(st.integers(0, 7))
+            assert m.unpack_protected(spoilt)[1] is False and m.protection(spoilt)[1] is False   # any one bit
         ref = m.message.encode(fields)
         assert fast == ref
         decoded = m.message.decode(ref, decode_choices=False)
