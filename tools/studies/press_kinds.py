@@ -3,8 +3,9 @@ identifier's pick, per push direction about the cable and per press time, and co
 
     python tools/studies/press_kinds.py config/scenarios/presses-heldout.yaml [--jobs 2] [--json OUT]
 
-The runs manage with the config's identifier (composite); at each identification every identifier's pick is
-recorded (`identified_by`), so all are compared on the same signals.
+The runs manage with the config's identification (the default: the largest dtau, the first of two twins to rise
+deciding between them); at each identification every identifier's pick is recorded (`identified_by`), so all are
+compared on the same signals, and the confusion of the managed cable is printed beside composite's.
 """
 
 from __future__ import annotations
@@ -78,10 +79,12 @@ def speed_of(r: dict) -> str:
     return next(label for lo, hi, label in SPEED_BINS if lo <= r["ramp"] < hi)
 
 
-def confusion(rows: list[dict], name: str) -> list[list[int]]:
+def confusion(rows: list[dict], name: str | None) -> list[list[int]]:
+    """Pressed cable (rows) against identifier `name`'s pick (columns), over the detected presses; name None: the
+    cable the run managed (the identified one)."""
     m = [[0] * 8 for _ in range(8)]
     for r in rows:
-        pick = r["picks"].get(name)
+        pick = r["managed"] if name is None else r["picks"].get(name)
         if r["detected"] is not None and pick:
             m[r["cable"] - 1][pick - 1] += 1
     return m
@@ -112,11 +115,15 @@ def main() -> None:
     print("\nby push direction about the cable (deg; 0 across, 90 up, -90 down)\n" + markdown(by_dir))
     print("\nby press time (ramp)\n" + markdown(by_speed))
     m = confusion(rows, "composite")
-    print("\ncomposite's confusion (rows: the pressed cable, columns: the pick)\n"
-          + markdown([{"pressed": i + 1, **{str(j + 1): m[i][j] for j in range(8)}} for i in range(8)]))
+    managed = confusion(rows, None)
+    for title, c in (("composite's confusion", m), ("the managed cable's confusion (the run's identification)",
+                                                    managed)):
+        print(f"\n{title} (rows: the pressed cable, columns: the pick)\n"
+              + markdown([{"pressed": i + 1, **{str(j + 1): c[i][j] for j in range(8)}} for i in range(8)]))
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "overall": overall, "by_direction": by_dir,
-                                         "by_speed": by_speed, "confusion_composite": m}, indent=1))
+                                         "by_speed": by_speed, "confusion_composite": m, "confusion_managed": managed},
+                                        indent=1))
 
 
 if __name__ == "__main__":
