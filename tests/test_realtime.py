@@ -65,6 +65,7 @@ def test_refused_without_the_privilege_in_one_line(cfg, monkeypatch, capsys):
     os.sched_setaffinity(0, affinity)
 
 
+@pytest.mark.realtime
 def test_a_stalled_loop_skips_the_lost_periods_and_stops_after_n_missed(cfg, tmp_path, monkeypatch):
     """A 150 ms stall at 1 kHz: the loop does not burst through 150 periods; it counts them as skipped,
     and 100 missed in a row (config: realtime.missed_deadlines_to_stop) is a protective stop with its reason."""
@@ -96,6 +97,7 @@ def test_a_stalled_loop_skips_the_lost_periods_and_stops_after_n_missed(cfg, tmp
     assert np.diff(t).max() >= 0.14                               # the loop's time jumped over the stall
 
 
+@pytest.mark.realtime
 def test_the_inline_plant_lives_through_a_stall_of_the_loop(cfg, tmp_path, monkeypatch):
     """A 30 ms stall inside one tick's update, the emulated plant in the loop's process: the plant's physics is
     advanced through every period the loop lost (as a rig's drives hold their torque and the robot moves on), so
@@ -200,6 +202,7 @@ def test_measure_wakes_once_a_period():
     assert "kernel preemption" in findings and "SCHED_FIFO permission" in findings
 
 
+@pytest.mark.realtime
 def test_a_read_that_outlasts_its_period_ticks_in_the_period_under_way(cfg, tmp_path, monkeypatch):
     """A 6 ms stall inside the read: the tick is done in the period then under way (its reference and its
     measurement of one time), on a second read, and the lost periods are counted as skipped."""
@@ -348,6 +351,7 @@ def test_a_tick_that_wakes_after_its_period_reads_once_in_the_period_under_way()
     assert res.ticks == 5 and res.skipped_periods == 5
 
 
+@pytest.mark.realtime
 def test_a_stall_inside_the_plant_step_is_no_encoder_jump(cfg, tmp_path, monkeypatch):
     """A 20 ms stall inside the inline plant's own step (the GIL held elsewhere): the next read drains the frames
     the plant published before and after its catch-up. A plant that lives several periods at once publishes each
