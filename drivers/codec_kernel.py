@@ -80,3 +80,15 @@ def unpack_e2e_into(data, scale, offset, start, mask, signed, counter_start, cou
             crc = table[crc ^ data[b]]
     counter = np.int64((word >> np.uint64(counter_start)) & np.uint64(counter_mask))
     return counter * 2 + (1 if (crc ^ 0xFF) == data[crc_byte] else 0)
+
+
+def warm() -> None:
+    """Each kernel called once on the argument types the endpoints pass (numba compiles, or loads its cache, at the
+    first call: paid here, when an endpoint is made, not inside a real-time loop)."""
+    f8, i8 = np.zeros(1), np.zeros(1, np.int64)
+    one = np.ones(1)
+    pack_into(f8, i8, one, f8, f8, one, i8, np.ones(1, np.int64), bytearray(8))
+    pack_e2e_into(f8, one, f8, f8, one, i8, np.ones(1, np.int64), 0, 8, 7, 0xFF, np.zeros(256, np.int64),
+                  bytearray(8))
+    unpack_e2e_into(bytearray(8), one, f8, i8, np.ones(1, np.int64), np.zeros(1, np.bool_), 8, 15, 7, 0xFF,
+                    np.zeros(256, np.int64), np.empty(1))

@@ -188,6 +188,9 @@ class Endpoint:
 
     def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None,
                  rate_hz: float = 1000.0):
+        from .codec_kernel import warm
+
+        warm()                                    # the compiled codecs' first calls, before any loop runs
         self.layout, self.buses, self.log = layout, buses, log
         self.rate_hz = rate_hz
         self.counters = FrameCounters()
