@@ -7,6 +7,16 @@ from numba import njit
 
 
 @njit(cache=True)
+def _raw(x: float, lo: float, hi: float) -> np.int64:
+    """x saturated to [lo, hi], else rounded half to even (Python's round, np.rint); x not NaN."""
+    if x <= lo:
+        return np.int64(lo)
+    if x >= hi:
+        return np.int64(hi)
+    return np.int64(np.rint(x))
+
+
+@njit(cache=True)
 def pack_into(values, cable, scale, offset, lo, hi, at, nbytes, out) -> int:
     """For each signal slot j: raw = (values[cable[j]] - offset[j]) / scale[j] saturated to [lo[j], hi[j]], else
     rounded half to even (Python's round, np.rint), written little-endian in nbytes[j] bytes (two's complement) at
@@ -16,12 +26,7 @@ def pack_into(values, cable, scale, offset, lo, hi, at, nbytes, out) -> int:
         x = (values[cable[j]] - offset[j]) / scale[j]
         if x != x:
             return j
-        if x <= lo[j]:
-            r = np.int64(lo[j])
-        elif x >= hi[j]:
-            r = np.int64(hi[j])
-        else:
-            r = np.int64(np.rint(x))
+        r = _raw(x, lo[j], hi[j])
         k = at[j]
         for b in range(nbytes[j]):
             out[k + b] = (r >> (8 * b)) & 0xFF
@@ -40,12 +45,7 @@ def pack_e2e_into(values, scale, offset, lo, hi, start, mask, counter, counter_s
         x = (values[j] - offset[j]) / scale[j]
         if x != x:
             return j
-        if x <= lo[j]:
-            r = np.int64(lo[j])
-        elif x >= hi[j]:
-            r = np.int64(hi[j])
-        else:
-            r = np.int64(np.rint(x))
+        r = _raw(x, lo[j], hi[j])
         word |= np.uint64(r & mask[j]) << np.uint64(start[j])
     word |= np.uint64(counter) << np.uint64(counter_start)
     n = len(out)
