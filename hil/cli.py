@@ -152,6 +152,8 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{ms['estimate_error_max_deg']} deg")
     print(f"  desired tension {te['desired_min_n']}..{te['desired_max_n']} N, QP failures {te['qp_failures']}")
     print(f"  tick p50 {tm['tick_p50_us']} us, p99 {tm['tick_p99_us']} us, deadline misses {tm['deadline_misses']}")
+    if tm.get("compiled_in_loop"):
+        print(f"  compiled inside the loop (each a stall; the warm-up missed it): {', '.join(tm['compiled_in_loop'])}")
     for ev in s["events"]:
         print(f"  {event_line(ev)}")
     for c in s["collisions"]:

@@ -136,6 +136,7 @@ def with_scenario_safety(cfg: Config, scenario: Scenario, identifier: str | None
 PR_SET_PDEATHSIG = 1
 HURRIED_CLOSE_S = 5.0             # s: the telemetry's last batch, when a second signal asks to finish fast
 PLANT_READY_TIMEOUT_S = 180.0     # s: a plant process compiling its kernel cold on a busy machine
+PLANT_STDERR = "plant-stderr.log"  # the plant process's stderr, in the run's folder
 PLANT_STOP_TIMEOUT_S = 20.0
 
 
@@ -170,8 +171,10 @@ class PlantProcess:
         cmd = [sys.executable, "-m", "hil.cli", "emulate", "--config", str(config),
                "--scenario", str(scenario_file(scenario, out_dir / "plant-scenario.yaml")),
                "--duration", f"{duration + 60.0:g}", "--wait-for-supervisor", "--truth", str(truth)]
-        proc = subprocess.Popen([*cmd, *(["--rt"] if rt else [])], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, start_new_session=True, preexec_fn=_end_with_parent)
+        # Its stderr to a file in the run's folder: a pipe nobody reads would block the plant once full.
+        with open(out_dir / PLANT_STDERR, "w") as err:
+            proc = subprocess.Popen([*cmd, *(["--rt"] if rt else [])], stdout=subprocess.PIPE, stderr=err,
+                                    text=True, start_new_session=True, preexec_fn=_end_with_parent)
         deadline = time.monotonic() + PLANT_READY_TIMEOUT_S
         while time.monotonic() < deadline:
             line = proc.stdout.readline()
@@ -179,8 +182,8 @@ class PlantProcess:
                 print(f"plant process: pid {proc.pid}", file=sys.stderr, flush=True)
                 return cls(proc, truth)
             if not line and proc.poll() is not None:
-                raise RunError(f"the plant process exited with {proc.returncode} before it ticked: "
-                               f"{proc.stderr.read().strip().splitlines()[-1:] or ''}")
+                said = (out_dir / PLANT_STDERR).read_text().strip().splitlines()[-1:]
+                raise RunError(f"the plant process exited with {proc.returncode} before it ticked: {said or ''}")
         proc.kill()
         raise RunError(f"the plant process did not start within {PLANT_READY_TIMEOUT_S:g} s")
 

@@ -52,6 +52,8 @@ def test_two_processes_over_unix_datagram(tmp_path):
     assert s["can"]["supervisor"]["received"] > 0.9 * s["plant"]["process"]["frames"]["sent"]
     assert s["tracking"]["position_max_mm"] is not None and s["tracking"]["position_max_mm"] < 5.0
     assert s["timing"]["encoder_age_p50_ms"] < 2.0 and s["timing"]["dynamometer_age_p50_ms"] < 2.0
+    # Every kernel's first call was paid before the loops (hil.runtime.jit_watch): none inside either process's.
+    assert s["timing"]["compiled_in_loop"] == [] and s["plant"]["process"]["compiled_in_loop"] == [], s["timing"]
     assert s["plant"]["process"]["drives_holding"], err     # the end's hold command crossed to the other process
     assert proc.returncode in (0, 3), err
 
@@ -194,6 +196,9 @@ def test_cia402_drives_in_a_plant_process_take_the_start_up_over_the_bus_and_run
     assert started["detail"].count("rated torque 1270 mN m read back, operational") == 8
     assert plant["ticks"] > 2500 and s["ticks"] > 2500, err
     assert not [e for e in s["events"] if e["kind"] == "fault" and "Operation enabled" in e.get("reason", "")]
+    # The plant's first measurement (measure_into) was once compiled after the drives' start-up, under the
+    # supervisor's first ticks: statusword 0x0000 at 200 ms cold, 7 mm of tracking warm (a cache load).
+    assert s["timing"]["compiled_in_loop"] == [] and plant["compiled_in_loop"] == [], (s["timing"], plant)
     assert s["tracking"]["position_max_mm"] is not None and s["tracking"]["position_max_mm"] < 5.0
     assert plant["drives_holding"], err
     assert proc.returncode in (0, 3), err
@@ -229,10 +234,11 @@ def test_cia402_drives_elsewhere_a_rig_run_against_hil_emulate(tmp_path):
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     (started,) = [e for e in s["events"] if e["kind"] == "drives_started"]
     assert started["detail"].count("rated torque 1270 mN m read back, operational") == 8, err
-    assert s["plant"]["mode"] == "none" and s["ticks"] > 2500, err
+    assert s["plant"]["mode"] == "none" and s["ticks"] > 2500, (err, s["timing"])
     assert not [e for e in s["events"] if e["kind"] == "fault"], s["events"]
     measured = s["tracking"]["measured"]["position_max_mm"]        # no truth on a rig: the measured pose's tracking
     assert measured is not None and measured < 5.0, s["tracking"]
     report = json.loads(p_out.strip().splitlines()[-1])
     assert report["drives_started"] == {"operational": 8, "configured": 8, "drives": 8}, p_err
+    assert s["timing"]["compiled_in_loop"] == [] and report["compiled_in_loop"] == [], (s["timing"], report)
     assert sup.returncode in (0, 3), err

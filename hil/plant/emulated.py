@@ -27,7 +27,9 @@ from hil.drivers.endpoints import (
 from hil.plant.faults import FaultInjector
 from hil.plant.physics import Plant
 from hil.runtime.checks_kernel import silent_into
+from hil.runtime.checks_kernel import warm as checks_warm
 from hil.runtime.clock import RealtimeClock
+from hil.runtime.jit_watch import compiles_watched
 from hil.runtime.pose import angles_of
 
 
@@ -46,6 +48,7 @@ class EmulatedPlant:
         self.flags = 0
         self.timed_out_ticks = 0          # ticks some drive spent timed out (the report's)
         self.holding = False              # the drives in their holding state (the supervisor's HOLD_STATE)
+        checks_warm()                     # silent_into's first call, not in the loop
 
     def publish(self, now: float) -> None:
         q, tau = self.plant.measure()
@@ -146,31 +149,34 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
     A period lost to a stall is caught up at the next wake-up (the physics advanced with the torques last
     heard, then one publication of the state at the current time), not replayed frame by frame.
     Returns its report: ticks, wall_s, late_ticks (a step that ended after its next deadline),
-    caught_up (periods advanced without a publication of their own), frames."""
-    clock = RealtimeClock(period, spin)
-    clock.start()
-    plant.publish(0.0)
-    k = late = 0
-    if wait_for_supervisor:
-        every = max(1, round(WAITING_PUBLISH_S / period))
-        while not should_stop() and not np.all(np.isfinite(plant.endpoint.torque.stamp)):
-            k += 1
-            clock.wait(k)
-            plant.endpoint.read(0.0)
-            if k % every == 0:
-                plant.publish(0.0)
+    caught_up (periods advanced without a publication of their own), compiled_in_loop (the functions numba compiled
+    from the first publication on: each a stall), frames."""
+    with compiles_watched() as compiled:          # from the first publication on
+        clock = RealtimeClock(period, spin)
         clock.start()
-    t0 = time.perf_counter()
-    caught_up = 0
-    record_truth = None if truth is None else (lambda: truth.add(plant.tick * period, plant.plant))
-    j = 0
-    while j < n_ticks and not should_stop():
-        tick = clock.wait(j + 1)
-        periods = min(clock.next_period(j) - j, n_ticks - j)
-        plant.step(tick.stamp, periods, record_truth)
-        caught_up += periods - 1
-        late += clock.late(tick, 0.0, time.perf_counter())
-        j += periods
+        plant.publish(0.0)
+        k = late = 0
+        if wait_for_supervisor:
+            every = max(1, round(WAITING_PUBLISH_S / period))
+            while not should_stop() and not np.all(np.isfinite(plant.endpoint.torque.stamp)):
+                k += 1
+                clock.wait(k)
+                plant.endpoint.read(0.0)
+                if k % every == 0:
+                    plant.publish(0.0)
+            clock.start()
+        t0 = time.perf_counter()
+        caught_up = 0
+        record_truth = None if truth is None else (lambda: truth.add(plant.tick * period, plant.plant))
+        j = 0
+        while j < n_ticks and not should_stop():
+            tick = clock.wait(j + 1)
+            periods = min(clock.next_period(j) - j, n_ticks - j)
+            plant.step(tick.stamp, periods, record_truth)
+            caught_up += periods - 1
+            late += clock.late(tick, 0.0, time.perf_counter())
+            j += periods
     return {"ticks": plant.tick, "wall_s": round(time.perf_counter() - t0, 3), "late_ticks": int(late),
-            "caught_up": caught_up, "frames": plant.endpoint.counters.as_dict(),
+            "caught_up": caught_up, "compiled_in_loop": list(dict.fromkeys(compiled)),
+            "frames": plant.endpoint.counters.as_dict(),
             "drives_timed_out_ticks": plant.timed_out_ticks, "drives_holding": plant.holding}

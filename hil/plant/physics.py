@@ -169,6 +169,9 @@ class Plant:
                              s.qd.copy())
         self._substep(scratch)
         self._advance_free(scratch, 1, self._tau.copy(), self._pull.copy(), self._lever.copy())
+        m = len(s.q)                 # measure's kernel, on zero noise: the plant's random stream is not drawn from
+        kernel.measure_into(s.q, self.encoder_offsets, self.counts_per_rad, self.truth.tension, self.noise,
+                            np.zeros(m), self.tension_range, np.empty(m), np.empty(m))
 
     # -- one substep ----------------------------------------------------------------
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 
@@ -93,3 +94,16 @@ def silent_into(stamp, now, timeout, silent):
         silent[i] = math.isfinite(stamp[i]) and now - stamp[i] > timeout
         some = some or silent[i]
     return some
+
+
+def warm() -> None:
+    """Each check called once on the argument types the supervisor and the plant pass (float64 and bool arrays,
+    int64 counts): numba compiles, or loads its cache, here rather than at a real-time loop's first use."""
+    f8, b1, i8 = np.zeros(1), np.zeros(1, np.bool_), np.zeros(1, np.int64)
+    any_nan(f8, f8)
+    largest(f8)
+    oldest(f8, f8)
+    joint_check_into(f8, f8, b1, i8)
+    largest_over(f8, f8)
+    safety_geometry_into(np.zeros((1, 3)), np.zeros(3), f8, f8, f8, f8, np.zeros((1, 3)), np.zeros(1), np.zeros(1))
+    silent_into(f8, 0.0, 1.0, b1)

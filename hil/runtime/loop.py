@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from hil.runtime.clock import clock_for
+from hil.runtime.jit_watch import compiles_watched
 from hil.runtime.supervisor import Measurement, Supervisor, TickOutput
 
 STAGES = ("read", "update", "write", "plant")
@@ -48,6 +49,7 @@ class LoopResult:
     deadline_misses: int        # ticks whose command went out after their period's deadline
     stopped_by: str | None = None
     skipped_periods: int = 0    # periods with no tick at all: lost to a stall, not caught up (real time)
+    compiled: tuple[str, ...] = ()   # the functions numba compiled (or loaded) inside the loop, in order
 
 
 def run_loop(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_tick: OnTick,
@@ -69,7 +71,10 @@ def run_loop(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_ti
     sys.setswitchinterval(GIL_SLICE_S)
     try:
         clk = clock_for(clock, sup.cfg.period, sup.cfg.realtime.spin_us * 1e-6)
-        return _ticks(sup, peer, n_ticks, clk, on_tick, should_stop)
+        with compiles_watched() as compiled:
+            result = _ticks(sup, peer, n_ticks, clk, on_tick, should_stop)
+        result.compiled = tuple(compiled)
+        return result
     finally:
         sys.setswitchinterval(switch)
         gc.enable()

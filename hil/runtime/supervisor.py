@@ -469,6 +469,8 @@ class Supervisor:
                 tracker.start(q, out.tau_d, out.desired.position, out.desired.angles, START_ITERATIONS)
             else:
                 tracker.update(q, out.tau_d)
+        ctl.held_sample(q, np.ones_like(q))       # a sensor gap's path, and the supervisor's own checks
+        checks.warm()
         return [e["kind"] for e in safety.events]
 
     def deadlines(self, t: float, late: bool, skipped: int) -> None:
