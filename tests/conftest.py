@@ -55,6 +55,55 @@ def _a_host_that_gives_real_time(request):
                     "a real-time test cannot tell the code from the host")
 
 
+def pytest_addoption(parser):
+    parser.addini("marker_budgets", "seconds of test time each marker may take, summed over the workers "
+                  "('slow: 900'; 'unmarked' for the tests with neither marker)", type="linelist", default=[])
+
+
+_SPENT: dict[str, list[tuple[float, str]]] = {}
+
+
+def marker_group(keywords) -> str:
+    """The budget a test's time counts against: realtime, else slow, else unmarked."""
+    return "realtime" if "realtime" in keywords else "slow" if "slow" in keywords else "unmarked"
+
+
+def pytest_runtest_logreport(report):
+    """Each test's time (setup, call and teardown), by marker group; on the controller under xdist."""
+    if report.when in ("setup", "call", "teardown"):
+        _SPENT.setdefault(marker_group(report.keywords), []).append((report.duration, report.nodeid))
+
+
+def budget_lines(spent: dict[str, list[tuple[float, str]]], budgets: dict[str, float]) -> list[str]:
+    """What each marker group that ran took ({group: [(seconds, nodeid), ...]}) against its budget (s), and the
+    three slowest tests of a group over it."""
+    lines = []
+    for group in sorted(spent):
+        times = spent.get(group, [])
+        total, budget = sum(t for t, _ in times), budgets.get(group)
+        said = f"  {group:<9} {total:7.0f} s" + (f" of {budget:.0f} s" if budget is not None else " (no budget)")
+        if budget is not None and total > budget:
+            per_test: dict[str, float] = {}
+            for t, node in times:
+                per_test[node] = per_test.get(node, 0.0) + t
+            slowest = sorted(per_test.items(), key=lambda kv: -kv[1])[:3]
+            said += f": OVER by {total - budget:.0f} s; slowest " + ", ".join(f"{n} {t:.0f} s" for n, t in slowest)
+        lines.append(said)
+    return lines
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    """Test time by marker against pyproject's marker_budgets: printed, never failed on (a busy host is slow)."""
+    budgets = {}
+    for line in config.getini("marker_budgets"):
+        name, _, seconds = line.partition(":")
+        budgets[name.strip()] = float(seconds)
+    if _SPENT:
+        terminalreporter.write_line("test time by marker, summed over the workers (pyproject's marker_budgets):")
+        for line in budget_lines({g: v for g, v in _SPENT.items() if v}, budgets):
+            terminalreporter.write_line(line)
+
+
 @pytest.fixture(scope="session")
 def cfg():
     return load_config(DEFAULT_CONFIG)
