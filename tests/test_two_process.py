@@ -36,23 +36,27 @@ can:
     return path
 
 
-# Tracking over two real-time processes on this VM depends on the periods the host gives them. When the loop
-# skipped under SKIPPED_SHARE of its periods, the platform stays within TRACKING_MM of its trajectory; in a spell
-# when the host takes more (the CiA 402 run on a clean clone, after the other tests here: 14.6 % skipped, 9.7 mm),
-# within CLOSED_LOOP_MM: still a loop that closes over the bus, the platform moving 144 mm in these 3 s (an open
-# loop would be off by that).
+# Tracking over two real-time processes on this VM depends on the periods the host gives them. When the loop held
+# its period (under SKIPPED_SHARE of the periods skipped, the tick's p99 under the period), the platform stays
+# within TRACKING_MM of its trajectory. In a spell when the host gives less, within CLOSED_LOOP_MM: still a loop that
+# closes over the bus, the platform moving 144 mm in these 3 s (an open loop would be off by that). Clean-clone runs
+# here: the CiA 402 run after the other tests here, 14.6 % skipped, 9.7 mm; the CiA 402 drives elsewhere, 1.3 %
+# skipped but a tick p99 of 1167 us, 8.2 mm.
 SKIPPED_SHARE, TRACKING_MM, CLOSED_LOOP_MM = 0.06, 5.0, 20.0
+PERIOD_US = 1000.0          # these configs' loops run at 1 kHz
 
 
 def assert_tracks(s: dict, key: tuple[str, ...] = ("position_max_mm",)) -> None:
-    """The summary's tracking (s["tracking"][key...], mm) within the bound its run's skipped periods allow."""
+    """The summary's tracking (s["tracking"][key...], mm) within the bound its run's timing allows."""
     mm = s["tracking"]
     for k in key:
         mm = mm[k]
-    skipped = s["timing"]["skipped_periods"] / max(1, s["ticks"] + s["timing"]["skipped_periods"])
-    limit = TRACKING_MM if skipped < SKIPPED_SHARE else CLOSED_LOOP_MM
-    assert mm is not None and mm < limit, (f"{mm} mm with {skipped:.1%} of the periods skipped (limit {limit} mm)",
-                                           s["timing"])
+    tm = s["timing"]
+    skipped = tm["skipped_periods"] / max(1, s["ticks"] + tm["skipped_periods"])
+    held = skipped < SKIPPED_SHARE and tm["tick_p99_us"] is not None and tm["tick_p99_us"] < PERIOD_US
+    limit = TRACKING_MM if held else CLOSED_LOOP_MM
+    assert mm is not None and mm < limit, (f"{mm} mm with {skipped:.1%} of the periods skipped, tick p99 "
+                                           f"{tm['tick_p99_us']} us (limit {limit} mm)", tm)
 
 
 def hil_run(*args: str) -> subprocess.Popen:
@@ -156,8 +160,14 @@ def test_a_third_talker_on_the_two_process_bus_stops_the_supervisor_and_the_driv
         first = next(m.timestamp - s["started_unix_s"] for m in reader
                      if m.is_rx and m.arbitration_id in (0x010, 0x011))           # our torque ids, from someone else
     assert 1.45 <= first <= 1.55 and -0.001 <= stop["t"] - first <= 0.010, (first, stop)   # t: 0.1 ms, rounded
-    frames = s["plant"]["process"]["frames"]
-    assert frames["bad_crc"] >= 0.9 * 2 * 500 and frames["out_of_sequence"] < 10, frames
+    # Every frame of the talker's the drives heard was refused (its CRC, or once in 256 its counter). It sends one
+    # per plant step on each torque id: 1000 in its 0.5 s, fewer when the plant caught up periods after a stall
+    # (a clean clone's run here: 878).
+    report = s["plant"]["process"]
+    frames = report["frames"]
+    assert 0.5 * 2 * 500 <= report["foreign_sent"] <= 2 * 500, report
+    assert frames["bad_crc"] + frames["out_of_sequence"] >= 0.98 * report["foreign_sent"], report
+    assert frames["out_of_sequence"] < 10, frames
     assert s["supervisor_mode"] == "protective_stop" and s["tracking"]["position_max_mm"] < 10.0, s["tracking"]
 
 

@@ -150,7 +150,8 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
     heard, then one publication of the state at the current time), not replayed frame by frame.
     Returns its report: ticks, wall_s, late_ticks (a step that ended after its next deadline),
     caught_up (periods advanced without a publication of their own), compiled_in_loop (the functions numba compiled
-    from the first publication on: each a stall), frames."""
+    from the first publication on: each a stall), frames, and with a foreign_talker fault the frames its third party
+    sent (foreign_sent)."""
     with compiles_watched() as compiled:          # from the first publication on
         clock = RealtimeClock(period, spin)
         clock.start()
@@ -179,4 +180,5 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
     return {"ticks": plant.tick, "wall_s": round(time.perf_counter() - t0, 3), "late_ticks": int(late),
             "caught_up": caught_up, "compiled_in_loop": list(dict.fromkeys(compiled)),
             "frames": plant.endpoint.counters.as_dict(),
-            "drives_timed_out_ticks": plant.timed_out_ticks, "drives_holding": plant.holding}
+            "drives_timed_out_ticks": plant.timed_out_ticks, "drives_holding": plant.holding,
+            **({"foreign_sent": plant.intruder.counters.sent} if plant.intruder is not None else {})}
