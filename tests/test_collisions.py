@@ -114,11 +114,22 @@ def test_fig5_largest_against_composite(cfg, tmp_path):
     assert got["default"] == [8, 4, 7] and managed["default"] == [[8], [4], [7]]
 
 
+QUIET_MARGIN_N = 0.5     # N: how far under T_h the largest dtau of a collision-free run stays
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(10))
+@pytest.mark.parametrize("seed", range(5))
 def test_no_false_alarm_along_the_whole_trajectory(cfg, tmp_path, seed):
-    _, s = run_case(cfg, tmp_path, Scenario(name=f"quiet-{seed}", seed=seed, duration=60.0))
+    """The 60 s trajectory without a hand: no detection, and every dtau (after the first second) at least
+    QUIET_MARGIN_N under T_h, so that a noisier controller fails here before it raises false alarms. On 2026-12-20
+    seeds 0-4 peaked at 3.47-3.83 N of dtau against T_h = 5 N and seeds 5-9 at 3.50-3.92 N: the five after the
+    first add no case nearer T_h than the margin checks, so five are run. The false-alarm rate itself is the
+    held-out sets' (quiet-heldout.yaml, docs/safety.md)."""
+    out, s = run_case(cfg, tmp_path, Scenario(name=f"quiet-{seed}", seed=seed, duration=60.0))
     assert s["false_alarms"] == 0 and [e["kind"] for e in s["events"]] == ["start_pose", "drives_holding"]
+    rec = out.recorder
+    dtau = (rec["tau_m"] - rec["tau_d"])[rec["t"] > 1.0]
+    assert np.nanmax(dtau) < cfg.safety.threshold - QUIET_MARGIN_N, np.nanmax(dtau)
 
 
 SEEDS = range(5)
