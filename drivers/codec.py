@@ -26,6 +26,7 @@ from pathlib import Path
 import cantools
 import numpy as np
 
+from .codec_kernel import pack_e2e_into, pack_into, unpack_e2e_into
 from .errors import LayoutError
 
 _CABLE_SIGNAL = re.compile(r"^(TORQUE|ENCODER|TENSION)_([1-9][0-9]?)$")    # cables 1..99
@@ -189,8 +190,6 @@ class MessageCodec:
 
     def _encode_e2e(self, values, counter: int) -> bytes:
         """encode of an E2E frame, in one compiled call (the bit field, the counter and the CRC)."""
-        from .codec_kernel import pack_e2e_into
-
         vals = np.asarray(values, np.float64)
         if vals.shape != (len(self._scale),):
             raise ValueError(f"{self.name}: {vals.size} values for {len(self._scale)} signals")
@@ -233,8 +232,6 @@ class MessageCodec:
     def unpack_protected(self, data: bytes | bytearray) -> tuple[int, bool, list[float]]:
         """An E2E frame's rolling counter, whether its CRC holds, and its values (those of decode_values), in one
         compiled call; FrameError on a frame of the wrong length. Only for a codec with E2E."""
-        from .codec_kernel import unpack_e2e_into
-
         if len(data) != self.length:
             raise FrameError(f"{self.name}: {len(data)} bytes, expected {self.length}")
         e2e, out = self.e2e, np.empty(len(self._scale))
@@ -322,8 +319,6 @@ class KindPacker:
     def pack(self, values: np.ndarray) -> list[bytearray] | None:
         """Each codec's frame data from values ((m,) float64, physical units, by cable index); None when a value one
         of the frames carries is NaN (no raw value stands for it)."""
-        from .codec_kernel import pack_into
-
         buf = self._buf
         if pack_into(values, *self._slots, buf) >= 0:
             return None

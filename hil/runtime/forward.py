@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hil.runtime.forward_kernel import gauss_newton_into, track_into
 from hil.runtime.model import CableRobot, igem
 from hil.runtime.pose import rate_matrix, rotation
 
@@ -56,8 +57,6 @@ def solve_pose(robot: CableRobot, lengths: np.ndarray, position: np.ndarray, ang
                use: np.ndarray | None = None, iterations: int = ITERATIONS, tol_m: float = 1e-10,
                straight_m: float | None = None) -> PoseEstimate:
     """solve_pose_reference compiled (hil.runtime.forward_kernel): the same contract, for every tick."""
-    from hil.runtime.forward_kernel import gauss_newton_into
-
     use = np.isfinite(lengths) if use is None else use & np.isfinite(lengths)
     p, a = np.array(position, float), np.array(angles, float)
     pose = np.concatenate((p, a))
@@ -140,8 +139,6 @@ class PoseTracker:
     def update(self, q: np.ndarray, tau: np.ndarray) -> PoseEstimate:
         """This tick's estimate (drum angles q rad, tensions tau N): measured_pose with one step and STRAIGHT_M, in
         one compiled call (hil.runtime.forward_kernel.track_into); `start` first."""
-        from hil.runtime.forward_kernel import track_into
-
         self.tau += self.alpha * (tau - self.tau)
         e, r, pose = self.estimate, self.robot, self._pose
         pose[:3], pose[3:] = e.position, e.angles

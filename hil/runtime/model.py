@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from hil.config import Config
+from hil.runtime.igem_kernel import igem_into
 from hil.runtime.pose import cross, rotation
 
 HOMING_TENSION = 20.0  # N: cable tension at which the encoders are zeroed (a convention)
@@ -86,8 +87,6 @@ def wrench_matrix(u: np.ndarray, lever: np.ndarray) -> np.ndarray:
 
 def igem(robot: CableRobot, position: np.ndarray, rot: np.ndarray) -> Geometry:
     """The IGEM at a pose (compiled: the same formulas as `igem_reference`, checked by the tests)."""
-    from hil.runtime.igem_kernel import igem_into
-
     n = len(robot.l_ref)
     anchors, exits, u = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     free, length, w = np.empty(n), np.empty(n), np.empty((6, n))
