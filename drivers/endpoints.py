@@ -200,6 +200,7 @@ class Endpoint:
         self.foreign_last: tuple[int, str] | None = None  # (id, channel) of the last frame a second talker sent
         self._tx_counter: dict[int, int] = {}     # E2E: the next rolling counter per id sent
         self._rx_counter: dict[int, int] = {}     # E2E: the counter of the last frame taken per id received
+        self._every_ticks: dict[int, int] = {}    # ticks between two frames of a periodic message, per id
         # A bus's own no-wait receive where it has one (hil.drivers.inprocess), python-can's recv otherwise.
         self._receivers = [(name, getattr(bus, "recv_nowait", None) or (lambda bus=bus: bus.recv(timeout=0.0)))
                            for name, bus in buses.items()]
@@ -208,8 +209,12 @@ class Endpoint:
         self._extra_rx: dict[tuple[str, int], Callable[[bytes | bytearray, float], None]] = {}
 
     def _every(self, codec: MessageCodec) -> int:
-        """Ticks between two frames of a periodic (status) message."""
-        return max(1, round((codec.cycle_time_ms or 0) * self.rate_hz / 1000.0))
+        """Ticks between two frames of a periodic (status) message (worked out once per message)."""
+        ticks = self._every_ticks.get(codec.frame_id)
+        if ticks is None:
+            ticks = max(1, round((codec.cycle_time_ms or 0) * self.rate_hz / 1000.0))
+            self._every_ticks[codec.frame_id] = ticks
+        return ticks
 
     def _send(self, codec: MessageCodec, values: np.ndarray | list[float], now: float, protect: bool = True) -> None:
         """One frame of `codec` with `values`; an E2E message with the next rolling counter and its CRC (protect=False:

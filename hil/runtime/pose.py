@@ -74,8 +74,8 @@ def rotate_by(r: np.ndarray, omega_dt: np.ndarray) -> np.ndarray:
 
 def angles_of(r: np.ndarray) -> np.ndarray:
     """Inverse of `rotation` (away from pitch = +-90 deg)."""
-    return np.array([math.atan2(r[2, 1], r[2, 2]), -math.asin(min(max(float(r[2, 0]), -1.0), 1.0)),
-                     math.atan2(r[1, 0], r[0, 0])])
+    r0, r1, r2 = r.tolist()           # plain floats: cheaper than five numpy scalar reads, the same numbers
+    return np.array([math.atan2(r2[1], r2[2]), -math.asin(min(max(r2[0], -1.0), 1.0)), math.atan2(r1[0], r0[0])])
 
 
 def quaternions_xyzw(angles: np.ndarray) -> np.ndarray:
