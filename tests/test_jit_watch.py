@@ -57,6 +57,7 @@ def test_a_fresh_real_time_run_compiles_nothing_inside_its_loop(tmp_path):
                            "--scenario", str(ROOT / "config" / "scenarios" / "demo.yaml"), "--rerun", "off",
                            "--out", str(out)], capture_output=True, text=True, timeout=600)
     s = json.loads((out / "summary.json").read_text())
-    assert s["ticks"] > 900, proc.stderr
     assert s["timing"]["compiled_in_loop"] == [], s["timing"]
+    # The loop ran (how many of its 1000 periods ticked is the host's: 581 in a clean clone's CI on a slow hour).
+    assert s["ticks"] + s["timing"]["skipped_periods"] >= 990 and s["ticks"] > 100, (proc.stderr, s["timing"])
     assert "compiled inside the loop" not in proc.stdout
