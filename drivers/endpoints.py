@@ -27,6 +27,7 @@ import numpy as np
 
 from .canlog import CanLog
 from .codec import FrameError, KindPacker, Layout, MessageCodec
+from .codec_kernel import warm as warm_codecs
 
 DRIVES_TIMED_OUT = 1         # PLANT_FLAGS bit 0: a drive heard no torque frame within its timeout (and holds at zero)
 DRIVES_HOLDING = 2           # PLANT_FLAGS bit 1: the drives are in their holding state (asked by HOLD_STATE)
@@ -188,9 +189,7 @@ class Endpoint:
 
     def __init__(self, layout: Layout, buses: dict[str, can.BusABC], log: CanLog | None = None,
                  rate_hz: float = 1000.0):
-        from .codec_kernel import warm
-
-        warm()                                    # the compiled codecs' first calls, before any loop runs
+        warm_codecs()                             # the compiled codecs' first calls, before any loop runs
         self.layout, self.buses, self.log = layout, buses, log
         self.rate_hz = rate_hz
         self.counters = FrameCounters()

@@ -79,7 +79,7 @@ def budget_lines(spent: dict[str, list[tuple[float, str]]], budgets: dict[str, f
     three slowest tests of a group over it."""
     lines = []
     for group in sorted(spent):
-        times = spent.get(group, [])
+        times = spent[group]
         total, budget = sum(t for t, _ in times), budgets.get(group)
         said = f"  {group:<9} {total:7.0f} s" + (f" of {budget:.0f} s" if budget is not None else " (no budget)")
         if budget is not None and total > budget:
@@ -100,7 +100,7 @@ def pytest_terminal_summary(terminalreporter, config):
         budgets[name.strip()] = float(seconds)
     if _SPENT:
         terminalreporter.write_line("test time by marker, summed over the workers (pyproject's marker_budgets):")
-        for line in budget_lines({g: v for g, v in _SPENT.items() if v}, budgets):
+        for line in budget_lines(_SPENT, budgets):
             terminalreporter.write_line(line)
 
 

@@ -38,14 +38,17 @@ def test_a_first_call_inside_the_block_is_named_once_and_its_callees_are_not():
     assert names == ["_fresh_kernels.<locals>.outer"]
 
 
-def test_new_argument_types_compile_again_and_nothing_is_heard_after_the_block():
-    _inner, outer = _fresh_kernels()
+def test_new_argument_types_compile_again_named_once_and_nothing_is_heard_after_the_block():
+    inner, outer = _fresh_kernels()
     outer(np.ones(3))
     with compiles_watched() as names:
         outer(np.ones(3))                                  # warmed: nothing
         outer(np.ones(3, np.int32))                        # another signature: compiled here
+        outer(np.ones(3, np.int64))                        # and a third: the same name, not listed again
+        inner(np.ones(3, np.int16))                        # another function called from Python: listed
     outer(np.ones(3, np.float32))                          # outside: not recorded
-    assert names == ["_fresh_kernels.<locals>.outer"]
+    assert names == ["_fresh_kernels.<locals>.outer", "_fresh_kernels.<locals>.inner"]
+    assert len(outer.signatures) == 4
 
 
 @pytest.mark.realtime

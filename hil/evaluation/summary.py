@@ -192,7 +192,7 @@ class RunStats:
             "stage_p99_us": {s: _q(qs[s], 99, 1e6) for s in STAGES},
         }
         if clock == "realtime":
-            out["compiled_in_loop"] = list(dict.fromkeys(result.compiled))   # each a stall: a warm-up's gap
+            out["compiled_in_loop"] = list(result.compiled)   # each a stall: a warm-up's gap
         if qs["meas_age"].n:
             age = qs["meas_age"]
             out["measurement_age_p50_ms"], out["measurement_age_p99_ms"] = _q(age, 50, 1e3, 3), _q(age, 99, 1e3, 3)

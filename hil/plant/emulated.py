@@ -178,7 +178,7 @@ def emulate(plant: EmulatedPlant, period: float, n_ticks: int, wait_for_supervis
             late += clock.late(tick, 0.0, time.perf_counter())
             j += periods
     return {"ticks": plant.tick, "wall_s": round(time.perf_counter() - t0, 3), "late_ticks": int(late),
-            "caught_up": caught_up, "compiled_in_loop": list(dict.fromkeys(compiled)),
+            "caught_up": caught_up, "compiled_in_loop": list(compiled),
             "frames": plant.endpoint.counters.as_dict(),
             "drives_timed_out_ticks": plant.timed_out_ticks, "drives_holding": plant.holding,
             **({"foreign_sent": plant.intruder.counters.sent} if plant.intruder is not None else {})}

@@ -169,9 +169,7 @@ class Plant:
                              s.qd.copy())
         self._substep(scratch)
         self._advance_free(scratch, 1, self._tau.copy(), self._pull.copy(), self._lever.copy())
-        m = len(s.q)                 # measure's kernel, on zero noise: the plant's random stream is not drawn from
-        kernel.measure_into(s.q, self.encoder_offsets, self.counts_per_rad, self.truth.tension, self.noise,
-                            np.zeros(m), self.tension_range, np.empty(m), np.empty(m))
+        self._measured(np.zeros(len(s.q)))    # on zero noise: the plant's random stream is not drawn from
 
     # -- one substep ----------------------------------------------------------------
 
@@ -268,10 +266,14 @@ class Plant:
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """Encoder angles (quantised, offset by the scenario's encoder_offsets) and dynamometer tensions (noisy,
         within range)."""
+        return self._measured(self.rng.standard_normal(len(self.state.q)))
+
+    def _measured(self, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`measure` with the noise's standard normal draws (m,) given."""
         m = len(self.state.q)
         q, tau = np.empty(m), np.empty(m)
         kernel.measure_into(self.state.q, self.encoder_offsets, self.counts_per_rad, self.truth.tension,
-                            self.noise, self.rng.standard_normal(m), self.tension_range, q, tau)
+                            self.noise, normal, self.tension_range, q, tau)
         return q, tau
 
     def measure_reference(self) -> tuple[np.ndarray, np.ndarray]:

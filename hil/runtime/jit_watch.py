@@ -15,8 +15,8 @@ from numba.core import event
 
 
 class _Names(event.Listener):
-    """Appends the qualified name of every function called from Python whose compilation starts (not the ones its
-    compilation compiles in turn: numba's overloads, the kernels it calls)."""
+    """Appends the qualified name of every function called from Python whose compilation starts, once (not the ones
+    its compilation compiles in turn: numba's overloads, the kernels it calls)."""
 
     def __init__(self, names: list[str]):
         self.names, self.depth = names, 0
@@ -24,7 +24,9 @@ class _Names(event.Listener):
     def on_start(self, ev: event.Event) -> None:
         if self.depth == 0:
             dispatcher = (ev.data or {}).get("dispatcher")
-            self.names.append(getattr(getattr(dispatcher, "py_func", None), "__qualname__", repr(dispatcher)))
+            name = getattr(getattr(dispatcher, "py_func", None), "__qualname__", repr(dispatcher))
+            if name not in self.names:
+                self.names.append(name)
         self.depth += 1
 
     def on_end(self, ev: event.Event) -> None:
@@ -34,7 +36,7 @@ class _Names(event.Listener):
 @contextmanager
 def compiles_watched() -> Iterator[list[str]]:
     """Within the block, the list yielded gets the name of each function numba compiles (or loads from its cache)
-    at a call from Python, in order; the listener is removed on exit."""
+    at a call from Python, in order of the first time, each once; the listener is removed on exit."""
     names: list[str] = []
     listener = _Names(names)
     event.register("numba:compile", listener)

@@ -49,7 +49,7 @@ class LoopResult:
     deadline_misses: int        # ticks whose command went out after their period's deadline
     stopped_by: str | None = None
     skipped_periods: int = 0    # periods with no tick at all: lost to a stall, not caught up (real time)
-    compiled: tuple[str, ...] = ()   # the functions numba compiled (or loaded) inside the loop, in order
+    compiled: tuple[str, ...] = ()   # the functions numba compiled (or loaded) inside the loop, each once, in order
 
 
 def run_loop(sup: Supervisor, peer: Peer | None, n_ticks: int, clock: str, on_tick: OnTick,
