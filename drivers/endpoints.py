@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import can
@@ -184,6 +184,22 @@ def encoders_all_good(values: list[float], previous: list[float], stamps: list[f
     return True
 
 
+_new_message = can.Message.__new__
+
+
+def sent_frame(frame_id: int, data: bytes | bytearray, now: float, channel: str) -> can.Message:
+    """The can.Message that can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, timestamp=now,
+    channel=channel, is_rx=False) makes (a standard-id data frame, its data a bytearray, dlc its length), made by
+    setting its slots: python-can's constructor and its keyword handling cost twice as much, twice a frame."""
+    msg = _new_message(can.Message)
+    msg.timestamp, msg.arbitration_id, msg.channel, msg.is_rx = now, frame_id, channel, False
+    msg.is_extended_id = msg.is_remote_frame = msg.is_error_frame = msg.is_fd = False
+    msg.bitrate_switch = msg.error_state_indicator = False
+    msg.data = data if type(data) is bytearray else bytearray(data)
+    msg.dlc = len(msg.data)
+    return msg
+
+
 class Endpoint:
     """Common part: buses by channel, the layout, counters, the log."""
 
@@ -200,9 +216,9 @@ class Endpoint:
         self._tx_counter: dict[int, int] = {}     # E2E: the next rolling counter per id sent
         self._rx_counter: dict[int, int] = {}     # E2E: the counter of the last frame taken per id received
         self._every_ticks: dict[int, int] = {}    # ticks between two frames of a periodic message, per id
-        # A bus's own no-wait receive where it has one (hil.drivers.inprocess), python-can's recv otherwise.
-        self._receivers = [(name, getattr(bus, "recv_nowait", None) or (lambda bus=bus: bus.recv(timeout=0.0)))
-                           for name, bus in buses.items()]
+        # Per bus, what takes its waiting frames, at most so many: the bus's own batch take where it has one
+        # (hil.drivers.inprocess), python-can's recv one frame at a time otherwise.
+        self._receivers = [(name, getattr(bus, "take", None) or _one_by_one(bus)) for name, bus in buses.items()]
         # Frames outside the layout that a profile takes itself (hil.drivers.cia402's PDOs): {(channel, id):
         # handler(data, now)}, struct.error (a frame of the wrong length) counted as bad_length.
         self._extra_rx: dict[tuple[str, int], Callable[[bytes | bytearray, float], None]] = {}
@@ -223,19 +239,16 @@ class Endpoint:
         if codec.e2e is not None:
             counter = self._tx_counter.get(codec.frame_id, 0)
             self._tx_counter[codec.frame_id] = (counter + 1) % codec.e2e.modulo
-        self._put(bus, can.Message(arbitration_id=codec.frame_id, data=codec.encode(values, counter, protect),
-                                   is_extended_id=False, timestamp=now, channel=channel, is_rx=False))
+        self._put(bus, sent_frame(codec.frame_id, codec.encode(values, counter, protect), now, channel))
 
     def _send_data(self, codec: MessageCodec, data: bytes | bytearray, now: float) -> None:
         """One frame of `codec` whose data is packed already (a codec without E2E: no counter to move on)."""
         bus, channel = self._tx[codec.frame_id]
-        self._put(bus, can.Message(arbitration_id=codec.frame_id, data=data, is_extended_id=False, timestamp=now,
-                                   channel=channel, is_rx=False))
+        self._put(bus, sent_frame(codec.frame_id, data, now, channel))
 
     def _send_raw(self, channel: str, frame_id: int, data: bytes, now: float) -> None:
         """One frame outside the layout (a profile's own, hil.drivers.cia402) on `channel`, counted and logged."""
-        self._put(self.buses[channel], can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
-                                                   timestamp=now, channel=channel, is_rx=False))
+        self._put(self.buses[channel], sent_frame(frame_id, data, now, channel))
 
     def _put(self, bus: can.BusABC, msg: can.Message) -> None:
         """msg onto bus: counted as sent and logged, or counted as a send error (a full queue, a bus gone)."""
@@ -254,8 +267,8 @@ class Endpoint:
         frames on this endpoint's own ids (another sender's) are counted and not used."""
         budget = MAX_FRAMES_PER_READ
         c = self.counters
-        for name, recv in self._receivers:
-            while budget > 0 and (msg := recv()) is not None:
+        for name, take in self._receivers:
+            for msg in take(budget):
                 budget -= 1
                 c.received += 1
                 msg.timestamp, msg.channel, msg.is_rx = now, name, True
@@ -345,23 +358,33 @@ class SupervisorEndpoint(Endpoint):
         self._tx_ids = frozenset(c.frame_id for c in (*self._torque, *([self._status] if self._status else [])))
         # One tick's values per sensor kind before they are checked: plain lists (cheaper than numpy per frame).
         self._batch = {kind: ([0.0] * m, [False] * m) for kind in ("ENCODER", "TENSION")}
+        # Per sensor frame id: (kind, its batch, where its cables sit in it (a slice when they are consecutive,
+        # else None), a True per cable).
+        self._slots = {c.frame_id: (c.kind, self._batch[c.kind], at if isinstance(at := _index_of(c.cables), slice)
+                                    else None, [True] * len(c.cables))
+                       for c in layout.messages.values() if c.kind in self._batch}
 
     def read(self, now: float) -> None:
         """Every waiting frame: the encoder and dynamometer values checked and kept (`encoder`, `tension`).
 
         The values of one tick are checked together, once per sensor kind (a batch); a second frame for a
         cable already in the batch first closes it, so that each frame is checked against the one before it."""
-        enc, ten = self._batch["ENCODER"], self._batch["TENSION"]
+        slots = self._slots
         sensed = self._sensed = False
         for codec, values in self._drain(now):
-            batch = enc if codec.kind == "ENCODER" else ten if codec.kind == "TENSION" else None
-            if batch is not None:
+            if (slot := slots.get(codec.frame_id)) is not None:
                 sensed = True
+                kind, batch, at, marks = slot
                 vals, new = batch
+                if at is not None:                       # consecutive cables: list slices
+                    if True in new[at]:
+                        self._check(kind, batch, now)
+                    vals[at], new[at] = values, marks
+                    continue
                 cables = codec.cables
                 for i in cables:
                     if new[i]:
-                        self._check(codec.kind, batch, now)
+                        self._check(kind, batch, now)
                         break
                 for i, v in zip(cables, values, strict=True):
                     vals[i], new[i] = v, True
@@ -503,6 +526,16 @@ class PlantEndpoint(Endpoint):
         if self._estop is not None and tick % self._every(self._estop) == 0:
             self.estop_counter = (self.estop_counter + advance) % 256
             self._send(self._estop, np.array([float(pressed), self.estop_counter]), now)
+
+
+def _one_by_one(bus: can.BusABC) -> Callable[[int], Iterator[can.Message]]:
+    """take(most) for a bus without one: its frames by python-can's recv(timeout=0), pulled one at a time as they are
+    used (a frame that comes meanwhile is taken too), at most `most`."""
+    def take(most: int) -> Iterator[can.Message]:
+        while most > 0 and (msg := bus.recv(timeout=0.0)) is not None:
+            most -= 1
+            yield msg
+    return take
 
 
 def _index_of(cables: tuple[int, ...]) -> slice | np.ndarray:

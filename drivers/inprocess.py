@@ -42,15 +42,15 @@ class InProcessBus(can.BusABC):
         self.receive_own_messages = receive_own_messages
         self._wire = self._wires.setdefault(self._channel, _Wire())
         self._wire.parties.append(self)
+        self._peers: list[InProcessBus] = []          # who a frame sent here reaches (kept by _rewire)
+        _rewire(self._wire)
         self.channel_info = f"in-process wire {self._channel}"
         super().__init__(channel=self._channel, **kwargs)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """To every other party at once; CanOperationError if some party's queue was full."""
         first, full = True, 0
-        for party in self._wire.parties:
-            if party is self and not self.receive_own_messages:
-                continue
+        for party in self._peers:
             if len(party._queue) >= party.queue_limit:
                 party.queue_full += 1
                 full += 1
@@ -69,11 +69,17 @@ class InProcessBus(can.BusABC):
             return None, False
 
     def recv_nowait(self) -> can.Message | None:
-        """The next frame or None, without python-can's filtering and timeout handling (the endpoints' hot path)."""
+        """The next frame or None, without python-can's filtering and timeout handling."""
         try:
             return self._queue.popleft()
         except IndexError:
             return None
+
+    def take(self, most: int) -> list[can.Message]:
+        """The waiting frames, oldest first, at most `most` of them (the rest stay queued), without python-can's
+        filtering: the endpoints' hot path, one call a read."""
+        pop = self._queue.popleft            # one pop per frame: a frame another thread appends meanwhile stays
+        return [pop() for _ in range(min(len(self._queue), most))]
 
     def shutdown(self) -> None:
         """Leave the wire; safe to call twice."""
@@ -83,5 +89,12 @@ class InProcessBus(can.BusABC):
         parties = self._wire.parties
         if self in parties:
             parties.remove(self)
+        _rewire(self._wire)
         if not parties:
             self._wires.pop(self._channel, None)
+
+
+def _rewire(wire: _Wire) -> None:
+    """Each party's peers: every other party on the wire, and itself too with receive_own_messages."""
+    for party in wire.parties:
+        party._peers = [p for p in wire.parties if p is not party or party.receive_own_messages]

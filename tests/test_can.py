@@ -221,6 +221,32 @@ def test_endpoints_count_frames_they_cannot_use(cfg, layout):
             b.shutdown()
 
 
+@pytest.mark.parametrize("interface", ["inprocess", "virtual"])
+def test_two_frames_of_a_cable_in_one_read_are_each_checked_against_the_one_before(layout, interface):
+    """A second frame for cables already heard in this read closes the first one's batch: 0.05 then 0.1 rad within
+    1 ms are two steps the drum can make (60 rad/s), 0.1 rad at once from 0 is not. Over the in-process bus's batch
+    take and python-can's one-frame recv alike."""
+    channels = {"can0": f"t-twice-{interface}-0", "can1": f"t-twice-{interface}-1"}
+    sup_buses = {n: can.Bus(interface=interface, channel=c) for n, c in channels.items()}
+    plant_buses = {n: can.Bus(interface=interface, channel=c) for n, c in channels.items()}
+    try:
+        sup, plant = SupervisorEndpoint(layout, sup_buses), PlantEndpoint(layout, plant_buses)
+        tau = np.arange(8) + 10.0
+        plant.write(np.zeros(8), tau, now=0.0, tick=1)
+        sup.read(now=0.0)
+        plant.write(np.full(8, 0.05), tau + 0.1, now=0.001, tick=2)
+        plant.write(np.full(8, 0.1), tau + 0.2, now=0.001, tick=3)
+        sup.read(now=0.001)
+        assert sup.rejections.as_dict()["encoder"] == [0] * 8
+        assert np.allclose(sup.encoder.value, 0.1, atol=1e-6) and np.allclose(sup.tension.value, tau + 0.2, atol=0.005)
+        plant.write(np.full(8, 0.2), tau, now=0.002, tick=4)          # 0.1 rad in 1 ms: faster than the drum
+        sup.read(now=0.002)
+        assert sup.rejections.as_dict()["encoder"] == [1] * 8 and np.allclose(sup.encoder.value, 0.1, atol=1e-6)
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()
+
+
 def test_extended_remote_foreign_and_flooding_frames_are_counted_not_used(cfg):
     """An extended id 0x020 is not ENCODER_1_2; a remote frame carries no value; a frame on the supervisor's own
     torque id came from another sender; a flood is read in bounded bites."""
@@ -272,3 +298,16 @@ def test_the_default_layout_keeps_out_of_canopen_s_predefined_ids_and_torques_wi
     by_kind = {k: [i for n, i in ids.items() if n.startswith(k)] for k in ("TORQUE", "ENCODER", "TENSION")}
     assert max(by_kind["TORQUE"]) < min(by_kind["ENCODER"]) and max(by_kind["ENCODER"]) < min(by_kind["TENSION"])
     assert max(by_kind["TENSION"]) < min(ids["SUPERVISOR_STATUS"], ids["PLANT_STATUS"])
+
+
+@pytest.mark.parametrize("data", [b"", b"\x01\x02", bytearray(range(8))])
+def test_a_sent_frame_is_the_message_python_can_s_constructor_makes(data):
+    from hil.drivers.endpoints import sent_frame
+
+    made = can.Message(arbitration_id=0x21, data=data, is_extended_id=False, timestamp=2.5, channel="can1",
+                       is_rx=False)
+    ours = sent_frame(0x21, data, 2.5, "can1")
+    slots = [s for s in can.Message.__slots__ if s != "__weakref__"]
+    assert [(getattr(ours, s), type(getattr(ours, s))) for s in slots] == [
+        (getattr(made, s), type(getattr(made, s))) for s in slots]
+    assert ours.equals(made) and repr(ours) == repr(made)

@@ -47,6 +47,38 @@ def test_a_full_queue_is_counted_and_raised():
         b.shutdown()
 
 
+def test_take_gives_at_most_so_many_frames_oldest_first_and_the_rest_stay():
+    a, b = InProcessBus("t-take"), InProcessBus("t-take")
+    try:
+        for i in range(5):
+            a.send(can.Message(arbitration_id=i, is_extended_id=False))
+        assert [m.arbitration_id for m in b.take(3)] == [0, 1, 2]
+        assert [m.arbitration_id for m in b.take(10)] == [3, 4] and b.take(10) == []
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_a_party_that_joins_or_leaves_is_heard_from_then_on():
+    """The peers a frame reaches are kept as parties join and leave, and a party with receive_own_messages hears
+    itself (python-can's meaning)."""
+    a, b = InProcessBus("t-join"), InProcessBus("t-join")
+    try:
+        a.send(can.Message(arbitration_id=1, is_extended_id=False))
+        c = InProcessBus("t-join", receive_own_messages=True)
+        a.send(can.Message(arbitration_id=2, is_extended_id=False))
+        c.send(can.Message(arbitration_id=3, is_extended_id=False))
+        b.shutdown()
+        a.send(can.Message(arbitration_id=4, is_extended_id=False))
+        assert [m.arbitration_id for m in b.take(9)] == [1, 2, 3]
+        assert [m.arbitration_id for m in c.take(9)] == [2, 3, 4]
+        assert [m.arbitration_id for m in a.take(9)] == [3]
+    finally:
+        for bus in (a, b, c):
+            bus.shutdown()
+    assert "t-join" not in InProcessBus._wires
+
+
 @pytest.mark.slow
 def test_a_lock_step_run_is_the_same_over_the_virtual_bus(tmp_path):
     """Summary (but for wall time and timing) and CAN log identical, frame for frame."""
