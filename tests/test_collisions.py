@@ -117,19 +117,27 @@ def test_fig5_largest_against_composite(cfg, tmp_path):
 QUIET_MARGIN_N = 0.5     # N: how far under T_h the largest dtau of a collision-free run stays
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", range(5))
-def test_no_false_alarm_along_the_whole_trajectory(cfg, tmp_path, seed):
-    """The 60 s trajectory without a hand: no detection, and every dtau (after the first second) at least
-    QUIET_MARGIN_N under T_h, so that a noisier controller fails here before it raises false alarms. On 2026-12-20
-    seeds 0-4 peaked at 3.47-3.83 N of dtau against T_h = 5 N and seeds 5-9 at 3.50-3.92 N: the five after the
-    first add no case nearer T_h than the margin checks, so five are run. The false-alarm rate itself is the
-    held-out sets' (quiet-heldout.yaml, docs/safety.md)."""
-    out, s = run_case(cfg, tmp_path, Scenario(name=f"quiet-{seed}", seed=seed, duration=60.0))
+def assert_quiet(cfg, s: dict, rec) -> None:
+    """A run without a hand raised nothing, and every dtau (after the first second) stayed QUIET_MARGIN_N under
+    T_h, so that a noisier controller fails here before it raises false alarms."""
     assert s["false_alarms"] == 0 and [e["kind"] for e in s["events"]] == ["start_pose", "drives_holding"]
-    rec = out.recorder
     dtau = (rec["tau_m"] - rec["tau_d"])[rec["t"] > 1.0]
     assert np.nanmax(dtau) < cfg.safety.threshold - QUIET_MARGIN_N, np.nanmax(dtau)
+
+
+# Seed 1's 60 s run is test_run.py's test_the_60s_trajectory_without_collision, which checks it with assert_quiet.
+QUIET_SEEDS = (0, 2, 3, 4)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", QUIET_SEEDS)
+def test_no_false_alarm_along_the_whole_trajectory(cfg, tmp_path, seed):
+    """The 60 s trajectory without a hand, seeds 0-4 (1 in test_run.py): assert_quiet. On 2026-12-20 seeds 0-4
+    peaked at 3.47-3.83 N of dtau against T_h = 5 N and seeds 5-9 at 3.50-3.92 N: the five after the first add no
+    case nearer T_h than the margin checks, so five are run. The false-alarm rate itself is the held-out sets'
+    (quiet-heldout.yaml, docs/safety.md)."""
+    out, s = run_case(cfg, tmp_path, Scenario(name=f"quiet-{seed}", seed=seed, duration=60.0))
+    assert_quiet(cfg, s, out.recorder)
 
 
 SEEDS = range(5)

@@ -11,6 +11,7 @@ import pytest
 from hil.evaluation.summary import TIMING_KEYS
 from hil.run import run
 from hil.scenario import Scenario
+from tests.test_collisions import assert_quiet
 
 
 def strip_timing(summary: dict) -> dict:
@@ -33,6 +34,7 @@ def test_the_60s_trajectory_without_collision(cfg, tmp_path):
     # The paper's observation: without collision |dtau| stays within about 4.5 N.
     dtau = out.recorder["tau_m"] - out.recorder["tau_d"]
     assert np.abs(dtau[500:]).max() < 5.0 and 0.4 < dtau.std() < 1.2
+    assert_quiet(cfg, s, out.recorder)     # seed 1 of test_collisions.py's no-false-alarm runs
     print("60 s lock-step:", json.dumps({k: s[k] for k in ("tracking", "tension", "wall_s", "realtime_factor")}))
 
 
