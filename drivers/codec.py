@@ -26,7 +26,7 @@ from pathlib import Path
 import cantools
 import numpy as np
 
-from .codec_kernel import pack_e2e_into, pack_into, unpack_e2e_into
+from .codec_kernel import pack_e2e_frames_into, pack_e2e_into, pack_into, unpack_e2e_into
 from .errors import LayoutError
 
 _CABLE_SIGNAL = re.compile(r"^(TORQUE|ENCODER|TENSION)_([1-9][0-9]?)$")    # cables 1..99
@@ -321,6 +321,50 @@ class KindPacker:
         of the frames carries is NaN (no raw value stands for it)."""
         buf = self._buf
         if pack_into(values, *self._slots, buf) >= 0:
+            return None
+        return [buf[a:b] for a, b in self._spans]
+
+
+class E2EPacker:
+    """Every E2E frame of one kind packed from a tick's values and their rolling counters in one compiled call
+    (hil.drivers.codec_kernel.pack_e2e_frames_into): frame k's data is byte for byte codecs[k].encode(its values,
+    counters[k]), for cable frames with E2E (`fits`)."""
+
+    def __init__(self, codecs: list[MessageCodec] | tuple[MessageCodec, ...]):
+        """ValueError for a codec that does not fit."""
+        if not self.fits(codecs):
+            raise ValueError("E2EPacker: every codec must be a cable frame with E2E")
+        self.codecs = tuple(codecs)
+        cable, first, base, at = [], [0], [], 0
+        for c in self.codecs:
+            cable += c.cables
+            first.append(first[-1] + len(c.cables))
+            base.append(at)
+            at += c.length
+        per_value = [np.concatenate([c._e2e_arrays[i] for c in self.codecs]) for i in range(6)]
+        self._counters = np.zeros(len(self.codecs), np.int64)
+        self._args = (np.array(cable, np.int64), *per_value, np.array(first, np.int64), self._counters,
+                      np.array([c.e2e.modulo for c in self.codecs], np.int64),
+                      np.array([c.e2e.counter_start for c in self.codecs], np.int64),
+                      np.array([c.e2e.crc_byte for c in self.codecs], np.int64),
+                      np.array([c._crc_after_id for c in self.codecs], np.int64), np.array(base, np.int64),
+                      np.array([c.length for c in self.codecs], np.int64), _CRC8_TABLE)
+        self._buf = bytearray(at)
+        self._spans = [(b, b + c.length) for b, c in zip(base, self.codecs, strict=True)]
+
+    @staticmethod
+    def fits(codecs) -> bool:
+        """True when every codec is a cable frame on the E2E bit-field path (and there is one at least)."""
+        return bool(codecs) and all(c._e2e_arrays is not None and c.kind is not None for c in codecs)
+
+    def pack(self, values: np.ndarray, counters: list[int]) -> list[bytearray] | None:
+        """Each codec's frame data from values ((m,) float64, physical units, by cable index) and its rolling counter
+        (taken modulo its range); None when a value one of the frames carries is NaN."""
+        held = self._counters
+        for f, n in enumerate(counters):          # element by element: cheaper than numpy's slice assignment
+            held[f] = n
+        buf = self._buf
+        if pack_e2e_frames_into(values, *self._args, buf) >= 0:
             return None
         return [buf[a:b] for a, b in self._spans]
 

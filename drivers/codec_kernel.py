@@ -60,6 +60,33 @@ def pack_e2e_into(values, scale, offset, lo, hi, start, mask, counter, counter_s
 
 
 @njit(cache=True)
+def pack_e2e_frames_into(values, cable, scale, offset, lo, hi, start, mask, first, counters, modulo, counter_start,
+                         crc_byte, crc_register, base, length, table, out) -> int:
+    """Several E2E frames in one call, frame f as pack_e2e_into makes it: its values are the slots first[f] to
+    first[f + 1] - 1 (value j is values[cable[j]], values (m,) float64), its rolling counter counters[f] modulo
+    modulo[f] at counter_start[f], its CRC byte crc_byte[f] from the register crc_register[f]; its bytes
+    out[base[f]:base[f] + length[f]]. Returns -1, or the first slot whose value is NaN (out then not frames)."""
+    for f in range(first.shape[0] - 1):
+        word = np.uint64(0)
+        for j in range(first[f], first[f + 1]):
+            x = (values[cable[j]] - offset[j]) / scale[j]
+            if x != x:
+                return j
+            r = _raw(x, lo[j], hi[j])
+            word |= np.uint64(r & mask[j]) << np.uint64(start[j])
+        word |= np.uint64(counters[f] % modulo[f]) << np.uint64(counter_start[f])
+        at, n, k = base[f], length[f], crc_byte[f]
+        for b in range(n):
+            out[at + b] = (word >> np.uint64(8 * b)) & np.uint64(0xFF)
+        crc = crc_register[f]
+        for b in range(n):
+            if b != k:
+                crc = table[crc ^ out[at + b]]
+        out[at + k] = crc ^ 0xFF
+    return -1
+
+
+@njit(cache=True)
 def unpack_e2e_into(data, scale, offset, start, mask, signed, counter_start, counter_mask, crc_byte, crc_register,
                     table, out) -> int:
     """An E2E frame's data (uint8 buffer, the frame's length) read: each value j, the bits mask[j] at start[j] (two's
@@ -90,5 +117,8 @@ def warm() -> None:
     pack_into(f8, i8, one, f8, f8, one, i8, np.ones(1, np.int64), bytearray(8))
     pack_e2e_into(f8, one, f8, f8, one, i8, np.ones(1, np.int64), 0, 8, 7, 0xFF, np.zeros(256, np.int64),
                   bytearray(8))
+    ones = np.ones(1, np.int64)
+    pack_e2e_frames_into(f8, i8, one, f8, f8, one, i8, ones, np.array([0, 1]), i8, 16 * ones, ones, ones, ones, i8,
+                         ones, np.zeros(256, np.int64), bytearray(8))
     unpack_e2e_into(bytearray(8), one, f8, i8, np.ones(1, np.int64), np.zeros(1, np.bool_), 8, 15, 7, 0xFF,
                     np.zeros(256, np.int64), np.empty(1))

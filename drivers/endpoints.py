@@ -26,7 +26,7 @@ import can
 import numpy as np
 
 from .canlog import CanLog
-from .codec import FrameError, KindPacker, Layout, MessageCodec
+from .codec import E2EPacker, FrameError, KindPacker, Layout, MessageCodec
 from .codec_kernel import warm as warm_codecs
 
 DRIVES_TIMED_OUT = 1         # PLANT_FLAGS bit 0: a drive heard no torque frame within its timeout (and holds at zero)
@@ -242,7 +242,7 @@ class Endpoint:
         self._put(bus, sent_frame(codec.frame_id, codec.encode(values, counter, protect), now, channel))
 
     def _send_data(self, codec: MessageCodec, data: bytes | bytearray, now: float) -> None:
-        """One frame of `codec` whose data is packed already (a codec without E2E: no counter to move on)."""
+        """One frame of `codec` whose data is packed already (an E2E frame's counter moved on by the caller)."""
         bus, channel = self._tx[codec.frame_id]
         self._put(bus, sent_frame(codec.frame_id, data, now, channel))
 
@@ -354,6 +354,8 @@ class SupervisorEndpoint(Endpoint):
         self._estop_counter: int | None = None
         self._torque = layout.of_kind("TORQUE")
         self._torque_index = [_index_of(c.cables) for c in self._torque]
+        # The torque frames packed in one compiled call where they are all E2E-protected cable frames.
+        self._torque_packer = E2EPacker(self._torque) if E2EPacker.fits(self._torque) else None
         self._status = layout.by_name("SUPERVISOR_STATUS") if "SUPERVISOR_STATUS" in _names(layout) else None
         self._tx_ids = frozenset(c.frame_id for c in (*self._torque, *([self._status] if self._status else [])))
         # One tick's values per sensor kind before they are checked: plain lists (cheaper than numpy per frame).
@@ -451,8 +453,17 @@ class SupervisorEndpoint(Endpoint):
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
         """The torque frames (N m, (m,)), and every cycle of SUPERVISOR_STATUS the tick and the mode's code."""
         values = np.asarray(torque, np.float64)
-        for codec, at in zip(self._torque, self._torque_index, strict=True):
-            self._send(codec, values[at], now)
+        packer, sent = self._torque_packer, False
+        if packer is not None:
+            counters = [self._tx_counter.get(c.frame_id, 0) for c in self._torque]
+            if (frames := packer.pack(values, counters)) is not None:        # None: a NaN (the per-frame path raises)
+                for codec, data, counter in zip(self._torque, frames, counters, strict=True):
+                    self._tx_counter[codec.frame_id] = (counter + 1) % codec.e2e.modulo
+                    self._send_data(codec, data, now)
+                sent = True
+        if not sent:
+            for codec, at in zip(self._torque, self._torque_index, strict=True):
+                self._send(codec, values[at], now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, state], float), now)
 

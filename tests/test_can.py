@@ -107,6 +107,36 @@ def test_a_kind_packed_in_one_call_is_each_frame_encoded_and_cantools(layout, da
         KindPacker(layout.of_kind("TORQUE"))
 
 
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_the_torque_frames_packed_in_one_call_are_each_frame_encoded(layout, data):
+    """E2EPacker (the supervisor's E2E torque frames in one compiled call) against each frame's own encode, with its
+    counter and CRC: values from the signals' range, past it, half steps of the raw value, infinities; any counter
+    (taken modulo its range); a NaN anywhere is None (the per-frame path then raises, as it always has)."""
+    from hil.drivers.codec import E2EPacker
+
+    codecs = layout.of_kind("TORQUE")
+    packer = E2EPacker(codecs)
+    values = np.empty(sum(len(c.cables) for c in codecs))
+    for c in codecs:
+        sigs = {s.name: s for s in c.message.signals}
+        for i, name in zip(c.cables, c.signal_names, strict=True):
+            s = sigs[name]
+            half = (data.draw(st.integers(-(2**10), 2**10)) + 0.5) * s.scale + s.offset
+            values[i] = data.draw(st.one_of(st.floats(s.minimum, s.maximum), st.just(half), st.floats(-1e9, 1e9),
+                                            st.sampled_from([np.inf, -np.inf])))
+    counters = [data.draw(st.integers(0, 40)) for _ in codecs]
+    frames = packer.pack(values, counters)
+    for c, got, n in zip(codecs, frames, counters, strict=True):
+        assert bytes(got) == c.encode(values[list(c.cables)], n)
+        assert c.protection(got) == (n % c.e2e.modulo, True)
+    values[data.draw(st.integers(0, len(values) - 1))] = np.nan
+    assert packer.pack(values, counters) is None
+    assert not E2EPacker.fits(layout.of_kind("ENCODER"))
+    with pytest.raises(ValueError, match="E2E"):
+        E2EPacker(layout.of_kind("TENSION"))
+
+
 def test_out_of_range_values_saturate(layout):
     m = layout.by_name("TORQUE_CMD_1_4")
     assert np.allclose(m.decode(m.encode([100.0, -100.0, 0.0, 1.0])), [8.19, -8.192, 0.0, 1.0])
