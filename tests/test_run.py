@@ -87,3 +87,15 @@ def test_the_can_log_gives_back_the_measurements(cfg, short_runs):
         assert np.allclose([q[k][c] for c in range(1, 9)], rec["q"][i], atol=1e-9)
         assert np.allclose([tau[k][c] for c in range(1, 9)], rec["tau_m"][i], atol=1e-9)
         assert np.allclose([sent_torque[k][c] for c in range(1, 9)], rec["torque"][i], atol=1.0001e-3)   # 2 mN m steps
+
+
+def test_a_run_without_rerun_does_not_import_the_rerun_sdk_nor_osqp():
+    """What `hil run --rerun off` imports (hil.run, hil.cli): not the Rerun SDK (the telemetry process imports it
+    where it streams) nor osqp (only a cable count without an exact tension solver sets it up). Each cost every
+    process 0.6 s and 0.15 s at its start (docs/performance.md)."""
+    import subprocess
+    import sys
+
+    code = "import sys, hil.run, hil.cli; print(sorted({'rerun', 'osqp'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out

@@ -22,13 +22,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import osqp
-from scipy import sparse
 
 from hil.runtime import control_kernel as kernel
 
 EXACT_TOL_N = 1e-9        # N: a candidate of the exact solver may exceed a bound by this (rounding)
-_INFEASIBLE = {osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE}
 
 
 @dataclass(slots=True)
@@ -89,21 +86,9 @@ class TensionDistributor:
         self._lam = np.empty(2)
         self._no_basis = np.zeros((n_cables, self.dim))    # what the kernel is given before a first basis exists
         self._prev_basis: np.ndarray | None = None
-        pattern = sparse.csc_matrix(np.ones((n_cables, self.dim)))
-        self._solver = osqp.OSQP()
-        self._solver.setup(
-            sparse.csc_matrix(2.0 * np.eye(self.dim)),
-            np.zeros(self.dim),
-            pattern,
-            -np.ones(n_cables),
-            np.ones(n_cables),
-            verbose=False,
-            eps_abs=eps,
-            eps_rel=eps,
-            polishing=True,
-            warm_starting=True,
-            max_iter=20000,
-        )
+        # osqp (and scipy) only where it solves: the exact paths never call it, and importing it costs a process
+        # 0.15 s at its start.
+        self._solver = None if self.exact or self.exact_1d else _osqp_problem(n_cables, self.dim, eps)
 
     def _aligned(self, basis: np.ndarray) -> np.ndarray:
         if self._prev_basis is not None:
@@ -152,15 +137,17 @@ class TensionDistributor:
             if np.all(tau >= tau_min - 1e-4) and np.all(tau <= tau_max + 1e-4):
                 return TensionResult(True, False, "solved", tau, tau_p, basis)
             return TensionResult(False, False, "solved out of bounds", None, tau_p, basis)
-        self._solver.update(Ax=basis.ravel(order="F"), l=tau_min - tau_p, u=tau_max - tau_p)
-        res = self._solver.solve(raise_error=False)
-        status = osqp.SolverStatus(res.info.status_val)
-        if status == osqp.SolverStatus.OSQP_SOLVED:
+        solver, statuses = self._solver
+        solver.update(Ax=basis.ravel(order="F"), l=tau_min - tau_p, u=tau_max - tau_p)
+        res = solver.solve(raise_error=False)
+        status = statuses(res.info.status_val)
+        if status == statuses.OSQP_SOLVED:
             tau = tau_p + basis @ res.x
             if np.all(tau >= tau_min - 1e-4) and np.all(tau <= tau_max + 1e-4):
                 return TensionResult(True, False, res.info.status, tau, tau_p, basis)
             return TensionResult(False, False, "solved out of bounds", None, tau_p, basis)
-        return TensionResult(False, status in _INFEASIBLE, res.info.status, None, tau_p, basis)
+        infeasible = status in (statuses.OSQP_PRIMAL_INFEASIBLE, statuses.OSQP_PRIMAL_INFEASIBLE_INACCURATE)
+        return TensionResult(False, infeasible, res.info.status, None, tau_p, basis)
 
 
 def min_feasible_tension(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
@@ -251,3 +238,16 @@ def least_tensions_reference(tau_p: np.ndarray, basis: np.ndarray, tau_min: np.n
     values = tau_p[idx] + lam[feasible] @ basis[idx].T          # (vertices, len(cables))
     best = values[int(np.argmin(values.sum(axis=1)))]
     return {c: float(v) for c, v in zip(idx, best, strict=True)}
+
+
+def _osqp_problem(n_cables: int, dim: int, eps: float):
+    """The osqp problem of a dim-D null space over n_cables (set up once, updated every tick), and osqp's
+    SolverStatus."""
+    import osqp
+    from scipy import sparse
+
+    solver = osqp.OSQP()
+    solver.setup(sparse.csc_matrix(2.0 * np.eye(dim)), np.zeros(dim), sparse.csc_matrix(np.ones((n_cables, dim))),
+                 -np.ones(n_cables), np.ones(n_cables), verbose=False, eps_abs=eps, eps_rel=eps, polishing=True,
+                 warm_starting=True, max_iter=20000)
+    return solver, osqp.SolverStatus

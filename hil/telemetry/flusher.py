@@ -13,7 +13,6 @@ from pathlib import Path
 
 from hil.evaluation.records import Recorder
 from hil.telemetry.server import rerun_executable
-from hil.telemetry.stream import Telemetry, open_stream
 
 
 class RecordingFiles:
@@ -116,6 +115,7 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
 
     from hil.runtime.model import build_robot
     from hil.runtime.realtime import keep_off
+    from hil.telemetry.stream import Telemetry, open_stream  # the Rerun SDK, imported only where it streams
 
     keep_off(avoid_cpu)                                   # off the real-time loop's CPU
 
