@@ -174,6 +174,7 @@ class Cia402SupervisorEndpoint(SupervisorEndpoint):
         self.drives, self.scale = drives, Scaling(drives)
         self._torque = []                                   # the DBC's torque frames are not sent
         self._torque_index = []
+        self._torque_packer = None
         self._drives = _by_bus(drives)
         self.statusword = [0] * len(drives.node_ids)        # each drive's last statusword (0: not heard)
         self.heartbeat_heard: list[float | None] = [None] * len(drives.node_ids)    # s, each drive's last heartbeat
