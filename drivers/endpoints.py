@@ -452,18 +452,16 @@ class SupervisorEndpoint(Endpoint):
 
     def write(self, torque: np.ndarray, now: float, tick: int, state: int = 0) -> None:
         """The torque frames (N m, (m,)), and every cycle of SUPERVISOR_STATUS the tick and the mode's code."""
-        values = np.asarray(torque, np.float64)
-        packer, sent = self._torque_packer, False
-        if packer is not None:
-            counters = [self._tx_counter.get(c.frame_id, 0) for c in self._torque]
-            if (frames := packer.pack(values, counters)) is not None:        # None: a NaN (the per-frame path raises)
-                for codec, data, counter in zip(self._torque, frames, counters, strict=True):
-                    self._tx_counter[codec.frame_id] = (counter + 1) % codec.e2e.modulo
-                    self._send_data(codec, data, now)
-                sent = True
-        if not sent:
+        values, counters = np.asarray(torque, np.float64), self._tx_counter
+        packer = self._torque_packer
+        frames = None if packer is None else packer.pack(values, [counters.get(c.frame_id, 0) for c in self._torque])
+        if frames is None:                        # no packer, or a NaN: the per-frame path (which raises on it)
             for codec, at in zip(self._torque, self._torque_index, strict=True):
                 self._send(codec, values[at], now)
+        else:
+            for codec, data in zip(self._torque, frames, strict=True):
+                counters[codec.frame_id] = (counters.get(codec.frame_id, 0) + 1) % codec.e2e.modulo
+                self._send_data(codec, data, now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, state], float), now)
 

@@ -68,13 +68,6 @@ class InProcessBus(can.BusABC):
                 time.sleep(IDLE_WAIT_S if timeout is None else min(timeout, IDLE_WAIT_S))
             return None, False
 
-    def recv_nowait(self) -> can.Message | None:
-        """The next frame or None, without python-can's filtering and timeout handling."""
-        try:
-            return self._queue.popleft()
-        except IndexError:
-            return None
-
     def take(self, most: int) -> list[can.Message]:
         """The waiting frames, oldest first, at most `most` of them (the rest stay queued), without python-can's
         filtering: the endpoints' hot path, one call a read."""

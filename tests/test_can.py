@@ -341,3 +341,29 @@ def test_a_sent_frame_is_the_message_python_can_s_constructor_makes(data):
     assert [(getattr(ours, s), type(getattr(ours, s))) for s in slots] == [
         (getattr(made, s), type(getattr(made, s))) for s in slots]
     assert ours.equals(made) and repr(ours) == repr(made)
+
+
+def test_the_supervisor_s_packed_torque_frames_keep_their_counters_and_a_nan_still_raises(layout):
+    """Torque frames written tick after tick (one compiled call for both) reach the drives in sequence, every one
+    taken; a NaN torque falls back to the per-frame path, which sends the frames before it and raises on its own."""
+    channels = {"can0": "t-pack-0", "can1": "t-pack-1"}
+    sup_buses = {n: can.Bus(interface="inprocess", channel=c) for n, c in channels.items()}
+    plant_buses = {n: can.Bus(interface="inprocess", channel=c) for n, c in channels.items()}
+    try:
+        sup, plant = SupervisorEndpoint(layout, sup_buses), PlantEndpoint(layout, plant_buses)
+        assert sup._torque_packer is not None
+        for k in range(40):                                # past the 4-bit counter's wrap
+            torque = np.linspace(-1.0, 1.0, 8) * (k % 5)
+            sup.write(torque, now=k * 1e-3, tick=k)
+            plant.read(now=k * 1e-3)
+            assert np.allclose(plant.torque.value, torque, atol=1e-3)
+        frames = plant.counters
+        assert frames.out_of_sequence == 0 and frames.bad_crc == 0
+        with pytest.raises(ValueError, match="TORQUE_CMD_5_8: NaN has no raw value"):
+            sup.write(np.array([0.1, 0.2, 0.3, 0.4, np.nan, 0.0, 0.0, 0.0]), now=0.05, tick=50)
+        plant.read(now=0.05)
+        assert np.allclose(plant.torque.value[:4], [0.1, 0.2, 0.3, 0.4], atol=1e-3)      # the frame before it went
+        assert frames.out_of_sequence == 0
+    finally:
+        for b in (*sup_buses.values(), *plant_buses.values()):
+            b.shutdown()

@@ -69,7 +69,8 @@ def rig(cfg: Config, package: str, tag: str, log_dir: Path) -> tuple[Callable[[i
     tick = [0]
 
     def ticks(n: int) -> np.ndarray:
-        spent, perf = np.zeros(len(STEPS)), time.perf_counter
+        s0 = s1 = s2 = s3 = s4 = 0.0                 # plain floats: the timing itself costs little beside the steps
+        perf = time.perf_counter
         for _ in range(n):
             k = tick[0] = tick[0] + 1
             now = k * 1e-3
@@ -84,8 +85,8 @@ def rig(cfg: Config, package: str, tag: str, log_dir: Path) -> tuple[Callable[[i
             c4 = perf()
             log.write_pending()
             c5 = perf()
-            spent += np.diff([c0, c1, c2, c3, c4, c5])
-        return spent
+            s0, s1, s2, s3, s4 = s0 + c1 - c0, s1 + c2 - c1, s2 + c3 - c2, s3 + c4 - c3, s4 + c5 - c4
+        return np.array([s0, s1, s2, s3, s4])
 
     ticks(WARM_TICKS)
     return ticks, sup

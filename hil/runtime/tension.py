@@ -88,7 +88,7 @@ class TensionDistributor:
         self._prev_basis: np.ndarray | None = None
         # osqp (and scipy) only where it solves: the exact paths never call it, and importing it costs a process
         # 0.15 s at its start.
-        self._solver = None if self.exact or self.exact_1d else _osqp_problem(n_cables, self.dim, eps)
+        self._osqp = None if self.exact or self.exact_1d else _osqp_problem(n_cables, self.dim, eps)
 
     def _aligned(self, basis: np.ndarray) -> np.ndarray:
         if self._prev_basis is not None:
@@ -137,7 +137,7 @@ class TensionDistributor:
             if np.all(tau >= tau_min - 1e-4) and np.all(tau <= tau_max + 1e-4):
                 return TensionResult(True, False, "solved", tau, tau_p, basis)
             return TensionResult(False, False, "solved out of bounds", None, tau_p, basis)
-        solver, statuses = self._solver
+        solver, statuses = self._osqp
         solver.update(Ax=basis.ravel(order="F"), l=tau_min - tau_p, u=tau_max - tau_p)
         res = solver.solve(raise_error=False)
         status = statuses(res.info.status_val)
