@@ -59,6 +59,33 @@ def test_the_polar_factor_is_the_nearest_orthogonal_matrix():
         assert np.allclose(kernel.polar_2x2(m), a @ bt, atol=1e-12)
 
 
+def random_rotation(rng) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+def test_the_scalar_small_products_equal_numpy_s():
+    """rotated (R B R^T x), inverse_dynamics_into and _align_2 (raw polar(raw^T prev)) in scalars against the
+    matrix products numpy makes of them, over random rotations, full (not diagonal) body matrices and bases."""
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        rot, body, x = random_rotation(rng), rng.normal(size=(3, 3)), rng.normal(size=3)
+        assert np.allclose(kernel.rotated(rot, body, *x), rot @ body @ rot.T @ x, rtol=0, atol=1e-12)
+        accel, omega, omega_dot = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        inertia = rot @ body @ rot.T
+        expected = np.concatenate((3.0 * accel + [0.0, 0.0, 3.0 * 9.81],
+                                   inertia @ omega_dot + np.cross(omega, inertia @ omega)))
+        w = np.empty(6)
+        kernel.inverse_dynamics_into(3.0, 9.81, body, rot, accel, omega, omega_dot, w)
+        assert np.allclose(w, expected, rtol=0, atol=1e-11)
+        raw, prev = np.linalg.qr(rng.normal(size=(8, 2)))[0], np.linalg.qr(rng.normal(size=(8, 2)))[0]
+        expected = raw @ kernel.polar_2x2(raw.T @ prev)
+        kernel._align_2(raw, prev)
+        assert np.allclose(raw, expected, rtol=0, atol=1e-14)
+        assert np.allclose(raw.T @ raw, np.eye(2), atol=1e-12)
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_the_compiled_held_sample_equals_numpy(seed):
     """held_into against held_sample's numpy form, over ticks with stale and fresh samples mixed, and count_below

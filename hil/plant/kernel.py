@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
+from hil.runtime.control_kernel import rotated
 from hil.runtime.igem_kernel import pulley1
 
 
@@ -123,6 +124,28 @@ def evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q,
 
 
 @njit(cache=True)
+def _rotate(rot, kx, ky, kz, angle):
+    """rot <- S rot re-orthonormalised (r <- 1.5 r - 0.5 r r^T r), S = I + sin(angle) K + (1 - cos(angle)) K K the
+    rotation by `angle` about the unit axis k (K its cross-product matrix): Rodrigues' formula, in place."""
+    s, c = math.sin(angle), 1.0 - math.cos(angle)
+    # K K = k k^T - |k|^2 I, written out as numpy's K @ K gives it (the off-diagonal terms one product each).
+    step = ((1.0 + c * (-kz * kz - ky * ky), -s * kz + c * (ky * kx), s * ky + c * (kz * kx)),
+            (s * kz + c * (kx * ky), 1.0 + c * (-kz * kz - kx * kx), -s * kx + c * (kz * ky)),
+            (-s * ky + c * (kx * kz), s * kx + c * (ky * kz), 1.0 + c * (-ky * ky - kx * kx)))
+    r2 = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            r2[a, b] = step[a][0] * rot[0, b] + step[a][1] * rot[1, b] + step[a][2] * rot[2, b]
+    gram = np.empty((3, 3))                   # r2 r2^T
+    for a in range(3):
+        for b in range(3):
+            gram[a, b] = r2[a, 0] * r2[b, 0] + r2[a, 1] * r2[b, 1] + r2[a, 2] * r2[b, 2]
+    for a in range(3):
+        for b in range(3):
+            rot[a, b] = 1.5 * r2[a, b] - 0.5 * (gram[a, 0] * r2[0, b] + gram[a, 1] * r2[1, b] + gram[a, 2] * r2[2, b])
+
+
+@njit(cache=True)
 def integrate(tension, pull, lever, mass, gravity, extra_fz, ib, ib_inv, eta, eta_back, torque, drum, inertia_w,
               fc, fv, h, p, rot, v, w, q, qd):
     """One semi-implicit Euler step of the platform and the winches, in place."""
@@ -137,29 +160,23 @@ def integrate(tension, pull, lever, mass, gravity, extra_fz, ib, ib_inv, eta, et
         my += lever[j, 2] * gx - lever[j, 0] * gz
         mz += lever[j, 0] * gy - lever[j, 1] * gx
     fz -= mass * gravity + extra_fz
-    inertia = rot @ ib @ rot.T
-    inverse = rot @ ib_inv @ rot.T
-    lw = inertia @ w
-    rhs = np.array([mx - (w[1] * lw[2] - w[2] * lw[1]), my - (w[2] * lw[0] - w[0] * lw[2]),
-                    mz - (w[0] * lw[1] - w[1] * lw[0])])
-    wd = inverse @ rhs
+    # I w and I^-1 rhs with I = R I_b R^T, as R (I_b (R^T x)): 3x3 products in scalars (numba's @ calls BLAS,
+    # about a microsecond a product at this size).
+    lw0, lw1, lw2 = rotated(rot, ib, w[0], w[1], w[2])
+    wd0, wd1, wd2 = rotated(rot, ib_inv, mx - (w[1] * lw2 - w[2] * lw1), my - (w[2] * lw0 - w[0] * lw2),
+                             mz - (w[0] * lw1 - w[1] * lw0))
     v[0] += h * fx / mass
     v[1] += h * fy / mass
     v[2] += h * fz / mass
+    w[0] += h * wd0
+    w[1] += h * wd1
+    w[2] += h * wd2
     for r in range(3):
-        w[r] += h * wd[r]
         p[r] += h * v[r]
     ox, oy, oz = h * w[0], h * w[1], h * w[2]
     angle = math.sqrt(ox * ox + oy * oy + oz * oz)
     if angle > 1e-14:
-        kx, ky, kz = ox / angle, oy / angle, oz / angle
-        k = np.array([[0.0, -kz, ky], [kz, 0.0, -kx], [-ky, kx, 0.0]])
-        step = np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
-        r2 = step @ rot
-        r2 = 1.5 * r2 - 0.5 * (r2 @ r2.T) @ r2
-        for a in range(3):
-            for b in range(3):
-                rot[a, b] = r2[a, b]
+        _rotate(rot, ox / angle, oy / angle, oz / angle, angle)
     for j in range(n):
         load = drum[j] * tension[j]
         drive_in = torque[j] - load / eta - fc[j]

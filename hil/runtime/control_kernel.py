@@ -74,17 +74,29 @@ def angular_rates(angles, rates, accels, omega, omega_dot):
 
 
 @njit(cache=True)
+def rotated(rot, body, x0, x1, x2):
+    """(R B R^T) x for a 3x3 rotation R and 3x3 body matrix B, as R (B (R^T x)), in scalars."""
+    y0 = rot[0, 0] * x0 + rot[1, 0] * x1 + rot[2, 0] * x2
+    y1 = rot[0, 1] * x0 + rot[1, 1] * x1 + rot[2, 1] * x2
+    y2 = rot[0, 2] * x0 + rot[1, 2] * x1 + rot[2, 2] * x2
+    z0 = body[0, 0] * y0 + body[0, 1] * y1 + body[0, 2] * y2
+    z1 = body[1, 0] * y0 + body[1, 1] * y1 + body[1, 2] * y2
+    z2 = body[2, 0] * y0 + body[2, 1] * y1 + body[2, 2] * y2
+    return (rot[0, 0] * z0 + rot[0, 1] * z1 + rot[0, 2] * z2, rot[1, 0] * z0 + rot[1, 1] * z1 + rot[1, 2] * z2,
+            rot[2, 0] * z0 + rot[2, 1] * z1 + rot[2, 2] * z2)
+
+
+@njit(cache=True)
 def inverse_dynamics_into(mass, gravity, inertia_body, rot, accel, omega, omega_dot, w):
     """w_ext of eq. (4) into w (6,): m a + m g e_z; I dw + w x (I w), I = R I_b R^T."""
-    inertia = rot @ inertia_body @ rot.T
     for i in range(3):
         w[i] = mass * accel[i]
     w[2] += mass * gravity
-    iw = inertia @ omega
-    idw = inertia @ omega_dot
-    w[3] = idw[0] + (omega[1] * iw[2] - omega[2] * iw[1])
-    w[4] = idw[1] + (omega[2] * iw[0] - omega[0] * iw[2])
-    w[5] = idw[2] + (omega[0] * iw[1] - omega[1] * iw[0])
+    iw0, iw1, iw2 = rotated(rot, inertia_body, omega[0], omega[1], omega[2])
+    idw0, idw1, idw2 = rotated(rot, inertia_body, omega_dot[0], omega_dot[1], omega_dot[2])
+    w[3] = idw0 + (omega[1] * iw2 - omega[2] * iw1)
+    w[4] = idw1 + (omega[2] * iw0 - omega[0] * iw2)
+    w[5] = idw2 + (omega[0] * iw1 - omega[1] * iw0)
 
 
 @njit(cache=True)
@@ -150,10 +162,27 @@ def joint_tick(length, w, twist, tau_d, q, q_offset, q_offset_rate, scale, const
 
 
 @njit(cache=True)
+def _align_2(raw, prev):
+    """raw (m, 2) <- raw polar(raw^T prev): the orthonormal basis of raw's span nearest to prev (m, 2), in place,
+    the 2x2 products in scalars (numba's @ calls BLAS)."""
+    g = np.zeros((2, 2))
+    for i in range(raw.shape[0]):
+        for a in range(2):
+            for b in range(2):
+                g[a, b] += raw[i, a] * prev[i, b]
+    r = polar_2x2(g)
+    for i in range(raw.shape[0]):
+        x0, x1 = raw[i, 0], raw[i, 1]
+        raw[i, 0], raw[i, 1] = x0 * r[0, 0] + x1 * r[1, 0], x0 * r[0, 1] + x1 * r[1, 1]
+
+
+@njit(cache=True)
 def tension_split(w, w_ext, tau_min, tau_max, prev, has_prev, tau_p, basis):
     """tau_p = -W^+ w_ext and an orthonormal basis of ker W aligned to `prev` (when has_prev), by a Householder
     QR of W^T (m, 6), into tau_p and basis. Returns 1 when tau_p is within [tau_min, tau_max] (the exact
-    optimum: no QP needed), 0 when the QP must run, -1 for a model that is not finite, -2 for a W of lower rank."""
+    optimum: no QP needed), 0 when the QP must run, -1 for a model that is not finite, -2 for a W of lower rank.
+    A null space of another dimension than 2 is not aligned (the caller does it: no LAPACK in the kernel, whose
+    cache load would then import scipy's)."""
     rows, m = w.shape
     for j in range(rows):
         if not math.isfinite(w_ext[j]):
@@ -212,12 +241,8 @@ def tension_split(w, w_ext, tau_min, tau_max, prev, has_prev, tau_p, basis):
         tau_p[i] = -acc
         inside = inside and tau_min[i] <= tau_p[i] <= tau_max[i]
     raw = q[:, rows:].copy()
-    if has_prev:
-        if raw.shape[1] == 2:
-            raw = raw @ polar_2x2(raw.T @ prev)
-        else:
-            u_, _, vt_ = np.linalg.svd(raw.T @ prev)
-            raw = raw @ (u_ @ vt_)
+    if has_prev and raw.shape[1] == 2:
+        _align_2(raw, prev)
     basis[:, :] = raw
     return 1 if inside else 0
 

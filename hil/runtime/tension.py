@@ -112,6 +112,8 @@ class TensionDistributor:
                 return TensionResult(False, False, "non-finite model", None, np.full(w.shape[1], np.nan), None)
             if code == -2:
                 raise np.linalg.LinAlgError("wrench matrix is rank deficient")
+            if self.dim != 2:                   # the kernel aligns a 2-D null space only
+                basis = self._aligned(basis)
             self._prev_basis = basis
             inside = code == 1
         else:
