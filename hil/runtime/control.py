@@ -237,23 +237,25 @@ class Controller:
         elapsed = self.dt if periods == 1 else periods * self.dt
         alpha = self.alpha if periods == 1 else elapsed / (elapsed + self.rc)
         traj_t, rate, rate_dot = self.advance_time(action.time_scale, periods)
-        des = self.trajectory(traj_t, rate, rate_dot, compiled=self.compiled)
-        geo = igem(robot, des.position, des.rot)
-        if self.compiled:
-            w_ext = np.empty(6)
-            kernel.inverse_dynamics_into(robot.mass, robot.gravity, robot.inertia_body, des.rot, des.accel,
-                                         des.omega, des.omega_dot, w_ext)
+        if self.compiled and type(self.trajectory) is QuinticTrajectory:
+            des, geo, w_ext, twist = self._desired_compiled(traj_t, rate, rate_dot)
         else:
-            w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
+            des = self.trajectory(traj_t, rate, rate_dot, compiled=self.compiled)
+            geo = igem(robot, des.position, des.rot)
+            twist = np.concatenate((des.velocity, des.omega))
+            if self.compiled:
+                w_ext = np.empty(6)
+                kernel.inverse_dynamics_into(robot.mass, robot.gravity, robot.inertia_body, des.rot, des.accel,
+                                             des.omega, des.omega_dot, w_ext)
+            else:
+                w_ext = inverse_dynamics(robot, des.rot, des.accel, des.omega, des.omega_dot)
         qp, tau_d, floor, least = self.desired_tension(geo, w_ext, action)
         if self.soft is not None:
             action, tau_d = self._soften(q, geo, action, tau_d, elapsed)
         if self.compiled:
             gains = self._gains if periods == 1 else np.array([elapsed, *self._gains[1:4], alpha, self._gains[5]])
-            return self._joint_compiled(q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t, gains)
-        ref, self._history = joint_reference(
-            robot, geo, np.concatenate((des.velocity, des.omega)), tau_d, self._history, elapsed
-        )
+            return self._joint_compiled(q, action, des, geo, w_ext, twist, qp, tau_d, floor, least, traj_t, gains)
+        ref, self._history = joint_reference(robot, geo, twist, tau_d, self._history, elapsed)
         ref = JointReference(ref.q + action.q_offset, ref.qd + action.q_offset_rate, ref.qdd)
         gamma_c, self.joint = pid_step(
             self.joint, self.gains, robot.winch_inertia, robot.friction_coulomb, robot.friction_viscous,
@@ -264,10 +266,27 @@ class Controller:
         self._last_ref = (ref.q, ref.qd)
         return ControlOutput(des, geo, w_ext, qp, tau_d, ref, gamma_c, torque, saturated, floor, least, traj_t)
 
-    def _joint_compiled(self, q, action, des, geo, w_ext, qp, tau_d, floor, least, traj_t, gains) -> ControlOutput:
+    def _desired_compiled(self, traj_t: float, rate: float, rate_dot: float
+                          ) -> tuple[Desired, Geometry, np.ndarray, np.ndarray]:
+        """The desired motion along the quintic trajectory, its IGEM and w_ext, in one compiled call
+        (control_kernel.desired_into); also the desired twist (6,), velocity then omega."""
+        robot, traj = self.robot, self.trajectory
+        m = len(robot.l_ref)
+        x, twist, accel, w_ext, rot = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty((3, 3))
+        anchors, exits, u = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+        free, length, w = np.empty(m), np.empty(m), np.empty((6, m))
+        kernel.desired_into(traj.poses, traj.starts, float(traj_t), float(rate), float(rate_dot), robot.mass,
+                            robot.gravity, robot.inertia_body, robot.swivel_points, robot.swivel_axes,
+                            robot.pulley_radius, robot.post_length, robot.anchors, x, twist, accel, rot, anchors, exits,
+                            u, free, length, w, w_ext)
+        des = Desired(x[:3], x[3:], rot, twist[:3], twist[3:], accel[:3], accel[3:])
+        return des, Geometry(anchors, exits, u, free, length, w), w_ext, twist
+
+    def _joint_compiled(self, q, action, des, geo, w_ext, twist, qp, tau_d, floor, least, traj_t, gains
+                        ) -> ControlOutput:
         m = len(self.robot.l_ref)
         out, saturated = np.empty((len(kernel.OUT), m)), np.empty(m, np.bool_)
-        kernel.joint_tick(geo.length, geo.w, np.concatenate((des.velocity, des.omega)), tau_d, q, action.q_offset,
+        kernel.joint_tick(geo.length, geo.w, twist, tau_d, q, action.q_offset,
                           action.q_offset_rate, action.gamma_c_scale, self._consts, gains, self._state,
                           self._started, out, saturated)
         self._started = True

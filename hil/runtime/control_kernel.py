@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+from hil.runtime.igem_kernel import igem_into
+
 
 @njit(cache=True)
 def quintic_coordinates(poses, starts, t, x, dx, ddx):
@@ -97,6 +99,25 @@ def inverse_dynamics_into(mass, gravity, inertia_body, rot, accel, omega, omega_
     w[3] = idw0 + (omega[1] * iw2 - omega[2] * iw1)
     w[4] = idw1 + (omega[2] * iw0 - omega[0] * iw2)
     w[5] = idw2 + (omega[0] * iw1 - omega[1] * iw0)
+
+
+@njit(cache=True)
+def desired_into(poses, starts, t, rate, rate_dot, mass, gravity, inertia_body, sw, ax, rad, post, anc_b,
+                 x, twist, accel, rot, anchors, exits, u, free, length, w, w_ext):
+    """A tick's desired motion, its IGEM and w_ext in one call: quintic_coordinates at trajectory time t, time_scaled
+    by rate and rate_dot, rotation_into, angular_rates, igem_into and inverse_dynamics_into, in that order. Into x (6,)
+    the pose coordinates (m, rad), twist (6,) the velocity and omega, accel (6,) the acceleration and omega_dot,
+    rot (3, 3), the Geometry arrays (igem_into's) and w_ext (6,)."""
+    dx, ddx = np.empty(6), np.empty(6)
+    quintic_coordinates(poses, starts, t, x, dx, ddx)
+    if rate != 1.0 or rate_dot != 0.0:
+        time_scaled(dx, ddx, rate, rate_dot)
+    rotation_into(x[3], x[4], x[5], rot)
+    angular_rates(x[3:], dx[3:], ddx[3:], twist[3:], accel[3:])
+    for i in range(3):
+        twist[i], accel[i] = dx[i], ddx[i]
+    igem_into(sw, ax, rad, post, anc_b, x[:3], rot, anchors, exits, u, free, length, w)
+    inverse_dynamics_into(mass, gravity, inertia_body, rot, accel[:3], twist[3:], accel[3:], w_ext)
 
 
 @njit(cache=True)
