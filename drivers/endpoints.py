@@ -17,7 +17,6 @@ turns into a protective stop.
 
 from __future__ import annotations
 
-import math
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -28,6 +27,8 @@ import numpy as np
 from .canlog import CanLog
 from .codec import E2EPacker, FrameError, KindPacker, Layout, MessageCodec
 from .codec_kernel import warm as warm_codecs
+from .sensor_kernel import encoders_kept, tensions_kept
+from .sensor_kernel import warm as warm_sensor_checks
 
 DRIVES_TIMED_OUT = 1         # PLANT_FLAGS bit 0: a drive heard no torque frame within its timeout (and holds at zero)
 DRIVES_HOLDING = 2           # PLANT_FLAGS bit 1: the drives are in their holding state (asked by HOLD_STATE)
@@ -157,31 +158,6 @@ def check_encoder(values: np.ndarray, previous: np.ndarray, since: np.ndarray, c
         return bad, []
     why = [f"jump of {step[j]:.4f} rad in {1e3 * since[j]:.1f} ms" if bad[j] else "" for j in range(len(values))]
     return bad, why
-
-
-def tensions_all_good(values: list[float], previous: list[float], same: list[int], checks: SensorChecks
-                      ) -> list[int] | None:
-    """check_tension's verdict for a whole tick in plain Python (cheaper than numpy on m floats): the updated
-    frozen counts if no value is rejected, None if some is (then check_tension says which and why). `same` is
-    not changed."""
-    lo, hi, frozen = checks.tension_min, checks.tension_max, checks.frozen_ticks
-    out = [s + 1 if v == p else 0 for v, p, s in zip(values, previous, same, strict=True)]
-    for v, n in zip(values, out, strict=True):
-        if not lo <= v <= hi or n >= frozen:
-            return None
-    return out
-
-
-def encoders_all_good(values: list[float], previous: list[float], stamps: list[float], now: float, min_dt: float,
-                      checks: SensorChecks) -> bool:
-    """check_encoder's verdict for a whole tick in plain Python: True if no angle is rejected (the time since each
-    previous one is now - stamp, at least min_dt, as SupervisorEndpoint gives it)."""
-    speed, slack = checks.drum_speed_max, checks.encoder_step_slack
-    for v, p, t in zip(values, previous, stamps, strict=True):
-        since = now - t
-        if abs(v - p) > speed * (since if since > min_dt else min_dt) + slack and math.isfinite(p):
-            return False
-    return True
 
 
 _new_message = can.Message.__new__
@@ -340,7 +316,9 @@ class SupervisorEndpoint(Endpoint):
         self.encoder, self.tension = Latest.empty(m), Latest.empty(m)
         self.checks = checks or SensorChecks()
         self.rejections = Rejections.none(m)
-        self._same = np.zeros(m, int)
+        self._same = np.zeros(m, np.int64)
+        self._min_dt = 1.0 / rate_hz                 # s: the least time an encoder step is taken over
+        warm_sensor_checks()
         self._cables = np.arange(m)
         self._last_tension = np.full(m, np.nan)
         self.sensed_since_status: int | None = None   # reads with sensor frames since the last status frame
@@ -426,22 +404,21 @@ class SupervisorEndpoint(Endpoint):
         new[:] = [False] * len(new)
 
     def _all_good(self, kind: str, values: list[float], now: float) -> bool:
-        """A whole tick of one sensor kind kept at once if no value is rejected (the 1 kHz case); False, with
-        nothing changed, otherwise."""
+        """A whole tick of one sensor kind kept at once if no value is rejected (the 1 kHz case, in one compiled call,
+        hil.drivers.sensor_kernel); False, with nothing changed, otherwise."""
+        c, tick = self.checks, np.array(values)
         if kind == "ENCODER":
-            latest, sensor = self.encoder, "encoder"
-            if not encoders_all_good(values, latest.value.tolist(), latest.stamp.tolist(), now, 1.0 / self.rate_hz,
-                                     self.checks):
+            sensor = "encoder"
+            if not encoders_kept(tick, self.encoder.value, self.encoder.stamp, now, self._min_dt, c.drum_speed_max,
+                                 c.encoder_step_slack):
                 return False
         else:
-            latest, sensor = self.tension, "dynamometer"
-            same = tensions_all_good(values, self._last_tension.tolist(), self._same.tolist(), self.checks)
-            if same is None:
+            sensor = "dynamometer"
+            if not tensions_kept(tick, self._last_tension, self._same, c.tension_min, c.tension_max, c.frozen_ticks,
+                                 self.tension.value, self.tension.stamp, now):
                 return False
-            self._same[:], self._last_tension[:] = same, values
         if self.rejections.in_run:
             self.rejections.mark(sensor, self._cables, np.zeros(len(values), bool), [])
-        latest.value[:], latest.stamp[:] = values, now
         return True
 
     def heartbeat_silence(self) -> int | None:

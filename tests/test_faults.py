@@ -22,9 +22,8 @@ from hil.drivers.endpoints import (
     SensorChecks,
     check_encoder,
     check_tension,
-    encoders_all_good,
-    tensions_all_good,
 )
+from hil.drivers.sensor_kernel import encoders_kept, tensions_kept
 from hil.evaluation.sweep import evaluate
 from hil.plant.faults import FaultInjector
 from hil.run import run
@@ -50,10 +49,17 @@ def test_the_whole_tick_checks_say_what_the_per_cable_checks_say(data):
     same = data.draw(st.lists(st.integers(0, 4), min_size=m, max_size=m))
     counts = np.array(same)
     bad, _ = check_tension(np.array(values), np.array(previous), counts, CHECKS)
-    fast = tensions_all_good(values, previous, same, CHECKS)
-    assert (fast is None) == bool(bad.any())
-    if fast is not None:
-        assert fast == counts.tolist()
+    c = CHECKS
+    last, held, latest, stamps_t = np.array(previous), np.array(same, np.int64), np.full(m, 7.0), np.full(m, 0.5)
+    kept = tensions_kept(np.array(values), last, held, c.tension_min, c.tension_max, c.frozen_ticks, latest, stamps_t,
+                         2.0)
+    assert kept == (not bad.any())
+    if kept:                     # everything moved on, as the per-cable path would have it
+        assert held.tolist() == counts.tolist() and last.tolist() == values and latest.tolist() == values
+        assert (stamps_t == 2.0).all()
+    else:                        # nothing changed
+        assert held.tolist() == same and np.array_equal(last, np.array(previous), equal_nan=True)
+        assert (latest == 7.0).all() and (stamps_t == 0.5).all()
 
     now, min_dt = 1.0, 1e-3
     stamps = data.draw(st.lists(near(st.floats(0.9, 1.0), [-np.inf, 1.0, 1.0 - 1e-3]), min_size=m, max_size=m))
@@ -62,7 +68,13 @@ def test_the_whole_tick_checks_say_what_the_per_cable_checks_say(data):
     angles = [p + d if np.isfinite(p) else d for p, d in zip(prev, step, strict=True)]
     since = np.maximum(now - np.array(stamps), min_dt)
     bad, _ = check_encoder(np.array(angles), np.array(prev), since, CHECKS)
-    assert encoders_all_good(angles, prev, stamps, now, min_dt, CHECKS) == (not bad.any())
+    latest, stamps_e = np.array(prev), np.array(stamps)
+    kept = encoders_kept(np.array(angles), latest, stamps_e, now, min_dt, c.drum_speed_max, c.encoder_step_slack)
+    assert kept == (not bad.any())
+    if kept:
+        assert latest.tolist() == angles and (stamps_e == now).all()
+    else:
+        assert np.array_equal(latest, np.array(prev), equal_nan=True) and stamps_e.tolist() == stamps
 
 
 def test_tension_checks_range_and_frozen():
