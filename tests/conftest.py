@@ -60,6 +60,13 @@ def pytest_addoption(parser):
                   "('slow: 900'; 'unmarked' for the tests with neither marker)", type="linelist", default=[])
 
 
+def pytest_collection_modifyitems(config, items):
+    """The long runs (marker slow) first, each group in collection order: on two workers the suite then ends on short
+    tests, not with one worker idle while the other finishes a minute-long run (tools/test's --dist worksteal
+    shares out the rest)."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 _SPENT: dict[str, list[tuple[float, str]]] = {}
 
 
