@@ -20,4 +20,5 @@ export PATH="$VENV/bin:$PATH"
 # The project's own bytecode, written once: where PYTHONDONTWRITEBYTECODE is set (this build machine), every process
 # would compile the project's modules from source again, 0.6-0.8 s of each `hil run`'s start-up. compileall skips
 # what is up to date, and Python reads .pyc files whatever that variable says.
-"$VENV/bin/python" -m compileall -q -j 0 "$ROOT/hil" "$ROOT/drivers" "$ROOT/safety" "$ROOT/config" >/dev/null
+"$VENV/bin/python" -m compileall -q -j 0 "$ROOT/hil" "$ROOT/drivers" "$ROOT/safety" "$ROOT/config" >/dev/null ||
+  echo "note: the project's bytecode was not all written (compileall failed): processes start slower" >&2
