@@ -68,6 +68,49 @@ def test_a_row_with_nothing_controlled_clears_what_the_slot_held_before():
     assert row["traj_t"][0] == rec.rows(3, 4)["traj_t"][0]       # the trajectory's clock stood still
 
 
+def test_every_column_of_a_row_holds_what_its_tick_gave():
+    """record and record_truth write each of the row's columns (one compiled call each) from the value it stands
+    for, in a slot that is not the first (the slot's offset) and next to rows written before."""
+    from types import SimpleNamespace as NS
+
+    from hil.runtime.pose import angles_of, rotation
+
+    rng = np.random.default_rng(5)
+    v = lambda n=8: rng.normal(size=n)                      # noqa: E731
+    rec = Recorder(16, 8)
+    fill(rec, 0, 3, rng)
+    before = rec.rows(0, 3)
+    meas = NS(q=v(), tau=v(), encoder_age=np.abs(v()), tension_age=np.abs(v()))
+    out = NS(tau_d=v(), reference=NS(q=v()), gamma_c=v(), desired=NS(position=v(3), angles=v(3)), qp=NS(ok=False),
+             traj_time=12.5)
+    tick = NS(control=out, command=v(), pose=NS(position=v(3), angles=v(3), residual_mm=0.7),
+              action=NS(tau_max=v(), gamma_c_scale=v(), q_offset=v()),
+              signals=NS(g=v(), f_eq=0.25, state=NS(code=3), collided=5))
+    rot = rotation(np.array([0.1, -0.2, 0.3]))
+    state = NS(position=v(3), rot=rot)
+    truth = NS(tension=v(), contact_force=4.5, contact_cable=6, contact_point=v(3), contact_dir=v(3))
+    rec.record_truth(3, state, truth)
+    rec.record(3, 0.003, 0.0031, meas, tick, [1e-5, 2e-5, 3e-5, 4e-5], 2e-6, True)
+    expected = {"t": 0.003, "stamp": 0.0031, "late": 1.0, "traj_t": 12.5, "qp_ok": 0.0, "f_eq": 0.25,
+                "safety_state": 3.0, "collided": 5.0, "stage_s": [1e-5, 2e-5, 3e-5, 4e-5], "jitter_s": 2e-6,
+                "meas_age": max(meas.encoder_age.max(), meas.tension_age.max()), "encoder_age": meas.encoder_age.max(),
+                "tension_age": meas.tension_age.max(), "pose_residual_mm": 0.7, "q": meas.q, "tau_m": meas.tau,
+                "tau_d": out.tau_d, "q_d": out.reference.q, "gamma_c": out.gamma_c, "p_des": out.desired.position,
+                "angles_des": out.desired.angles, "torque": tick.command, "p_meas": tick.pose.position,
+                "angles_meas": tick.pose.angles, "tau_max": tick.action.tau_max,
+                "gamma_scale": tick.action.gamma_c_scale, "q_offset": tick.action.q_offset, "g": tick.signals.g,
+                "p_true": state.position, "angles_true": angles_of(rot), "tension_true": truth.tension,
+                "contact_force": 4.5, "contact_cable": 6.0, "contact_point": truth.contact_point,
+                "contact_dir": truth.contact_dir}
+    assert sorted(expected) == sorted(shapes(8))
+    row = rec.rows(3, 4)
+    for key, value in expected.items():
+        np.testing.assert_array_equal(row[key][0], value, err_msg=key)
+    assert rec.count == 4 and rec.late_ticks == 1
+    for key, value in rec.rows(0, 3).items():              # the rows before are untouched
+        np.testing.assert_array_equal(value, before[key], err_msg=key)
+
+
 def test_parts_on_disk_read_back_bit_for_bit_and_by_pandas(tmp_path):
     rng = np.random.default_rng(3)
     rec = Recorder(1000, 8)

@@ -13,9 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hil.evaluation.row_kernel import put_row
+from hil.evaluation.row_kernel import warm as warm_rows
 from hil.runtime.checks_kernel import largest
 from hil.runtime.loop import STAGES
-from hil.runtime.pose import angles_of
+from hil.runtime.pose import angle_values
 from hil.runtime.supervisor import Measurement, TickOutput
 
 
@@ -44,6 +46,30 @@ def shapes(m: int) -> dict[str, tuple[int, ...]]:
         "collided": (), "late": (), "stamp": (), "contact_point": (3,), "contact_dir": (3,),
         "encoder_age": (), "tension_age": (), "p_meas": (3,), "angles_meas": (3,), "pose_residual_mm": (),
     }
+
+
+# What `record` and `record_truth` write, in the order they pass it to row_kernel.put_row: scalar columns (a vector
+# column's elements, in order, where one is named), then vector columns.
+RECORD_SCALARS = ("t", "stamp", "late", "traj_t", "qp_ok", "f_eq", "safety_state", "collided", "stage_s", "jitter_s",
+                  "meas_age", "encoder_age", "tension_age", "pose_residual_mm")
+RECORD_VECTORS = ("q", "tau_m", "tau_d", "q_d", "gamma_c", "p_des", "angles_des", "torque", "p_meas", "angles_meas",
+                  "tau_max", "gamma_scale", "q_offset", "g")
+TRUTH_SCALARS = ("angles_true", "contact_force", "contact_cable")
+TRUTH_VECTORS = ("p_true", "tension_true", "contact_point", "contact_dir")
+
+
+def _elements(keys: Sequence[str], shape_of: dict[str, tuple[int, ...]]) -> list[tuple[str, int]]:
+    """(column, element) for each scalar put_row is given: a scalar column once, a vector column per element."""
+    return [(k, e) for k in keys for e in range(shape_of[k][0] if shape_of[k] else 1)]
+
+
+def _slots(at: dict[str, int], shape_of: dict[str, tuple[int, ...]], scalars: Sequence[str],
+           vectors: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """put_row's base and stride (int64) for these columns of a block whose column k starts at flat[at[k]]."""
+    width = {k: int(np.prod(s, dtype=int)) for k, s in shape_of.items()}
+    base = [at[k] + e for k, e in _elements(scalars, shape_of)] + [at[k] for k in vectors]
+    stride = [width[k] for k, _ in _elements(scalars, shape_of)] + [width[k] for k in vectors]
+    return np.array(base, np.int64), np.array(stride, np.int64)
 
 
 @dataclass
@@ -77,10 +103,20 @@ class Recorder:
             flat[0] = 0.0
             flat[1:] = np.nan
         self._count = flat[:1]
-        self.arrays, pos = {}, 1
+        self._flat = flat
+        self.arrays, pos, at = {}, 1, {}
         for k, s in self.shapes.items():
             self.arrays[k] = flat[pos:pos + sizes[k]].reshape((self.capacity, *s))
+            at[k] = pos
             pos += sizes[k]
+        self._record_at = _slots(at, self.shapes, RECORD_SCALARS, RECORD_VECTORS)
+        self._truth_at = _slots(at, self.shapes, TRUTH_SCALARS, TRUTH_VECTORS)
+        nan = np.full(max(self.m, 3), np.nan)
+        self._nan_m, self._nan_3 = nan[: self.m], nan[:3]
+        if not self.attach_to:                # a writer: put_row compiled for both of its rows now
+            sizes_of = {k: int(np.prod(self.shapes[k], dtype=int)) for k in self.shapes}
+            for scalars, vectors in ((RECORD_SCALARS, RECORD_VECTORS), (TRUTH_SCALARS, TRUTH_VECTORS)):
+                warm_rows(len(_elements(scalars, self.shapes)), tuple(sizes_of[k] for k in vectors))
 
     @property
     def count(self) -> int:
@@ -138,44 +174,40 @@ class Recorder:
         return Rows({k: v[keep] for k, v in rows.items()})
 
     def record_truth(self, k: int, state, truth) -> None:
-        """Row k's ground truth: the emulated plant's state and contact after tick k (never seen by the supervisor)."""
-        a, k = self.arrays, k % self.capacity
-        a["p_true"][k], a["angles_true"][k] = state.position, angles_of(state.rot)
-        a["tension_true"][k], a["contact_force"][k], a["contact_cable"][k] = (
-            truth.tension, truth.contact_force, truth.contact_cable)
-        if truth.contact_point is not None:
-            a["contact_point"][k], a["contact_dir"][k] = truth.contact_point, truth.contact_dir
-        else:
-            a["contact_point"][k] = a["contact_dir"][k] = np.nan
+        """Row k's ground truth: the emulated plant's state and contact after tick k (never seen by the supervisor),
+        in one compiled call (TRUTH_SCALARS, TRUTH_VECTORS)."""
+        a0, a1, a2 = angle_values(state.rot)
+        point, nan3 = truth.contact_point, self._nan_3
+        put_row(self._flat, *self._truth_at, k % self.capacity,
+                (a0, a1, a2, float(truth.contact_force), float(truth.contact_cable)),
+                (state.position, truth.tension, nan3 if point is None else point,
+                 nan3 if point is None else truth.contact_dir))
 
     def record(self, k: int, t: float, stamp: float, meas: Measurement, tick: TickOutput, stages: list[float],
                jitter: float, late: bool) -> None:
-        """Row k from what tick k measured and returned (t: loop time, stamp: the frames' time, s); then count it."""
-        a, k = self.arrays, k % self.capacity
+        """Row k from what tick k measured and returned (t: loop time, stamp: the frames' time, s), in one compiled
+        call (RECORD_SCALARS, RECORD_VECTORS); then count it."""
+        slot = k % self.capacity
         self.late_ticks += late
-        a["t"][k], a["stamp"][k], a["late"][k] = t, stamp, late
-        a["q"][k], a["tau_m"][k] = meas.q, meas.tau
-        out = tick.control
-        if out is not None:
-            a["tau_d"][k], a["q_d"][k], a["gamma_c"][k] = out.tau_d, out.reference.q, out.gamma_c
-            a["p_des"][k], a["angles_des"][k], a["qp_ok"][k] = out.desired.position, out.desired.angles, out.qp.ok
-            a["traj_t"][k] = out.traj_time
-        else:                # nothing computed (a slot of the ring holds an older row: cleared)
-            for key in CONTROL_KEYS:
-                a[key][k] = np.nan
-            a["traj_t"][k] = a["traj_t"][k - 1] if self.count else 0.0     # the trajectory's clock stood still
-        a["torque"][k] = tick.command
-        pose = tick.pose
-        if pose is not None:
-            a["p_meas"][k], a["angles_meas"][k], a["pose_residual_mm"][k] = pose.position, pose.angles, pose.residual_mm
-        else:
-            a["p_meas"][k], a["angles_meas"][k], a["pose_residual_mm"][k] = np.nan, np.nan, np.nan
-        # The action as computed this tick (it acts on the next one).
-        act = tick.action
-        a["tau_max"][k], a["gamma_scale"][k], a["q_offset"][k] = act.tau_max, act.gamma_c_scale, act.q_offset
-        sig = tick.signals
-        a["g"][k], a["f_eq"][k], a["safety_state"][k], a["collided"][k] = sig.g, sig.f_eq, sig.state.code, sig.collided
-        a["stage_s"][k], a["jitter_s"][k] = stages, jitter
+        out, pose, act, sig = tick.control, tick.pose, tick.action, tick.signals
         enc, ten = largest(meas.encoder_age), largest(meas.tension_age)
-        a["meas_age"][k], a["encoder_age"][k], a["tension_age"][k] = max(enc, ten), enc, ten
-        self.count += 1
+        if out is not None:
+            des, ok, traj_t = out.desired, float(out.qp.ok), out.traj_time
+            control = (out.tau_d, out.reference.q, out.gamma_c, des.position, des.angles)
+        else:                # nothing computed (a slot of the ring holds an older row: cleared)
+            nan_m, nan_3 = self._nan_m, self._nan_3
+            ok, control = np.nan, (nan_m, nan_m, nan_m, nan_3, nan_3)
+            traj_t = self.arrays["traj_t"][slot - 1] if self._count[0] else 0.0     # the trajectory's clock stood still
+        if pose is not None:
+            residual, position, angles = pose.residual_mm, pose.position, pose.angles
+        else:
+            residual, position, angles = np.nan, self._nan_3, self._nan_3
+        s0, s1, s2, s3 = stages
+        # The action as computed this tick (it acts on the next one).
+        put_row(self._flat, *self._record_at, slot,
+                (float(t), float(stamp), float(late), float(traj_t), float(ok), float(sig.f_eq), float(sig.state.code),
+                 float(sig.collided), float(s0), float(s1), float(s2), float(s3), float(jitter), float(max(enc, ten)),
+                 float(enc), float(ten), float(residual)),
+                (meas.q, meas.tau, *control, tick.command, position, angles, act.tau_max, act.gamma_c_scale,
+                 act.q_offset, sig.g))
+        self._count[0] += 1

@@ -73,9 +73,14 @@ def rotate_by(r: np.ndarray, omega_dt: np.ndarray) -> np.ndarray:
 
 
 def angles_of(r: np.ndarray) -> np.ndarray:
-    """Inverse of `rotation` (away from pitch = +-90 deg)."""
+    """Inverse of `rotation` (away from pitch = +-90 deg), (3,) rad."""
+    return np.array(angle_values(r))
+
+
+def angle_values(r: np.ndarray) -> tuple[float, float, float]:
+    """angles_of as three floats (roll, pitch, yaw), rad."""
     r0, r1, r2 = r.tolist()           # plain floats: cheaper than five numpy scalar reads, the same numbers
-    return np.array([math.atan2(r2[1], r2[2]), -math.asin(min(max(r2[0], -1.0), 1.0)), math.atan2(r1[0], r0[0])])
+    return math.atan2(r2[1], r2[2]), -math.asin(min(max(r2[0], -1.0), 1.0)), math.atan2(r1[0], r0[0])
 
 
 def quaternions_xyzw(angles: np.ndarray) -> np.ndarray:
