@@ -215,25 +215,22 @@ def test_an_upward_press_lifts_the_contact_point(cfg):
 
 
 def test_the_platform_s_rotation_step_is_rodrigues_formula_reorthonormalised():
-    """kernel._rotate against numpy: S = I + sin(a) K + (1 - cos(a)) K K (scipy's rotation vector as a second
-    opinion), then r <- 1.5 r - 0.5 r r^T r; the result stays a rotation."""
+    """kernel._rotate against pose.rotate_by (the numpy Rodrigues step, re-orthonormalised), and against scipy's
+    rotation vector as a second opinion; the result stays a rotation."""
     from scipy.spatial.transform import Rotation
 
     from hil.plant import kernel
+    from hil.runtime.pose import rotate_by
     rng = np.random.default_rng(3)
     for _ in range(300):
         rot = Rotation.random(random_state=rng).as_matrix()
         k = rng.normal(size=3)
         k /= np.linalg.norm(k)
         angle = float(rng.uniform(1e-9, 0.05))
-        cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-        step = np.eye(3) + np.sin(angle) * cross + (1.0 - np.cos(angle)) * (cross @ cross)
-        assert np.allclose(step, Rotation.from_rotvec(angle * k).as_matrix(), atol=1e-14)
-        r2 = step @ rot
-        expected = 1.5 * r2 - 0.5 * (r2 @ r2.T) @ r2
         got = rot.copy()
         kernel._rotate(got, *k, angle)
-        assert np.allclose(got, expected, rtol=0, atol=1e-15)
+        assert np.allclose(got, rotate_by(rot, angle * k), rtol=0, atol=1e-15)
+        assert np.allclose(got, Rotation.from_rotvec(angle * k).as_matrix() @ rot, rtol=0, atol=1e-14)
         assert np.allclose(got @ got.T, np.eye(3), atol=1e-14) and np.linalg.det(got) > 0
 
 

@@ -63,7 +63,7 @@ def test_a_row_with_nothing_controlled_clears_what_the_slot_held_before():
     tick = SimpleNamespace(control=None, command=np.zeros(8), action=act, signals=sig, pose=None)
     rec.record(4, 0.004, 0.004, meas, tick, [0.0] * 4, 0.0, False)
     row = rec.rows(4, 5)
-    for key in CONTROL_KEYS:
+    for key in (*CONTROL_KEYS, "p_meas", "angles_meas", "pose_residual_mm"):      # no pose either
         assert np.isnan(row[key]).all(), key
     assert row["traj_t"][0] == rec.rows(3, 4)["traj_t"][0]       # the trajectory's clock stood still
 
@@ -109,6 +109,10 @@ def test_every_column_of_a_row_holds_what_its_tick_gave():
     assert rec.count == 4 and rec.late_ticks == 1
     for key, value in rec.rows(0, 3).items():              # the rows before are untouched
         np.testing.assert_array_equal(value, before[key], err_msg=key)
+    rec.record_truth(3, state, NS(tension=v(), contact_force=0.0, contact_cable=0, contact_point=None,
+                                  contact_dir=None))       # the same slot, no hand now: its contact cleared
+    assert np.isnan(rec.arrays["contact_point"][3]).all() and np.isnan(rec.arrays["contact_dir"][3]).all()
+    assert rec.arrays["contact_force"][3] == 0.0 and rec.arrays["contact_cable"][3] == 0.0
 
 
 def test_parts_on_disk_read_back_bit_for_bit_and_by_pandas(tmp_path):

@@ -63,12 +63,13 @@ def _elements(keys: Sequence[str], shape_of: dict[str, tuple[int, ...]]) -> list
     return [(k, e) for k in keys for e in range(shape_of[k][0] if shape_of[k] else 1)]
 
 
-def _slots(at: dict[str, int], shape_of: dict[str, tuple[int, ...]], scalars: Sequence[str],
+def _slots(at: dict[str, int], width: dict[str, int], shape_of: dict[str, tuple[int, ...]], scalars: Sequence[str],
            vectors: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-    """put_row's base and stride (int64) for these columns of a block whose column k starts at flat[at[k]]."""
-    width = {k: int(np.prod(s, dtype=int)) for k, s in shape_of.items()}
-    base = [at[k] + e for k, e in _elements(scalars, shape_of)] + [at[k] for k in vectors]
-    stride = [width[k] for k, _ in _elements(scalars, shape_of)] + [width[k] for k in vectors]
+    """put_row's base and stride (int64) for these columns of a block whose column k starts at flat[at[k]], width[k]
+    floats a row."""
+    elements = _elements(scalars, shape_of)
+    base = [at[k] + e for k, e in elements] + [at[k] for k in vectors]
+    stride = [width[k] for k, _ in elements] + [width[k] for k in vectors]
     return np.array(base, np.int64), np.array(stride, np.int64)
 
 
@@ -86,7 +87,8 @@ class Recorder:
 
     def __post_init__(self) -> None:
         self.shapes = shapes(self.m)
-        sizes = {k: self.capacity * int(np.prod(s, dtype=int)) for k, s in self.shapes.items()}
+        width = {k: int(np.prod(s, dtype=int)) for k, s in self.shapes.items()}     # floats a row
+        sizes = {k: self.capacity * n for k, n in width.items()}
         total = 1 + sum(sizes.values())
         self._shm = None
         if self.shared or self.attach_to:
@@ -109,14 +111,13 @@ class Recorder:
             self.arrays[k] = flat[pos:pos + sizes[k]].reshape((self.capacity, *s))
             at[k] = pos
             pos += sizes[k]
-        self._record_at = _slots(at, self.shapes, RECORD_SCALARS, RECORD_VECTORS)
-        self._truth_at = _slots(at, self.shapes, TRUTH_SCALARS, TRUTH_VECTORS)
+        self._record_at = _slots(at, width, self.shapes, RECORD_SCALARS, RECORD_VECTORS)
+        self._truth_at = _slots(at, width, self.shapes, TRUTH_SCALARS, TRUTH_VECTORS)
         nan = np.full(max(self.m, 3), np.nan)
         self._nan_m, self._nan_3 = nan[: self.m], nan[:3]
         if not self.attach_to:                # a writer: put_row compiled for both of its rows now
-            sizes_of = {k: int(np.prod(self.shapes[k], dtype=int)) for k in self.shapes}
             for scalars, vectors in ((RECORD_SCALARS, RECORD_VECTORS), (TRUTH_SCALARS, TRUTH_VECTORS)):
-                warm_rows(len(_elements(scalars, self.shapes)), tuple(sizes_of[k] for k in vectors))
+                warm_rows(len(_elements(scalars, self.shapes)), tuple(width[k] for k in vectors))
 
     @property
     def count(self) -> int:

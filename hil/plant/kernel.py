@@ -125,8 +125,9 @@ def evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q,
 
 @njit(cache=True)
 def _rotate(rot, kx, ky, kz, angle):
-    """rot <- S rot re-orthonormalised (r <- 1.5 r - 0.5 r r^T r), S = I + sin(angle) K + (1 - cos(angle)) K K the
-    rotation by `angle` about the unit axis k (K its cross-product matrix): Rodrigues' formula, in place."""
+    """hil.runtime.pose.rotate_by(rot, angle * k) in scalars, in place: rot <- S rot re-orthonormalised
+    (r <- 1.5 r - 0.5 r r^T r), S = I + sin(angle) K + (1 - cos(angle)) K K the rotation by `angle` about the unit
+    axis k (K its cross-product matrix)."""
     s, c = math.sin(angle), 1.0 - math.cos(angle)
     # K K = k k^T - |k|^2 I, written out as numpy's K @ K gives it (the off-diagonal terms one product each).
     step = ((1.0 + c * (-kz * kz - ky * ky), -s * kz + c * (ky * kx), s * ky + c * (kz * kx)),
