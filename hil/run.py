@@ -11,12 +11,13 @@ import ctypes.util
 import errno
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
@@ -224,15 +225,23 @@ def _end_with_parent() -> None:
     ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def private_buses(cfg: Config) -> Config:
-    """The config with every unix_datagram channel in a new folder of its own: a run and its plant process
-    share a bus that no other run is on."""
+@contextlib.contextmanager
+def private_buses(cfg: Config) -> Iterator[Config]:
+    """The config with every unix_datagram channel in a new folder of its own, removed (with its sockets) on leaving:
+    a run and its plant process share a bus that no other run is on, and leave nothing behind."""
     if not any(ch.interface == "unix_datagram" for ch in cfg.can.channels):
-        return cfg
-    folder = Path(tempfile.mkdtemp(prefix="cdpr-hil-bus-"))
+        yield cfg
+        return
+    folder = Path(tempfile.mkdtemp(prefix=BUS_FOLDER_PREFIX))
     chans = [ch.model_copy(update={"channel": str(folder / ch.name)}) if ch.interface == "unix_datagram" else ch
              for ch in cfg.can.channels]
-    return cfg.model_copy(update={"can": cfg.can.model_copy(update={"channels": chans})})
+    try:
+        yield cfg.model_copy(update={"can": cfg.can.model_copy(update={"channels": chans})})
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+BUS_FOLDER_PREFIX = "cdpr-hil-bus-"
 
 
 TRUTH_KEYS = ("p_true", "angles_true", "tension_true", "contact_force", "contact_cable", "contact_point",
@@ -408,7 +417,15 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     scenario = for_robot(scenario, cfg.n_cables)
     cfg = with_scenario_safety(cfg, scenario, identifier)
     if plant == "process":
-        cfg = private_buses(cfg)
+        with private_buses(cfg) as own:
+            return _checked_run(own, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, jog,
+                                keep_serving)
+    return _checked_run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, jog, keep_serving)
+
+
+def _checked_run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: float | None, rerun_mode: str,
+                 plant: str, on_start: Callable[[], None], rt: bool, jog: Jog | None, keep_serving: bool) -> RunOutput:
+    """`run` once its config is final: the checks before anything moves, the output folder, then the run."""
     if cfg.drives.profile != "cia402" and any(f.sensor == "drive" for f in scenario.faults):
         raise ConfigError(f"scenario {scenario.name}", "faults", "a fault on sensor drive needs CiA 402 drives "
                                                               f"(drives.profile cia402 in {cfg.source})")

@@ -1,15 +1,20 @@
 """End to end in lock-step against the emulated plant, through the CAN buses."""
 
 import json
+import shutil
+import tempfile
 import time
+from pathlib import Path
 
 import can
 import cantools
 import numpy as np
 import pytest
 
+from hil.config import DATA, load_config
+from hil.drivers.unixdgram import UnixDatagramBus
 from hil.evaluation.summary import TIMING_KEYS
-from hil.run import run
+from hil.run import BUS_FOLDER_PREFIX, private_buses, run
 from hil.scenario import Scenario
 from tests.test_collisions import assert_quiet
 
@@ -99,3 +104,29 @@ def test_a_run_without_rerun_does_not_import_the_rerun_sdk_nor_osqp():
     code = "import sys, hil.run, hil.cli; print(sorted({'rerun', 'osqp'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out
+
+
+
+def test_a_private_bus_folder_goes_with_its_sockets_when_the_run_ends_or_fails(monkeypatch):
+    """`--plant process` puts its unix-datagram buses in a folder of its own (hil.run.private_buses): every channel
+    in it while the run lasts, the folder and the sockets in it gone afterwards, after a failure too."""
+    base = Path(tempfile.mkdtemp(prefix="pb-"))        # short: a socket's path has at most 107 bytes
+    monkeypatch.setattr(tempfile, "tempdir", str(base))
+    try:
+        cfg = load_config(DATA / "two-process.yaml")
+        with private_buses(cfg) as own:
+            (folder,) = base.glob(BUS_FOLDER_PREFIX + "*")
+            assert {Path(ch.channel).parent for ch in own.can.channels} == {folder}
+            bus = UnixDatagramBus(channel=own.can.channels[0].channel)
+            assert any(folder.rglob("*")), "the bus made no socket in the folder"
+            bus.shutdown()
+        assert not list(base.glob(BUS_FOLDER_PREFIX + "*"))
+        with pytest.raises(RuntimeError), private_buses(cfg):
+            raise RuntimeError("the run failed")
+        assert not list(base.glob(BUS_FOLDER_PREFIX + "*"))
+        inline = load_config()
+        with private_buses(inline) as same:              # no unix-datagram channel: the config as it is, no folder
+            assert same is inline and not list(base.glob(BUS_FOLDER_PREFIX + "*"))
+    finally:
+        monkeypatch.undo()
+        shutil.rmtree(base)
