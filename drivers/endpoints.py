@@ -222,6 +222,22 @@ class Endpoint:
         bus, channel = self._tx[codec.frame_id]
         self._put(bus, sent_frame(codec.frame_id, data, now, channel))
 
+    def _send_all(self, codecs: list[MessageCodec], frames: list[bytearray], now: float) -> None:
+        """A tick's frames of `codecs`, packed already (frames[k] for codecs[k]), in order: what `_send_data` does for
+        each, in one call (the tick's hot path)."""
+        tx, c, log = self._tx, self.counters, self.log
+        for codec, data in zip(codecs, frames, strict=True):
+            bus, channel = tx[codec.frame_id]
+            msg = sent_frame(codec.frame_id, data, now, channel)
+            try:
+                bus.send(msg)
+            except can.CanError:
+                c.send_errors += 1
+                continue
+            c.sent += 1
+            if log is not None:
+                log.add(msg)
+
     def _send_raw(self, channel: str, frame_id: int, data: bytes, now: float) -> None:
         """One frame outside the layout (a profile's own, hil.drivers.cia402) on `channel`, counted and logged."""
         self._put(self.buses[channel], sent_frame(frame_id, data, now, channel))
@@ -436,9 +452,9 @@ class SupervisorEndpoint(Endpoint):
             for codec, at in zip(self._torque, self._torque_index, strict=True):
                 self._send(codec, values[at], now)
         else:
-            for codec, data in zip(self._torque, frames, strict=True):
+            for codec in self._torque:
                 counters[codec.frame_id] = (counters.get(codec.frame_id, 0) + 1) % codec.e2e.modulo
-                self._send_data(codec, data, now)
+            self._send_all(self._torque, frames, now)
         if self._status is not None and tick % self._every(self._status) == 0:
             self._send(self._status, np.array([tick, state], float), now)
 
@@ -493,8 +509,7 @@ class PlantEndpoint(Endpoint):
             self._packers = [KindPacker(c) if KindPacker.fits(c) else None for c in (self._encoder, self._tension)]
         for codecs, packer, values in ((self._encoder, self._packers[0], q), (self._tension, self._packers[1], tau)):
             if packer is not None and (frames := packer.pack(values)) is not None:    # None: a NaN in the tick
-                for codec, data in zip(codecs, frames, strict=True):
-                    self._send_data(codec, data, now)
+                self._send_all(codecs, frames, now)
                 continue
             source = values.tolist()                                     # plain floats
             total = sum(source)

@@ -6,12 +6,15 @@ from __future__ import annotations
 import json
 
 import can
+import numpy as np
 import pytest
 
 from hil.config import load_config
+from hil.drivers.canlog import CanLog
+from hil.drivers.endpoints import PlantEndpoint, SupervisorEndpoint
 from hil.drivers.inprocess import InProcessBus
 from hil.evaluation.summary import TIMING_KEYS
-from hil.run import run
+from hil.run import layout_of, run
 from hil.scenario import Collision, Scenario
 
 
@@ -80,6 +83,42 @@ def test_a_party_that_joins_or_leaves_is_heard_from_then_on():
 
 
 @pytest.mark.slow
+def test_a_frame_a_full_queue_refuses_is_a_send_error_not_sent_nor_logged_and_the_drives_take_the_next(tmp_path):
+    """Both endpoints' tick writes (their frames packed in one call, sent in one): a frame a full receive queue refuses
+    is counted as a send error, not as sent, and is not in the CAN log; its E2E counter has moved on all the same, so
+    that the drives take the next torque frames (a counter two ahead is in sequence) with their values."""
+    layout = layout_of(load_config())
+    names = [f"t-send-{i}" for i in range(2)]
+    sup_buses = {f"can{i}": InProcessBus(n) for i, n in enumerate(names)}
+    plant_buses = {f"can{i}": InProcessBus(n, queue_limit=1) for i, n in enumerate(names)}
+    log = CanLog(tmp_path / "can.log", 10**6, 2)
+    sup = SupervisorEndpoint(layout, sup_buses, log)
+    plant = PlantEndpoint(layout, plant_buses)
+    try:
+        sup.write(np.full(8, 1.0), 0.001, tick=1)                  # one torque frame per bus: each queue full
+        assert (sup.counters.sent, sup.counters.send_errors) == (2, 0)
+        sup.write(np.full(8, 2.0), 0.002, tick=2)                  # refused on both buses
+        assert (sup.counters.sent, sup.counters.send_errors) == (2, 2)
+        plant.read(0.002)
+        assert plant.torque.value.tolist() == [1.0] * 8
+        sup.write(np.full(8, 3.0), 0.003, tick=3)
+        plant.read(0.003)
+        assert plant.torque.value.tolist() == [3.0] * 8 and plant.counters.out_of_sequence == 0
+        q, tau = np.linspace(0.1, 0.8, 8), np.full(8, 100.0)
+        for i in range(2):                                          # the supervisor's side: no limit
+            sup_buses[f"can{i}"].queue_limit = 2
+        plant.write(q, tau, 0.004, tick=4)                          # 6 sensor frames, 3 on each bus: one refused each
+        assert (plant.counters.sent, plant.counters.send_errors) == (4, 2)
+        sup.read(0.004)
+        log.close()
+        lines = (tmp_path / "can.log").read_text().splitlines()
+        assert len(lines) == sup.counters.sent + sup.counters.received == 4 + 4
+        assert sum(line.endswith(" T") for line in lines) == 4
+    finally:
+        for bus in (*sup_buses.values(), *plant_buses.values()):
+            bus.shutdown()
+
+
 def test_a_lock_step_run_is_the_same_over_the_virtual_bus(tmp_path):
     """Summary (but for wall time and timing) and CAN log identical, frame for frame."""
     sc = Scenario(name="same", seed=3, duration=4.0,
