@@ -73,3 +73,20 @@ def test_spawn_without_a_display_saves_instead_in_one_line(tmp_path):
     said = "warning: --rerun spawn needs a display (no DISPLAY or WAYLAND_DISPLAY): saving the recording instead"
     assert said in proc.stderr
     assert (tmp_path / "run" / "recording.rrd").stat().st_size > 0
+
+
+def test_the_environment_is_made_from_the_distributions_python_unless_told(tmp_path):
+    """tools/python.sh (what tools/env.sh makes .venv from): $PYTHON when set; else the distribution's interpreter if
+    it is 3.11+ and can make a venv; else python3 on PATH."""
+    def chosen(**env: str) -> str:
+        base = {k: v for k, v in _env().items() if k != "PYTHON"}
+        return subprocess.run([ROOT / "tools" / "python.sh"], env={**base, **env}, check=True, capture_output=True,
+                              text=True).stdout.strip()
+
+    too_old = tmp_path / "python3.10"
+    too_old.write_text("#!/bin/sh\nexit 1\n")            # what a 3.10, or one without venv, answers to the check
+    too_old.chmod(0o755)
+    assert chosen(PYTHON="/opt/mine/python3", CDPR_HIL_SYSTEM_PYTHON=sys.executable) == "/opt/mine/python3"
+    assert chosen(CDPR_HIL_SYSTEM_PYTHON=sys.executable) == sys.executable
+    assert chosen(CDPR_HIL_SYSTEM_PYTHON=str(too_old)) == "python3"
+    assert chosen(CDPR_HIL_SYSTEM_PYTHON=str(tmp_path / "absent")) == "python3"

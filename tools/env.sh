@@ -4,18 +4,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
-# The interpreter the environment is made from: $PYTHON if set; otherwise the distribution's /usr/bin/python3 when it
-# is 3.11 or newer and can make a venv, else python3 on PATH. Debian's and Ubuntu's CPython are built with PGO and LTO
-# and link libpython statically; a default pyenv build (this machine's python3 on PATH) is neither, and the loop's
-# lock-step tick ran 1.2x faster on the former (docs/performance.md). An existing .venv is kept as it is.
-usable() { "$1" -c 'import sys, venv, ensurepip; sys.exit(sys.version_info < (3, 11))' >/dev/null 2>&1; }
-if [ -n "${PYTHON:-}" ]; then
-  PY="$PYTHON"
-elif [ -x /usr/bin/python3 ] && usable /usr/bin/python3; then
-  PY=/usr/bin/python3
-else
-  PY=python3
-fi
+PY="$("$ROOT/tools/python.sh")"                # the interpreter .venv is made from (an existing .venv is kept)
 if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
   "$VENV/bin/python" -m pip install --quiet --upgrade pip
