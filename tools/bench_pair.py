@@ -1,12 +1,15 @@
-"""Lock-step speed of this checkout against another commit's, run at the same time, each pinned to one core.
+"""Lock-step speed of this checkout against another commit's (or another interpreter's), run at the same time, each
+pinned to one core.
 
-    .venv/bin/python tools/bench_pair.py --against REV [--pairs 8] [--duration 15]
+    .venv/bin/python tools/bench_pair.py --against REV [--python OTHER] [--pairs 8] [--duration 15]
+    .venv/bin/python tools/bench_pair.py --python OTHER     # this checkout under another interpreter
 
-On a host whose speed moves 20-40 % within minutes, two runs one after the other compare nothing. Here REV's tree
-(git archive) and this checkout run the 60 s trajectory's first `duration` seconds (seed 1, Rerun off, in-process
-bus) at once, one per core, the cores swapped from pair to pair (a core's own speed cancels out). A first pair
-compiles REV's kernels and is not counted. Prints each pair's speeds (x real time) and tick p50, then the median,
-min and max of this / REV.
+On a host whose speed moves 20-40 % within minutes, two runs one after the other compare nothing. Here the other
+side (REV's tree by git archive, or this checkout; run by OTHER, an interpreter with the project's dependencies such as
+another venv's python, or by this one) and this checkout under this interpreter run the 60 s trajectory's first
+`duration` seconds (seed 1, Rerun off, in-process bus) at once, one per core, the cores swapped from pair to pair (a
+core's own speed cancels out). A first pair compiles the kernels and is not counted. Prints each pair's speeds
+(x real time) and tick p50, then the median, min and max of this / the other.
 """
 
 from __future__ import annotations
@@ -68,11 +71,11 @@ def child(tree: Path, duration: float) -> None:
     print(json.dumps({"speed": s["realtime_factor"], "tick_p50_us": s["timing"]["tick_p50_us"]}))
 
 
-def pair(trees: tuple[Path, Path], cpus: tuple[int, int], duration: float) -> list[dict]:
-    """Both trees' runs at once, trees[i] pinned to cpus[i]; their JSON lines."""
-    procs = [subprocess.Popen([sys.executable, __file__, "--child", str(tree), "--duration", str(duration)],
+def pair(sides: tuple[tuple[str, Path], tuple[str, Path]], cpus: tuple[int, int], duration: float) -> list[dict]:
+    """Both sides' runs at once, each (interpreter, tree), sides[i] pinned to cpus[i]; their JSON lines."""
+    procs = [subprocess.Popen([python, __file__, "--child", str(tree), "--duration", str(duration)],
                               stdout=subprocess.PIPE, text=True, preexec_fn=lambda c=cpu: os.sched_setaffinity(0, {c}))
-             for tree, cpu in zip(trees, cpus, strict=True)]
+             for (python, tree), cpu in zip(sides, cpus, strict=True)]
     outs = [p.communicate()[0] for p in procs]
     if any(p.returncode for p in procs):
         raise SystemExit(f"a run failed: exit codes {[p.returncode for p in procs]}")
@@ -82,6 +85,7 @@ def pair(trees: tuple[Path, Path], cpus: tuple[int, int], duration: float) -> li
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--against", metavar="REV", help="the commit to run beside this checkout")
+    ap.add_argument("--python", metavar="OTHER", help="the interpreter of the other side (default: this one)")
     ap.add_argument("--pairs", type=int, default=8)
     ap.add_argument("--duration", type=float, default=15.0)
     ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
@@ -89,23 +93,25 @@ def main() -> None:
     if args.child is not None:
         child(args.child, args.duration)
         return
-    if args.against is None:
-        ap.error("--against REV is needed")
+    if args.against is None and args.python is None:
+        ap.error("--against REV, --python OTHER or both are needed")
     cores = sorted(os.sched_getaffinity(0))[:2]
     if len(cores) < 2:
         raise SystemExit("two cores are needed: the runs go one per core")
+    other = " ".join(x for x in (args.against, args.python and Path(args.python).parent.parent.name) if x)
     with tempfile.TemporaryDirectory() as d:
-        trees = (tree_at(args.against, Path(d)), ROOT)
-        pair(trees, (cores[0], cores[1]), 2.0)                # REV's kernels compiled (numba's cache), not counted
+        sides = ((args.python or sys.executable, tree_at(args.against, Path(d)) if args.against else ROOT),
+                 (sys.executable, ROOT))
+        pair(sides, (cores[0], cores[1]), 2.0)                # the kernels compiled (numba's cache), not counted
         ratios = []
         for i in range(args.pairs):
             cpus = (cores[i % 2], cores[1 - i % 2])
-            old, new = pair(trees, cpus, args.duration)
+            old, new = pair(sides, cpus, args.duration)
             ratios.append(new["speed"] / old["speed"])
-            print(f"  {args.against} (cpu {cpus[0]}): {old['speed']:.2f}x, tick p50 {old['tick_p50_us']:.1f} us   "
+            print(f"  {other} (cpu {cpus[0]}): {old['speed']:.2f}x, tick p50 {old['tick_p50_us']:.1f} us   "
                   f"this (cpu {cpus[1]}): {new['speed']:.2f}x, tick p50 {new['tick_p50_us']:.1f} us   "
-                  f"this / {args.against}: {ratios[-1]:.3f}", flush=True)
-    print(f"this / {args.against}, {args.pairs} pairs of {args.duration:g} s: median {statistics.median(ratios):.3f}, "
+                  f"this / {other}: {ratios[-1]:.3f}", flush=True)
+    print(f"this / {other}, {args.pairs} pairs of {args.duration:g} s: median {statistics.median(ratios):.3f}, "
           f"min {min(ratios):.3f}, max {max(ratios):.3f}")
 
 
