@@ -90,6 +90,11 @@ def test_severe_collision_strategy_1_against_strategy_2(cfg, tmp_path):
     assert rows["2"]["redetected_in_recovery"] == 0 and rows["2"]["peak_contact_recovering_n"] == 0.0
 
 
+# The run's end for the identifications: the third press is detected at 70.49 s and managed at once (all three
+# identifiers); the scenario's last 11 of 86 s (its recovery) check nothing here, 3 x 11 s of simulation.
+FIG5_CHECKED_S = 75.0
+
+
 @pytest.mark.slow
 def test_fig5_largest_against_composite(cfg, tmp_path):
     """The paper's Fig. 5 / Table I: pushes on cable 8, then 4, then 7. The paper's two identifiers as printed (no
@@ -97,6 +102,7 @@ def test_fig5_largest_against_composite(cfg, tmp_path):
     all three. The default (largest dtau, the first of two twins to rise deciding between them) gets all three,
     each managed alone."""
     sc = next(s for s in load_scenarios(cfg.resolve("scenarios/paper.yaml"), 8) if s.name == "fig5-sequence-8-4-7")
+    sc = sc.model_copy(update={"duration": FIG5_CHECKED_S})
     as_printed = load_config(overrides={"safety": {"twin_lead": 0.0}})
     got, managed = {}, {}
     for name, c, ident in (("largest", as_printed, "largest"), ("composite", as_printed, "composite"),
