@@ -29,7 +29,7 @@ from hil.config import NAMED_FILES, Config
 from hil.drivers.bus import open_buses
 from hil.drivers.busload import bus_loads, check_loads
 from hil.drivers.canlog import CanLog
-from hil.drivers.codec import load_layout
+from hil.drivers.codec import Layout, load_layout
 from hil.drivers.endpoints import Endpoint, PlantEndpoint, SupervisorEndpoint
 from hil.entry import reset_before_the_loop
 from hil.errors import ConfigError, RunError
@@ -416,16 +416,26 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
     until SIGINT or SIGTERM."""
     scenario = for_robot(scenario, cfg.n_cables)
     cfg = with_scenario_safety(cfg, scenario, identifier)
-    if plant == "process":
-        with private_buses(cfg) as own:
-            return _checked_run(own, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, jog,
-                                keep_serving)
-    return _checked_run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, jog, keep_serving)
+    duration = scenario.duration if duration is None else duration
+    # A run and its plant process on buses of their own, removed afterwards (the config as it is otherwise).
+    with private_buses(cfg) if plant == "process" else contextlib.nullcontext(cfg) as cfg:
+        layout, warnings = _checked(cfg, scenario, plant)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunError(f"--out: {out_dir}: cannot be made ({exc.strerror})") from None
+        reserve = reserve_space(out_dir / SUMMARY_RESERVE, SUMMARY_RESERVE_BYTES)
+        try:
+            with _Signals() as sigs:          # installed until the last file is closed
+                return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout, warnings,
+                            sigs, jog, keep_serving)
+        finally:
+            reserve.unlink(missing_ok=True)
 
 
-def _checked_run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: float | None, rerun_mode: str,
-                 plant: str, on_start: Callable[[], None], rt: bool, jog: Jog | None, keep_serving: bool) -> RunOutput:
-    """`run` once its config is final: the checks before anything moves, the output folder, then the run."""
+def _checked(cfg: Config, scenario: Scenario, plant: str) -> tuple[Layout, list[str]]:
+    """The checks before anything is written or moves (ConfigError, one line, for what a run cannot do); the frame
+    layout and the bus-load warnings (printed)."""
     if cfg.drives.profile != "cia402" and any(f.sensor == "drive" for f in scenario.faults):
         raise ConfigError(f"scenario {scenario.name}", "faults", "a fault on sensor drive needs CiA 402 drives "
                                                               f"(drives.profile cia402 in {cfg.source})")
@@ -438,24 +448,13 @@ def _checked_run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, dur
     warnings = check_loads(bus_loads(layout, cfg.can.channels, cfg.control.rate_hz))
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
-    duration = scenario.duration if duration is None else duration
     bad = first_infeasible(build_robot(cfg), trajectory_of(cfg, scenario))
-    if bad is not None:               # before anything is written or moves
+    if bad is not None:
         where = scenario.trajectory_file or (f"scenario {scenario.name}" if scenario.trajectory else cfg.source)
         raise ConfigError(where, "trajectory", f"no tension distribution within [{cfg.tension.min:g}, "
                                                f"{cfg.tension.max:g}] N holds the platform at t = {bad:.2f} s "
                                                "(hil check-trajectory tells more)")
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RunError(f"--out: {out_dir}: cannot be made ({exc.strerror})") from None
-    reserve = reserve_space(out_dir / SUMMARY_RESERVE, SUMMARY_RESERVE_BYTES)
-    try:
-        with _Signals() as sigs:          # installed until the last file is closed
-            return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout, warnings,
-                        sigs, jog, keep_serving)
-    finally:
-        reserve.unlink(missing_ok=True)
+    return layout, warnings
 
 
 def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: float, rerun_mode: str, plant: str,
