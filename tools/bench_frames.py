@@ -18,17 +18,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from collections.abc import Callable
-from io import BytesIO
 from pathlib import Path
 from types import ModuleType
 
 import numpy as np
+from git_tree import unpack  # tools/ is this script's folder, first on sys.path
 
 from hil.config import Config, load_config
 
@@ -42,9 +40,7 @@ OPENED: list = []          # every bus a rig opened, shut down at the end
 def drivers_at(rev: str, into: Path) -> str:
     """REV's drivers/ unpacked under `into` as a package named drivers_<rev>; its name (`into` put on sys.path)."""
     name = "drivers_" + "".join(c if c.isalnum() else "_" for c in rev)
-    tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "drivers"], check=True, capture_output=True).stdout
-    with tarfile.open(fileobj=BytesIO(tar)) as t:
-        t.extractall(into, filter="data")
+    unpack(rev, into, "drivers")
     (into / "drivers").rename(into / name)
     sys.path.insert(0, str(into))
     return name

@@ -21,24 +21,18 @@ import os
 import statistics
 import subprocess
 import sys
-import tarfile
 import tempfile
 from importlib.machinery import PathFinder
-from io import BytesIO
 from pathlib import Path
 from typing import ClassVar
+
+from git_tree import unpack  # tools/ is this script's folder, first on sys.path
 
 ROOT = Path(__file__).resolve().parent.parent
 # The project's packages as the checkout lays them out (pyproject's package-dir).
 PACKAGES = {"hil": "hil", "hil.data": "config", "hil.drivers": "drivers", "hil.safety": "safety"}
 
 
-def tree_at(rev: str, into: Path) -> Path:
-    """REV's whole tree unpacked into `into`."""
-    tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True, capture_output=True).stdout
-    with tarfile.open(fileobj=BytesIO(tar)) as t:
-        t.extractall(into, filter="data")
-    return into
 
 
 class TreeFinder:
@@ -100,7 +94,7 @@ def main() -> None:
         raise SystemExit("two cores are needed: the runs go one per core")
     other = " ".join(x for x in (args.against, args.python and Path(args.python).parent.parent.name) if x)
     with tempfile.TemporaryDirectory() as d:
-        sides = ((args.python or sys.executable, tree_at(args.against, Path(d)) if args.against else ROOT),
+        sides = ((args.python or sys.executable, unpack(args.against, Path(d)) if args.against else ROOT),
                  (sys.executable, ROOT))
         pair(sides, (cores[0], cores[1]), 2.0)                # the kernels compiled (numba's cache), not counted
         ratios = []
