@@ -8,9 +8,8 @@ trajectory against the wall clock; prints missed deadlines and wake-up jitter.
 --telemetry: the lock-step run twice more, with the Rerun recording off and on
 (`save`: the background flusher streaming to an .rrd), tick p50 / p99 side by side.
 --speed: the lock-step speed (simulated / wall time) over the in-process bus and python-can's `virtual` bus, each
-with Rerun off and with `save`, interleaved, in one run; the ratios in-process / virtual and off / save; before and
-after, the host's state (`host_probe`), for figures of different hours to be read side by side.
-Every figure comes from the run's summary.json, but the probe's.
+with Rerun off and with `save`, interleaved, in one run; the ratios in-process / virtual and off / save.
+Every figure comes from the run's summary.json.
 """
 
 from __future__ import annotations
@@ -18,10 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
-import timeit
 from pathlib import Path
-
-import numpy as np
 
 from hil.config import load_config
 from hil.run import run
@@ -95,33 +91,8 @@ def on_bus(cfg, interface: str):
     return cfg.model_copy(update={"can": cfg.can.model_copy(update={"channels": channels})})
 
 
-class _Pair:
-    __slots__ = ("a", "b")
-
-    def __init__(self, a: float, b: float):
-        self.a, self.b = a, b
-
-
-def _probe_work(n: int = 2000) -> float:
-    """What a tick is made of, in small: objects made, Python calls, numpy calls on 8-element arrays."""
-    x, acc = np.zeros(8), 0.0
-    for i in range(n):
-        pair = _Pair(float(i), 1.0)
-        x[0:4] = pair.a
-        acc += abs(pair.b) + float(x[2])
-    return acc
-
-
-def host_probe() -> float:
-    """The host's state now: ms for `_probe_work` (median of 7; lower is faster; it moves with the interpreter too, so
-    only figures on one interpreter compare)."""
-    times = timeit.repeat(_probe_work, number=1, repeat=7)
-    return 1e3 * sorted(times)[3]
-
-
 def speed(cfg, duration: float) -> None:
     """Lock-step speed, in-process bus against python-can's virtual bus, Rerun off and save, interleaved."""
-    print(f"  host probe before: {host_probe():.2f} ms (tools/bench_loop.py host_probe; lower is faster)", flush=True)
     factors: dict[tuple[str, str], float] = {}
     for bus in ("inprocess", "virtual"):
         for mode in ("off", "save"):
@@ -136,7 +107,6 @@ def speed(cfg, duration: float) -> None:
         print(f"  in-process / virtual, rerun {mode}: {factors['inprocess', mode] / factors['virtual', mode]:.2f}")
     for bus in ("inprocess", "virtual"):
         print(f"  {bus}: rerun off / save: {factors[bus, 'off'] / factors[bus, 'save']:.2f}")
-    print(f"  host probe after: {host_probe():.2f} ms")
 
 
 if __name__ == "__main__":
