@@ -223,20 +223,11 @@ class Endpoint:
         self._put(bus, sent_frame(codec.frame_id, data, now, channel))
 
     def _send_all(self, codecs: list[MessageCodec], frames: list[bytearray], now: float) -> None:
-        """A tick's frames of `codecs`, packed already (frames[k] for codecs[k]), in order: what `_send_data` does for
-        each, in one call (the tick's hot path)."""
-        tx, c, log = self._tx, self.counters, self.log
+        """A tick's frames of `codecs`, packed already (frames[k] for codecs[k]), in order, each as `_send_data`."""
+        tx = self._tx
         for codec, data in zip(codecs, frames, strict=True):
             bus, channel = tx[codec.frame_id]
-            msg = sent_frame(codec.frame_id, data, now, channel)
-            try:
-                bus.send(msg)
-            except can.CanError:
-                c.send_errors += 1
-                continue
-            c.sent += 1
-            if log is not None:
-                log.add(msg)
+            self._put(bus, sent_frame(codec.frame_id, data, now, channel))
 
     def _send_raw(self, channel: str, frame_id: int, data: bytes, now: float) -> None:
         """One frame outside the layout (a profile's own, hil.drivers.cia402) on `channel`, counted and logged."""

@@ -225,6 +225,9 @@ def _end_with_parent() -> None:
     ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
+BUS_FOLDER_PREFIX = "cdpr-hil-bus-"     # a run's private unix-datagram buses: tempfile's folder of this prefix
+
+
 @contextlib.contextmanager
 def private_buses(cfg: Config) -> Iterator[Config]:
     """The config with every unix_datagram channel in a new folder of its own, removed (with its sockets) on leaving:
@@ -239,9 +242,6 @@ def private_buses(cfg: Config) -> Iterator[Config]:
         yield cfg.model_copy(update={"can": cfg.can.model_copy(update={"channels": chans})})
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-
-
-BUS_FOLDER_PREFIX = "cdpr-hil-bus-"
 
 
 TRUTH_KEYS = ("p_true", "angles_true", "tension_true", "contact_force", "contact_cable", "contact_point",

@@ -204,11 +204,11 @@ class Recorder:
         else:
             residual, position, angles = np.nan, self._nan_3, self._nan_3
         s0, s1, s2, s3 = stages
-        # The action as computed this tick (it acts on the next one).
         put_row(self._flat, *self._record_at, slot,
                 (float(t), float(stamp), float(late), float(traj_t), float(ok), float(sig.f_eq), float(sig.state.code),
                  float(sig.collided), float(s0), float(s1), float(s2), float(s3), float(jitter), float(max(enc, ten)),
                  float(enc), float(ten), float(residual)),
-                (meas.q, meas.tau, *control, tick.command, position, angles, act.tau_max, act.gamma_c_scale,
-                 act.q_offset, sig.g))
+                (meas.q, meas.tau, *control, tick.command, position, angles,
+                 act.tau_max, act.gamma_c_scale, act.q_offset,            # the action computed now (for the next tick)
+                 sig.g))
         self._count[0] += 1
