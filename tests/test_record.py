@@ -73,7 +73,7 @@ def test_every_column_of_a_row_holds_what_its_tick_gave():
     for, in a slot that is not the first (the slot's offset) and next to rows written before."""
     from types import SimpleNamespace as NS
 
-    from hil.runtime.pose import angles_of, rotation
+    from hil.runtime.pose import rotation
 
     rng = np.random.default_rng(5)
     v = lambda n=8: rng.normal(size=n)                      # noqa: E731
@@ -86,7 +86,8 @@ def test_every_column_of_a_row_holds_what_its_tick_gave():
     tick = NS(control=out, command=v(), pose=NS(position=v(3), angles=v(3), residual_mm=0.7),
               action=NS(tau_max=v(), gamma_c_scale=v(), q_offset=v()),
               signals=NS(g=v(), f_eq=0.25, state=NS(code=3), collided=5))
-    rot = rotation(np.array([0.1, -0.2, 0.3]))
+    angles = np.array([0.1, -0.2, 0.3])             # roll, pitch, yaw: what the truth's angles give back
+    rot = rotation(angles)
     state = NS(position=v(3), rot=rot)
     truth = NS(tension=v(), contact_force=4.5, contact_cable=6, contact_point=v(3), contact_dir=v(3))
     rec.record_truth(3, state, truth)
@@ -99,13 +100,16 @@ def test_every_column_of_a_row_holds_what_its_tick_gave():
                 "angles_des": out.desired.angles, "torque": tick.command, "p_meas": tick.pose.position,
                 "angles_meas": tick.pose.angles, "tau_max": tick.action.tau_max,
                 "gamma_scale": tick.action.gamma_c_scale, "q_offset": tick.action.q_offset, "g": tick.signals.g,
-                "p_true": state.position, "angles_true": angles_of(rot), "tension_true": truth.tension,
+                "p_true": state.position, "angles_true": angles, "tension_true": truth.tension,
                 "contact_force": 4.5, "contact_cable": 6.0, "contact_point": truth.contact_point,
                 "contact_dir": truth.contact_dir}
     assert sorted(expected) == sorted(shapes(8))
     row = rec.rows(3, 4)
     for key, value in expected.items():
-        np.testing.assert_array_equal(row[key][0], value, err_msg=key)
+        if key == "angles_true":             # through a rotation matrix and back: rounding, not exact
+            np.testing.assert_allclose(row[key][0], value, rtol=0, atol=1e-15, err_msg=key)
+        else:
+            np.testing.assert_array_equal(row[key][0], value, err_msg=key)
     assert rec.count == 4 and rec.late_ticks == 1
     for key, value in rec.rows(0, 3).items():              # the rows before are untouched
         np.testing.assert_array_equal(value, before[key], err_msg=key)
