@@ -32,8 +32,11 @@ from .sensor_kernel import warm as warm_sensor_checks
 
 DRIVES_TIMED_OUT = 1         # PLANT_FLAGS bit 0: a drive heard no torque frame within its timeout (and holds at zero)
 DRIVES_HOLDING = 2           # PLANT_FLAGS bit 1: the drives are in their holding state (asked by HOLD_STATE)
-RUNNING_STATE = 0            # SUP_STATE: the supervisor running (hil.runtime.supervisor.Mode.RUNNING's code)
-HOLD_STATE = 3               # SUP_STATE: the supervisor's end-of-run command, drives to their holding state (zero
+# SUP_STATE's codes, the one copy in Python of the DBC's VAL_ table (tests/test_codes.py ties every DBC to it): the
+# supervisor's modes (hil.runtime.supervisor.Mode) and its end-of-run command.
+SUP_STATE_CODES = {"running": 0, "protective_stop": 1, "fault": 2, "hold": 3}
+RUNNING_STATE = SUP_STATE_CODES["running"]
+HOLD_STATE = SUP_STATE_CODES["hold"]   # the supervisor's end-of-run command, drives to their holding state (zero
 #                              torque, brake; torque frames ignored until SUP_STATE says running, 0, again)
 MAX_FRAMES_PER_READ = 256     # a read takes at most this many frames (about 30 ticks' worth); the rest waits
 MAX_COUNTER_STEP = 3          # an E2E frame's counter may run 1..3 ahead of the last one taken (2 frames lost)

@@ -1,8 +1,14 @@
 """The collision state machine: one per supervisor, stepped once a tick; it sequences the pure functions of the package.
 
-    monitoring --detect--> identifying --> managing --end detected--> recovering --done--> monitoring
-                                             |  ^                         |
-                                             escalate (minor -> severe)   detect: the hand again
+Its diagram, safety.state.TRANSITIONS as safety.state.diagram() writes it (a test holds this text to the table):
+
+    monitoring  --detected--> identifying
+    identifying --strategy_started--> managing
+    managing    --joined--> managing
+    managing    --end_detected--> recovering
+    recovering  --loaded_again--> managing
+    recovering  --joined--> managing
+    recovering  --recovered--> monitoring
 
 monitoring: dtau against T_h (eq. 10); on detection the trajectory is held at once (docs/decisions.md, point 6).
 identifying: identify_delay later (point 7), identify on dtau averaged over identify_window, classify (eq. 17),
@@ -32,8 +38,7 @@ applied at tick k + 1 (point 5).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from enum import StrEnum
+from dataclasses import replace
 
 import numpy as np
 
@@ -52,6 +57,28 @@ from .identification import (
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
 from .others import expected_errors, outside_pinv
 from .signals_kernel import signals_into
+from .state import (
+    TRANSITIONS,
+    Collision,
+    Managed,
+    SafetyConfig,
+    SafetyInputs,
+    SafetyState,
+    TickSignals,
+    Transition,
+)
+
+__all__ = [
+    "Collision",
+    "CollisionSupervisor",
+    "Managed",
+    "SafetyConfig",
+    "SafetyInputs",
+    "SafetyState",
+    "TickSignals",
+    "TransitionError",
+    "pair_partner",
+]
 
 PROBED_M = 5e-4     # m: a release wound back to within this is wound back (the probe is over)
 PROBE_SAMPLE_S = 0.05     # s between the probe's kept samples
@@ -60,138 +87,17 @@ JOINED_DURING = ("another cable's management", "another cable's recovery")   # `
 QUIET_EVERY = 250   # ticks between the kept quiet dtau (the model's own error, before a detection)
 
 
-class SafetyState(StrEnum):
-    """The pipeline's state; `code` is its number in records (the order below, fixed)."""
-
-    MONITORING = "monitoring"
-    MANAGING = "managing"
-    RECOVERING = "recovering"
-    IDENTIFYING = "identifying"
-
-    @property
-    def code(self) -> int:
-        return _STATE_CODES[self]
+class TransitionError(RuntimeError):
+    """A state change that is not an edge of safety.state.TRANSITIONS (a bug of the machine, never of its input)."""
 
 
-_STATE_CODES = {state: k for k, state in enumerate(SafetyState)}
-
-
-@dataclass(frozen=True)
-class SafetyConfig:
-    threshold: float
-    severe_force: float
-    end_force: float
-    end_hold: float
-    management_duration: float
-    release_alpha: float
-    release_speed: float
-    release_max: float
-    recovery_duration: float
-    strategy: str
-    identifier: str
-    identify_window: float
-    identify_delay: float
-    pause: bool
-    release_until: str = "pose_floor"    # or "desired" (safety.management.release_floor)
-    both_within: float = 1.0             # manage both twins when the larger dtau is under this times the other
-    twin_lead: float = 0.0               # s: of two twins, the one whose dtau rose this much earlier (0: off)
-    twin_lead_within: float = float("inf")  # ... over the larger dtau only when that is under this times its own
-    escalate: bool = True                # a minor collision whose |f_eq| passes severe_force becomes severe
-    release_ratchet: bool = True         # Strategy 2 releases again while the cable stays loaded (point 9)
-    end_rule: str = "ours"               # "ours" (points 10: shortfall counted, after the ramp) or "paper"
-    end_probe: bool = True               # a released cable wound back slowly before the end is declared
-    probe_speed: float = 0.01            # m/s
-    probe_threshold: float = 2.0         # N of windowed dtau over the desired tension: the hand felt
-    detect_in_recovery: bool = True      # a press on a cable outside a recovering collision detected (point 12)
-    detect_in_management: bool = True    # ... and outside a managed one, once its ramp is over, not while probing
-    others_hold: float = 0.1             # s over T_h beyond what the others should carry (safety.others)
-    managing_excess: float = 7.5         # N: the excess that is a press while managing (T_h while recovering)
-    slack_tension: float = 2.0           # N: a cable under this carries no stiffness (a source, safety.others)
-    end_closure: bool = True             # the end waits while a managed taut cable's length does not close
-    closure_threshold: float = 0.0025    # m of path excess (safety.closure) that is a hand's bend
-    release_after: float | None = None   # s of |f_eq| at or over end_force that releases a Strategy 1 collision
-
-    @classmethod
-    def from_config(cls, s) -> SafetyConfig:
-        return cls(**{k: getattr(s, k) for k in cls.__dataclass_fields__})
-
-
-@dataclass(slots=True)
-class SafetyInputs:
-    """One tick's view: measured and desired tensions, the desired geometry, and the
-    collided cable's unstretched length (from its encoder) for eq. (19)."""
-
-    t: float
-    tau_m: np.ndarray
-    tau_d: np.ndarray
-    u: np.ndarray            # U_d^T (m, 3)
-    w: np.ndarray            # W_d (6, m)
-    lever: np.ndarray        # anchors relative to the platform origin (m, 3)
-    l_u: np.ndarray          # unstretched lengths (m,)
-    stiffness: np.ndarray    # ES (m,)
-    drum_radius: np.ndarray  # (m,)
-    tension_floor: dict[int, float] = field(default_factory=dict)   # {cable: N} lowered bounds the pose lifted
-    least_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} the least the pose allows the
-    #                                                                 lowered cables
-    drum_error: np.ndarray | None = None     # (m,) m: each drum's unstretched length over the controller's (None: 0)
-    length: np.ndarray | None = None         # (m,) m: the cables' straight lengths at the desired pose (None: the
-    #                                          length closure is not judged)
-
-
-@dataclass
-class Managed:
-    """One cable under management (0-based): its bound at the start and Strategy 2's release."""
-
-    cable: int
-    v_col: float
-    t_release: float | None = None
-    release_m: float = 0.0           # the release target l_c (ratchet)
-    offset: float = 0.0              # the drum offset applied (rad, <= 0), following -l_c / r_d
-
-
-@dataclass
-class Collision:
-    """The collision being handled: the managed cables, the identified one first (events say 1..m)."""
-
-    managed: list[Managed]
-    severity: str
-    strategy: str
-    t_strategy: float
-    quiet_since: float | None = None
-    loaded_since: float | None = None    # |f_eq| at or over end_force under Strategy 1 since (release_after)
-    probing_since: float | None = None   # the probe winding the releases back (end_probe), since when
-    # The probed cables' windowed dtau (N, (m,)) every PROBE_SAMPLE_S since the probe began, newest last: a hand is a
-    # rise within PROBE_LOOKBACK_S, not the slow one of a cable the pose needs taking the platform's weight back.
-    probe_past: list[tuple[float, np.ndarray]] = field(default_factory=list)
-    probed: tuple[int, ...] = ()
-    probe_scale: dict[int, float] = field(default_factory=dict)   # {cable: its release over the largest} at the start
-    floor_reported: bool = False
-    end_tension: dict[int, float] = field(default_factory=dict)   # {cable: N} windowed, when the end was declared
-    model_error: np.ndarray = field(default_factory=lambda: np.zeros(6))   # W dtau before the detection (N, N m)
-    length_before: np.ndarray | None = None   # (m,) m: the length residuals before the detection (safety.closure)
-    cables: tuple[int, ...] = field(init=False)
-
-    @property
-    def cable(self) -> int:
-        return self.managed[0].cable
-
-    def __post_init__(self) -> None:
-        self.cables = tuple(m.cable for m in self.managed)      # fixed for the collision: read every tick
-
-
-@dataclass
-class TickSignals:
-    """What the tick computed, for telemetry: dtau, |g|, |f_eq| (without the collided cable, its
-    shortfall under its desired tension counted back: classification.end_force)."""
-
-    dtau: np.ndarray           # (m,) N
-    g: np.ndarray              # (m,) N
-    f_eq: float = 0.0
-    state: SafetyState = SafetyState.MONITORING
-    collided: int = 0          # the cable being handled, 1..m; 0: none
+_EDGES = {(t.source, t.target, t.trigger): t for t in TRANSITIONS}
 
 
 class CollisionSupervisor:
+    """The pipeline's state machine (the module's docstring); `step` once a tick. Its state changes only through
+    `_enter`, along the edges of safety.state.TRANSITIONS; `taken` counts the edges taken."""
+
     def __init__(self, cfg: SafetyConfig, tau_min: np.ndarray, tau_max: np.ndarray, rate_hz: float):
         self.cfg = cfg
         self.dt = 1.0 / rate_hz
@@ -199,7 +105,10 @@ class CollisionSupervisor:
         # The last identify_window of dtau, oldest row first (rows shift by one each tick), and how many are real.
         self.window = np.zeros((max(1, round(cfg.identify_window * rate_hz)), len(tau_min)))
         self.window_rows = 0
-        self.state = SafetyState.MONITORING
+        self._state = SafetyState.MONITORING
+        self.taken: dict[Transition, int] = {}
+        self._handlers = {SafetyState.MONITORING: self._on_monitoring, SafetyState.IDENTIFYING: self._on_identifying,
+                          SafetyState.MANAGING: self._on_managing, SafetyState.RECOVERING: self._on_recovering}
         self.t_detected = 0.0
         self.collision: Collision | None = None
         self.recovery_start: tuple[float, CableAction] | None = None
@@ -222,6 +131,19 @@ class CollisionSupervisor:
         self.rate_hz = rate_hz
         n_rise = round((RISE_WINDOW_S + RISE_BASE_S) * rate_hz) + 1 if cfg.twin_lead > 0 else 0
         self._rise, self._rise_rows = np.zeros((n_rise, len(tau_min))), 0
+
+    @property
+    def state(self) -> SafetyState:
+        return self._state
+
+    def _enter(self, target: SafetyState, trigger: str) -> None:
+        """The one place the state changes: along the edge (state, target, trigger) of TRANSITIONS, or
+        TransitionError."""
+        edge = _EDGES.get((self._state, target, trigger))
+        if edge is None:
+            raise TransitionError(f"no transition {self._state} --{trigger}--> {target} in safety.state.TRANSITIONS")
+        self.taken[edge] = self.taken.get(edge, 0) + 1
+        self._state = target
 
     # -- events -----------------------------------------------------------------------
 
@@ -247,33 +169,48 @@ class CollisionSupervisor:
         if len(self._rise):
             self._rise[self._rise_rows % len(self._rise)] = dtau
             self._rise_rows += 1
-        if self.state == SafetyState.MONITORING:
-            if over:
-                self._detected(inp, dtau, mean)
-            else:
-                self._keep_quiet(inp, mean)
-        elif self.state == SafetyState.IDENTIFYING and inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
-            self._start(inp, mean)
-        elif self.state == SafetyState.MANAGING:
-            pressed = self._pressed_elsewhere(inp, mean, self._watching_in_management(inp.t))
-            if pressed:
-                self._join(inp, mean, pressed, JOINED_DURING[0])
-            else:
-                self._manage(inp, mean)
-        elif self.state == SafetyState.RECOVERING:
-            # windowed, as end_tension: one tick of noise on a cable taking the weight back is not a hand
-            again = [i for i in c.cables
-                     if mean[i] + inp.tau_d[i] - max(inp.tau_d[i], c.end_tension[i]) > self.cfg.threshold]
-            pressed = self._pressed_elsewhere(inp, mean, self.cfg.detect_in_recovery and not again)
-            if again:
-                self._resume(inp, mean, again[0])
-            elif pressed:
-                self._join(inp, mean, pressed, JOINED_DURING[1])
-            else:
-                self._recover(inp)
+        self._handlers[self._state](inp, dtau, mean, over)
         sig.state = self.state
         sig.collided = 0 if self.collision is None else self.collision.cable + 1
         return self.action
+
+    # -- one handler per state --------------------------------------------------------
+
+    def _on_monitoring(self, inp: SafetyInputs, dtau: np.ndarray, mean: np.ndarray, over: bool) -> None:
+        """Eq. (10) on this tick's dtau: a detection, or the quiet signals kept."""
+        if over:
+            self._detected(inp, dtau, mean)
+        else:
+            self._keep_quiet(inp, mean)
+
+    def _on_identifying(self, inp: SafetyInputs, dtau: np.ndarray, mean: np.ndarray, over: bool) -> None:
+        """identify_delay after the detection: identify, classify, start the strategy."""
+        if inp.t - self.t_detected >= self.cfg.identify_delay - 1e-9:
+            self._start(inp, mean)
+
+    def _on_managing(self, inp: SafetyInputs, dtau: np.ndarray, mean: np.ndarray, over: bool) -> None:
+        """A press elsewhere joins the collision; else the management's tick (escalation, release, the end)."""
+        pressed = self._pressed_elsewhere(inp, mean, self._watching_in_management(inp.t))
+        if pressed:
+            self._join(inp, mean, pressed, JOINED_DURING[0])
+        else:
+            self._manage(inp, mean)
+
+    def _on_recovering(self, inp: SafetyInputs, dtau: np.ndarray, mean: np.ndarray, over: bool) -> None:
+        """A recovering cable loaded again, or a press elsewhere, manages the collision again; else recovery."""
+        c = self.collision
+        # windowed, as end_tension: one tick of noise on a cable taking the weight back is not a hand
+        again = [i for i in c.cables
+                 if mean[i] + inp.tau_d[i] - max(inp.tau_d[i], c.end_tension[i]) > self.cfg.threshold]
+        pressed = self._pressed_elsewhere(inp, mean, self.cfg.detect_in_recovery and not again)
+        if again:
+            self._resume(inp, mean, again[0])
+        elif pressed:
+            self._join(inp, mean, pressed, JOINED_DURING[1])
+        else:
+            self._recover(inp)
+
+    # -- the steps -----------------------------------------------------------------------
 
     def _managed_mask(self, c: Collision | None) -> np.ndarray:
         """(m,) bool: the cables of collision c (none without one), the ones f_eq leaves out."""
@@ -289,7 +226,8 @@ class CollisionSupervisor:
         once on the window's mean (m,) N when that delay is 0)."""
         self._event(inp.t, "detected", int(np.argmax(dtau)), dtau_max=float(np.max(dtau)),
                     during=SafetyState.MONITORING)
-        self.state, self.t_detected = SafetyState.IDENTIFYING, inp.t
+        self._enter(SafetyState.IDENTIFYING, "detected")
+        self.t_detected = inp.t
         self.action = replace(self.action, time_scale=0.0 if self.cfg.pause else 1.0)
         if self.cfg.identify_delay <= 0.0:
             self._start(inp, mean)
@@ -326,7 +264,7 @@ class CollisionSupervisor:
                 self._begin_release(inp, m)
         for m in managed:
             self._event(t, "strategy_started", m.cable, strategy=strategy, v_col=m.v_col)
-        self.state = SafetyState.MANAGING
+        self._enter(SafetyState.MANAGING, "strategy_started")
         self.recovery_start = None
         self._apply(inp, mean)
 
@@ -358,7 +296,7 @@ class CollisionSupervisor:
         self._event(inp.t, "detected", loaded, dtau_max=float(inp.tau_m[loaded] - inp.tau_d[loaded]),
                     during="recovery")
         self._event(inp.t, "identified", c.cable, identifier="recovering cable", margin=0.0)
-        self._manage_again(inp, mean)
+        self._manage_again(inp, mean, "loaded_again")
 
     def _picks(self, inp: SafetyInputs, mean: np.ndarray) -> dict[str, tuple[int, float]]:
         """Every identifier on the same windowed dtau (for the reports): {name: (cable, margin)}."""
@@ -446,7 +384,7 @@ class CollisionSupervisor:
         # the drums' few mm over metres of cable, under 0.1 %, while the trajectory is held)
         drum = inp.drum_error if inp.drum_error is not None else np.zeros_like(mean)
         np.subtract(mean, expected_errors(inp.w, stiffness, mean, sources, c.model_error, drum, self._pinv), out=res)
-        limit = cfg.threshold if self.state == SafetyState.RECOVERING else cfg.managing_excess
+        limit = cfg.threshold if self._state == SafetyState.RECOVERING else cfg.managing_excess
         over = np.nan_to_num(res, nan=-np.inf) > limit
         self._over[:] = np.where(over, self._over + 1, 0)
         return [int(i) for i in np.flatnonzero(self._over >= self._hold_ticks)]
@@ -482,13 +420,14 @@ class CollisionSupervisor:
         self._over[:] = 0
         if sev == "severe" and cfg.strategy == "auto":
             c.strategy, c.severity = "2", "severe"
-        self._manage_again(inp, mean)
+        self._manage_again(inp, mean, "joined")
         if c.strategy == "2":
             for m in joined:
                 self._begin_release(inp, m)
 
-    def _manage_again(self, inp: SafetyInputs, mean: np.ndarray) -> None:
-        """Back to managing the collision's cables from the action as it stands (after a detection in recovery)."""
+    def _manage_again(self, inp: SafetyInputs, mean: np.ndarray, trigger: str) -> None:
+        """Back to managing the collision's cables from the action as it stands (after a join, or a recovering cable
+        loaded again: `trigger`, the edge's)."""
         c = self.collision
         c.quiet_since, c.loaded_since, c.t_strategy = None, None, inp.t
         for m in c.managed:
@@ -498,7 +437,8 @@ class CollisionSupervisor:
                 m.offset = now.q_offset
                 m.release_m = -now.q_offset * float(inp.drum_radius[m.cable])
             self._event(inp.t, "strategy_started", m.cable, strategy=c.strategy, v_col=m.v_col)
-        self.state, self.recovery_start = SafetyState.MANAGING, None
+        self._enter(SafetyState.MANAGING, trigger)
+        self.recovery_start = None
         self._apply(inp, mean)
 
     def _begin_release(self, inp: SafetyInputs, m: Managed) -> None:
@@ -632,7 +572,7 @@ class CollisionSupervisor:
         self._event(t, "end_detected", c.cable, quiet_since=c.quiet_since, probed=c.probing_since is not None)
         c.probing_since = None
         c.end_tension = {i: float(inp.tau_d[i] + mean[i]) for i in c.cables}
-        self.state = SafetyState.RECOVERING
+        self._enter(SafetyState.RECOVERING, "end_detected")
         self.recovery_start = (t, {i: self._effective_action(inp, i) for i in c.cables})
 
     def _managed(self, cable: int) -> Managed:
@@ -646,7 +586,8 @@ class CollisionSupervisor:
                    for i, act in start.items()})
         if elapsed >= self.cfg.recovery_duration:
             self._event(inp.t, "recovered", c.cable)
-            self.state, self.collision, self.recovery_start = SafetyState.MONITORING, None, None
+            self._enter(SafetyState.MONITORING, "recovered")
+            self.collision, self.recovery_start = None, None
             self.action = Action.nominal(self.tau_max)
 
     # -- the action -------------------------------------------------------------------

@@ -9,7 +9,7 @@ from hil.config import DEFAULT_CONFIG, load_config
 from hil.plant.physics import Plant, auto_direction
 from hil.runtime.model import igem
 from hil.scenario import Collision, Scenario
-from tests.test_safety_units import press_response
+from tests.safety_rigs import press_response
 
 CONSERVATIVE = {
     "winch": {"friction_coulomb": 0.0, "friction_viscous": 0.0},

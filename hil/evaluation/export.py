@@ -20,10 +20,10 @@ import pandas as pd
 
 from hil.errors import ConfigError
 from hil.evaluation.chunks import FOLDER, RunRecord
-from hil.safety.machine import SafetyState
+from hil.safety.state import STATE_NAMES
 
 FORMATS = ("csv", "parquet", "mat")
-SAFETY_STATES = {state.code: str(state) for state in SafetyState}
+SAFETY_STATES = STATE_NAMES
 POSES = (("des", "desired"), ("meas", "measured"), ("true", "true"))
 PER_CABLE = (("tau_m", "tension_measured", "N"), ("tau_d", "tension_desired", "N"), ("torque", "torque", "Nm"),
              ("q", "drum_angle", "rad"), ("tension_true", "tension_true", "N"))

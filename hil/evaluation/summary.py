@@ -18,7 +18,8 @@ from hil.evaluation.terms import (
     wrapped_difference,
 )
 from hil.runtime.loop import STAGES, LoopResult
-from hil.safety.machine import JOINED_DURING, SafetyState
+from hil.safety.machine import JOINED_DURING
+from hil.safety.state import STATE_NAMES, SafetyState
 from hil.scenario import Scenario
 
 
@@ -286,7 +287,6 @@ class CollisionRecord:
         self.tracking_max_mm_managing = _managing_error_mm(rec, t_det, until)
 
 
-STATE_NAMES = {state.code: state.value for state in SafetyState}
 WINDOW_KEYS = ("contact_cable", "contact_force", "tension_true", "traj_t", "safety_state", "p_true", "p_des")
 CONTACT_TAIL_S = 2.0      # s: how long past its scheduled end a contact is looked for (the hand leaves on schedule)
 

@@ -28,7 +28,7 @@ from enum import StrEnum
 import numpy as np
 
 from hil.config import Config
-from hil.drivers.endpoints import DRIVES_TIMED_OUT, SensorChecks, SupervisorEndpoint
+from hil.drivers.endpoints import DRIVES_TIMED_OUT, SUP_STATE_CODES, SensorChecks, SupervisorEndpoint
 from hil.runtime import checks_kernel as checks
 from hil.runtime.control import Controller, ControlOutput
 from hil.runtime.forward import PoseEstimate, PoseTracker
@@ -61,10 +61,7 @@ class Mode(StrEnum):
 
     @property
     def code(self) -> int:
-        return _MODE_CODES[self]
-
-
-_MODE_CODES = {Mode.RUNNING: 0, Mode.PROTECTIVE_STOP: 1, Mode.FAULT: 2}
+        return SUP_STATE_CODES[self.value]
 
 
 @dataclass(slots=True)

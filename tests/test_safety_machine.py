@@ -1,256 +1,27 @@
-"""The safety functions on inputs built from the model (U and W at real poses) where the
-right answer is known by construction."""
+"""hil.safety.machine: the collision state machine driven tick by tick on inputs built from the model."""
+
+
+from collections import Counter
 
 import numpy as np
 import pytest
 
-from hil.runtime.model import igem
-from hil.runtime.pose import rotation
-from hil.safety.classification import end_force, equivalent_force, severity
-from hil.safety.detection import detect, tension_error
-from hil.safety.identification import (
-    composite,
-    composite_pick,
-    composite_ranking,
-    g_values,
-    gx,
-    identify,
-    largest,
-    rise_lead,
-    rise_time,
-    twins,
-    wrench,
-    wrench_scores,
+from hil.safety import machine as machine_module
+from hil.safety.classification import equivalent_force
+from hil.safety.machine import CollisionSupervisor, SafetyInputs, TransitionError
+from hil.safety.state import TRANSITIONS, SafetyState, diagram
+from tests.safety_rigs import (
+    RIG_LENGTH,
+    bent,
+    consistent_dtau,
+    drive,
+    locked_drum_rig,
+    machine_config,
+    pose_geometry,
+    press_response,
+    settled,
+    slack_dtau,
 )
-from hil.safety.machine import CollisionSupervisor, SafetyConfig, SafetyInputs, pair_partner
-from hil.safety.management import (
-    CableAction,
-    next_release,
-    recovery_action,
-    release_floor,
-    release_length,
-    s_curve,
-    strategy1_action,
-)
-
-
-def pose_geometry(robot, seed=0):
-    rng = np.random.default_rng(seed)
-    p = np.array([rng.uniform(1.3, 2.3), rng.uniform(1.6, 2.8), rng.uniform(0.8, 1.3)])
-    return igem(robot, p, rotation(np.radians(rng.uniform(-4, 4, 3)))), p
-
-
-def bent(u, rng, angle_deg=20.0):
-    """A unit vector `angle_deg` away from u (the collided cable's new direction)."""
-    perp = np.cross(u, rng.normal(size=3))
-    perp /= np.linalg.norm(perp)
-    a = np.radians(angle_deg)
-    return np.cos(a) * u + np.sin(a) * perp
-
-
-def consistent_dtau(u, c, u_cr, dtau_c):
-    """dtau with U_r dtau = 0 (eq. 13): the others balance the collided cable's change (min norm)."""
-    others = [i for i in range(8) if i != c]
-    sol, *_ = np.linalg.lstsq(u[others].T, -u_cr * dtau_c, rcond=None)
-    dtau = np.zeros(8)
-    dtau[others], dtau[c] = sol, dtau_c
-    return dtau
-
-
-def test_detection_threshold():
-    dtau = tension_error(np.array([10.0, 20, 30, 40, 5, 6, 7, 8]), np.array([9.0, 20, 30, 40, 5, 6, 7, 2.9]))
-    assert detect(dtau, 5.0) and not detect(dtau, 5.2)
-    assert not detect(np.full(8, 5.0), 5.0)          # strictly above (eq. 10)
-
-
-def test_g_against_its_definition(robot):
-    geo, _ = pose_geometry(robot)
-    dtau = np.random.default_rng(1).normal(0, 5, 8)
-    g = g_values(geo.u, dtau)
-    for x in range(8):
-        s = sum(geo.u[i] * dtau[i] for i in range(8) if i != x)
-        assert np.isclose(g[x], np.linalg.norm(s) - abs(dtau[x]))
-
-
-@pytest.mark.parametrize("c", range(8))
-def test_g_vanishes_on_the_collided_cable(robot, c):
-    rng = np.random.default_rng(c)
-    geo, _ = pose_geometry(robot, c)
-    dtau = consistent_dtau(geo.u, c, bent(geo.u[c], rng), 12.0)
-    g = np.abs(g_values(geo.u, dtau))
-    assert g[c] < 1e-9 and np.delete(g, c).min() > 0.05
-    assert gx(geo.u, dtau)[0] == c
-
-
-def test_largest_and_its_margin():
-    dtau = np.array([1.0, 9.0, 2.0, 7.5, 0, 0, 0, 0])
-    assert largest(dtau) == (1, 1.5)
-
-
-def test_composite_ranking_is_the_two_largest_dtau_and_the_two_smallest_g_by_brute_force():
-    rng = np.random.default_rng(5)
-    for _ in range(200):
-        u = rng.normal(size=(8, 3))
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        dtau = rng.normal(scale=4.0, size=8)
-        rank = composite_ranking(u, dtau)
-        g = [abs(np.linalg.norm(sum(u[j] * dtau[j] for j in range(8) if j != x)) - abs(dtau[x])) for x in range(8)]
-        by_dtau = sorted(range(8), key=lambda i: -dtau[i])[:2]
-        by_g = sorted(range(8), key=lambda i: g[i])[:2]
-        assert [c - 1 for c, _ in rank["largest_dtau"]] == by_dtau
-        assert [c - 1 for c, _ in rank["smallest_g"]] == by_g
-        assert [v for _, v in rank["smallest_g"]] == pytest.approx([g[i] for i in by_g], abs=1e-4)
-        pick, _ = composite(u, dtau)
-        assert pick in by_dtau                                  # composite picks among the two largest dtau
-
-
-def test_composite_rules(robot):
-    geo, _ = pose_geometry(robot, 3)
-    u = geo.u
-    rng = np.random.default_rng(3)
-    # One cable in the intersection: a consistent collision where that cable also rises most.
-    dtau = consistent_dtau(u, 5, bent(u[5], rng, 30), 15.0)
-    pick, margin = composite(u, dtau)
-    assert pick == 5 and margin > 0
-
-
-# dtau (N), |g| (N), the pick by the rule as written in safety.identification, its margin.
-COMPOSITE_CASES = [
-    # one cable in both sets: it (0 is 2nd largest dtau and 1st smallest |g|)
-    ([9, 10, 1, 0, 0, 0, 0, 0], [1, 7, 2, 5, 5, 5, 5, 5], 0, 6.0),
-    # the two largest dtau are the two smallest |g|: the smaller |g| of them
-    ([9, 10, 1, 0, 0, 0, 0, 0], [3, 2, 6, 5, 5, 5, 5, 5], 1, 1.0),
-    # no overlap: of the two largest dtau, the smaller |g| (the diagonal-pair case)
-    ([0, 0, 0, 8, 0, 0, 0, 9], [1, 2, 5, 6, 5, 5, 5, 4], 7, 2.0),
-    ([0, 0, 0, 9, 0, 0, 0, 8], [1, 2, 5, 3, 5, 5, 5, 4], 3, 1.0),
-]
-
-
-@pytest.mark.parametrize(("dtau", "g", "pick", "margin"), COMPOSITE_CASES)
-def test_composite_rule_on_written_cases(dtau, g, pick, margin):
-    assert composite_pick(np.array(dtau, float), np.array(g, float)) == (pick, margin)
-
-
-@pytest.mark.parametrize("c", range(8))
-def test_wrench_identifier_on_a_consistent_six_dof_case(robot, c):
-    """All six equilibrium rows hold with cable c's force turned: the wrench criterion is 0 on c."""
-    rng = np.random.default_rng(10 + c)
-    geo, p = pose_geometry(robot, c)
-    lever = geo.anchors - p
-    w = geo.w
-    tau_d = np.full(8, 20.0)
-    tau_mc = 32.0
-    u_cr = bent(geo.u[c], rng, 25)
-    w_cr = np.concatenate((u_cr, np.cross(lever[c], u_cr)))
-    others = [i for i in range(8) if i != c]
-    rhs = -(w_cr * tau_mc - w[:, c] * tau_d[c])
-    sol, *_ = np.linalg.lstsq(w[:, others], rhs, rcond=None)
-    dtau = np.zeros(8)
-    dtau[others], dtau[c] = sol, tau_mc - tau_d[c]
-    scores = wrench_scores(w, lever, dtau, tau_d + dtau, tau_d)
-    assert scores[c] < 1e-12 and np.delete(scores, c).min() > 1e-3
-    assert wrench(w, lever, dtau, tau_d + dtau, tau_d)[0] == c
-    assert identify("wrench", geo.u, w, lever, dtau, tau_d + dtau, tau_d)[0] == c
-    with pytest.raises(ValueError, match="unknown identifier"):
-        identify("nope", geo.u, w, lever, dtau, tau_d, tau_d)
-
-
-def test_equivalent_force_and_severity(robot):
-    geo, _ = pose_geometry(robot)
-    dtau = np.arange(8.0)
-    assert np.allclose(equivalent_force(geo.u, dtau), geo.u.T @ dtau)
-    assert np.allclose(equivalent_force(geo.u, dtau, 3), geo.u.T @ dtau - geo.u[3] * 3.0)
-    assert severity(10.5, 10.0) == "severe" and severity(9.9, 10.0) == "minor"
-
-
-def settled(w, stiffness, c, dtau_c):
-    """dtau (m,) N of a rig whose cable c carries dtau_c more than desired and whose other cables, drums held, settle
-    by their stiffness (N/m): the platform moves by the dx that balances it, W_o K_o W_o^T dx = -w_c dtau_c, and
-    the others change by K_o W_o^T dx (platform statics and Hooke, solved whole)."""
-    others = [i for i in range(w.shape[1]) if i != c]
-    wo, ko = w[:, others], stiffness[others]
-    dx = np.linalg.solve((wo * ko) @ wo.T, -w[:, c] * dtau_c)
-    dtau = np.zeros(w.shape[1])
-    dtau[others], dtau[c] = ko * (wo.T @ dx), dtau_c
-    return dtau
-
-
-RIG_LENGTH = 5.0     # m: the unstretched length the synthetic rigs below give every cable (their stiffness ES / 5 m)
-
-
-def slack_dtau(geo, robot, c, tau_d_c):
-    """Cable c slack (tension 0, dtau_c = -tau_d_c), the platform held by the others (settled): its statics give
-    U_{-c} dtau_{-c} = u_c tau_d_c."""
-    return settled(geo.w, robot.stiffness / RIG_LENGTH, c, -tau_d_c)
-
-
-@pytest.mark.parametrize("c", [0, 3, 7])
-def test_end_force_counts_a_released_cable_s_shortfall_back(robot, c):
-    """A slack collided cable at a pose that needs 8.5 N of it: eq. (17) reads the missing
-    tension as an 8.5 N force on the platform, the end force as none. A loaded (bent) cable:
-    both are eq. (17)."""
-    rng = np.random.default_rng(20 + c)
-    geo, _ = pose_geometry(robot, c)
-    slack = slack_dtau(geo, robot, c, 8.5)
-    assert np.linalg.norm(equivalent_force(geo.u, slack, c)) == pytest.approx(8.5, rel=1e-9)
-    assert np.linalg.norm(end_force(geo.u, slack, c)) < 1e-9
-    loaded = consistent_dtau(geo.u, c, bent(geo.u[c], rng, 15), 12.0)
-    assert np.allclose(end_force(geo.u, loaded, c), equivalent_force(geo.u, loaded, c))
-    assert np.linalg.norm(end_force(geo.u, loaded, c)) > 1.0
-
-
-def test_s_curve():
-    assert s_curve(-1.0, 5.0) == (1.0, 0.0) and s_curve(6.0, 5.0) == (0.0, 0.0)
-    ts = np.linspace(0, 5, 501)
-    s = np.array([s_curve(t, 5.0)[0] for t in ts])
-    ds = np.array([s_curve(t, 5.0)[1] for t in ts])
-    assert np.all(np.diff(s) <= 1e-15) and abs(ds[0]) < 1e-12 and abs(ds[-1]) < 1e-12
-    assert np.allclose(np.gradient(s, ts)[1:-1], ds[1:-1], atol=2e-3)
-
-
-def test_strategy_1_endpoints():
-    a0, a5 = strategy1_action(0.0, 21.0, 1.0, 5.0), strategy1_action(5.0, 21.0, 1.0, 5.0)
-    assert (a0.tau_max, a0.gamma_scale) == (21.0, 1.0)
-    assert (a5.tau_max, a5.gamma_scale) == (1.0, 0.0)
-
-
-def test_release_of_eq_19_and_its_ratchet():
-    assert np.isclose(release_length(1.5, 30.0, 5.0, 20000.0), 1.5 * 30.0 * 5.0 / 20000.0)
-    first = release_length(1.5, 30.0, 5.0, 20000.0)
-    # Not applied yet: the target stands. Applied, still loaded: eq. (19) again on top. Relieved: stands.
-    assert next_release(first, 0.5 * first, 20.0, 6.0, 1.5, 5.0, 20000.0, 0.15) == first
-    assert np.isclose(next_release(first, first, 20.0, 6.0, 1.5, 5.0, 20000.0, 0.15),
-                      first + release_length(1.5, 20.0, 5.0, 20000.0))
-    assert next_release(first, first, 4.0, 6.0, 1.5, 5.0, 20000.0, 0.15) == first
-    assert next_release(0.149, 0.149, 90.0, 6.0, 1.5, 5.0, 20000.0, 0.15) == 0.15
-
-
-def test_recovery_winds_the_release_back_before_the_bounds_return():
-    start = CableAction(1.0, 0.0, -0.5, 0.0)
-    mid = recovery_action(1.5, start, 100.0, 3.0)
-    assert abs(mid.q_offset) < 1e-12 and mid.tau_max == 1.0 and mid.gamma_scale == 0.0
-    end = recovery_action(3.0, start, 100.0, 3.0)
-    assert (end.tau_max, end.gamma_scale, end.q_offset) == (100.0, 1.0, 0.0)
-
-
-def machine_config(**changes):
-    base = dict(threshold=5.0, severe_force=10.0, end_force=5.0, end_hold=1.0, management_duration=5.0,
-                release_alpha=1.5, release_speed=0.05, release_max=0.15, recovery_duration=3.0, strategy="auto",
-                identifier="composite", identify_window=0.02, identify_delay=0.1, pause=True)
-    base.update(changes)
-    return SafetyConfig(**base)
-
-
-def drive(sup, robot, geo, lever, dtau_of_t, ticks):
-    """Step the machine at 1 kHz with tau_d = 20 N and tau_m = tau_d + dtau_of_t(t); the actions."""
-    tau_d = np.full(8, 20.0)
-    actions = []
-    for k in range(ticks):
-        t = k * 1e-3
-        inp = SafetyInputs(t, tau_d + dtau_of_t(t), tau_d, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
-                           robot.drum_radius)
-        actions.append(sup.step(inp))
-    return actions
 
 
 def test_the_state_machine_sequence(robot):
@@ -380,13 +151,6 @@ def test_strategy_2_releases_only_above_the_desired_tension_and_ends_on_a_slack_
     assert ev["recovered"]["t"] == pytest.approx(ev["end_detected"]["t"] + 3.0, abs=2e-3)
 
 
-def test_release_floor_is_the_least_tension_of_the_pose_once_known():
-    assert release_floor({5: 8.5}, 5, 20.0) == 8.5
-    assert release_floor({2: 8.5}, 5, 20.0) == 20.0        # another cable's: not this one's
-    assert release_floor({2: 8.5, 5: 9.0}, 5, 20.0) == 9.0  # two lowered: this one's
-    assert release_floor({}, 5, 20.0) == 20.0               # not reported yet: the desired tension
-
-
 def released_extensions(robot, least, **config):
     """Strategy 2 on cable 6, pressed 15 N over its desired 20 N until 0.5 s, then at 16 N
     until 2 s, then at 12 N until 3 s; `least` the controller's report. Extension times."""
@@ -446,53 +210,6 @@ def test_recovery_raises_a_floored_bound_from_the_floor(robot):
     assert mid == pytest.approx(12.0 + 0.5 * (robot.tau_max[5] - 12.0), rel=1e-2)
 
 
-def press_response(w, es, length):
-    """The tensions' change (N per m) when one cable's path is lengthened with the drums held, column c for cable c:
-    K (I - W^T (W K W^T)^-1 W K), K = diag(ES / l); the platform settles where W dtau = 0 (a quasi-static press)."""
-    k = np.diag(es / length)
-    return k - k @ w.T @ np.linalg.solve(w @ k @ w.T, w @ k)
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_the_twin_is_the_cable_a_press_raises_most_beside_the_pressed_one(robot, seed):
-    """twins(W) from the null space's rows against the stiffness response of a press (independent: K-weighted):
-    the other cable whose tension a press raises most is the twin. On CRAFT that is i +- 4; with the cables
-    renumbered, the twins follow the cables (derived from the geometry, not from the numbering)."""
-    geo, _ = pose_geometry(robot, seed)
-    tw = twins(geo.w)
-    assert list(tw) == [(i + 4) % 8 for i in range(8)]
-    resp = press_response(geo.w, robot.stiffness, geo.length)
-    for c in range(8):
-        raised = np.delete(np.arange(8), c)[np.argmax(np.delete(resp[:, c], c))]
-        assert raised == tw[c] and resp[tw[c], c] > 0.5 * resp[c, c]
-    perm = np.random.default_rng(seed).permutation(8)
-    renumbered = twins(geo.w[:, perm])
-    assert [perm[j] for j in renumbered] == [tw[perm[i]] for i in range(8)]
-
-
-def test_equivalent_and_end_force_without_several_cables(robot):
-    geo, _ = pose_geometry(robot, 3)
-    dtau = np.random.default_rng(3).normal(0, 5, 8)
-    both = equivalent_force(geo.u, dtau, [1, 5])
-    assert np.allclose(both, sum(geo.u[i] * dtau[i] for i in range(8) if i not in (1, 5)))
-    assert np.allclose(equivalent_force(geo.u, dtau, [2]), equivalent_force(geo.u, dtau, 2))
-    short = dtau.copy()
-    short[[1, 5]] = [-4.0, 3.0]
-    assert np.allclose(end_force(geo.u, short, [1, 5]), equivalent_force(geo.u, short, [1, 5]) - 4.0 * geo.u[1])
-
-
-def test_pair_partner_only_for_twins_within_the_ratio(robot):
-    geo, _ = pose_geometry(robot, 2)
-    dtau = np.array([6.0, 0.5, 0.2, 0.1, 5.6, 0.3, 0.0, 0.4])     # 1 and 5, twins, 6.0 / 5.6 = 1.07
-    assert pair_partner(dtau, geo.w, 0, 1.1) == 4 and pair_partner(dtau, geo.w, 4, 1.1) == 0
-    assert pair_partner(dtau, geo.w, 0, 1.05) is None               # over the ratio
-    assert pair_partner(dtau, geo.w, 0, 1.0) is None                # 1: never
-    assert pair_partner(dtau, geo.w, 2, 1.1) is None                # the pick is not one of the two
-    neighbours = np.array([6.0, 5.6, 0.2, 0.1, 0.5, 0.3, 0.0, 0.4])   # 1 and 2: not twins
-    assert pair_partner(neighbours, geo.w, 0, 1.5) is None
-    assert pair_partner(dtau, np.full_like(geo.w, np.nan), 0, 1.1) is None    # no geometry: never both (no raise)
-
-
 def test_a_twin_pair_within_the_ratio_is_managed_both_and_recovered_both(robot):
     """A synthetic press raising cables 2 and 6 nearly alike (the response of a press on 2, the twin's share raised
     to 0.95 of the pressed one's, as a slow press makes it): both are
@@ -520,32 +237,6 @@ def test_a_twin_pair_within_the_ratio_is_managed_both_and_recovered_both(robot):
                                  robot.tau_max, 1000.0)
     drive(single, robot, geo, lever, lambda t: hit if 1.0 <= t < 3.0 else np.zeros(8), 3000)
     assert "managing_both" not in [e["kind"] for e in single.events]
-
-
-def locked_drum_rig(robot, ticks: int, extra=lambda t, sup: 0.0, while_locked: bool = False) -> CollisionSupervisor:
-    """Cable 6 pressed 8 N from 1 s to 3 s; from then on its locked drum holds it at 5 N however low the bound asks
-    (4 N over a bound lowered to tau_min, 1 N), following the desired tension once that is higher, the others
-    settled (with `while_locked`, only while its joint loop is scaled to 0: Strategy 1); noise of 0.6 N; extra(t,
-    sup) N more on top ((m,) or 0). The machine after `ticks` ticks at 1 kHz with tau_d = 20 N."""
-    rng = np.random.default_rng(9)
-    geo, p = pose_geometry(robot, 4)
-    lever = geo.anchors - p
-    hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
-    sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
-    tau_d = np.full(8, 20.0)
-    for k in range(ticks):
-        t = k * 1e-3
-        desired = tau_d.copy()
-        desired[5] = min(20.0, float(sup.action.tau_max[5]))
-        tau_m = desired + rng.normal(0.0, 0.6, 8)
-        if 1.0 <= t < 3.0:
-            tau_m += hit
-        elif t >= 3.0 and (not while_locked or sup.action.gamma_c_scale[5] == 0.0):
-            tau_m += settled(geo.w, robot.stiffness / RIG_LENGTH, 5, max(5.0 - desired[5], 0.0))
-        tau_m += extra(t, sup)
-        sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, RIG_LENGTH), robot.stiffness,
-                              robot.drum_radius))
-    return sup
 
 
 def recovery_run(robot, again: float, lasting: float = np.inf) -> list[dict]:
@@ -696,77 +387,6 @@ def test_a_released_cable_the_pose_needs_takes_the_weight_back_slowly_and_is_no_
 # -- a second person: the others' expected errors (safety.others) ------------------------------------------------
 
 
-def _energy_minimum(w, k, sources, dtau_sources, drum_error, e):
-    """The same rig solved independently: the platform displacement dx minimising the taut cables' elastic energy
-    sum k_i (w_i . dx + drum_error_i)^2 / 2 less the work of the sources' and the model error's wrench, by scipy;
-    the taut cables' tension errors at that dx (Hooke: -k (w_i . dx + drum_error_i))."""
-    from scipy.optimize import minimize
-
-    o = ~sources
-    load = w[:, sources] @ dtau_sources - e
-
-    def energy(dx):
-        stretch = w[:, o].T @ dx + drum_error[o]
-        return 0.5 * float(np.sum(k[o] * stretch**2)) - float(load @ dx)
-
-    dx = minimize(energy, np.zeros(6), method="BFGS", options={"gtol": 1e-10}).x
-    out = np.full(len(k), np.nan)
-    out[o] = -k[o] * (w[:, o].T @ dx + drum_error[o])
-    return out
-
-
-@pytest.mark.parametrize("seed", [0, 3, 6])
-def test_the_others_expected_errors_are_the_rig_s_energy_minimum(robot, seed):
-    """safety.others.expected_errors against the platform's elastic energy minimised by scipy: one managed cable with
-    any tension error, a slack one, drum errors of a millimetre and a model error wrench."""
-    from safety.others import expected_errors
-
-    rng = np.random.default_rng(seed)
-    geo, _ = pose_geometry(robot, seed)
-    k = robot.stiffness / geo.length
-    sources = np.zeros(8, bool)
-    sources[[seed % 8, (seed + 3) % 8]] = True
-    dtau = np.zeros(8)
-    dtau[sources] = rng.uniform(-20, 10, 2)
-    drum = rng.normal(0, 1e-3, 8)
-    e = rng.normal(0, 2, 6)
-    got = expected_errors(geo.w, k, dtau, sources, e, drum)
-    want = _energy_minimum(geo.w, k, sources, dtau[sources], drum, e)
-    assert np.all(np.isnan(got[sources]))
-    np.testing.assert_allclose(got[~sources], want[~sources], atol=1e-3 * np.abs(want[~sources]).max())
-    balance = geo.w[:, ~sources] @ got[~sources] + geo.w[:, sources] @ dtau[sources]
-    np.testing.assert_allclose(balance, e, atol=1e-6 * np.abs(e).max() + 1e-9)     # the platform balanced
-
-
-def test_a_press_on_an_outside_cable_shows_over_the_expected_errors_and_a_release_does_not(robot):
-    """With cable 1 paid out 20 mm, the rig solved whole by the press response: the others carry what expected_errors
-    predicts from cable 1's tension. A 15 mm press on cable 4 on top leaves cable 4 and its twin 8 over it, alike, by
-    more than anyone else.
-    CRAFT's null space is two patterns, one on the odd cables and one on the even: with odd cable 1 taken as it is,
-    what remains of it lies on the even cables, and a press on an odd one (3) is explained by cable 1's tension
-    (under 0.1 N of excess): these sensors cannot tell it then."""
-    from safety.others import expected_errors
-
-    geo, _ = pose_geometry(robot, 2)
-    k = robot.stiffness / geo.length
-    r = press_response(geo.w, robot.stiffness, geo.length)
-    sources = np.zeros(8, bool)
-    sources[0] = True
-
-    def excess(path: np.ndarray) -> np.ndarray:
-        dtau = r @ path
-        return dtau - expected_errors(geo.w, k, dtau, sources, np.zeros(6), np.zeros(8))
-
-    release = np.zeros(8)
-    release[0] = -0.02
-    assert np.nanmax(np.abs(excess(release))) < 1e-6
-    even, odd = release.copy(), release.copy()
-    even[3], odd[2] = 0.015, 0.015
-    top = np.argsort(np.nan_to_num(excess(even), nan=-np.inf))[::-1][:2]
-    assert sorted(top) == [3, 7] and excess(even)[3] > 5.0 and abs(excess(even)[7] / excess(even)[3] - 1) < 0.1
-    assert np.nanmax(np.abs(excess(odd))) < 0.1 and (r @ odd)[2] > 20.0
-
-
 def test_a_press_outside_a_managed_collision_joins_it_once_the_ramp_is_over(robot):
     """Cable 6 pressed 1-3 s and managed; its locked drum holds it up to 4 N over its lowered bound, the others
     settled (a physical rig). At 6.5 s (the ramp over at 6 s, the end not before 7 s) cable 3 is pressed: the
@@ -791,32 +411,6 @@ def test_a_press_outside_a_managed_collision_joins_it_once_the_ramp_is_over(robo
     assert started == {3, 6}
     early = run(2.5)
     assert not [e for e in early if e["kind"] == "detected" and e["during"] == "another cable's management"]
-
-
-@pytest.mark.parametrize("seed", range(3))
-def test_a_bend_is_read_whatever_the_pose_error_and_a_slack_cable_is_left_out(robot, seed):
-    """safety.closure.path_excess on synthetic residuals: a pose error (any twist, W^T dx) and the model's own
-    calibration errors (in e0) read no bend; 6 mm more path on one cable reads 6 mm, to first order exactly; with
-    another cable slack (its residual garbage) the bend is still read from the seven taut ones; a slack cable's own
-    bend is not read (NaN)."""
-    from hil.safety.closure import path_excess
-
-    geo, _ = pose_geometry(robot, seed)
-    rng = np.random.default_rng(seed)
-    calibration = rng.normal(0.0, 2e-3, 8)
-    e0 = geo.w.T @ rng.normal(0.0, 3e-3, 6) + calibration
-    pose_error = geo.w.T @ rng.normal(0.0, 5e-3, 6)
-    taut = np.ones(8, bool)
-    assert abs(path_excess(geo.w, pose_error + calibration, e0, taut, 2)) < 1e-12
-    bend = np.zeros(8)
-    bend[2] = 6e-3
-    e = pose_error + calibration + bend
-    assert path_excess(geo.w, e, e0, taut, 2) == pytest.approx(6e-3, rel=1e-9)
-    assert path_excess(geo.w, e, e0, taut, 6) == pytest.approx(6e-3, rel=0.3)       # the twin reads it nearly alike
-    e[5] += 0.05                                                                      # cable 6 slack: garbage
-    taut[5] = False
-    assert path_excess(geo.w, e, e0, taut, 2) == pytest.approx(6e-3, rel=1e-9)
-    assert np.isnan(path_excess(geo.w, e, e0, taut, 5))
 
 
 def bent_rig(robot, bend_until: float | None, ticks: int = 14000, closure: bool = True) -> list[dict]:
@@ -870,34 +464,6 @@ def test_the_end_waits_while_a_managed_cable_s_length_does_not_close(robot):
     assert end_of(bent_rig(robot, bend_until=None, ticks=7500, closure=False)) == pytest.approx(7.1, abs=0.02)
 
 
-def test_the_rise_time_is_where_a_ramp_passes_a_quarter_of_its_last_value():
-    """A ramp x[199 + i] = i / 100 (i = 1..100), then held at 1: with no smoothing the last sample under a quarter of
-    its end is 223 (0.24); with a trailing mean of 10 samples, indexed by each window's first sample, the last window
-    under it starts at 219 (its mean (j - 199 + 4.5) / 100 < 0.25); a step, the sample before the step."""
-    x = np.concatenate((np.zeros(200), np.linspace(0.0, 1.0, 101)[1:], np.ones(100)))
-    assert rise_time(x, 1) == 223
-    assert rise_time(x, 10) == 219
-    step = np.concatenate((np.zeros(150), np.ones(150)))
-    assert rise_time(step, 1) == 149
-
-
-@pytest.mark.parametrize("shift", [-40, -15, 0, 15, 40])
-def test_the_lead_of_one_rise_over_another_is_their_shift_in_ticks(shift):
-    """Two cables' dtau rising alike, cable 2's `shift` ticks after cable 6's (negative: before), over a noisy base:
-    rise_lead(2, 6) is the shift within 2 ticks, whatever the two rises' sizes (6 rises to 0.7 of 2); None on a
-    history shorter than the window and its base."""
-    rng = np.random.default_rng(3)
-    n, m = 400, 8
-    t = np.arange(n)
-    ramp = np.clip((t - 250) / 100.0, 0.0, 1.0)
-    hist = rng.normal(0.0, 0.05, (n, m))
-    hist[:, 1] += 8.0 * np.clip((t - 250 - shift) / 100.0, 0.0, 1.0) if shift else 8.0 * ramp
-    hist[:, 5] += 5.6 * ramp
-    assert abs(rise_lead(hist, 1, 5, 1000.0) - shift) <= 2
-    assert abs(rise_lead(hist, 5, 1, 1000.0) + shift) <= 2
-    assert rise_lead(hist[-300:], 1, 5, 1000.0) is None
-
-
 def test_of_two_twins_the_one_that_rose_first_is_managed_alone(robot):
     """A synthetic press on cable 2 whose twin (6) follows 30 ms later and rises higher (1.05 times: the twin of a
     slow press): with twin_lead 15 ms the machine manages cable 2 alone and says why (a lead of 22 ms: both still
@@ -936,3 +502,49 @@ def test_of_two_twins_the_one_that_rose_first_is_managed_alone(robot):
         (ident,) = [e for e in events if e["kind"] == "identified"]
         assert (sorted(set(cables)), ident["identifier"]) == (cables_then, by), within
         assert 1.2 < ident["ranking"]["largest_dtau"][0][1] / ident["ranking"]["largest_dtau"][1][1] < 1.5
+
+
+def test_the_docstring_s_diagram_is_the_transition_table():
+    """The diagram a reader sees in the machine's docstring is the table the machine is held to, edge for edge."""
+    doc = [line.strip() for line in machine_module.__doc__.splitlines()]
+    drawn = [" ".join(line.split()) for line in doc if "-->" in line]
+    assert drawn == [" ".join(line.split()) for line in diagram()]
+    assert len(drawn) == len(TRANSITIONS) == len(set(TRANSITIONS))
+
+
+def test_a_state_change_outside_the_table_is_refused(robot):
+    sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
+    with pytest.raises(TransitionError, match="monitoring --end_detected--> recovering"):
+        sup._enter(SafetyState.RECOVERING, "end_detected")
+    assert sup.state == SafetyState.MONITORING and not sup.taken
+
+
+def test_every_transition_of_the_table_is_walked_and_none_outside_it(robot):
+    """Rigs that together take every edge: a collision to its recovery, a press joining a managed and a recovering
+    collision, a recovering cable loaded again. Every edge they take is in the table (`_enter` raises otherwise),
+    and every edge of the table is taken by one of them."""
+    rng = np.random.default_rng(4)
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    first = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
+    second = consistent_dtau(geo.u, 2, bent(geo.u[2], rng, 10), 8.0)
+    in_recovery = CollisionSupervisor(machine_config(detect_in_recovery=True), robot.tau_min, robot.tau_max, 1000.0)
+    drive(in_recovery, robot, geo, lever,
+          lambda t: first if 1.0 <= t < 3.0 else second if 8.0 <= t < 9.5 else np.zeros(8), 18000)
+    press = press_response(geo.w, robot.stiffness, RIG_LENGTH)[:, 2] * 0.01
+    in_management = locked_drum_rig(robot, 12000, lambda t, _s: press if 6.5 <= t < 8.0 else 0.0, while_locked=True)
+    t_end: list[float | None] = [None]
+
+    def hand_after_the_end(t: float, sup: CollisionSupervisor):
+        t_end[0] = t_end[0] or next((e["t"] for e in sup.events if e["kind"] == "end_detected"), None)
+        if t_end[0] is not None and t_end[0] + 0.5 <= t:
+            return settled(geo.w, robot.stiffness / RIG_LENGTH, 5, 6.0)
+        return 0.0
+
+    again = locked_drum_rig(robot, 11000, hand_after_the_end)
+    taken = Counter()
+    for sup in (in_recovery, in_management, again):
+        taken.update(sup.taken)
+    assert set(taken) == set(TRANSITIONS), {str(t) for t in set(TRANSITIONS) - set(taken)}
+    joined_from = {t.source for t in taken if t.trigger == "joined"}
+    assert joined_from == {SafetyState.MANAGING, SafetyState.RECOVERING}
