@@ -251,3 +251,85 @@ def test_the_recording_is_compacted_once_closed_and_reads_back_whole(recorded):
     assert effective <= 2 * bound, text[-600:]
     tab = read_recording(rrd, ["/timing/tick_us"])
     assert tab.num_rows == summary["ticks"]
+
+
+def _gone(pid: int) -> bool:
+    """Whether no process (not even a zombie) has this pid."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return True
+    return state == "X"
+
+
+@pytest.mark.parametrize("moment", ["start-up", "streaming", "closing"])
+def test_a_telemetry_process_killed_at_any_moment_never_blocks_its_run(tmp_path, cfg, moment):
+    """The run's side shares no lock with the telemetry child: SIGKILL while it imports, while it streams, or while
+    it is told to stop, and `close` returns at once with the error said, the child reaped (its pid gone). Before,
+    a child killed inside `Event.wait` left its lock held and the run's `Event.set` waited for ever."""
+    import signal
+    import threading
+    import time
+
+    from hil.evaluation.records import Recorder
+    from hil.telemetry.flusher import TelemetryProcess
+
+    rec = Recorder(2000, cfg.n_cables, shared=True)
+    tel = TelemetryProcess(rec, cfg, "save", tmp_path, "kill", [[]], realtime=False).start()
+    pid = tel.proc.pid
+    try:
+        if moment != "start-up":
+            deadline = time.monotonic() + 60
+            while not tel.alive.value and time.monotonic() < deadline:    # its first batch: it streams
+                time.sleep(0.05)
+            assert tel.alive.value, "the telemetry process never streamed"
+        closing = None
+        if moment == "closing":
+            closing = threading.Thread(target=tel.close, kwargs={"timeout": 60.0})
+            closing.start()
+            time.sleep(0.01)
+        os.kill(pid, signal.SIGKILL)
+        t0 = time.monotonic()
+        if closing is None:
+            tel.close(timeout=60.0)
+        else:
+            closing.join(30.0)
+            assert not closing.is_alive(), "close blocked on a dead child"
+        assert time.monotonic() - t0 < 5.0
+    finally:
+        if tel.proc.is_alive():
+            tel.proc.kill()
+        rec.release()
+    assert _gone(pid)
+    assert tel.as_dict()["error"] in ("the telemetry process exited with -9", None) if moment == "closing" else \
+        tel.as_dict()["error"] == "the telemetry process exited with -9"
+
+
+def test_a_stuck_telemetry_process_is_an_error_and_is_killed_not_waited_for(tmp_path, cfg, monkeypatch):
+    """A child that stops sending batches (SIGSTOP: as one blocked on a viewer or server gone) is an error after
+    STALLED_S, and `close` terminates, then kills and reaps it instead of waiting out its timeout."""
+    import signal
+    import time
+
+    import hil.telemetry.flusher as flusher
+    from hil.evaluation.records import Recorder
+
+    monkeypatch.setattr(flusher, "STALLED_S", 1.0)
+    rec = Recorder(2000, cfg.n_cables, shared=True)
+    tel = flusher.TelemetryProcess(rec, cfg, "save", tmp_path, "stuck", [[]], realtime=False).start()
+    try:
+        deadline = time.monotonic() + 60
+        while not tel.alive.value and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.kill(tel.proc.pid, signal.SIGSTOP)
+        time.sleep(1.6)
+        assert tel.error is not None and "sent no batch for 1 s" in tel.error
+        t0 = time.monotonic()
+        tel.close(timeout=60.0)
+        assert time.monotonic() - t0 < 1.0 + flusher.KILL_GRACE_S + 2.0
+    finally:
+        if tel.proc.is_alive():
+            tel.proc.kill()
+        rec.release()
+    assert _gone(tel.proc.pid)

@@ -3,6 +3,7 @@ feeds (events) and stops it. SIGINT and SIGTERM are ignored there: the run decid
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -107,10 +108,12 @@ SAVE_PERIOD_S = 1.0                   # s, when only the file is written: a chun
 
 
 def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, name: str, server_url: str | None,
-                  realtime: bool, events, stop, batches, parts, compacted, compact_failed,
+                  realtime: bool, events, stop, batches, parts, compacted, compact_failed, alive,
                   avoid_cpu: int | None = None) -> None:
-    """The telemetry process: attach to the run's shared record, stream it until told to stop; with avoid_cpu, on
-    the other CPUs only (its own threads and the Rerun SDK's, begun after, inherit it)."""
+    """The telemetry process: attach to the run's shared record, stream it until told to stop (`stop`, the read end
+    of a pipe: a byte, or the run's end closed); `alive` (a lock-free double) the monotonic time of its last batch;
+    with avoid_cpu, on the other CPUs only (its own threads and the Rerun SDK's, begun after, inherit it). It shares
+    no lock with the run: a run never waits on a lock this process may die holding."""
     import queue
 
     from hil.runtime.model import build_robot
@@ -153,10 +156,12 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
             except queue.Empty:
                 return
 
-    while not stop.wait(tel.period_s) and os.getppid() == parent:
+    alive.value = time.monotonic()
+    while not _told_to_stop(stop, tel.period_s) and os.getppid() == parent:
         drain()
         rotate()
         tel.flush()
+        alive.value = time.monotonic()
     drain()
     rotate()
     tel.flush()
@@ -166,33 +171,54 @@ def _flusher_main(shm_name: str, capacity: int, cfg, mode: str, out_dir: str, na
     if compactor is not None:
         if files.current.exists():
             compactor.start(files.current)
+        alive.value = time.monotonic() + COMPACT_TIMEOUT_S      # busy, not stalled, until the compactions' deadline
         compactor.finish(COMPACT_TIMEOUT_S)
         compacted.value, compact_failed.value = compactor.done, compactor.failed
 
 
+def _told_to_stop(stop, timeout: float) -> bool:
+    """Whether the run said stop (a byte, or its end of the pipe closed) within timeout s."""
+    try:
+        return stop.poll(timeout)
+    except (EOFError, OSError):
+        return True
+
+
+STALLED_S = 10.0      # s without a batch from a live telemetry process: it is stuck (a viewer or server gone), an error
+KILL_GRACE_S = 2.0    # s between SIGTERM and SIGKILL for a telemetry process that does not finish
+
+
 class TelemetryProcess:
     """The run's side of the telemetry process: starts it, hands it the events (a light thread
-    that looks at the event lists every 0.2 s), stops it and waits for its last batch."""
+    that looks at the event lists every 0.2 s), stops it and waits for its last batch.
+
+    Nothing it shares with the child has a lock (a pipe to stop it, lock-free values, a queue only it writes), so
+    a child killed at any moment never blocks the run; a child that stops sending batches for STALLED_S is an
+    error; `close` waits at most its timeout, then terminates and kills, and always reaps the child."""
 
     def __init__(self, rec: Recorder, cfg, mode: str, out_dir: Path, name: str, event_lists: list[list[dict]],
                  realtime: bool, server_url: str | None = None, avoid_cpu: int | None = None):
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
-        self.events, self.stop = ctx.Queue(), ctx.Event()
-        self.batches, self.parts = ctx.Value("i", 0), ctx.Value("i", 1)
-        self.compacted, self.compact_failed = ctx.Value("i", 0), ctx.Value("i", 0)
+        self.events = ctx.Queue()
+        self._stop_read, self._stop = ctx.Pipe(duplex=False)
+        self.batches, self.parts = ctx.RawValue("i", 0), ctx.RawValue("i", 1)
+        self.compacted, self.compact_failed = ctx.RawValue("i", 0), ctx.RawValue("i", 0)
+        self.alive = ctx.RawValue("d", 0.0)
         self.error: str | None = None      # set when the process died before it was told to stop
         self.event_lists, self.sent = event_lists, [0] * len(event_lists)
         self.proc = ctx.Process(target=_flusher_main, name="telemetry", daemon=True,
                                 args=(rec.shared_name, rec.capacity, cfg, mode, str(out_dir), name, server_url,
-                                      realtime, self.events, self.stop, self.batches, self.parts, self.compacted,
-                                      self.compact_failed, avoid_cpu))
+                                      realtime, self.events, self._stop_read, self.batches, self.parts,
+                                      self.compacted, self.compact_failed, self.alive, avoid_cpu))
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._forward_loop, name="telemetry-events", daemon=True)
 
     def start(self) -> TelemetryProcess:
         self.proc.start()
+        self._stop_read.close()            # the child's end
+        self._started = time.monotonic()
         self._thread.start()
         return self
 
@@ -205,20 +231,43 @@ class TelemetryProcess:
     def _forward_loop(self) -> None:
         while not self._done.wait(0.2):
             self._forward()
-            if self.error is None and self.proc.exitcode is not None:
-                self.error = f"the telemetry process exited with {self.proc.exitcode}"
+            self._look()
+
+    def _look(self) -> None:
+        """The child's health into `error` (first failure only): exited, or no batch for STALLED_S."""
+        if self.error is not None:
+            return
+        if self.proc.exitcode is not None:
+            self.error = f"the telemetry process exited with {self.proc.exitcode}"
+        elif self.alive.value and time.monotonic() - self.alive.value > STALLED_S:
+            self.error = f"the telemetry process sent no batch for {STALLED_S:g} s (a viewer or server gone?)"
 
     def close(self, timeout: float = 120.0) -> int:
-        """Last events, then stop and wait for the last batch; the number of batches sent."""
+        """Last events, then stop and wait for the last batch (at most timeout s, less once it stalls); the number
+        of batches sent. The child is reaped whatever happened: terminated, then killed, if it does not finish."""
         self._done.set()
         self._thread.join()
-        self._forward()
-        self.stop.set()
-        self.proc.join(timeout)
-        if self.proc.is_alive():
+        if self.proc.exitcode is None:
+            self._forward()
+        with contextlib.suppress(OSError):           # the child gone: its end of the pipe closed
+            self._stop.send_bytes(b"s")
+        self._stop.close()
+        deadline = time.monotonic() + timeout
+        while self.proc.exitcode is None and time.monotonic() < deadline:
+            self.proc.join(0.2)
+            self._look()
+            if self.error is not None and self.error.startswith("the telemetry process sent no batch"):
+                break
+        if self.proc.exitcode is None:
+            self.error = self.error or f"the telemetry process did not finish within {timeout:g} s"
             self.proc.terminate()
-        elif self.proc.exitcode != 0 and self.error is None:
-            self.error = f"the telemetry process exited with {self.proc.exitcode}"
+            self.proc.join(KILL_GRACE_S)
+            if self.proc.exitcode is None:
+                self.proc.kill()
+                self.proc.join()
+        self._look()
+        self.events.cancel_join_thread()   # what the child never read is dropped, not waited for at exit
+        self.events.close()
         return self.batches.value
 
     def as_dict(self) -> dict:
