@@ -103,6 +103,9 @@ safety:
   others_hold: 0.1            # ours: s over T_h before that is a press (no second hand: up to 4.3 N, docs/safety.md)
   managing_excess: 7.5        # ours: N of excess that is a press while managing (T_h while recovering): with no
                               # second hand it reached 6.1 N just after the ramp on presses-tuning (docs/safety.md)
+  ramp_excess: 10.0           # ours: N, the same during the management's ramp (its own motion: up to 8.9 N of excess
+                              # with no second hand on the tuning sets, docs/safety.md "Every phase watched")
+  probe_excess: 7.5           # ours: N, the same while a probe winds a release back (no second hand: up to 5.4 N)
   slack_tension: 2.0          # ours: N, a cable under this carries no stiffness: taken as it is, like a managed one
   end_closure: true           # ours: the end waits while a managed taut cable's length does not close (a hand
                               # bends it: safety/closure.py, decisions.md point 20)

@@ -212,6 +212,8 @@ class Safety(Strict):
     detect_in_management: bool = True    # ... outside a managed one, once its ramp is over
     others_hold: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.1        # s
     managing_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] = 7.5  # N
+    ramp_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] | None = None   # N; None: not watched
+    probe_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] | None = None  # N; None: not watched
     slack_tension: Annotated[float, Field(ge=0, le=100.0, allow_inf_nan=False)] = 2.0    # N
     end_closure: bool = True             # the end waits while a managed cable's length does not close
     closure_threshold: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 0.0025   # m of path excess

@@ -245,7 +245,7 @@ def private_buses(cfg: Config) -> Iterator[Config]:
 
 
 TRUTH_KEYS = ("p_true", "angles_true", "tension_true", "contact_force", "contact_cable", "contact_point",
-              "contact_dir")
+              "contact_dir", "contact_forces")
 
 
 def merge_truth(record: RunRecord, truth_file: Path, period: float) -> int:
@@ -261,7 +261,8 @@ def merge_truth(record: RunRecord, truth_file: Path, period: float) -> int:
         k = np.rint(rows["t"] / period).astype(int)
         ok = k < len(truth["t"])
         for key in TRUTH_KEYS:
-            rows[key][ok] = truth[key][k[ok]]
+            if key in truth:
+                rows[key][ok] = truth[key][k[ok]]
         merged += int(ok.sum())
         return rows
 

@@ -142,10 +142,12 @@ class Scenario(Strict):
             raise ValueError(f"{late[0]} starts after the run's end (duration {self.duration:g} s)")
         if self.trajectory is not None and self.trajectory_file is not None:
             raise ValueError("give trajectory or trajectory_file, not both")
-        spans = sorted((c.start, c.end) for c in self.collisions)
-        for (_, end), (start, _) in itertools.pairwise(spans):
-            if start < end:
-                raise ValueError("collisions overlap in time: one hand at a time")
+        for cable in {c.cable for c in self.collisions}:
+            spans = sorted((c.start, c.end) for c in self.collisions if c.cable == cable)
+            for (_, end), (start, _) in itertools.pairwise(spans):
+                if start < end:
+                    raise ValueError(f"two hands on cable {cable} at once ({start:g} s, before the one before "
+                                     f"leaves at {end:g} s): one hand a cable at a time")
         return self
 
 

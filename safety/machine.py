@@ -190,7 +190,7 @@ class CollisionSupervisor:
 
     def _on_managing(self, inp: SafetyInputs, dtau: np.ndarray, mean: np.ndarray, over: bool) -> None:
         """A press elsewhere joins the collision; else the management's tick (escalation, release, the end)."""
-        pressed = self._pressed_elsewhere(inp, mean, self._watching_in_management(inp.t))
+        pressed = self._pressed_elsewhere(inp, mean, self._management_limit(inp.t))
         if pressed:
             self._join(inp, mean, pressed, JOINED_DURING[0])
         else:
@@ -202,7 +202,8 @@ class CollisionSupervisor:
         # windowed, as end_tension: one tick of noise on a cable taking the weight back is not a hand
         again = [i for i in c.cables
                  if mean[i] + inp.tau_d[i] - max(inp.tau_d[i], c.end_tension[i]) > self.cfg.threshold]
-        pressed = self._pressed_elsewhere(inp, mean, self.cfg.detect_in_recovery and not again)
+        watching = self.cfg.detect_in_recovery and not again
+        pressed = self._pressed_elsewhere(inp, mean, self.cfg.threshold if watching else None)
         if again:
             self._resume(inp, mean, again[0])
         elif pressed:
@@ -359,18 +360,26 @@ class CollisionSupervisor:
         c.probing_since, c.quiet_since = None, inp.t
         return True
 
-    def _watching_in_management(self, t: float) -> bool:
-        """Whether a press outside the managed cables is looked for now: detect_in_management, the management's
-        ramp over (its release and the bounds' descent move the platform), no probe winding a release back."""
+    def _management_limit(self, t: float) -> float | None:
+        """N: the excess over which a cable outside a managed collision is pressed now, each phase its own (the ramp
+        of the latest cable to join: ramp_excess; a probe winding a release back: probe_excess; after: managing_excess),
+        None where that phase is not watched (and without detect_in_management)."""
         c, cfg = self.collision, self.cfg
-        return cfg.detect_in_management and t - c.t_strategy >= cfg.management_duration and c.probing_since is None
+        if not cfg.detect_in_management:
+            return None
+        if c.probing_since is not None:
+            return cfg.probe_excess
+        if t - c.t_last_start < cfg.management_duration:
+            return cfg.ramp_excess
+        return cfg.managing_excess
 
-    def _pressed_elsewhere(self, inp: SafetyInputs, mean: np.ndarray, watching: bool) -> list[int]:
+    def _pressed_elsewhere(self, inp: SafetyInputs, mean: np.ndarray, limit: float | None) -> list[int]:
         """The cables outside the collision pressed this tick: windowed dtau (m,) N over what they should carry
-        (safety.others: the collision's cables and any cable under slack_tension taken as they are) by T_h while
-        recovering, by managing_excess while managing, for others_hold. Not watching: none, and the hold restarts."""
+        (safety.others: the collision's cables and any cable under slack_tension taken as they are) by `limit` N (the
+        phase's: T_h while recovering, _management_limit while managing), for others_hold. limit None (the phase not
+        watched): none, and the hold restarts."""
         res = self.residual
-        if not watching:
+        if limit is None:
             self._over[:] = 0
             res[:] = np.nan
             return []
@@ -384,7 +393,6 @@ class CollisionSupervisor:
         # the drums' few mm over metres of cable, under 0.1 %, while the trajectory is held)
         drum = inp.drum_error if inp.drum_error is not None else np.zeros_like(mean)
         np.subtract(mean, expected_errors(inp.w, stiffness, mean, sources, c.model_error, drum, self._pinv), out=res)
-        limit = cfg.threshold if self._state == SafetyState.RECOVERING else cfg.managing_excess
         over = np.nan_to_num(res, nan=-np.inf) > limit
         self._over[:] = np.where(over, self._over + 1, 0)
         return [int(i) for i in np.flatnonzero(self._over >= self._hold_ticks)]
@@ -414,16 +422,31 @@ class CollisionSupervisor:
                         detail=f"the two largest excesses are twins within {cfg.both_within:g} times: which one is "
                                "touched is not told apart, both join")
         sev = self._classified(inp, mean, cable, [*c.cables, *cables])
-        joined = [Managed(i, 0.0) for i in cables]       # their v_col: set by _manage_again, as the others'
+        if during == JOINED_DURING[0]:
+            # A managed collision goes on as it was: the joined cables begin their own ramps, the others keep theirs;
+            # the end waits (a probe under way stops: a new hand is on the robot).
+            joined = [Managed(i, float(min(inp.tau_d[i], self._cable_action(i).tau_max)), t_start=t) for i in cables]
+            if c.probing_since is not None:
+                self._event(t, "probe_stopped", c.cable, detail="a press joined: the releases paid out again")
+            c.probing_since = c.quiet_since = c.loaded_since = None
+        else:
+            joined = [Managed(i, 0.0) for i in cables]   # their v_col: set by _manage_again, as the others'
         c.managed.extend(joined)
         c.cables = tuple(m.cable for m in c.managed)
         self._over[:] = 0
         if sev == "severe" and cfg.strategy == "auto":
             c.strategy, c.severity = "2", "severe"
-        self._manage_again(inp, mean, "joined")
+        if during == JOINED_DURING[0]:
+            for m in joined:
+                self._event(t, "strategy_started", m.cable, strategy=c.strategy, v_col=m.v_col)
+            self._enter(SafetyState.MANAGING, "joined")
+        else:
+            self._manage_again(inp, mean, "joined")
         if c.strategy == "2":
             for m in joined:
                 self._begin_release(inp, m)
+        if during == JOINED_DURING[0]:
+            self._apply(inp, mean)
 
     def _manage_again(self, inp: SafetyInputs, mean: np.ndarray, trigger: str) -> None:
         """Back to managing the collision's cables from the action as it stands (after a join, or a recovering cable
@@ -431,6 +454,7 @@ class CollisionSupervisor:
         c = self.collision
         c.quiet_since, c.loaded_since, c.t_strategy = None, None, inp.t
         for m in c.managed:
+            m.t_start = None
             now = self._cable_action(m.cable)
             m.v_col = float(min(inp.tau_d[m.cable], now.tau_max))
             if c.strategy == "2":
@@ -493,7 +517,7 @@ class CollisionSupervisor:
                 self._event(t, "infeasible", cable, tau_max_floor=value,
                             detail="pose cannot be held with the cable at tau_min: its bound is kept at the least "
                                    "tension the other cables allow")
-        armed = cfg.end_rule == "paper" or t - c.t_strategy >= cfg.management_duration
+        armed = cfg.end_rule == "paper" or t - c.t_last_start >= cfg.management_duration
         if c.probing_since is not None:
             if f_eq >= cfg.severe_force:
                 c.probing_since = c.quiet_since = None
@@ -612,8 +636,8 @@ class CollisionSupervisor:
             return
         acts = {}
         for m in c.managed:
-            act = strategy1_action(inp.t - c.t_strategy, m.v_col, float(self.tau_min[m.cable]),
-                                   cfg.management_duration)
+            since = inp.t - (c.t_strategy if m.t_start is None else m.t_start)
+            act = strategy1_action(since, m.v_col, float(self.tau_min[m.cable]), cfg.management_duration)
             if m.t_release is not None:
                 # Strategy 2 keeps the joint loop at full scale and adds the release to the tension ramp.
                 offset, rate = self._follow_release(inp, mean, m)

@@ -86,6 +86,8 @@ class SafetyConfig:
     detect_in_management: bool = True    # ... and outside a managed one, once its ramp is over, not while probing
     others_hold: float = 0.1             # s over T_h beyond what the others should carry (safety.others)
     managing_excess: float = 7.5         # N: the excess that is a press while managing (T_h while recovering)
+    ramp_excess: float | None = None     # N: ... during the management's ramp (None: the ramp not watched)
+    probe_excess: float | None = None    # N: ... while a probe winds a release back (None: probes not watched)
     slack_tension: float = 2.0           # N: a cable under this carries no stiffness (a source, safety.others)
     end_closure: bool = True             # the end waits while a managed taut cable's length does not close
     closure_threshold: float = 0.0025    # m of path excess (safety.closure) that is a hand's bend
@@ -127,6 +129,7 @@ class Managed:
     t_release: float | None = None
     release_m: float = 0.0           # the release target l_c (ratchet)
     offset: float = 0.0              # the drum offset applied (rad, <= 0), following -l_c / r_d
+    t_start: float | None = None     # s: its ramp's start when it joined a managed collision (None: the collision's)
 
 
 @dataclass
@@ -154,6 +157,11 @@ class Collision:
     @property
     def cable(self) -> int:
         return self.managed[0].cable
+
+    @property
+    def t_last_start(self) -> float:
+        """s: when the latest of its cables' ramps began (a cable that joined begins its own)."""
+        return max([self.t_strategy, *(m.t_start for m in self.managed if m.t_start is not None)])
 
     def __post_init__(self) -> None:
         self.cables = tuple(m.cable for m in self.managed)      # fixed for the collision: read every tick

@@ -80,16 +80,18 @@ def press_response(w, es, length):
     return k - k @ w.T @ np.linalg.solve(w @ k @ w.T, w @ k)
 
 
-def locked_drum_rig(robot, ticks: int, extra=lambda t, sup: 0.0, while_locked: bool = False) -> CollisionSupervisor:
+def locked_drum_rig(robot, ticks: int, extra=lambda t, sup: 0.0, while_locked: bool = False,
+                    **config) -> CollisionSupervisor:
     """Cable 6 pressed 8 N from 1 s to 3 s; from then on its locked drum holds it at 5 N however low the bound asks
     (4 N over a bound lowered to tau_min, 1 N), following the desired tension once that is higher, the others
     settled (with `while_locked`, only while its joint loop is scaled to 0: Strategy 1); noise of 0.6 N; extra(t,
-    sup) N more on top ((m,) or 0). The machine after `ticks` ticks at 1 kHz with tau_d = 20 N."""
+    sup) N more on top ((m,) or 0). The machine (machine_config(**config)) after `ticks` ticks at 1 kHz with
+    tau_d = 20 N."""
     rng = np.random.default_rng(9)
     geo, p = pose_geometry(robot, 4)
     lever = geo.anchors - p
     hit = consistent_dtau(geo.u, 5, bent(geo.u[5], rng, 10), 8.0)
-    sup = CollisionSupervisor(machine_config(), robot.tau_min, robot.tau_max, 1000.0)
+    sup = CollisionSupervisor(machine_config(**config), robot.tau_min, robot.tau_max, 1000.0)
     tau_d = np.full(8, 20.0)
     for k in range(ticks):
         t = k * 1e-3

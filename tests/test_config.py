@@ -129,8 +129,12 @@ def test_scenario_errors(tmp_path):
     assert err.value.key == "0.collisions.0.cable"
     c = {"cable": 1, "position": 0.5, "depth": 0.1, "ramp": 0.5, "hold": 1, "release": 0.5}
     p = write(tmp_path, [{"name": "x", "seed": 1, "duration": 5, "collisions": [{**c, "start": 1}, {**c, "start": 2}]}])
-    with pytest.raises(ConfigError, match="overlap"):
+    with pytest.raises(ConfigError, match="two hands on cable 1 at once") as err:
         load_scenarios(p, 8)
+    assert "\n" not in str(err.value)
+    two_people = [{**c, "start": 1}, {**c, "cable": 5, "start": 1.5}]      # two cables at once: two people
+    p = write(tmp_path, [{"name": "x", "seed": 1, "duration": 5, "collisions": two_people}])
+    assert [k.cable for k in load_scenarios(p, 8)[0].collisions] == [1, 5]
     p = write(tmp_path, [{"name": "x", "seed": 1, "duration": 5, "faults": [{"kind": "meltdown", "start": 1}]}])
     with pytest.raises(ConfigError) as err:
         load_scenarios(p, 8)

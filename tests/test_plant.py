@@ -311,3 +311,33 @@ def test_a_hand_s_bend_is_read_from_the_encoders_and_tensions_as_the_plant_bends
     taut = np.ones(8, bool)
     assert path_excess(geo0.w, e, e0, taut, cable) == pytest.approx(bend, abs=3e-4)
     assert abs(path_excess(geo0.w, e0, e0, taut, cable)) < 1e-12
+
+
+def test_two_hands_at_once_each_bend_their_own_cable_as_alone_and_their_pulls_add():
+    """Two people: hands on cables 3 and 6 at the same time, the platform held. Each cable's contact, tension and
+    pull are what that hand alone makes of it (each bend depends only on its own cable), so the platform's net
+    force is the single-hand cases' combined; the truth has one force per cable and names the stronger hand."""
+    hand = {"pulleys": {"radius": 0.0}, "plant": {"hand": {"stiffness": 1500.0, "damping": 0.0}}}
+    a = Collision(cable=3, start=0.0, position=0.4, depth=0.12, ramp=0.1, hold=5.0, release=0.1)
+    b = Collision(cable=6, start=0.2, position=0.7, depth=0.06, ramp=0.1, hold=5.0, release=0.1, direction=[0, 0, 1])
+
+    def held(collisions):
+        plant = plant_with(hand, collisions)
+        plant.state.t = 1.0
+        plant._tension(plant.state)
+        return plant
+
+    both, only_a, only_b, none = held([a, b]), held([a]), held([b]), held([])
+    for i, alone in ((2, only_a), (5, only_b)):
+        assert both.truth.contact_forces[i] == alone.truth.contact_forces[i] > 1.0
+        assert both.truth.tension[i] == alone.truth.tension[i] != none.truth.tension[i]
+        np.testing.assert_array_equal(both._pull[i], alone._pull[i])
+    assert np.count_nonzero(np.isfinite(both.truth.contact_forces)) == 2
+    force = lambda p: (p.truth.tension[:, None] * p._pull).sum(axis=0)       # noqa: E731
+    np.testing.assert_allclose(force(both) - force(none), (force(only_a) - force(none)) + (force(only_b) - force(none)),
+                               atol=1e-9)
+    strong = 3 if both.truth.contact_forces[2] > both.truth.contact_forces[5] else 6
+    assert both.truth.contact_cable == strong and both.truth.contact_force == np.nanmax(both.truth.contact_forces)
+    both.state.t = 9.0                      # both hands gone
+    both._tension(both.state)
+    assert np.isnan(both.truth.contact_forces).all() and both.truth.contact_cable == 0

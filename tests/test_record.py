@@ -89,7 +89,8 @@ def test_every_column_of_a_row_holds_what_its_tick_gave():
     angles = np.array([0.1, -0.2, 0.3])             # roll, pitch, yaw: what the truth's angles give back
     rot = rotation(angles)
     state = NS(position=v(3), rot=rot)
-    truth = NS(tension=v(), contact_force=4.5, contact_cable=6, contact_point=v(3), contact_dir=v(3))
+    truth = NS(tension=v(), contact_force=4.5, contact_cable=6, contact_point=v(3), contact_dir=v(3),
+               contact_forces=np.array([np.nan, np.nan, 1.5, np.nan, np.nan, 4.5, np.nan, np.nan]))   # two hands
     rec.record_truth(3, state, truth)
     rec.record(3, 0.003, 0.0031, meas, tick, [1e-5, 2e-5, 3e-5, 4e-5], 2e-6, True)
     expected = {"t": 0.003, "stamp": 0.0031, "late": 1.0, "traj_t": 12.5, "qp_ok": 0.0, "f_eq": 0.25,
@@ -102,19 +103,19 @@ def test_every_column_of_a_row_holds_what_its_tick_gave():
                 "gamma_scale": tick.action.gamma_c_scale, "q_offset": tick.action.q_offset, "g": tick.signals.g,
                 "p_true": state.position, "angles_true": angles, "tension_true": truth.tension,
                 "contact_force": 4.5, "contact_cable": 6.0, "contact_point": truth.contact_point,
-                "contact_dir": truth.contact_dir}
+                "contact_dir": truth.contact_dir, "contact_forces": truth.contact_forces}
     assert sorted(expected) == sorted(shapes(8))
     row = rec.rows(3, 4)
     for key, value in expected.items():
         if key == "angles_true":             # through a rotation matrix and back: rounding, not exact
             np.testing.assert_allclose(row[key][0], value, rtol=0, atol=1e-15, err_msg=key)
         else:
-            np.testing.assert_array_equal(row[key][0], value, err_msg=key)
+            np.testing.assert_array_equal(row[key][0], value, err_msg=key)   # (NaN where NaN)
     assert rec.count == 4 and rec.late_ticks == 1
     for key, value in rec.rows(0, 3).items():              # the rows before are untouched
         np.testing.assert_array_equal(value, before[key], err_msg=key)
     rec.record_truth(3, state, NS(tension=v(), contact_force=0.0, contact_cable=0, contact_point=None,
-                                  contact_dir=None))       # the same slot, no hand now: its contact cleared
+                                  contact_dir=None, contact_forces=np.full(8, np.nan)))   # no hand now
     assert np.isnan(rec.arrays["contact_point"][3]).all() and np.isnan(rec.arrays["contact_dir"][3]).all()
     assert rec.arrays["contact_force"][3] == 0.0 and rec.arrays["contact_cable"][3] == 0.0
 
@@ -224,6 +225,8 @@ def pressed(rec: Recorder, rng) -> None:
     a = rec.arrays
     a["contact_cable"][:2400] = np.where(on, 3, 0)
     a["contact_force"][:2400] = np.where(on, 8.0 * np.sin(np.pi * (t - 0.5) / 0.6).clip(0), 0.0)
+    a["contact_forces"][:2400] = np.nan
+    a["contact_forces"][:2400, 2] = np.where(on, a["contact_force"][:2400], np.nan)
     a["safety_state"][:2400] = np.where((t >= 0.61) & (t < 1.9), 2, 0)
     a["stage_s"][:2400] = np.abs(a["stage_s"][:2400]) * 1e-4
 

@@ -292,14 +292,15 @@ def test_the_paper_literal_switches(robot):
     assert end == pytest.approx(4.0, abs=0.05)                         # quiet from 3 s, held 1 s
 
 
-def probe_run(robot, leaves: float, needed: bool = False,
+def probe_run(robot, leaves: float, needed: bool = False, extra=lambda t, sup: 0.0,
               **config) -> tuple[list[dict], list[tuple[float, float, float]]]:
     """Strategy 2 on cable 6 against a toy of its physics: the cable carries its desired tension plus
     K_PROBE N/m of every metre of it the hand's bend takes up past its release (a 12 mm bend: 36 N at no release),
     none below 0; the other cables balance its load (eq. 13); noise 0.3 N. The hand is on from 1 s to `leaves`.
     Without the hand the cable hangs slack once released, or (`needed`: a pose that needs it) stays taut, 2.5 N over
-    its desired tension and 90 N/m more of every metre wound back (the platform's weight taken back, slowly).
-    The events, and (t, released m, the load the hand made) at every tick the hand was on."""
+    its desired tension and 90 N/m more of every metre wound back (the platform's weight taken back, slowly);
+    extra(t, sup) N more on top ((m,) or 0). The events, and (t, released m, the load the hand made) at every tick
+    the hand was on."""
     c, bend = 5, 0.012
     rng = np.random.default_rng(11)
     geo, p = pose_geometry(robot, 4)
@@ -326,7 +327,7 @@ def probe_run(robot, leaves: float, needed: bool = False,
         else:
             tau_m[c] = max(desired[c] - K_PROBE * released, 0.0)
         max_release[0] = max(max_release[0], released)
-        tau_m += rng.normal(0.0, 0.3, 8)
+        tau_m += rng.normal(0.0, 0.3, 8) + extra(t, sup)
         sup.step(SafetyInputs(t, tau_m, desired, geo.u, geo.w, lever, np.full(8, 5.0), robot.stiffness,
                               robot.drum_radius))
     return sup.events, touched
@@ -548,3 +549,95 @@ def test_every_transition_of_the_table_is_walked_and_none_outside_it(robot):
     assert set(taken) == set(TRANSITIONS), {str(t) for t in set(TRANSITIONS) - set(taken)}
     joined_from = {t.source for t in taken if t.trigger == "joined"}
     assert joined_from == {SafetyState.MANAGING, SafetyState.RECOVERING}
+
+
+WATCHED = {"ramp_excess": 10.0, "probe_excess": 7.5}     # every phase watched, as config/craft.yaml
+
+
+def _second_press(robot, t0: float, lasting: float = 1.5, depth_m: float = 0.012):
+    """extra(t, sup) for the rigs: cable 3 pressed from t0 for `lasting` s, its path `depth_m` longer (the press
+    response of the rig's stiffness: what every cable then carries)."""
+    geo, _ = pose_geometry(robot, 4)
+    second = press_response(geo.w, robot.stiffness, RIG_LENGTH)[:, 2] * depth_m
+    return lambda t, _sup: second if t0 <= t < t0 + lasting else 0.0
+
+
+def _joins(events: list[dict]) -> list[dict]:
+    return [e for e in events if e["kind"] == "detected" and e.get("during") == "another cable's management"]
+
+
+def test_a_second_press_during_the_ramp_joins_without_restarting_the_first_s_ramp(robot):
+    """Cable 6 pressed 1-3 s and managed (its ramp 1.1-6.1 s); cable 3 pressed at 3.5 s, during that ramp: detected
+    within others_hold + the window, named 3, managed on a ramp of its own, and the end waits for that ramp. Not
+    watching the ramp (ramp_excess None, the former rule) misses it; with no second press nothing joins."""
+    press = _second_press(robot, 3.5)
+    alone = locked_drum_rig(robot, 14000, **WATCHED)
+    assert not _joins(alone.events) and alone.events[-1]["kind"] == "recovered"
+    both = locked_drum_rig(robot, 18000, press, **WATCHED)
+    (join,) = _joins(both.events)
+    assert join["cable"] == 3 and 3.5 < join["t"] <= 3.5 + 0.1 + 0.02 + 1e-3
+    started = [e["cable"] for e in both.events if e["kind"] == "strategy_started"]
+    assert started == [6, 3]
+    ends = [e["t"] for e in both.events if e["kind"] == "end_detected"]
+    assert ends and ends[0] >= join["t"] + 5.0                    # after the joined cable's own ramp
+    unwatched = locked_drum_rig(robot, 14000, press, ramp_excess=None, probe_excess=7.5)
+    assert not _joins(unwatched.events)
+
+
+def test_a_second_press_while_the_first_hand_is_still_on_joins(robot):
+    """Two people at once: cable 2 pressed from 1 s to 4 s, cable 3 from 2 s (the first hand still on, the ramp
+    under way), each tension pattern the rig's press response. Cable 2 is detected and managed, cable 3 joins within
+    others_hold + the window of its press, and both are managed."""
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    response = press_response(geo.w, robot.stiffness, RIG_LENGTH)
+    first, second = response[:, 1] * 0.01, response[:, 2] * 0.012
+    sup = CollisionSupervisor(machine_config(identifier="largest", **WATCHED), robot.tau_min, robot.tau_max, 1000.0)
+    drive(sup, robot, geo, lever,
+          lambda t: (first if 1.0 <= t < 4.0 else 0.0) + (second if 2.0 <= t < 3.5 else 0.0), 4000)
+    assert next(e["cable"] for e in sup.events if e["kind"] == "identified") == 2
+    (join,) = _joins(sup.events)
+    assert join["cable"] == 3 and 2.0 < join["t"] <= 2.0 + 0.1 + 0.02 + 1e-3
+    assert {m.cable for m in sup.collision.managed} == {1, 2}
+
+
+def test_the_first_cable_s_ramp_goes_on_when_another_joins(robot):
+    """The bound of the first managed cable tick by tick: the same with a second press joining at 3.5 s as without
+    it (the rig's noise is the same stream), until the first collision's ramp is over."""
+    bounds = {}
+    for name, extra in (("alone", lambda t, s: 0.0), ("joined", _second_press(robot, 3.5))):
+        seen = []
+
+        def watch(t, sup, extra=extra, seen=seen):
+            seen.append(float(sup.action.tau_max[5]))
+            return extra(t, sup)
+
+        locked_drum_rig(robot, 6000, watch, **WATCHED)
+        bounds[name] = np.array(seen)
+    np.testing.assert_allclose(bounds["joined"][1100:6000], bounds["alone"][1100:6000], atol=1e-9)
+
+
+def test_a_second_press_during_a_probe_stops_it_and_joins(robot):
+    """Strategy 2 on cable 6 (the probe rig); once its probe winds the release back, cable 3 is pressed: detected
+    while probing (probe_excess), the probe stopped, cable 3 managed; without probe_excess it is not seen then."""
+    t_probe = [None]
+
+    def press_in_probe(t, sup):
+        if t_probe[0] is None:
+            t_probe[0] = next((e["t"] for e in sup.events if e["kind"] == "probe_started"), None)
+        start = t_probe[0]
+        return _second_press(robot, start + 0.2)(t, sup) if start is not None else 0.0
+
+    # (this toy rig's first hand is no stiffness pattern: watched during the ramp it would join cable 4 at once)
+    events, _ = probe_run(robot, 2.0, extra=press_in_probe, ramp_excess=None, probe_excess=7.5)
+    (join,) = _joins(events)
+    assert join["cable"] == 3 and t_probe[0] + 0.2 < join["t"] <= t_probe[0] + 0.2 + 0.1 + 0.02 + 1e-3
+    stopped = [e for e in events if e["kind"] == "probe_stopped" and e["t"] == join["t"]]
+    assert stopped and "a press joined" in stopped[0]["detail"]
+    assert 3 in [e["cable"] for e in events if e["kind"] == "strategy_started"]
+    t_probe[0] = None
+    quiet, _ = probe_run(robot, 2.0, ramp_excess=None, probe_excess=7.5)
+    assert not _joins(quiet)
+    t_probe[0] = None
+    blind, _ = probe_run(robot, 2.0, extra=press_in_probe, ramp_excess=None, probe_excess=None)
+    assert not [e for e in _joins(blind) if e["t"] < t_probe[0] + 0.5]

@@ -48,9 +48,14 @@ def stats(values: Iterable[float | None]) -> dict:
 
 
 def collision_free_s(duration_s: float, collisions: Sequence[dict]) -> float:
-    """The run's time outside its collision windows (which never overlap: one hand at a time)."""
-    windows = [collision_window(c["t_onset"], c["t_end_true"]) for c in collisions]
-    inside = sum(max(0.0, min(b, duration_s) - a) for a, b in windows)
+    """The run's time outside every collision window (their union: several hands may overlap in time)."""
+    windows = sorted(collision_window(c["t_onset"], c["t_end_true"]) for c in collisions)
+    inside, reach = 0.0, -np.inf
+    for a, b in windows:
+        a, b = max(a, reach), min(b, duration_s)
+        if b > a:
+            inside += b - a
+        reach = max(reach, b)
     return max(0.0, duration_s - inside)
 
 

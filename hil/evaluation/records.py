@@ -44,7 +44,8 @@ def shapes(m: int) -> dict[str, tuple[int, ...]]:
         "tau_max": c, "gamma_scale": c, "meas_age": (),
         "g": c, "f_eq": (), "safety_state": (), "q_offset": c, "traj_t": (),
         "collided": (), "late": (), "stamp": (), "contact_point": (3,), "contact_dir": (3,),
-        "encoder_age": (), "tension_age": (), "p_meas": (3,), "angles_meas": (3,), "pose_residual_mm": (),
+        "contact_forces": c, "encoder_age": (), "tension_age": (), "p_meas": (3,), "angles_meas": (3,),
+        "pose_residual_mm": (),
     }
 
 
@@ -55,7 +56,7 @@ RECORD_SCALARS = ("t", "stamp", "late", "traj_t", "qp_ok", "f_eq", "safety_state
 RECORD_VECTORS = ("q", "tau_m", "tau_d", "q_d", "gamma_c", "p_des", "angles_des", "torque", "p_meas", "angles_meas",
                   "tau_max", "gamma_scale", "q_offset", "g")
 TRUTH_SCALARS = ("angles_true", "contact_force", "contact_cable")
-TRUTH_VECTORS = ("p_true", "tension_true", "contact_point", "contact_dir")
+TRUTH_VECTORS = ("p_true", "tension_true", "contact_point", "contact_dir", "contact_forces")
 
 
 def _elements(keys: Sequence[str], shape_of: dict[str, tuple[int, ...]]) -> list[tuple[str, int]]:
@@ -182,7 +183,8 @@ class Recorder:
         put_row(self._flat, *self._truth_at, k % self.capacity,
                 (a0, a1, a2, float(truth.contact_force), float(truth.contact_cable)),
                 (state.position, truth.tension, nan3 if point is None else point,
-                 nan3 if point is None else truth.contact_dir))
+                 nan3 if point is None else truth.contact_dir,
+                 self._nan_m if truth.contact_forces is None else truth.contact_forces))
 
     def record(self, k: int, t: float, stamp: float, meas: Measurement, tick: TickOutput, stages: list[float],
                jitter: float, late: bool) -> None:

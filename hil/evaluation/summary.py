@@ -287,7 +287,23 @@ class CollisionRecord:
         self.tracking_max_mm_managing = _managing_error_mm(rec, t_det, until)
 
 
-WINDOW_KEYS = ("contact_cable", "contact_force", "tension_true", "traj_t", "safety_state", "p_true", "p_des")
+CONTACT_KEYS = ("contact_forces", "contact_force", "contact_cable")
+WINDOW_KEYS = (*CONTACT_KEYS, "tension_true", "traj_t", "safety_state", "p_true", "p_des")
+
+
+def cable_contact(rows, cable: int) -> tuple[np.ndarray, np.ndarray]:
+    """The hand on `cable` (1..m) in rows holding CONTACT_KEYS: its true contact force (n,) N, 0 where none, and
+    whether it touches (n,) bool. From the per-cable column (NaN where no hand touches), or, in a record from before
+    that column (NaN throughout while the one-hand columns name a cable), from the one hand's where it was on that
+    cable."""
+    forces = rows["contact_forces"][:, cable - 1]
+    if np.isnan(forces).all() and (np.nan_to_num(rows["contact_cable"]) > 0).any():
+        on = rows["contact_cable"] == cable
+        return np.where(on, rows["contact_force"], 0.0), on
+    on = np.isfinite(forces)
+    return np.where(on, forces, 0.0), on
+
+
 CONTACT_TAIL_S = 2.0      # s: how long past its scheduled end a contact is looked for (the hand leaves on schedule)
 
 
@@ -306,9 +322,9 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
         # This collision's contact only: the same cable may be pressed again later in the run.
         until_next = ordered[n + 1].start if n + 1 < len(ordered) else np.inf
         search = min(until_next, c.end + CONTACT_TAIL_S)
-        first = rec.window(c.start - 2 * period, search, ("contact_cable", "traj_t"))
+        first = rec.window(c.start - 2 * period, search, (*CONTACT_KEYS, "traj_t"))
         t_truth = first["t"] + period
-        touching = (first["contact_cable"] == c.cable) & (t_truth >= c.start) & (t_truth < until_next)
+        touching = cable_contact(first, c.cable)[1] & (t_truth >= c.start) & (t_truth < until_next)
         t_end_true = float(t_truth[touching].max()) if touching.any() else c.end
         window = [collision_window(c.start, t_end_true)]
         det = next((k for k, e in enumerate(detections) if k not in matched and in_any_window(e["t"], window)), None)
@@ -331,7 +347,7 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
         # Its contact and what follows for 1 s, on the truth's time, up to the next collision.
         t_truth = rows["t"] + period
         contact = (t_truth >= c.start) & (t_truth <= t_end_true + 1.0) & (t_truth < until_next)
-        force = rows["contact_force"][contact]
+        force = cable_contact(rows, c.cable)[0][contact]
         record.peak_contact_force_n = _f(np.nanmax(force) if force.size else 0.0, 2)
         pressed = np.flatnonzero(force >= RELIEF_FORCE_N)
         if pressed.size:
@@ -361,13 +377,14 @@ def _recovery(record: CollisionRecord, rec, events: list[dict], until: float, pe
     collision or the run's end): the true contact force at the end and its most while recovering, and the
     detections during recovery."""
     t_end = record.t_end_detected
-    rows = rec.window(t_end - period, until, ("contact_force", "safety_state"))
+    rows = rec.window(t_end - period, until, (*CONTACT_KEYS, "safety_state"))
     if not rows.count:
         return
+    force = cable_contact(rows, record.cable_true)[0]
     k = min(int(np.searchsorted(rows["t"], t_end)), rows.count - 1)
-    record.contact_at_end_n = _f(rows["contact_force"][k], 2)
+    record.contact_at_end_n = _f(force[k], 2)
     recovering = rows["safety_state"] == SafetyState.RECOVERING.code
-    record.peak_contact_recovering_n = _f(np.max(rows["contact_force"][recovering]) if recovering.any() else 0.0, 2)
+    record.peak_contact_recovering_n = _f(np.max(force[recovering]) if recovering.any() else 0.0, 2)
     record.redetected_in_recovery = sum(e["kind"] == "detected" and e.get("during") == "recovery"
                                         and t_end <= e["t"] < until for e in events)
 
@@ -386,9 +403,9 @@ def _probes(record: CollisionRecord, rec, events: list[dict], t_det: float, unti
     peak = 0.0
     for t0 in starts:
         t1 = next((e["t"] for e in inside if e["kind"] in PROBE_OVER and e["t"] >= t0), until)
-        rows = rec.window(t0 - period, min(t1 + PROBE_SETTLE_S, until), ("contact_force",))
+        rows = rec.window(t0 - period, min(t1 + PROBE_SETTLE_S, until), CONTACT_KEYS)
         if rows.count:
-            peak = max(peak, float(np.max(rows["contact_force"])))
+            peak = max(peak, float(np.max(cable_contact(rows, record.cable_true)[0])))
     record.peak_contact_probing_n = _f(peak, 2)
 
 

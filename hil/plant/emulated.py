@@ -113,14 +113,16 @@ class TruthLog:
     """The plant's truth per tick in a process of its own, saved for the supervisor's summary (npz).
 
     Columns: t (s, the plant's time), p_true (n, 3), angles_true (n, 3), tension_true (n, m) N,
-    contact_force N, contact_cable (1..m, 0: none), contact_point (n, 3), contact_dir (n, 3)."""
+    contact_force N, contact_cable (1..m, 0: none), contact_point (n, 3), contact_dir (n, 3) (the strongest hand's),
+    contact_forces (n, m) N (every cable's hand while it touches, NaN where none does)."""
 
     def __init__(self, n: int, m: int):
         self.n, self.count = n, 0
         self.arrays = {"t": np.full(n, np.nan), "p_true": np.full((n, 3), np.nan),
                        "angles_true": np.full((n, 3), np.nan), "tension_true": np.full((n, m), np.nan),
                        "contact_force": np.full(n, np.nan), "contact_cable": np.full(n, np.nan),
-                       "contact_point": np.full((n, 3), np.nan), "contact_dir": np.full((n, 3), np.nan)}
+                       "contact_point": np.full((n, 3), np.nan), "contact_dir": np.full((n, 3), np.nan),
+                       "contact_forces": np.full((n, m), np.nan)}
 
     def add(self, t: float, plant: Plant) -> None:
         """The row of the plant's state after a tick ending at time t; rows past n are not kept."""
@@ -130,6 +132,7 @@ class TruthLog:
         a["t"][k], a["p_true"][k], a["angles_true"][k] = t, s.position, angles_of(s.rot)
         a["tension_true"][k], a["contact_force"][k], a["contact_cable"][k] = tr.tension, tr.contact_force, \
             tr.contact_cable
+        a["contact_forces"][k] = tr.contact_forces
         if tr.contact_point is not None:
             a["contact_point"][k], a["contact_dir"][k] = tr.contact_point, tr.contact_dir
         self.count += 1

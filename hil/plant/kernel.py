@@ -1,5 +1,5 @@
 """The emulated plant's inner loop, compiled with numba: cable tensions through the
-swivel pulleys (with the hand's bend on one cable) and one semi-implicit Euler step
+swivel pulleys (with the bend of every hand, one per cable at most) and one semi-implicit Euler step
 of the platform and the winches. The physics is documented in hil.plant; this is
 the same model written as scalar loops so that a 1 kHz tick with substeps costs
 microseconds instead of numpy's per-call overhead on 8-element arrays.
@@ -80,26 +80,33 @@ def contact_point(i, anchor, sw, ax, rad, post, l_ref, drum, es, q, origin, dvec
 
 @njit(cache=True)
 def evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q, qd,
-             c_cable, origin, dvec, delta, delta_rate, x_prev, f_max, hand_k, hand_c, h,
-             tension, pull, lever):
-    """Tensions, pull directions (anchor toward pulley or bend) and levers; the contact.
-    c_cable < 0: no hand. Returns (touching, x, force, bend x, y, z)."""
+             hand_on, origin, dvec, delta, delta_rate, x_prev, f_max, hand_k, hand_c, h,
+             tension, pull, lever, touching, x_out, force_out, bend):
+    """Tensions, pull directions (anchor toward pulley or bend) and levers; every hand's contact.
+
+    The hands, one per cable at most (m,) each, (m, 3) for points and directions: hand_on[j] a hand on cable j;
+    origin, dvec, delta, delta_rate, x_prev, f_max its contact arguments (hil.plant.Plant). Out, (m,) each:
+    touching, x_out (the contact's position along dvec; x_prev where no hand), force_out (N, 0 where none) and
+    bend (m, 3) (the bend point, where touching). Each hand bends its own cable; their pulls add on the platform."""
     n = tension.shape[0]
     anchors = np.empty((n, 3))
     for j in range(n):
         for r in range(3):
             lever[j, r] = rot[r, 0] * anc_b[j, 0] + rot[r, 1] * anc_b[j, 1] + rot[r, 2] * anc_b[j, 2]
             anchors[j, r] = p[r] + lever[j, r]
-    touching, x, force = False, x_prev, 0.0
-    bx = by = bz = 0.0
-    if c_cable >= 0:
-        touching, x, force = contact_point(c_cable, anchors[c_cable], sw, ax, rad, post, l_ref, drum, es, q, origin,
-                                           dvec, delta, delta_rate, x_prev, hand_k, hand_c, h, f_max)
-        if touching:
-            bx, by, bz = origin[0] + x * dvec[0], origin[1] + x * dvec[1], origin[2] + x * dvec[2]
+    for j in range(n):
+        touching[j], x_out[j], force_out[j] = False, x_prev[j], 0.0
+        if hand_on[j]:
+            hit, x, force = contact_point(j, anchors[j], sw, ax, rad, post, l_ref, drum, es, q, origin[j], dvec[j],
+                                          delta[j], delta_rate[j], x_prev[j], hand_k, hand_c, h, f_max[j])
+            touching[j], x_out[j], force_out[j] = hit, x, force
+            if hit:
+                for r in range(3):
+                    bend[j, r] = origin[j, r] + x * dvec[j, r]
     for j in range(n):
         ax_, ay_, az_ = anchors[j, 0], anchors[j, 1], anchors[j, 2]
-        bent = touching and j == c_cable
+        bent = touching[j]
+        bx, by, bz = bend[j, 0], bend[j, 1], bend[j, 2]
         tx, ty, tz = (bx, by, bz) if bent else (ax_, ay_, az_)
         _, _, _, ux, uy, uz, free, arc = pulley1(sw[j], ax[j], rad[j], tx, ty, tz)
         length = post[j] + arc + free
@@ -120,7 +127,6 @@ def evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q,
         rate = (l_dot + drum[j] * qd[j]) / l_u
         t = es[j] * (strain + damp_t * rate)
         tension[j] = max(t, 0.0) if strain > 0.0 else 0.0
-    return touching, x, force, bx, by, bz
 
 
 @njit(cache=True)
@@ -196,20 +202,24 @@ def integrate(tension, pull, lever, mass, gravity, extra_fz, ib, ib_inv, eta, et
 
 
 @njit(cache=True)
-def advance_free(n_sub, sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, hand_k, hand_c, h, zero3, mass, gravity,
+def advance_free(n_sub, sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, hand_k, hand_c, h, mass, gravity,
                  comm_weight, hang, ib, ib_inv, eta, eta_back, torque, inertia_w, fc, fv, p, rot, v, w, q, qd,
-                 tension, pull, lever):
+                 tension, pull, lever, no_hand, zero_m3, zero_m, one_m, touching, x_out, force_out, bend):
     """n_sub substeps (evaluate, then integrate) with no hand on any cable, then the tensions of the state reached:
-    the same calls in the same order as hil.plant.physics.Plant.advance makes them one by one, in one dispatch."""
+    the same calls in the same order as hil.plant.physics.Plant.advance makes them one by one, in one dispatch.
+    no_hand (m,) all False, zero_m3 (m, 3) and zero_m (m,) zeros, one_m (m,) ones: evaluate's hand arguments;
+    touching, x_out, force_out, bend its outputs (scratch)."""
     for _ in range(n_sub):
         evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q, qd,
-                 -1, zero3, zero3, 0.0, 0.0, 0.0, 1.0, hand_k, hand_c, h, tension, pull, lever)
+                 no_hand, zero_m3, zero_m3, zero_m, zero_m, zero_m, one_m, hand_k, hand_c, h, tension, pull, lever,
+                 touching, x_out, force_out, bend)
         dx, dy, dz = hang[0] - p[0], hang[1] - p[1], hang[2] - p[2]
         extra = comm_weight * math.sqrt(dx * dx + dy * dy + dz * dz)
         integrate(tension, pull, lever, mass, gravity, extra, ib, ib_inv, eta, eta_back, torque, drum, inertia_w,
                   fc, fv, h, p, rot, v, w, q, qd)
     evaluate(sw, ax, rad, post, anc_b, drum, es, l_ref, damp_t, p, rot, v, w, q, qd,
-             -1, zero3, zero3, 0.0, 0.0, 0.0, 1.0, hand_k, hand_c, h, tension, pull, lever)
+             no_hand, zero_m3, zero_m3, zero_m, zero_m, zero_m, one_m, hand_k, hand_c, h, tension, pull, lever,
+             touching, x_out, force_out, bend)
 
 
 @njit(cache=True)

@@ -14,7 +14,8 @@ in `substeps` semi-implicit Euler steps).
   gearbox loses (1/eta - 1) of the load; paying out, a non-backdrivable gear lets
   the load drive nothing (self-locking limit, back efficiency 0), so tension alone
   never turns the drum: only motor torque does.
-- Hand: a compliant hand (stiffness, damping) pressing cable c at a point. The
+- Hands: any number, one per cable at a time (several people at once), each a
+  compliant hand (stiffness, damping) pressing its cable c at a point. The
   cable bends around the contact point C (two straight segments, one tension);
   C sits where the hand force balances the cable's pull, solved every substep:
   along the push direction d, C = origin + x d balances k (delta - x) + c (delta' - x')
@@ -82,10 +83,11 @@ class Truth:
     """What only the plant knows, per tick."""
 
     tension: np.ndarray              # (m,) N
-    contact_force: float = 0.0
-    contact_cable: int = 0           # 1..m, 0 for none
+    contact_force: float = 0.0       # the strongest hand's (N), 0 for none
+    contact_cable: int = 0           # its cable, 1..m, 0 for none
     contact_point: np.ndarray | None = None
     contact_dir: np.ndarray | None = None   # the hand's push direction (unit)
+    contact_forces: np.ndarray | None = None   # (m,) N: every cable's hand while it touches, NaN where none does
 
 
 def auto_direction(u: np.ndarray) -> np.ndarray:
@@ -103,9 +105,6 @@ def pushed_direction(u: np.ndarray, around_deg: float) -> np.ndarray:
     up = -up if up[2] < 0 else up
     a = math.radians(around_deg)
     return math.cos(a) * across + math.sin(a) * up / _norm(up)
-
-
-_ZERO3 = np.zeros(3)
 
 
 def _norm(v: np.ndarray) -> float:
@@ -137,7 +136,16 @@ class Plant:
         self.counts_per_rad = pc.encoder_counts_per_rev / (2 * np.pi)
         self.contacts = [Contact(c) for c in sorted(scenario.collisions, key=lambda c: c.start)]
         self.torque = np.zeros(m)
-        self.truth = Truth(np.zeros(m))
+        self.truth = Truth(np.zeros(m), contact_forces=np.zeros(m))
+        # The kernel's hand arguments, one slot per cable (kernel.evaluate), and its contact outputs.
+        self._hand_on = np.zeros(m, np.bool_)
+        self._origin, self._dvec = np.zeros((m, 3)), np.zeros((m, 3))
+        self._delta, self._rate, self._x_prev, self._f_max = np.zeros(m), np.zeros(m), np.zeros(m), np.ones(m)
+        self._touching, self._x, self._force, self._bend = np.zeros(m, np.bool_), np.zeros(m), np.zeros(m), \
+            np.zeros((m, 3))
+        self._no_hand, self._zero_m3, self._zero_m, self._one_m = np.zeros(m, np.bool_), np.zeros((m, 3)), \
+            np.zeros(m), np.ones(m)
+        self._no_forces = np.full(m, np.nan)   # the truth's forces with no hand (shared: never written)
         self.inertia_body = self.robot.inertia_body
         self.inertia_body_inv = np.linalg.inv(self.inertia_body)
         self._tau, self._pull, self._lever = np.zeros(m), np.zeros((m, 3)), np.zeros((m, 3))
@@ -173,52 +181,66 @@ class Plant:
 
     # -- one substep ----------------------------------------------------------------
 
-    def _active_contact(self, t: float) -> Contact | None:
-        for c in self.contacts:
-            if c.collision.start <= t < c.collision.end:
-                return c
-        return None
+    def _active_contacts(self, t: float) -> list[Contact]:
+        """The hands on a cable at t (each on its own cable: the scenario refuses two on one)."""
+        return [c for c in self.contacts if c.collision.start <= t < c.collision.end]
 
-    def _hand(self, s: PlantState) -> tuple:
-        """The kernel's contact arguments at time s.t (the hand meets the straight cable at onset)."""
-        contact = self._active_contact(s.t)
-        if contact is None:
-            return None, (-1, _ZERO3, _ZERO3, 0.0, 0.0, 0.0, 1.0)
-        i = contact.collision.cable - 1
-        if contact.origin is None:
-            rob = self.robot
-            anchor = s.position + s.rot @ rob.anchors[i]
-            exit_pt, u, free, _ = pulley_exit(rob.swivel_points[i : i + 1], rob.swivel_axes[i : i + 1],
-                                              rob.pulley_radius[i : i + 1], anchor[None])
-            contact.origin = exit_pt[0] + contact.collision.position * free[0] * u[0]
-            d = contact.collision.direction
-            contact.direction = (pushed_direction(u[0], contact.collision.around) if d == "auto"
-                                 else np.asarray(d, float) / _norm(np.asarray(d)))
-            contact.x = 0.0
-        delta, rate = contact.depth(s.t)
-        f_max = contact.collision.max_force or self.hand_max_force
-        return contact, (i, contact.origin, contact.direction, delta, rate, contact.x, f_max)
+    def _hands(self, s: PlantState) -> list[Contact]:
+        """The kernel's hand arguments at time s.t into their slots (a hand meets the straight cable at onset); the
+        hands on."""
+        active = self._active_contacts(s.t)
+        self._hand_on[:] = False
+        for contact in active:
+            i = contact.collision.cable - 1
+            if contact.origin is None:
+                rob = self.robot
+                anchor = s.position + s.rot @ rob.anchors[i]
+                exit_pt, u, free, _ = pulley_exit(rob.swivel_points[i : i + 1], rob.swivel_axes[i : i + 1],
+                                                  rob.pulley_radius[i : i + 1], anchor[None])
+                contact.origin = exit_pt[0] + contact.collision.position * free[0] * u[0]
+                d = contact.collision.direction
+                contact.direction = (pushed_direction(u[0], contact.collision.around) if d == "auto"
+                                     else np.asarray(d, float) / _norm(np.asarray(d)))
+                contact.x = 0.0
+            delta, rate = contact.depth(s.t)
+            self._hand_on[i] = True
+            self._origin[i], self._dvec[i] = contact.origin, contact.direction
+            self._delta[i], self._rate[i], self._x_prev[i] = delta, rate, contact.x
+            self._f_max[i] = contact.collision.max_force or self.hand_max_force
+        return active
 
     def _tension(self, s: PlantState) -> None:
-        """Tensions, pulls and levers of state s into the work arrays, and the contact (truth)."""
+        """Tensions, pulls and levers of state s into the work arrays, and every hand's contact (truth)."""
         rob = self.robot
-        contact, args = self._hand(s)
-        touching, x, force, bx, by, bz = kernel.evaluate(
+        active = self._hands(s)
+        kernel.evaluate(
             rob.swivel_points, rob.swivel_axes, rob.pulley_radius, rob.post_length, rob.anchors, rob.drum_radius,
             rob.stiffness, rob.l_ref, self.damping_time, s.position, s.rot, s.velocity, s.omega, s.q, s.qd,
-            *args, self.hand_k, self.hand_c, self.h, self._tau, self._pull, self._lever)
+            self._hand_on, self._origin, self._dvec, self._delta, self._rate, self._x_prev, self._f_max,
+            self.hand_k, self.hand_c, self.h, self._tau, self._pull, self._lever, self._touching, self._x,
+            self._force, self._bend)
         self.truth.tension = self._tau.copy()
-        if contact is not None:
-            contact.x, contact.force = x, force
-        if touching:
-            self.truth.contact_force, self.truth.contact_cable = force, contact.collision.cable
-            self.truth.contact_point, self.truth.contact_dir = np.array([bx, by, bz]), contact.direction
-        else:
+        forces = np.full(len(self._tau), np.nan)
+        strongest = None
+        for contact in active:
+            i = contact.collision.cable - 1
+            contact.x, contact.force = float(self._x[i]), float(self._force[i])
+            if self._touching[i]:
+                forces[i] = contact.force
+                if strongest is None or contact.force > strongest.force:
+                    strongest = contact
+        self.truth.contact_forces = forces
+        if strongest is None:
             self._no_contact()
+            return
+        i = strongest.collision.cable - 1
+        self.truth.contact_force, self.truth.contact_cable = strongest.force, strongest.collision.cable
+        self.truth.contact_point, self.truth.contact_dir = self._bend[i].copy(), strongest.direction
 
     def _no_contact(self) -> None:
         self.truth.contact_force, self.truth.contact_cable = 0.0, 0
         self.truth.contact_point = self.truth.contact_dir = None
+        self.truth.contact_forces = self._no_forces
 
     def _advance_free(self, s: PlantState, n_sub: int, tau: np.ndarray, pull: np.ndarray, lever: np.ndarray) -> None:
         """n_sub substeps of s with no hand (kernel.advance_free), the tensions, pulls and levers into tau, pull,
@@ -226,10 +248,11 @@ class Plant:
         rob = self.robot
         kernel.advance_free(
             n_sub, rob.swivel_points, rob.swivel_axes, rob.pulley_radius, rob.post_length, rob.anchors,
-            rob.drum_radius, rob.stiffness, rob.l_ref, self.damping_time, self.hand_k, self.hand_c, self.h, _ZERO3,
+            rob.drum_radius, rob.stiffness, rob.l_ref, self.damping_time, self.hand_k, self.hand_c, self.h,
             rob.mass, rob.gravity, self.comm_weight, self.hang_point, self.inertia_body, self.inertia_body_inv,
             self.eta, self.eta_back, self.torque, rob.winch_inertia, rob.friction_coulomb, rob.friction_viscous,
-            s.position, s.rot, s.velocity, s.omega, s.q, s.qd, tau, pull, lever)
+            s.position, s.rot, s.velocity, s.omega, s.q, s.qd, tau, pull, lever, self._no_hand, self._zero_m3,
+            self._zero_m, self._one_m, self._touching, self._x, self._force, self._bend)
 
     def _substep(self, s: PlantState) -> None:
         rob = self.robot
