@@ -26,10 +26,12 @@ managing: the strategy's action on every managed cable; |f_eq| (eq. 17 without t
 recovering: back to nominal over recovery_duration (point 11); a recovering cable loaded T_h (windowed) over both
     its desired tension and the tension it held when the end was declared sends them back to managing (a managed
     cable's locked drum can hold it a few N over its lowered desired tension: that is not a hand).
-A second person (point 12): while recovering (detect_in_recovery), and while managing once the management's ramp is
-    over and no probe winds back (detect_in_management), a cable outside the collision whose windowed dtau exceeds
-    what the managed and slack cables make it carry (safety.others) by T_h (managing: managing_excess) for
-    others_hold is pressed: it joins the collision's managed cables and the whole collision is managed again.
+A second person (point 12): while recovering (detect_in_recovery) and in every phase of the management
+    (detect_in_management), a cable outside the collision whose windowed dtau exceeds what the managed and slack
+    cables make it carry (safety.others) by the phase's limit for others_hold is pressed (recovering: T_h; the
+    ramp: ramp_excess; a probe: probe_excess; after: managing_excess; None: that phase not watched). It joins the
+    collision's managed cables: during management on a ramp of its own (the others' go on, a probe stops), during
+    recovery with the whole collision managed again.
 end_rule "paper", escalate False, release_ratchet False: the paper as printed (config/craft-paper-literal.yaml):
     eq. (17) alone from the strategy's start, classification once, one eq. (19) release.
 Every transition is a time-stamped event (cables 1..m in events); the action computed at tick k is
