@@ -446,9 +446,10 @@ class Supervisor:
         if collision:
             # auto: a minor press on Strategy 1, escalated to 2, walks both strategies' code whatever the config's;
             # composite names the pressed cable's neighbour on this one-cable step, whose |f_eq| then grows past
-            # severe_force (the pressed cable's own stays near 0: with largest it would end minor)
+            # severe_force (the pressed cable's own stays near 0: with largest it would end minor); no phase watched
+            # for a join, since the pressed cable itself is not the one managed here
             safety_cfg = replace(safety_cfg, strategy="auto", identifier="composite", twin_lead=0.0, end_hold=0.05,
-                                 management_duration=0.1, recovery_duration=0.1)
+                                 ramp_excess=None, probe_excess=None, management_duration=0.1, recovery_duration=0.1)
         safety = CollisionSupervisor(safety_cfg, self.robot.tau_min, self.robot.tau_max, self.cfg.control.rate_hz)
         action, q = Action.nominal(self.robot.tau_max), np.zeros(len(self.robot.l_ref))
         tracker = PoseTracker(self.robot, self.cfg.period)

@@ -207,6 +207,7 @@ class TelemetryProcess:
         self.compacted, self.compact_failed = ctx.RawValue("i", 0), ctx.RawValue("i", 0)
         self.alive = ctx.RawValue("d", 0.0)
         self.error: str | None = None      # set when the process died before it was told to stop
+        self._told = False                 # whether close() told it to stop
         self.event_lists, self.sent = event_lists, [0] * len(event_lists)
         self.proc = ctx.Process(target=_flusher_main, name="telemetry", daemon=True,
                                 args=(rec.shared_name, rec.capacity, cfg, mode, str(out_dir), name, server_url,
@@ -234,11 +235,13 @@ class TelemetryProcess:
             self._look()
 
     def _look(self) -> None:
-        """The child's health into `error` (first failure only): exited, or no batch for STALLED_S."""
+        """The child's health into `error` (first failure only): exited before it was told to stop (after, only a
+        nonzero exit), or no batch for STALLED_S."""
         if self.error is not None:
             return
-        if self.proc.exitcode is not None:
-            self.error = f"the telemetry process exited with {self.proc.exitcode}"
+        code = self.proc.exitcode
+        if code is not None and (code != 0 or not self._told):
+            self.error = f"the telemetry process exited with {code}"
         elif self.alive.value and time.monotonic() - self.alive.value > STALLED_S:
             self.error = f"the telemetry process sent no batch for {STALLED_S:g} s (a viewer or server gone?)"
 
@@ -249,6 +252,7 @@ class TelemetryProcess:
         self._thread.join()
         if self.proc.exitcode is None:
             self._forward()
+        self._told = True
         with contextlib.suppress(OSError):           # the child gone: its end of the pipe closed
             self._stop.send_bytes(b"s")
         self._stop.close()
