@@ -172,7 +172,7 @@ class CollisionSupervisor:
             self._rise[self._rise_rows % len(self._rise)] = dtau
             self._rise_rows += 1
         self._handlers[self._state](inp, dtau, mean, over)
-        sig.state = self.state
+        sig.state, sig.phase = self.state, self._phase(inp.t)
         sig.collided = 0 if self.collision is None else self.collision.cable + 1
         return self.action
 
@@ -362,18 +362,28 @@ class CollisionSupervisor:
         c.probing_since, c.quiet_since = None, inp.t
         return True
 
+    def _phase(self, t: float) -> str:
+        """The phase now (safety.state.PHASES): the state, managing split into the ramp (of the latest cable to
+        join), a probe winding a release back, and armed (neither)."""
+        if self._state != SafetyState.MANAGING:
+            return str(self._state)
+        c = self.collision
+        if c.probing_since is not None:
+            return "probing"
+        return "ramp" if t - c.t_last_start < self.cfg.management_duration else "armed"
+
     def _management_limit(self, t: float) -> float | None:
-        """N: the excess over which a cable outside a managed collision is pressed now, each phase its own (the ramp
-        of the latest cable to join: ramp_excess; a probe winding a release back: probe_excess; after: managing_excess),
-        None where that phase is not watched (and without detect_in_management)."""
-        c, cfg = self.collision, self.cfg
+        """N: the excess over which a cable outside a managed collision is pressed now, each phase its own (ramp:
+        ramp_excess, or ramp_start_excess in its first ramp_start_s, while the release moves the platform; probing:
+        probe_excess; armed: managing_excess), None where that phase is not watched (and without
+        detect_in_management)."""
+        cfg = self.cfg
         if not cfg.detect_in_management:
             return None
-        if c.probing_since is not None:
-            return cfg.probe_excess
-        if t - c.t_last_start < cfg.management_duration:
-            return cfg.ramp_excess
-        return cfg.managing_excess
+        if (cfg.ramp_start_excess is not None and cfg.ramp_excess is not None
+                and t - self.collision.t_last_start < cfg.ramp_start_s):
+            return cfg.ramp_start_excess
+        return {"ramp": cfg.ramp_excess, "probing": cfg.probe_excess, "armed": cfg.managing_excess}[self._phase(t)]
 
     def _pressed_elsewhere(self, inp: SafetyInputs, mean: np.ndarray, limit: float | None) -> list[int]:
         """The cables outside the collision pressed this tick: windowed dtau (m,) N over what they should carry
@@ -409,7 +419,8 @@ class CollisionSupervisor:
         res = np.nan_to_num(self.residual, nan=-np.inf)
         cable = max(raised, key=lambda i: res[i])
         excess = float(res[cable])
-        self._event(t, "detected", cable, dtau_max=float(mean[cable]), excess=excess, during=during)
+        self._event(t, "detected", cable, dtau_max=float(mean[cable]), excess=excess, during=during,
+                    phase=self._phase(t))
         picks = self._picks(inp, mean)
         self._event(t, "identified", cable, identifier="excess", margin=excess - cfg.threshold,
                     all={name: k + 1 for name, (k, _) in picks.items()}, ranking=composite_ranking(inp.u, mean),

@@ -47,3 +47,31 @@ def outside_pinv(w: np.ndarray, stiffness: np.ndarray, sources: np.ndarray) -> n
     wo = w[:, o]
     return np.linalg.pinv((wo * stiffness[o]) @ wo.T, rcond=RCOND)
 
+
+
+
+VISIBLE_SHARE = 0.5   # a cable is visible where a press on it leaves over this share of its own tension rise as excess
+
+
+def visibility(w: np.ndarray, stiffness: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """(m,) the share of a press's own tension rise that it leaves as excess (the most over expected_errors, on any
+    cable), per cable outside `sources`; NaN on the sources. w (6, m) the wrench matrix at the pose, stiffness (m,)
+    N/m (ES / l), sources (m,) bool the cables taken as measured.
+
+    The press is quasi-static with the drums held: the tensions change by K (I - W^T (W K W^T)^-1 W K) times the
+    extra path. The others' tensions are the sources' plus what the platform's balance leaves free (the null space of
+    W_o): a press shows only where that null space moves its cable's tension; elsewhere it goes into moving the
+    platform, which the others then hold exactly, and no detector on these tensions and encoders sees it. For CRAFT
+    (two null-space patterns, nearly on the odd and on the even cables), one managed cable leaves about 1 on the other
+    parity and 0.03 (0.16 at most) on its own; a twin pair the same (its six others nearly keep the other parity's
+    pattern, the direction RCOND leaves out). A share over VISIBLE_SHARE is visible."""
+    k = np.diag(stiffness)
+    response = k - k @ w.T @ np.linalg.solve(w @ k @ w.T, w @ k)       # (m, m): column j, a unit press on cable j
+    pinv = outside_pinv(w, stiffness, sources)
+    out = np.full(w.shape[1], np.nan)
+    zeros = np.zeros(w.shape[1])
+    for j in np.flatnonzero(~sources):
+        dtau = response[:, j]
+        excess = dtau - expected_errors(w, stiffness, dtau, sources, np.zeros(w.shape[0]), zeros, pinv)
+        out[j] = float(np.nanmax(excess)) / float(dtau[j])
+    return out

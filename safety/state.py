@@ -28,6 +28,13 @@ STATE_CODES = {SafetyState.MONITORING: 0, SafetyState.MANAGING: 1, SafetyState.R
 STATE_NAMES = {code: str(state) for state, code in STATE_CODES.items()}
 
 
+# The phases a collision is handled in (the machine's `phase`), numbered in records (safety_phase columns): the
+# states, with managing split by what the management is doing (its ramps, a probe winding a release back, armed:
+# neither). Each phase watches the cables outside the collision with a limit of its own. Never renumber.
+PHASES = ("monitoring", "identifying", "ramp", "armed", "probing", "recovering")
+PHASE_CODES = {name: code for code, name in enumerate(PHASES)}
+
+
 @dataclass(frozen=True)
 class Transition:
     """One edge of the machine's diagram: from a state to a state, on a trigger (the event that says it)."""
@@ -88,6 +95,8 @@ class SafetyConfig:
     managing_excess: float = 7.5         # N: the excess that is a press while managing (T_h while recovering)
     ramp_excess: float | None = None     # N: ... during the management's ramp (None: the ramp not watched)
     probe_excess: float | None = None    # N: ... while a probe winds a release back (None: probes not watched)
+    ramp_start_excess: float | None = None   # N: ... in the ramp's first ramp_start_s (the release; None: ramp_excess)
+    ramp_start_s: float = 0.0            # s after the latest strategy start that ramp_start_excess holds
     slack_tension: float = 2.0           # N: a cable under this carries no stiffness (a source, safety.others)
     end_closure: bool = True             # the end waits while a managed taut cable's length does not close
     closure_threshold: float = 0.0025    # m of path excess (safety.closure) that is a hand's bend
@@ -177,3 +186,4 @@ class TickSignals:
     f_eq: float = 0.0
     state: SafetyState = SafetyState.MONITORING
     collided: int = 0          # the cable being handled, 1..m; 0: none
+    phase: str = "monitoring"  # PHASES: the state, managing split into ramp, armed and probing

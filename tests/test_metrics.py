@@ -155,6 +155,42 @@ def test_a_press_soon_after_another_does_not_lend_it_its_peak():
     assert first["peak_contact_force_n"] == 3.0 and second["peak_contact_force_n"] == 9.0
 
 
+def test_two_hands_at_once_each_keep_their_contact_detection_and_the_first_its_end():
+    """Cable 8 pressed 8 N from 1 s to 4 s and, meanwhile, cable 3 pressed 6 N from 2 s to 3 s: with cable 8 detected
+    at 1.1 s and cable 3 joining at 2.2 s (in cable 8's ramp), each collision reads its own cable's contact, takes
+    its own detection, and cable 8's end (6 s) is not cut short by the join. With only cable 3 detected (at 2.05 s,
+    from monitoring, inside both windows), it is cable 3's and cable 8 is undetected."""
+    from hil.evaluation.summary import collision_records
+    from hil.safety.state import PHASE_CODES
+    from hil.scenario import Collision, Scenario
+
+    rec = pressed_record(())
+    a, t = rec.arrays, rec.arrays["t"] + 1e-3
+    a["contact_forces"][:] = np.nan
+    a["contact_forces"][(t >= 1.0) & (t < 4.0), 7] = 8.0
+    a["contact_forces"][(t >= 2.0) & (t < 3.0), 2] = 6.0
+    managing = (rec.arrays["t"] >= 1.15) & (rec.arrays["t"] < 6.0)
+    a["safety_state"][managing] = 1
+    a["safety_phase"][:] = PHASE_CODES["monitoring"]
+    a["safety_phase"][managing] = PHASE_CODES["ramp"]
+    sc = Scenario(name="two", seed=1, duration=20.0,
+                  collisions=[Collision(start=1.0, **PRESS), Collision(start=2.0, **{**PRESS, "cable": 3})])
+    events = [{"t": 1.1, "kind": "detected", "cable": 8, "during": "monitoring"},
+              {"t": 1.15, "kind": "strategy_started", "cable": 8, "strategy": "2"},
+              {"t": 2.2, "kind": "detected", "cable": 3, "during": "another cable's management", "phase": "ramp"},
+              {"t": 2.2, "kind": "strategy_started", "cable": 3, "strategy": "2"},
+              {"t": 6.0, "kind": "end_detected", "cable": 8}]
+    (first, second), false = collision_records(rec, sc, events, 1e-3)
+    assert (first["peak_contact_force_n"], second["peak_contact_force_n"]) == (8.0, 6.0)
+    assert (first["t_detected"], second["t_detected"], false) == (1.1, 2.2, 0)
+    assert first["t_end_detected"] == 6.0 and first["cables_managed"] == [8] and second["cables_managed"] == [3]
+    assert (second["state_at_onset"], second["phase_at_onset"], second["managed_at_onset"]) == ("managing", "ramp",
+                                                                                                 [8])
+    assert (first["during"], second["during"]) == ("monitoring", "ramp")
+    (first, second), _ = collision_records(rec, sc, [{"t": 2.05, "kind": "detected", "cable": 3}], 1e-3)
+    assert first["t_detected"] is None and second["t_detected"] == 2.05
+
+
 def test_a_collision_scheduled_after_the_run_is_not_reported():
     """A run cut short (hil run --duration 8) of a scenario with presses at 1 and 10 s: one record."""
     from hil.evaluation.summary import collision_records
@@ -254,3 +290,28 @@ def test_second_person_figures_count_the_hands_that_came_while_another_collision
     assert (m["collisions"], m["while_managing"], m["while_recovering"]) == (3, 2, 1)
     assert (m["detected"], m["reached_5n"], m["detected_in_time"]) == (3, 2, 1)
     assert m["detected_after_5n_s"]["max"] == 1.2
+
+
+def test_second_hands_are_split_by_phase_and_class_and_a_join_no_hand_matches_is_false():
+    """By hand: four second hands (ramp visible and managed, ramp blind and undetected, probing visible detected on
+    its twin, recovering of unknown class) and two joins in the events, one of them a hand's detection (its
+    t_detected), the other matching none: one false join."""
+    def press(phase, visible, detected, managed, force=8.0, after=0.2):
+        c = col(3, 0.5, 5.0, detected, 3, None, "minor", "1", force, 1.0)
+        c.update(state_at_onset="recovering" if phase == "recovering" else "managing", phase_at_onset=phase,
+                 visible=visible, detected_after_5n_s=after if detected is not None else None,
+                 cables_managed=managed)
+        return c
+    cols = [press("ramp", True, 2.0, [3]), press("ramp", False, None, None), press("probing", True, 3.0, [7]),
+            press("recovering", None, 4.0, [3, 7])]
+    joins = [{"t": 2.0, "kind": "detected", "cable": 3, "during": "another cable's management"},
+             {"t": 9.0, "kind": "detected", "cable": 5, "during": "another cable's recovery"},
+             {"t": 1.0, "kind": "detected", "cable": 1, "during": "monitoring"}]
+    m = metrics.second_person_metrics([{"duration_s": 60.0, "false_alarms": 0, "collisions": cols,
+                                        "events": joins}])
+    assert m["false_joins"] == 1 and m["touched_managed"] == 2 and m["detected"] == 3
+    assert list(m["by_phase"]) == ["ramp", "probing", "recovering"]
+    assert (m["by_phase"]["ramp"]["collisions"], m["by_phase"]["ramp"]["detected"]) == (2, 1)
+    assert m["by_phase"]["probing"]["touched_managed"] == 0
+    assert {k: v["collisions"] for k, v in m["by_class"].items()} == {"visible": 2, "blind": 1, "unknown": 1}
+    assert m["by_class"]["visible"]["detected_in_time"] == 2 and m["by_class"]["blind"]["detected"] == 0

@@ -58,7 +58,7 @@ def test_a_row_with_nothing_controlled_clears_what_the_slot_held_before():
     rng = np.random.default_rng(2)
     fill(rec, 0, 4, rng)
     meas = SimpleNamespace(q=np.zeros(8), tau=np.zeros(8), encoder_age=np.zeros(8), tension_age=np.zeros(8))
-    sig = SimpleNamespace(g=np.zeros(8), f_eq=0.0, state=SimpleNamespace(code=0), collided=0)
+    sig = SimpleNamespace(g=np.zeros(8), f_eq=0.0, state=SimpleNamespace(code=0), collided=0, phase="monitoring")
     act = SimpleNamespace(tau_max=np.zeros(8), gamma_c_scale=np.ones(8), q_offset=np.zeros(8))
     tick = SimpleNamespace(control=None, command=np.zeros(8), action=act, signals=sig, pose=None)
     rec.record(4, 0.004, 0.004, meas, tick, [0.0] * 4, 0.0, False)
@@ -85,7 +85,7 @@ def test_every_column_of_a_row_holds_what_its_tick_gave():
              traj_time=12.5)
     tick = NS(control=out, command=v(), pose=NS(position=v(3), angles=v(3), residual_mm=0.7),
               action=NS(tau_max=v(), gamma_c_scale=v(), q_offset=v()),
-              signals=NS(g=v(), f_eq=0.25, state=NS(code=3), collided=5))
+              signals=NS(g=v(), f_eq=0.25, state=NS(code=3), collided=5, phase="probing"))
     angles = np.array([0.1, -0.2, 0.3])             # roll, pitch, yaw: what the truth's angles give back
     rot = rotation(angles)
     state = NS(position=v(3), rot=rot)
@@ -96,7 +96,8 @@ def test_every_column_of_a_row_holds_what_its_tick_gave():
     expected = {"t": 0.003, "stamp": 0.0031, "late": 1.0, "traj_t": 12.5, "qp_ok": 0.0, "f_eq": 0.25,
                 "safety_state": 3.0, "collided": 5.0, "stage_s": [1e-5, 2e-5, 3e-5, 4e-5], "jitter_s": 2e-6,
                 "meas_age": max(meas.encoder_age.max(), meas.tension_age.max()), "encoder_age": meas.encoder_age.max(),
-                "tension_age": meas.tension_age.max(), "pose_residual_mm": 0.7, "q": meas.q, "tau_m": meas.tau,
+                "tension_age": meas.tension_age.max(), "pose_residual_mm": 0.7, "safety_phase": 4.0,
+                "q": meas.q, "tau_m": meas.tau,
                 "tau_d": out.tau_d, "q_d": out.reference.q, "gamma_c": out.gamma_c, "p_des": out.desired.position,
                 "angles_des": out.desired.angles, "torque": tick.command, "p_meas": tick.pose.position,
                 "angles_meas": tick.pose.angles, "tau_max": tick.action.tau_max,

@@ -79,3 +79,47 @@ def test_a_press_on_an_outside_cable_shows_over_the_expected_errors_and_a_releas
     top = np.argsort(np.nan_to_num(excess(even), nan=-np.inf))[::-1][:2]
     assert sorted(top) == [3, 7] and excess(even)[3] > 5.0 and abs(excess(even)[7] / excess(even)[3] - 1) < 0.1
     assert np.nanmax(np.abs(excess(odd))) < 0.1 and (r @ odd)[2] > 20.0
+
+
+
+@pytest.mark.parametrize("seed", [1, 4, 7])
+def test_a_cable_s_visibility_is_the_share_of_its_press_left_as_excess_and_split_by_parity_on_craft(robot, seed):
+    """safety.others.visibility against a press solved by brute force: the platform's elastic energy minimised by
+    scipy with the cable's path lengthened 15 mm and the sources held at the tensions that press gives them; the
+    excess over expected_errors, on the most-over cable, per mm of the press's own tension rise. On CRAFT, with one
+    cable or a twin pair managed: the other parity visible (share near 1), their own parity not (under VISIBLE_SHARE);
+    with none managed, all visible. (The six cables a twin pair leaves hold the other parity's pattern nearly: their
+    W_o K_o W_o^T is nearly singular, and the pseudo-inverse leaves that direction out.)"""
+    from scipy.optimize import minimize
+
+    from safety.identification import twins
+    from safety.others import VISIBLE_SHARE, expected_errors, visibility
+
+    geo, _ = pose_geometry(robot, seed)
+    k = robot.stiffness / geo.length
+    pair = twins(geo.w)
+
+    def brute_share(sources: np.ndarray, j: int) -> float:
+        path = np.zeros(8)
+        path[j] = 0.015
+
+        def energy(dx):                       # every cable elastic, the platform free: a quasi-static press
+            return 0.5 * float(np.sum(k * (path + geo.w.T @ dx) ** 2))
+
+        dx = minimize(energy, np.zeros(6), method="BFGS", options={"gtol": 1e-12}).x
+        dtau = k * (path + geo.w.T @ dx)
+        excess = dtau - expected_errors(geo.w, k, dtau, sources, np.zeros(6), np.zeros(8))
+        return float(np.nanmax(excess) / dtau[j])
+
+    for managed in [(), (seed % 8,), ((seed + 1) % 8,), (seed % 8, int(pair[seed % 8]))]:
+        sources = np.zeros(8, bool)
+        sources[list(managed)] = True
+        share = visibility(geo.w, k, sources)
+        assert np.all(np.isnan(share[sources]))
+        for j in np.flatnonzero(~sources):
+            np.testing.assert_allclose(share[j], brute_share(sources, j), atol=2e-3)
+        seen = share[~sources] > VISIBLE_SHARE
+        if not managed:
+            assert seen.all()
+        else:
+            assert list(seen) == [(j - managed[0]) % 2 == 1 for j in np.flatnonzero(~sources)], share

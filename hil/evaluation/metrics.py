@@ -32,6 +32,8 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from hil.evaluation.terms import PRESSED_FORCE_N, TOUCH_FORCE_N, TRUE_SEVERE_CONTACT_N, collision_window, in_any_window
+from hil.safety.machine import JOINED_DURING
+from hil.safety.state import PHASES
 
 NONE = "none"
 DETECT_WITHIN_S = 0.5      # s: a press reaching 5 N of contact is detected within this of reaching it
@@ -197,16 +199,44 @@ def strategy_metrics(runs: Sequence[dict]) -> dict:
     return out
 
 
+def _second_hands(cols: list[dict]) -> dict:
+    """Counts over second hands: how many, detected, reaching 5 N, detected within DETECT_WITHIN_S of it, and of the
+    detected those whose touched cable was managed (alone or with its twin)."""
+    pressed = [c for c in cols if (c["peak_contact_force_n"] or 0.0) >= PRESSED_FORCE_N]
+    detected = [c for c in cols if c["t_detected"] is not None]
+    return {"collisions": len(cols), "detected": len(detected), "reached_5n": len(pressed),
+            "detected_in_time": sum(detected_in_time(c) for c in pressed),
+            "touched_managed": sum(c["cable_true"] in (c.get("cables_managed") or ()) for c in detected)}
+
+
+def false_joins(run: dict) -> int:
+    """A run's joins (a detection during another collision's handling) that match no collision of their own: a cable
+    joined that no hand touched then."""
+    own = {c["t_detected"] for c in run["collisions"] if c["t_detected"] is not None}
+    return sum(e["kind"] == "detected" and e.get("during") in JOINED_DURING and e["t"] not in own
+               for e in run.get("events", ()))
+
+
 def second_person_metrics(runs: Sequence[dict]) -> dict:
     """The collisions whose hand arrived while another was handled (`state_at_onset` managing or recovering): how
-    many, of those reaching 5 N of contact how many detected, and within DETECT_WITHIN_S of reaching it."""
+    many, of those reaching 5 N of contact how many detected, and within DETECT_WITHIN_S of reaching it; the same
+    split by the phase they arrived in and by their class (`visible`: a passive detector can see them); the joins
+    that matched no hand (false joins)."""
     cols = [c for r in runs for c in r["collisions"] if c.get("state_at_onset") in ("managing", "recovering")]
+    out = _second_hands(cols)
     pressed = [c for c in cols if (c["peak_contact_force_n"] or 0.0) >= PRESSED_FORCE_N]
-    return {"collisions": len(cols), "while_managing": sum(c["state_at_onset"] == "managing" for c in cols),
-            "while_recovering": sum(c["state_at_onset"] == "recovering" for c in cols),
-            "detected": sum(c["t_detected"] is not None for c in cols), "reached_5n": len(pressed),
-            "detected_in_time": sum(detected_in_time(c) for c in pressed),
-            "detected_after_5n_s": stats(c.get("detected_after_5n_s") for c in pressed)}
+    out.update({"while_managing": sum(c["state_at_onset"] == "managing" for c in cols),
+                "while_recovering": sum(c["state_at_onset"] == "recovering" for c in cols),
+                "detected_after_5n_s": stats(c.get("detected_after_5n_s") for c in pressed),
+                "false_joins": sum(false_joins(r) for r in runs)})
+    order = {name: k for k, name in enumerate(PHASES)}
+    phases = sorted({c.get("phase_at_onset") or "unknown" for c in cols}, key=lambda p: order.get(p, len(order)))
+    out["by_phase"] = {p: _second_hands([c for c in cols if (c.get("phase_at_onset") or "unknown") == p])
+                       for p in phases}
+    out["by_class"] = {name: _second_hands([c for c in cols if c.get("visible") is flag])
+                       for name, flag in (("visible", True), ("blind", False), ("unknown", None))
+                       if any(c.get("visible") is flag for c in cols)}
+    return out
 
 
 def aggregate(runs: Sequence[dict], identifiers: Sequence[str], truth_threshold: float = TRUE_SEVERE_CONTACT_N) -> dict:

@@ -19,6 +19,7 @@ from hil.runtime.checks_kernel import largest
 from hil.runtime.loop import STAGES
 from hil.runtime.pose import angle_values
 from hil.runtime.supervisor import Measurement, TickOutput
+from hil.safety.state import PHASE_CODES
 
 
 class Rows(dict):
@@ -45,14 +46,14 @@ def shapes(m: int) -> dict[str, tuple[int, ...]]:
         "g": c, "f_eq": (), "safety_state": (), "q_offset": c, "traj_t": (),
         "collided": (), "late": (), "stamp": (), "contact_point": (3,), "contact_dir": (3,),
         "contact_forces": c, "encoder_age": (), "tension_age": (), "p_meas": (3,), "angles_meas": (3,),
-        "pose_residual_mm": (),
+        "pose_residual_mm": (), "safety_phase": (),
     }
 
 
 # What `record` and `record_truth` write, in the order they pass it to row_kernel.put_row: scalar columns (a vector
 # column's elements, in order, where one is named), then vector columns.
 RECORD_SCALARS = ("t", "stamp", "late", "traj_t", "qp_ok", "f_eq", "safety_state", "collided", "stage_s", "jitter_s",
-                  "meas_age", "encoder_age", "tension_age", "pose_residual_mm")
+                  "meas_age", "encoder_age", "tension_age", "pose_residual_mm", "safety_phase")
 RECORD_VECTORS = ("q", "tau_m", "tau_d", "q_d", "gamma_c", "p_des", "angles_des", "torque", "p_meas", "angles_meas",
                   "tau_max", "gamma_scale", "q_offset", "g")
 TRUTH_SCALARS = ("angles_true", "contact_force", "contact_cable")
@@ -209,7 +210,7 @@ class Recorder:
         put_row(self._flat, *self._record_at, slot,
                 (float(t), float(stamp), float(late), float(traj_t), float(ok), float(sig.f_eq), float(sig.state.code),
                  float(sig.collided), float(s0), float(s1), float(s2), float(s3), float(jitter), float(max(enc, ten)),
-                 float(enc), float(ten), float(residual)),
+                 float(enc), float(ten), float(residual), float(PHASE_CODES[sig.phase])),
                 (meas.q, meas.tau, *control, tick.command, position, angles,
                  act.tau_max, act.gamma_c_scale, act.q_offset,            # the action computed now (for the next tick)
                  sig.g))

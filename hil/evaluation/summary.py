@@ -19,7 +19,7 @@ from hil.evaluation.terms import (
 )
 from hil.runtime.loop import STAGES, LoopResult
 from hil.safety.machine import JOINED_DURING
-from hil.safety.state import STATE_NAMES, SafetyState
+from hil.safety.state import PHASES, STATE_NAMES, SafetyState
 from hil.scenario import Scenario
 
 
@@ -260,18 +260,27 @@ class CollisionRecord:
     peak_contact_probing_n: float | None = None   # the most true contact force while a probe wound back
     state_at_onset: str | None = None         # the pipeline's state when the hand arrived (managing, recovering:
     #                                           another collision was being handled: a second person)
+    phase_at_onset: str | None = None         # its phase then (safety.state.PHASES: ramp, armed, probing, ...)
+    managed_at_onset: list[int] | None = None  # the cables another collision managed when the hand arrived
+    visible: bool | None = None               # whether a passive detector can see a press on this cable with those
+    #                                           cables managed (safety.others.visibility at the pose; None: none were)
+    during: str | None = None                 # the phase it was detected in (safety.state.PHASES: monitoring for a
+    #                                           first press; ramp, armed, probing or recovering for one that joined)
 
-    def detected(self, events: list[dict], t_det: float, nxt: float, rec: Rows) -> None:
-        """Fill in what the pipeline did between its detection at t_det and the next detection."""
+    def detected(self, events: list[dict], t_det: float, nxt: float, fresh: float, rec: Rows) -> None:
+        """Fill in what the pipeline did between its detection at t_det and the next detection (nxt, s), its
+        management until the next detection from monitoring (fresh, s: the presses that join it do not end it)."""
         ident = _first(events, "identified", t_det, nxt)
-        end = _first(events, "end_detected", t_det, nxt)
-        until = _management_end(events, t_det, nxt)
+        end = _first(events, "end_detected", t_det, fresh)
+        until = _management_end(events, t_det, fresh)
         sev = [e["severity"] for e in events if e["kind"] in ("classified", "escalated") and t_det <= e["t"] <= until]
         # (not the next detection's own: a press that joins this collision during its management starts there)
         started = [e for e in events if e["kind"] == "strategy_started" and t_det <= e["t"] <= until and e["t"] < nxt]
         strat = [e["strategy"] for e in started]
         self.cables_managed = sorted({e["cable"] for e in started}) or None
         det = _first(events, "detected", t_det, t_det)
+        if det is not None:
+            self.during = det.get("phase") or DURING_PHASE.get(det.get("during"), "monitoring")
         if det is not None and det.get("during") in JOINED_DURING:
             # a press that joined a collision being handled: its own cables, not those the collision already had
             both = _first(events, "managing_both", t_det, t_det)
@@ -287,6 +296,8 @@ class CollisionRecord:
         self.tracking_max_mm_managing = _managing_error_mm(rec, t_det, until)
 
 
+# The phase of a detection event's `during`, where the event has no `phase` of its own (older records; recovery).
+DURING_PHASE = {"monitoring": "monitoring", "recovery": "recovering", JOINED_DURING[1]: "recovering"}
 CONTACT_KEYS = ("contact_forces", "contact_force", "contact_cable")
 WINDOW_KEYS = (*CONTACT_KEYS, "tension_true", "traj_t", "safety_state", "p_true", "p_des")
 
@@ -307,9 +318,14 @@ def cable_contact(rows, cable: int) -> tuple[np.ndarray, np.ndarray]:
 CONTACT_TAIL_S = 2.0      # s: how long past its scheduled end a contact is looked for (the hand leaves on schedule)
 
 
-def collision_records(rec, scenario: Scenario, events: list[dict], period: float) -> tuple[list[dict], int]:
+def collision_records(rec, scenario: Scenario, events: list[dict], period: float,
+                      robot=None) -> tuple[list[dict], int]:
     """One record per injected collision (CollisionRecord, as dicts), and the number of detections that match no
-    collision's window (false alarms). `rec`: a Recorder or a RunRecord, read collision by collision (`window`)."""
+    collision's window (false alarms). `rec`: a Recorder or a RunRecord, read collision by collision (`window`);
+    robot (hil.runtime.model's): where given, the `visible` class of a hand arriving while others are managed.
+    Hands may overlap in time on different cables: each collision reads its own cable's contact, up to the next
+    collision on that cable, and takes the first unmatched detection in its window that names its cable (else the
+    first that names no cable another hand touched then)."""
     detections = [e for e in events if e["kind"] == "detected"]
     matched: set[int] = set()
     records: list[CollisionRecord] = []
@@ -317,17 +333,18 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
     # scheduled after the run's end (a run cut short by --duration) did not happen.
     run_end = rec.t_end + period if rec.count else 0.0
     ordered = sorted((c for c in scenario.collisions if c.start < run_end), key=lambda c: c.start)
+    phased = "safety_phase" in rec.shapes
+    keys = (*WINDOW_KEYS, "angles_des", *(("safety_phase",) if phased else ()))
     for n, c in enumerate(ordered):
         i = c.cable - 1
         # This collision's contact only: the same cable may be pressed again later in the run.
-        until_next = ordered[n + 1].start if n + 1 < len(ordered) else np.inf
+        until_next = next((o.start for o in ordered[n + 1:] if o.cable == c.cable), np.inf)
         search = min(until_next, c.end + CONTACT_TAIL_S)
         first = rec.window(c.start - 2 * period, search, (*CONTACT_KEYS, "traj_t"))
         t_truth = first["t"] + period
         touching = cable_contact(first, c.cable)[1] & (t_truth >= c.start) & (t_truth < until_next)
         t_end_true = float(t_truth[touching].max()) if touching.any() else c.end
-        window = [collision_window(c.start, t_end_true)]
-        det = next((k for k, e in enumerate(detections) if k not in matched and in_any_window(e["t"], window)), None)
+        det = _matching_detection(detections, matched, c, collision_window(c.start, t_end_true), ordered)
         k0 = min(int(np.searchsorted(first["t"], c.start)), first.count - 1)
         record = CollisionRecord(c.cable, _f(c.start), _f(first["traj_t"][k0]) if first.count else None,
                                  _f(t_end_true))
@@ -336,15 +353,19 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
             matched.add(det)
             t_det = detections[det]["t"]
             nxt = detections[det + 1]["t"] if det + 1 < len(detections) else np.inf
-            hi = max(hi, t_det + TENSION_AFTER_S + 2 * period, min(_management_end(events, t_det, nxt), run_end))
-            rows = rec.window(c.start - 2 * period, hi, WINDOW_KEYS)
-            record.detected(events, t_det, nxt, rows)
+            fresh = next((e["t"] for e in detections[det + 1:] if e.get("during") not in JOINED_DURING), np.inf)
+            hi = max(hi, t_det + TENSION_AFTER_S + 2 * period, min(_management_end(events, t_det, fresh), run_end))
+            rows = rec.window(c.start - 2 * period, hi, keys)
+            record.detected(events, t_det, nxt, fresh, rows)
         else:
-            rows = rec.window(c.start - 2 * period, hi, WINDOW_KEYS)
+            rows = rec.window(c.start - 2 * period, hi, keys)
         if rows.count:
             k_on = min(int(np.searchsorted(rows["t"], c.start)), rows.count - 1)
             record.state_at_onset = STATE_NAMES.get(int(rows["safety_state"][k_on]))
-        # Its contact and what follows for 1 s, on the truth's time, up to the next collision.
+            if phased and np.isfinite(rows["safety_phase"][k_on]):
+                record.phase_at_onset = PHASES[int(rows["safety_phase"][k_on])]
+            _class_at_onset(record, events, rows, k_on, robot)
+        # Its contact and what follows for 1 s, on the truth's time, up to the next collision on its cable.
         t_truth = rows["t"] + period
         contact = (t_truth >= c.start) & (t_truth <= t_end_true + 1.0) & (t_truth < until_next)
         force = cable_contact(rows, c.cable)[0][contact]
@@ -364,6 +385,49 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
     windows = [collision_window(c.start, r.t_end_true) for c, r in zip(ordered, records, strict=True)]
     false = [e for e in detections if not in_any_window(e["t"], windows)]
     return [asdict(r) for r in records], len(false)
+
+
+def _matching_detection(detections: list[dict], matched: set[int], c, window, ordered) -> int | None:
+    """The index of collision c's detection: the first unmatched one in its window naming its cable, else the first
+    naming no cable another hand touched then (its scheduled time and CONTACT_TAIL_S: that hand's); else None."""
+    inside = [k for k, e in enumerate(detections) if k not in matched and in_any_window(e["t"], [window])]
+    own = [k for k in inside if detections[k].get("cable") == c.cable]
+    if own:
+        return own[0]
+
+    def others_hand(e: dict) -> bool:
+        return any(o is not c and o.cable == e.get("cable") and o.start <= e["t"] <= o.end + CONTACT_TAIL_S
+                   for o in ordered)
+
+    free = [k for k in inside if not others_hand(detections[k])]
+    return free[0] if free else None
+
+
+def _class_at_onset(record: CollisionRecord, events: list[dict], rows, k_on: int, robot) -> None:
+    """The cables another collision managed when this hand arrived (the strategies started since the last detection
+    from monitoring), and with a robot, whether a press on this cable is visible then (safety.others.visibility at
+    the desired pose of that row)."""
+    if record.state_at_onset not in (SafetyState.MANAGING, SafetyState.RECOVERING):
+        return
+    t_on = record.t_onset
+    start = max((e["t"] for e in events if e["kind"] == "detected" and e["t"] <= t_on
+                 and e.get("during") not in JOINED_DURING), default=None)
+    if start is None:
+        return
+    managed = sorted({e["cable"] for e in events if e["kind"] == "strategy_started" and start <= e["t"] <= t_on})
+    if not managed or record.cable_true in managed:
+        return
+    record.managed_at_onset = managed
+    if robot is not None:
+        from hil.runtime.model import igem
+        from hil.runtime.pose import rotation
+        from hil.safety.others import VISIBLE_SHARE, visibility
+
+        geo = igem(robot, rows["p_des"][k_on], rotation(rows["angles_des"][k_on]))
+        sources = np.zeros(len(geo.length), bool)
+        sources[[k - 1 for k in managed]] = True
+        share = visibility(geo.w, robot.stiffness / geo.length, sources)[record.cable_true - 1]
+        record.visible = bool(share > VISIBLE_SHARE)
 
 
 def _management_end(events: list[dict], t_det: float, nxt: float) -> float:
@@ -451,6 +515,7 @@ class RunFacts:
     realtime: dict | None = None       # what --rt applied, and what it could not
     record: dict | None = None         # the record on disk: parts, rows written and lost, the writer's error
     started_unix_s: float | None = None    # s, Unix time of loop time 0 (the CAN log's epoch)
+    robot: object | None = None        # hil.runtime.model's robot: the collisions' `visible` class (None: not told)
 
 
 def build_summary(rec, result: LoopResult, clock: str, scenario: Scenario, facts: RunFacts,
@@ -458,7 +523,7 @@ def build_summary(rec, result: LoopResult, clock: str, scenario: Scenario, facts
     """summary.json of one run, from its record (a Recorder, or the run's RunRows read part by part), its stats (read
     from the record when None) and facts (docs/decisions.md lists the contract's keys)."""
     stats = stats if stats is not None else run_stats(rec)
-    collisions, false_alarms = collision_records(rec, scenario, facts.events, facts.period)
+    collisions, false_alarms = collision_records(rec, scenario, facts.events, facts.period, facts.robot)
     simulated = result.ticks * facts.period
     return {
         "scenario": scenario.name, "seed": scenario.seed, "cables": rec.shapes["q"][0],

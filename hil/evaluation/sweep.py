@@ -377,7 +377,13 @@ def format_report(rep: dict) -> str:
                      f"({sp['while_managing']} while managing, {sp['while_recovering']} while recovering), detected "
                      f"{sp['detected']}; reaching 5 N {sp['reached_5n']}, detected within "
                      f"{mg['detected_within_s']} s of it {sp['detected_in_time']} (detection - 5 N: "
-                     f"{_s(sp['detected_after_5n_s'])})")
+                     f"{_s(sp['detected_after_5n_s'])}); of the detected, the touched cable managed "
+                     f"{sp['touched_managed']}; false joins {sp.get('false_joins', 0)}")
+        for split in ("by_phase", "by_class"):
+            for name, g in sp.get(split, {}).items():
+                lines.append(f"  {name:>11}: {g['collisions']} hands, detected {g['detected']}, reaching 5 N "
+                             f"{g['reached_5n']}, in time {g['detected_in_time']}, touched cable managed "
+                             f"{g['touched_managed']}")
     sv = a["severity"]
     lines.append(f"severity against the truth (severe: peak contact >= {sv['truth_threshold_n']} N): "
                  f"{sv['right']}/{sv['of']} ({sv['accuracy']}); "

@@ -30,6 +30,7 @@ from hil.safety.others import expected_errors, outside_pinv
 
 WINDOW = 20          # ticks of the pipeline's window (identify_window at 1 kHz)
 REGEOMETRY = 20      # ticks between geometry updates (the pose is held while a collision is handled)
+RAMP_BIN_S = 0.5     # s: the bins of the ramp's excess profile
 JOIN_LOOKBACK_S = 0.5  # s before a join in which a hand on an unmanaged cable makes it a second person
 
 
@@ -43,7 +44,7 @@ def load(run: Path, robot) -> dict:
     return {"summary": json.loads((run / "summary.json").read_text()), "t": rec["t"], "mean": mean,
             "tau_m": tau_m, "p": rec["p_des"], "a": rec["angles_des"], "q": q,
             "drum": robot.drum_radius * (rec["q_d"] - q), "l_u": robot.l_ref - robot.drum_radius * q,
-            "contact": rec["contact_cable"].astype(int), "state": rec["safety_state"]}
+            "contact": np.isfinite(rec["contact_forces"]), "state": rec["safety_state"]}
 
 
 def handlings(events: list[dict], t: np.ndarray, m: int) -> list[tuple[int, int, np.ndarray]]:
@@ -68,11 +69,12 @@ def joined_with_a_hand(events: list[dict], join: dict, t: np.ndarray, contact: n
              and e["t"] <= join["t"])
     managed = {e["cable"] for e in events if e["kind"] == "strategy_started" and t0 <= e["t"] < join["t"]}
     k0, k1 = np.searchsorted(t, [join["t"] - JOIN_LOOKBACK_S, join["t"] + 0.01])
-    return bool(set(int(c) for c in contact[k0:k1] if c > 0) - managed)
+    return bool(set(int(c) + 1 for c in np.flatnonzero(contact[k0:k1].any(axis=0))) - managed)
 
 
-def phases(events: list[dict], t: np.ndarray, state: np.ndarray, t0: float, ramp_s: float) -> np.ndarray:
-    """Per tick of t: ramp / armed / probing / recovering / other."""
+def phases(events: list[dict], t: np.ndarray, state: np.ndarray, t0: float,
+           ramp_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per tick of t: ramp / armed / probing / recovering / other, and the time since the latest strategy start (s)."""
     starts = sorted(e["t"] for e in events if e["kind"] == "strategy_started" and e["t"] >= t0)
     probing = np.zeros(len(t), bool)
     for e in (e for e in events if e["kind"] == "probe_started" and e["t"] >= t0):
@@ -86,7 +88,7 @@ def phases(events: list[dict], t: np.ndarray, state: np.ndarray, t0: float, ramp
     out[managing & (t - last >= ramp_s) & ~probing] = "armed"
     out[managing & probing] = "probing"
     out[state == SafetyState.RECOVERING.code] = "recovering"
-    return out
+    return out, t - last
 
 
 def excess(run: dict, robot, k0: int, k1: int, managed: np.ndarray, slack_n: float) -> np.ndarray:
@@ -130,6 +132,7 @@ def main() -> None:
     hold = args.hold_ms or round(s.others_hold * cfg.control.rate_hz)
     quiet: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     seconds = []
+    profile: dict[int, list[float]] = defaultdict(list)
     joins = {"with a hand": 0, "without": []}
     for d in args.dirs:
         for path in sorted(p for p in d.iterdir() if (p / "summary.json").exists()):
@@ -143,19 +146,23 @@ def main() -> None:
             for k0, k1, managed in handlings(events, t, len(robot.l_ref)):
                 x = sustained(excess(run, robot, k0, k1, managed, s.slack_tension), hold)
                 raw = sustained(np.where(managed, np.nan, run["mean"][k0:k1]), hold)
-                phase = phases(events, t[k0:k1], run["state"][k0:k1], t[k0], s.management_duration)
+                phase, since = phases(events, t[k0:k1], run["state"][k0:k1], t[k0], s.management_duration)
                 c = run["contact"][k0:k1]
                 # a hand on a cable not managed at that tick: a second one (the first may still be on its cable)
-                second = (c > 0) & ~managed[np.arange(k1 - k0), np.maximum(c - 1, 0)]
+                second = (c & ~managed).any(axis=1)
                 clean = sustained((~second).astype(float)[:, None], hold)[:, 0] > 0.5
                 for name in ("ramp", "armed", "probing", "recovering"):
                     sel = clean & (phase == name)
                     if sel.any():
                         quiet[name]["excess"].append(float(x[sel].max()))
                         quiet[name]["raw"].append(float(raw[sel].max()))
+                ramp = clean & (phase == "ramp")
+                for b in np.unique(np.floor(since[ramp] / RAMP_BIN_S)).astype(int):
+                    in_bin = ramp & (np.floor(since / RAMP_BIN_S) == b)
+                    profile[int(b)].append(float(x[in_bin].max()))
                 if second.any():
                     ks = int(np.argmax(second))
-                    b = int(c[ks]) - 1
+                    b = int(np.flatnonzero(c[ks] & ~managed[ks])[0])
                     seconds.append({"run": path.name, "t": round(float(t[k0 + ks]), 3), "cable": b + 1,
                                     "managed": [int(i) + 1 for i in np.flatnonzero(managed[ks])], "phase": phase[ks],
                                     "excess_on_it": round(float(x[ks:, b].max()), 2),
@@ -168,6 +175,12 @@ def main() -> None:
             r, x = np.array(quiet[name]["raw"]), np.array(quiet[name]["excess"])
             print(f"| {name} | {len(x)} | " + " / ".join(f"{v:.2f}" for v in np.percentile(r, [50, 90, 100]))
                   + " | " + " / ".join(f"{v:.2f}" for v in np.percentile(x, [50, 90, 100])) + " |")
+    print(f"\nno second hand, the ramp's excess by time since the latest strategy start ({RAMP_BIN_S:g} s bins; each "
+          "collision's most in the bin), p50 / p90 / max (N):")
+    for b in sorted(profile):
+        v = np.array(profile[b])
+        print(f"  {b * RAMP_BIN_S:4.2f}-{(b + 1) * RAMP_BIN_S:4.2f} s  n {len(v):3d}  "
+              + " / ".join(f"{q:.2f}" for q in np.percentile(v, [50, 90, 100])))
     print(f"\nsecond hands (a contact outside the handled collision): {len(seconds)}")
     for row in seconds:
         print(row)
