@@ -1,6 +1,8 @@
 """A python-can bus over AF_UNIX datagram sockets: several processes on one machine share a CAN bus without SocketCAN.
 
-`interface: unix_datagram`, `channel: DIR` (a folder; created if missing). Each party binds one socket
+`interface: unix_datagram`, `channel: DIR` (a folder; created private, 0700, if missing; one that exists must be
+ours and closed to others, or the bus refuses to start: on a shared machine anyone who can enter DIR reads every
+frame and can send their own). Socket files are 0600. Each party binds one socket
 file in DIR and sends every frame to every other socket file there, so that every party sees every
 other's frames, in order, and not its own, as on a bus. Registered through python-can's
 `can.interface` entry point, so python-can's own tools use it too:
@@ -19,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import os
 import socket
+import stat
 import struct
 import time
 from collections import Counter
@@ -64,17 +67,47 @@ def max_dgram_qlen() -> int | None:
         return None
 
 
+def private_folder(folder: Path) -> None:
+    """Make `folder` (0700, its parents as the umask says) or check the one there: a real directory (no symlink)
+    owned by this user, with no access for group or others. can.CanInitializationError in one line otherwise."""
+    try:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        folder.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    except OSError as exc:
+        raise can.CanInitializationError(f"bus folder {folder}: {exc.strerror or exc}") from None
+    st = os.lstat(folder)
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
+        raise can.CanInitializationError(f"bus folder {folder} is not a directory of its own (a symlink or a file)")
+    if st.st_uid != os.geteuid():
+        raise can.CanInitializationError(f"bus folder {folder} belongs to uid {st.st_uid}, not to this user "
+                                         f"({os.geteuid()}): another user could read and send frames; remove it")
+    if st.st_mode & 0o077:
+        raise can.CanInitializationError(f"bus folder {folder} is open to others (mode {stat.S_IMODE(st.st_mode):o}):"
+                                         f" chmod 700 it, or remove it")
+    for parent in folder.resolve().parents:     # none that another user could rename it out of
+        pst = os.stat(parent)
+        if pst.st_uid not in (0, os.geteuid()) or (pst.st_mode & 0o022 and not pst.st_mode & stat.S_ISVTX):
+            raise can.CanInitializationError(f"bus folder {folder}: {parent} lets another user move it (owner uid "
+                                             f"{pst.st_uid}, mode {stat.S_IMODE(pst.st_mode):o})")
+
+
 class UnixDatagramBus(can.BusABC):
     """One party on a bus made of the socket files in one folder."""
 
     def __init__(self, channel: str | Path, receive_own_messages: bool = False, **kwargs: object):
         self.folder = Path(channel)
-        self.folder.mkdir(parents=True, exist_ok=True)
+        private_folder(self.folder)
         self.path = self.folder / f"{os.getpid()}-{id(self):x}.sock"
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         with contextlib.suppress(OSError):
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
-        self._sock.bind(str(self.path))
+        old = os.umask(0o177)            # the socket file 0600 from the start
+        try:
+            self._sock.bind(str(self.path))
+        finally:
+            os.umask(old)
         self._sock.setblocking(False)
         self._peers: list[str] = []
         self._scanned = -1.0

@@ -250,10 +250,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.executor == "dask" and args.scheduler is None:
         print("error: --scheduler: --executor dask needs a scheduler's address or local:N", file=sys.stderr)
         return 2
+    if (args.executor == "dask" and not args.scheduler.startswith(("local:", "tls://")) and not args.insecure):
+        print(f"error: --scheduler: {args.scheduler} is not TLS, and a scheduler runs the code of whoever connects: "
+              "tls://host:port (credentials in dask's config), or --insecure", file=sys.stderr)
+        return 2
     rep = evaluate(args.config, args.scenarios, identifier=args.identifier, jobs=args.jobs,
                    plots=Path(args.plots) if args.plots else None, thresholds=args.thresholds or (),
                    keep=Path(args.keep_runs) if args.keep_runs else None, progress=not args.no_progress,
-                   executor=args.executor, scheduler=args.scheduler)
+                   executor=args.executor, scheduler=args.scheduler, insecure=args.insecure)
     print(format_report(rep))
     if args.json:
         write_json(Path(args.json), rep)
@@ -466,7 +470,10 @@ def parser() -> argparse.ArgumentParser:
     v.add_argument("--executor", choices=("process", "dask"), default="process",
                    help="process: a pool on this machine (default); dask: Dask distributed on --scheduler")
     v.add_argument("--scheduler", type=_scheduler, metavar="ADDRESS",
-                   help="with --executor dask: a running scheduler (tcp://host:8786), or local:N for N workers here")
+                   help="with --executor dask: a running scheduler (tls://host:8786), or local:N for N workers here "
+                        "(over TLS, temporary credentials)")
+    v.add_argument("--insecure", action="store_true",
+                   help="with --scheduler ADDRESS: accept a scheduler without TLS (anyone who reaches it runs code)")
     v.set_defaults(func=cmd_evaluate)
     e = sub.add_parser("emulate", help="the emulated plant alone on the configured buses, in real time")
     common(e)

@@ -200,6 +200,7 @@ class Safety(Strict):
     strategy: Literal["auto", "1", "2", "none"]
     identifier: Literal["largest", "gx", "composite", "wrench"]
     both_within: Annotated[float, Field(ge=1.0, le=10.0, allow_inf_nan=False)] = 1.0   # 1: never both
+    join_both_within: Annotated[float, Field(ge=1.0, le=10.0, allow_inf_nan=False)] | None = None  # None: both_within
     twin_lead: Annotated[float, Field(ge=0.0, le=0.3, allow_inf_nan=False)] = 0.0   # s; 0: off
     twin_lead_within: Annotated[float, Field(ge=1.0)] = float("inf")   # the smaller first: larger under this times it
     escalate: bool = True
@@ -214,8 +215,6 @@ class Safety(Strict):
     managing_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] = 7.5  # N
     ramp_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] | None = None   # N; None: not watched
     probe_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] | None = None  # N; None: not watched
-    ramp_start_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] | None = None  # N; None: ramp's
-    ramp_start_s: Annotated[float, Field(ge=0, le=60.0, allow_inf_nan=False)] = 0.0       # s
     slack_tension: Annotated[float, Field(ge=0, le=100.0, allow_inf_nan=False)] = 2.0    # N
     end_closure: bool = True             # the end waits while a managed cable's length does not close
     closure_threshold: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 0.0025   # m of path excess

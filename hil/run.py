@@ -9,6 +9,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import errno
+import fcntl
 import json
 import os
 import shutil
@@ -387,12 +388,41 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
 
 SUMMARY_RESERVE = ".summary-reserve"
 SUMMARY_RESERVE_BYTES = 1 << 20      # room for summary.json (the demo's: 4.5 kB) should the disk fill up
+OUT_LOCK = ".lock"                   # held (flock) by the run writing in the folder
+OWN_NAMES = ("summary.json", "summary.tmp", "can.log", "recording.rrd", FOLDER, "plant-truth.npz",
+             "plant-config.yaml", "plant-scenario.yaml", SUMMARY_RESERVE)
+OWN_PATTERNS = ("can-[0-9]*.log", "recording-[0-9]*.rrd", ".recording*.optimized")
+
+
+def claim_out_dir(out_dir: Path) -> int:
+    """The run's hold on its folder: an exclusive lock on DIR/.lock (its descriptor, closed by the caller), after
+    refusing (RunError, one line) a folder any user may write in (no sticky bit), a second run writing there, and
+    any of the run's own file names there as a symbolic link (a run never writes through one)."""
+    st = os.stat(out_dir)
+    if st.st_mode & 0o002 and not st.st_mode & 0o1000:
+        raise RunError(f"--out: {out_dir} is writable by every user (mode {st.st_mode & 0o7777:o}): another could "
+                       "put links to their files in it; chmod o-w it, or give another folder")
+    try:
+        fd = os.open(out_dir / OUT_LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+    except OSError as exc:
+        raise RunError(f"--out: {out_dir / OUT_LOCK}: {exc.strerror} (a symbolic link?)") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise RunError(f"--out: {out_dir}: another run is writing there; give another folder") from None
+    links = [out_dir / n for n in OWN_NAMES if (out_dir / n).is_symlink()]
+    links += [p for pattern in OWN_PATTERNS for p in sorted(out_dir.glob(pattern)) if p.is_symlink()]
+    if links:
+        os.close(fd)
+        raise RunError(f"--out: {links[0]} is a symbolic link: refused (a run writes only files of its own)")
+    return fd
 
 
 def reserve_space(path: Path, size: int) -> Path:
     """Allocate `size` bytes at path (freed before the summary is written); RunError if the disk has not that much."""
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o644)
         try:
             os.posix_fallocate(fd, 0, size)
         finally:
@@ -425,13 +455,17 @@ def run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str = "lockstep",
             out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise RunError(f"--out: {out_dir}: cannot be made ({exc.strerror})") from None
-        reserve = reserve_space(out_dir / SUMMARY_RESERVE, SUMMARY_RESERVE_BYTES)
+        lock = claim_out_dir(out_dir)
         try:
-            with _Signals() as sigs:          # installed until the last file is closed
-                return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout, warnings,
-                            sigs, jog, keep_serving)
+            reserve = reserve_space(out_dir / SUMMARY_RESERVE, SUMMARY_RESERVE_BYTES)
+            try:
+                with _Signals() as sigs:          # installed until the last file is closed
+                    return _run(cfg, scenario, out_dir, clock, duration, rerun_mode, plant, on_start, rt, layout,
+                                warnings, sigs, jog, keep_serving)
+            finally:
+                reserve.unlink(missing_ok=True)
         finally:
-            reserve.unlink(missing_ok=True)
+            os.close(lock)
 
 
 def _checked(cfg: Config, scenario: Scenario, plant: str) -> tuple[Layout, list[str]]:

@@ -374,15 +374,11 @@ class CollisionSupervisor:
 
     def _management_limit(self, t: float) -> float | None:
         """N: the excess over which a cable outside a managed collision is pressed now, each phase its own (ramp:
-        ramp_excess, or ramp_start_excess in its first ramp_start_s, while the release moves the platform; probing:
-        probe_excess; armed: managing_excess), None where that phase is not watched (and without
-        detect_in_management)."""
+        ramp_excess, probing: probe_excess, armed: managing_excess), None where that phase is not watched (and
+        without detect_in_management)."""
         cfg = self.cfg
         if not cfg.detect_in_management:
             return None
-        if (cfg.ramp_start_excess is not None and cfg.ramp_excess is not None
-                and t - self.collision.t_last_start < cfg.ramp_start_s):
-            return cfg.ramp_start_excess
         return {"ramp": cfg.ramp_excess, "probing": cfg.probe_excess, "armed": cfg.managing_excess}[self._phase(t)]
 
     def _pressed_elsewhere(self, inp: SafetyInputs, mean: np.ndarray, limit: float | None) -> list[int]:
@@ -427,12 +423,14 @@ class CollisionSupervisor:
                     detail="a cable outside the collision carries more than the managed cables make it: it joins "
                            "the managed cables")
         cables = [cable]
-        partner = pair_partner(res, inp.w, cable, cfg.both_within)
+        # (the sources' NaN as 0: pair_partner takes finite values, and a source is never the partner)
+        within = cfg.both_within if cfg.join_both_within is None else cfg.join_both_within
+        partner = pair_partner(np.nan_to_num(self.residual, nan=0.0), inp.w, cable, within)
         if partner is not None and partner not in c.cables:
             cables.append(partner)
             self._event(t, "managing_both", cable, cables=[cable + 1, partner + 1],
                         ratio=float(max(res[cable], res[partner]) / min(res[cable], res[partner])),
-                        detail=f"the two largest excesses are twins within {cfg.both_within:g} times: which one is "
+                        detail=f"the two largest excesses are twins within {within:g} times: which one is "
                                "touched is not told apart, both join")
         sev = self._classified(inp, mean, cable, [*c.cables, *cables])
         if during == JOINED_DURING[0]:

@@ -81,6 +81,7 @@ class SafetyConfig:
     pause: bool
     release_until: str = "pose_floor"    # or "desired" (safety.management.release_floor)
     both_within: float = 1.0             # manage both twins when the larger dtau is under this times the other
+    join_both_within: float | None = None    # the same for a press that joins, on the excess (None: both_within)
     twin_lead: float = 0.0               # s: of two twins, the one whose dtau rose this much earlier (0: off)
     twin_lead_within: float = float("inf")  # ... over the larger dtau only when that is under this times its own
     escalate: bool = True                # a minor collision whose |f_eq| passes severe_force becomes severe
@@ -95,8 +96,6 @@ class SafetyConfig:
     managing_excess: float = 7.5         # N: the excess that is a press while managing (T_h while recovering)
     ramp_excess: float | None = None     # N: ... during the management's ramp (None: the ramp not watched)
     probe_excess: float | None = None    # N: ... while a probe winds a release back (None: probes not watched)
-    ramp_start_excess: float | None = None   # N: ... in the ramp's first ramp_start_s (the release; None: ramp_excess)
-    ramp_start_s: float = 0.0            # s after the latest strategy start that ramp_start_excess holds
     slack_tension: float = 2.0           # N: a cable under this carries no stiffness (a source, safety.others)
     end_closure: bool = True             # the end waits while a managed taut cable's length does not close
     closure_threshold: float = 0.0025    # m of path excess (safety.closure) that is a hand's bend

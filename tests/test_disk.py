@@ -207,3 +207,43 @@ def test_an_out_folder_that_cannot_be_written_is_refused_in_one_line(tmp_path):
             assert proc.returncode == 1 and proc.stderr.strip().splitlines()[-1] == f"error: --out: {why}"
     finally:
         subprocess.run(["umount", str(ro)], check=False)
+
+
+def test_links_a_second_run_and_an_open_folder_are_refused_in_one_line_and_change_nothing(tmp_path):
+    """--out holding a symbolic link under one of the run's names (the summary's reserve to a victim file, a dangling
+    can.log), a folder another run holds (its lock taken here), and a folder every user may write in: each refused
+    before the run in one line (exit 1), the victim file unchanged, the dangling link's target never made."""
+    import fcntl
+    import os
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    cases = {}
+    out = tmp_path / "reserve"
+    out.mkdir()
+    (out / ".summary-reserve").symlink_to(victim)
+    cases[out] = f"{out / '.summary-reserve'} is a symbolic link: refused"
+    out = tmp_path / "dangling"
+    out.mkdir()
+    (out / "can.log").symlink_to(tmp_path / "victim2.txt")
+    cases[out] = f"{out / 'can.log'} is a symbolic link: refused"
+    out = tmp_path / "open"
+    out.mkdir()
+    os.chmod(out, 0o777)
+    cases[out] = f"{out} is writable by every user (mode 777)"
+    out = tmp_path / "held"
+    out.mkdir()
+    held = os.open(out / ".lock", os.O_RDWR | os.O_CREAT, 0o600)
+    fcntl.flock(held, fcntl.LOCK_EX)
+    cases[out] = f"{out}: another run is writing there"
+    try:
+        for folder, says in cases.items():
+            proc = _hil_run("--duration", "0.2", "--rerun", "off", "--out", str(folder))
+            last = proc.stderr.strip().splitlines()[-1]
+            assert proc.returncode == 1 and last.startswith("error: --out: ") and says in last, (folder, last)
+            assert not (folder / "summary.json").exists()
+    finally:
+        os.close(held)
+    assert victim.read_text() == "keep me" and not (tmp_path / "victim2.txt").exists()
+    ok = _hil_run("--duration", "0.2", "--rerun", "off", "--out", str(tmp_path / "held"))
+    assert ok.returncode == 0 and (tmp_path / "held" / "summary.json").exists()     # the lock let go: it runs

@@ -52,3 +52,41 @@ def test_the_dask_executor_needs_a_scheduler(capsys, tmp_path):
     assert "error: --scheduler: --executor dask needs" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["evaluate", "--scenarios", str(path), "--executor", "dask", "--scheduler", "local:0"])
+    assert main(["evaluate", "--scenarios", str(path), "--executor", "dask", "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert "is not TLS" in capsys.readouterr().err
+
+
+PROBE = """
+import sys
+from pathlib import Path
+from dask.distributed import Client
+try:
+    c = Client(sys.argv[1], timeout=5)
+    c.submit(lambda: Path(sys.argv[2]).write_text("ran")).result(timeout=5)
+except Exception as exc:
+    print(type(exc).__name__, exc)
+    sys.exit(7)
+"""
+
+
+def test_a_local_dask_cluster_takes_no_client_without_its_credentials(tmp_path):
+    """executor_for's local cluster is TLS with temporary credentials: a client without them (here another user,
+    uid 65534, where the test runs as root; else this user), on the scheduler's own address, runs nothing (exit 7, no
+    file), while the executor's own jobs run."""
+    import os
+    import subprocess
+    import sys
+
+    from hil.evaluation.sweep import executor_for
+
+    marker = tmp_path / "ran"
+    os.chmod(tmp_path, 0o777)
+    with executor_for("dask", 1, "local:1") as (ex, workers):
+        address = ex._client.scheduler.address
+        assert address.startswith("tls://127.0.0.1:") and workers == 1
+        assert ex.submit(sum, [1, 2]).result(timeout=30) == 3
+        other = {"user": 65534, "group": 65534} if os.geteuid() == 0 else {}
+        probe = subprocess.run([sys.executable, "-c", PROBE, address, str(marker)], capture_output=True, text=True,
+                               timeout=60, **other)
+    assert probe.returncode == 7, probe.stderr[-500:]
+    assert not marker.exists()

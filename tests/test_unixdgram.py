@@ -127,3 +127,35 @@ def test_python_can_logger_logs_the_traffic(tmp_path):
     assert len(logged) == 20, out
     assert [int.from_bytes(bytes(m.data[:4]), "little") for m in logged] == list(range(20))
     assert np.all(np.diff([m.timestamp for m in logged]) >= 0)
+
+
+def test_the_bus_folder_is_made_private_and_one_open_to_others_is_refused(tmp_path):
+    """A missing folder is made 0700 and the socket file is 0600; a folder there with mode 0777, a symlink to a
+    folder, or one that another user owns (chowned to uid 65534 where this test runs as root) is refused in one line
+    naming it, and nothing is bound in it."""
+    import os
+    import stat
+
+    bus = UnixDatagramBus(tmp_path / "made")
+    try:
+        assert stat.S_IMODE(os.stat(tmp_path / "made").st_mode) == 0o700
+        assert stat.S_IMODE(os.stat(bus.path).st_mode) == 0o600
+    finally:
+        bus.shutdown()
+    (tmp_path / "open").mkdir()
+    os.chmod(tmp_path / "open", 0o777)
+    (tmp_path / "real").mkdir(mode=0o700)
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    cases = {"open": "open to others (mode 777)", "link": "not a directory of its own"}
+    (tmp_path / "shared").mkdir(mode=0o777)
+    os.chmod(tmp_path / "shared", 0o777)           # writable by all, no sticky bit: ours could be renamed away
+    cases["shared/bus"] = "lets another user move it"
+    if os.geteuid() == 0:
+        (tmp_path / "theirs").mkdir(mode=0o700)
+        os.chown(tmp_path / "theirs", 65534, 65534)
+        cases["theirs"] = "belongs to uid 65534"
+    for name, says in cases.items():
+        with pytest.raises(can.CanInitializationError) as err:
+            UnixDatagramBus(tmp_path / name)
+        assert says in str(err.value) and str(tmp_path / name) in str(err.value) and "\n" not in str(err.value)
+        assert not list((tmp_path / name).glob("*.sock"))

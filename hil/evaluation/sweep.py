@@ -183,10 +183,13 @@ def job_files(config: str | Path) -> tuple[str, tuple[tuple[str, str], ...]]:
 
 
 @contextlib.contextmanager
-def executor_for(kind: str, jobs: int, scheduler: str | None):
+def executor_for(kind: str, jobs: int, scheduler: str | None, insecure: bool = False):
     """A concurrent.futures executor and the number of jobs it runs at once: kind "process" (a spawn pool of `jobs`),
     or "dask" on `scheduler` (an address, or "local:N": a LocalCluster of N single-threaded worker processes,
-    scheduler and dashboard on 127.0.0.1). ValueError for another kind or a malformed scheduler."""
+    scheduler and dashboard on 127.0.0.1, over TLS with temporary credentials: a scheduler runs whatever a connected
+    client sends, and another user of this machine could otherwise connect). A remote scheduler must be tls:// (its
+    credentials from dask's config, distributed.comm.tls) unless `insecure`. ValueError for another kind, a malformed
+    scheduler or one without TLS."""
     if kind == "process":
         # spawn: no fork of a parent holding numba's and osqp's state, the same on every OS.
         with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as ex:
@@ -204,11 +207,13 @@ def executor_for(kind: str, jobs: int, scheduler: str | None):
         if n < 1:
             raise ValueError(f"--scheduler {scheduler}: local:N with N >= 1 workers")
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address="127.0.0.1:0")
-        address = cluster.scheduler_address
+                               dashboard_address="127.0.0.1:0", security=True)
+        client = Client(cluster)
     else:
-        address = scheduler
-    client = Client(address)
+        if not scheduler.startswith("tls://") and not insecure:
+            raise ValueError(f"--scheduler {scheduler}: not TLS; a scheduler runs the code of whoever connects: give "
+                             "tls://host:port (credentials in dask's config, distributed.comm.tls), or --insecure")
+        client = Client(scheduler)
     try:
         workers = max(1, len(client.scheduler_info().get("workers", {})))
         yield client.get_executor(pure=False), workers
@@ -224,7 +229,8 @@ def default_jobs() -> int:
 
 def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "all", jobs: int | None = None,
              plots: Path | None = None, thresholds: Sequence[float] = (), keep: Path | None = None,
-             progress: bool = True, executor: str = "process", scheduler: str | None = None) -> dict:
+             progress: bool = True, executor: str = "process", scheduler: str | None = None,
+             insecure: bool = False) -> dict:
     from hil.safety.identification import IDENTIFIERS
 
     cfg = load_config(config)
@@ -255,7 +261,7 @@ def evaluate(config: str | Path, scenarios_path: str | Path, identifier: str = "
             results.append(run_job(j))
             bar.update()
     else:
-        with executor_for(executor, jobs, scheduler) as (ex, jobs):
+        with executor_for(executor, jobs, scheduler, insecure) as (ex, jobs):
             futures = {ex.submit(run_job, j): j.scenario.get("name", "?") for j in work}
             for f in concurrent.futures.as_completed(futures):
                 try:
