@@ -103,9 +103,9 @@ safety:
   others_hold: 0.1            # ours: s over T_h before that is a press (no second hand: up to 4.3 N, docs/safety.md)
   managing_excess: 7.5        # ours: N of excess that is a press while managing (T_h while recovering): with no
                               # second hand it reached 6.1 N just after the ramp on presses-tuning (docs/safety.md)
-  ramp_excess: 10.0           # ours: N, the same during the management's ramp (its own motion: up to 8.9 N of excess
-                              # with no second hand on the tuning sets, docs/safety.md "Every phase watched")
-  probe_excess: 7.5           # ours: N, the same while a probe winds a release back (no second hand: up to 5.4 N)
+  ramp_excess: 11.0           # ours: N, the same during the management's ramp (its own motion: up to 9.7 N of excess
+                              # with no second hand on the tuning sets, + 1 N; docs/safety.md "Every phase watched")
+  probe_excess: 7.0           # ours: N, the same while a probe winds a release back (no second hand: up to 5.8 N)
   slack_tension: 2.0          # ours: N, a cable under this carries no stiffness: taken as it is, like a managed one
   end_closure: true           # ours: the end waits while a managed taut cable's length does not close (a hand
                               # bends it: safety/closure.py, decisions.md point 20)
@@ -120,6 +120,9 @@ safety:
   both_within: 1.1            # ours: when the two largest dtau are twins (a pair a press raises alike) and the
                               # larger is under 1.1 times the other, both are managed (1: never); chosen on
                               # presses-tuning.yaml (docs/safety.md)
+  join_both_within: 1.5       # ours: the same for a press that joins a handled collision, on its excess: 1.5 managed
+                              # the touched cable in 12 of 16 detected second hands on seconds-tuning (1.1: 9) and 7
+                              # of 7 on overlaps-tuning (5), no relief or tracking lost (docs/safety.md)
   twin_lead: 0.015            # ours: s; when the two largest dtau are twins, the one whose dtau rose at least
                               # this much before the other's is the touched one, managed alone (0: off); chosen
                               # on presses-tuning.yaml (docs/safety.md, "The first to rise")

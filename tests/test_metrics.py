@@ -191,6 +191,34 @@ def test_two_hands_at_once_each_keep_their_contact_detection_and_the_first_its_e
     assert first["t_detected"] is None and second["t_detected"] == 2.05
 
 
+def test_managing_the_wrong_cable_while_the_touched_one_is_loaded_is_made_worse():
+    """Cable 8's contact rising from 3 N at its detection (1.1 s) to 8 N at 4 s: with cable 4 managed it rose 5 N
+    and was still over 5 N 1.5 s after detection, made worse; with cable 8 managed, not (it is managed); with cable
+    4 managed but the hand gone at 2.0 s (under 5 N by then), not."""
+    from hil.evaluation.summary import collision_records
+    from hil.scenario import Collision, Scenario
+
+    def record(managed: int, until: float) -> dict:
+        rec = pressed_record(())
+        a, t = rec.arrays, rec.arrays["t"] + 1e-3
+        a["contact_forces"][:] = np.nan
+        on = (t >= 1.0) & (t < until)
+        a["contact_forces"][on, 7] = np.interp(t[on], [1.1, 4.0], [3.0, 8.0])
+        events = [{"t": 1.1, "kind": "detected", "cable": 8, "during": "monitoring"},
+                  {"t": 1.15, "kind": "strategy_started", "cable": managed, "strategy": "2"}]
+        sc = Scenario(name="w", seed=1, duration=20.0, collisions=[Collision(start=1.0, **PRESS)])
+        (c,), _ = collision_records(rec, sc, events, 1e-3)
+        return c
+
+    worse = record(4, 4.0)
+    assert worse["made_worse"] is True and worse["contact_rise_n"] == pytest.approx(5.0, abs=0.01)
+    assert record(8, 4.0)["made_worse"] is False
+    assert record(4, 2.0)["made_worse"] is False
+    runs = [{"collisions": [worse, record(8, 4.0)]}]
+    assert (metrics.management_metrics(runs)["made_worse"], metrics.management_metrics(runs)["wrong_managed"]) == (1,
+                                                                                                                  1)
+
+
 def test_a_collision_scheduled_after_the_run_is_not_reported():
     """A run cut short (hil run --duration 8) of a scenario with presses at 1 and 10 s: one record."""
     from hil.evaluation.summary import collision_records

@@ -551,7 +551,7 @@ def test_every_transition_of_the_table_is_walked_and_none_outside_it(robot):
     assert joined_from == {SafetyState.MANAGING, SafetyState.RECOVERING}
 
 
-WATCHED = {"ramp_excess": 10.0, "probe_excess": 7.5}     # every phase watched, as config/craft.yaml
+WATCHED = {"ramp_excess": 11.0, "probe_excess": 7.0}     # every phase watched, as config/craft.yaml
 
 
 def _second_press(robot, t0: float, lasting: float = 1.5, depth_m: float = 0.012):
@@ -599,6 +599,29 @@ def test_a_second_press_while_the_first_hand_is_still_on_joins(robot):
     (join,) = _joins(sup.events)
     assert join["cable"] == 3 and 2.0 < join["t"] <= 2.0 + 0.1 + 0.02 + 1e-3
     assert {m.cable for m in sup.collision.managed} == {1, 2}
+
+
+def test_a_joining_press_whose_twin_shows_alike_brings_both_cables(robot):
+    """The two-people rig above: cable 3's press leaves cable 3 and its twin 7 over what they should carry within
+    1.14 times. With join_both_within 1.5 both join (managing_both on the excess, strategy_started for each); with
+    the first press's both_within (1.1) only cable 3 does."""
+    geo, p = pose_geometry(robot, 4)
+    lever = geo.anchors - p
+    response = press_response(geo.w, robot.stiffness, RIG_LENGTH)
+    first, second = response[:, 1] * 0.01, response[:, 2] * 0.012
+    managed = {}
+    for within in (None, 1.5):
+        sup = CollisionSupervisor(machine_config(identifier="largest", both_within=1.1, join_both_within=within,
+                                                 **WATCHED), robot.tau_min, robot.tau_max, 1000.0)
+        drive(sup, robot, geo, lever,
+              lambda t: (first if 1.0 <= t < 4.0 else 0.0) + (second if 2.0 <= t < 3.5 else 0.0), 4000)
+        (join,) = _joins(sup.events)
+        both = [e for e in sup.events if e["kind"] == "managing_both" and e["t"] == join["t"]]
+        managed[within] = ({m.cable + 1 for m in sup.collision.managed}, both)
+    assert managed[None][0] == {2, 3} and not managed[None][1]
+    assert managed[1.5][0] == {2, 3, 7}
+    (both,) = managed[1.5][1]
+    assert both["cables"] == [3, 7] and 1.0 < both["ratio"] < 1.5
 
 
 def test_the_first_cable_s_ramp_goes_on_when_another_joins(robot):

@@ -20,6 +20,8 @@ press of every kind and then, 0.3..8 s after its hand left (while its collision 
 another cable.
 overlaps-tuning.yaml and overlaps-heldout.yaml: two people at once (issue 41): runs of three pairs 30 s apart, a press
 held 3..5 s and, 0.2..3 s after its onset, while that hand still presses, a press on another cable.
+light-tuning.yaml and light-heldout.yaml: light touches (issue 41), as presses-* with depths 3..8 cm and press times
+0.2..1.5 s (peak contact about 1-5 N).
 quiet-heldout.yaml: collision-free runs of the whole trajectory with seeds of their own, for the held-out false
 alarm figure (30 of 60 s: half an hour).
 """
@@ -136,6 +138,33 @@ def seconds(seed: int, runs: int, name: str, per_run: int = 3, spacing: float = 
     return out
 
 
+LIGHT_DEPTH_M = (0.03, 0.08)   # m: from about the least that is detected to 8 cm (peak contact about 1-5 N)
+LIGHT_RAMP_S = (0.2, 1.5)      # s: slow presses as well as quick ones
+
+
+def light(seed: int, runs: int, name: str, per_run: int = PER_RUN, spacing: float = SPACING_S) -> list[dict]:
+    """Light touches: as `presses` (every cable and push direction equally often, shuffled; positions 0.15..0.85),
+    with depths LIGHT_DEPTH_M (uniform) and press times LIGHT_RAMP_S (log-uniform), held 0.5..3 s."""
+    rng = np.random.default_rng(seed)
+    n = runs * per_run
+    cables = balanced(np.arange(1, 9), n, rng)
+    around = balanced(np.array(AROUND_DEG), n, rng)
+    out = []
+    for r in range(runs):
+        first = float(rng.uniform(3.0, 13.0))
+        cols = []
+        for k in range(per_run):
+            j = r * per_run + k
+            cols.append({"cable": int(cables[j]), "start": round(first + k * spacing, 3),
+                         "position": round(float(rng.uniform(0.15, 0.85)), 3),
+                         "depth": round(float(rng.uniform(*LIGHT_DEPTH_M)), 4),
+                         "ramp": round(float(np.exp(rng.uniform(*np.log(LIGHT_RAMP_S)))), 3),
+                         "hold": round(float(rng.uniform(0.5, 3.0)), 3), "release": 0.5, "around": float(around[j])})
+        out.append({"name": f"{name}-{r:03d}", "seed": seed + r, "duration": round(cols[-1]["start"] + 14.0, 3),
+                    "collisions": cols})
+    return out
+
+
 OVERLAP_AFTER_S = (0.2, 3.0)   # s after the first hand's onset: it is still pressing (held 3..5 s)
 OVERLAP_HOLD_S = (3.0, 5.0)
 
@@ -202,6 +231,10 @@ def main() -> None:
     for name, offset in (("tuning", 13000), ("heldout", 14000)):    # two people at once
         write(d / f"overlaps-{name}.yaml", overlaps(args.seed + offset, args.seconds, f"overlaps-{name}"),
               f"tools/make_sweep.py --seed {args.seed} --seconds {args.seconds} (overlaps-{name}.yaml: seed "
+              f"{args.seed + offset})")
+    for name, offset in (("tuning", 15000), ("heldout", 16000)):    # light touches
+        write(d / f"light-{name}.yaml", light(args.seed + offset, args.presses, f"light-{name}"),
+              f"tools/make_sweep.py --seed {args.seed} --presses {args.presses} (light-{name}.yaml: seed "
               f"{args.seed + offset})")
     write(d / "craft-7-presses.yaml", presses(args.seed + 10000, args.presses_7, "craft7-presses", cables=7),
           f"tools/make_sweep.py --seed {args.seed} --presses-7 {args.presses_7} (craft-7-presses.yaml: seed "

@@ -156,6 +156,9 @@ def recovery_metrics(cols: Sequence[dict]) -> dict:
         "hands_felt": sum(c.get("hands_felt") or 0 for c in cols),
         "bends_felt": sum(c.get("bends_felt") or 0 for c in cols),
         "peak_contact_probing_n": stats(c.get("peak_contact_probing_n") for c in cols if c.get("probes")),
+        "made_worse": sum(bool(c.get("made_worse")) for c in cols),
+        "wrong_managed": sum(c["t_detected"] is not None and c["cable_true"] not in (c.get("cables_managed") or ())
+                             for c in cols),
     }
 
 

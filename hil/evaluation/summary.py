@@ -264,6 +264,9 @@ class CollisionRecord:
     managed_at_onset: list[int] | None = None  # the cables another collision managed when the hand arrived
     visible: bool | None = None               # whether a passive detector can see a press on this cable with those
     #                                           cables managed (safety.others.visibility at the pose; None: none were)
+    contact_rise_n: float | None = None       # the most its contact rose over its value at detection (N)
+    made_worse: bool | None = None            # managed cables without it, its contact up over 1 N since detection
+    #                                           and still at 5 N or more 1.5 s after it (None: not detected)
     during: str | None = None                 # the phase it was detected in (safety.state.PHASES: monitoring for a
     #                                           first press; ramp, armed, probing or recovering for one that joined)
 
@@ -375,6 +378,7 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
             record.t_contact_5n = _f(float(t_truth[contact][pressed[0]]))
             record.detected_after_5n_s = _f(t_det - record.t_contact_5n) if t_det is not None else None
         record.time_to_relief_s = _relief_s(t_truth[contact], force, t_det)
+        _worse(record, t_truth[contact], force, t_det)
         record.peak_tension_n = _f(np.nanmax(rows["tension_true"][contact, i]) if contact.any() else None, 2)
         record.tension_after_5s_n = _tension_after(rows, i, t_det, TENSION_AFTER_S)
         if t_det is not None:
@@ -481,6 +485,24 @@ def _relief_s(t: np.ndarray, force: np.ndarray, t_det: float | None) -> float | 
     above = np.flatnonzero(force >= RELIEF_FORCE_N)
     later = np.flatnonzero((force < RELIEF_FORCE_N) & (np.arange(force.size) > above[0]))
     return _f(max(float(t[later[0]]) - t_det, 0.0)) if later.size else None
+
+
+WORSE_RISE_N = 1.0       # N over its value at detection: the touched cable loaded by managing others
+WORSE_AFTER_S = 1.5      # s after detection by which it must be under RELIEF_FORCE_N again
+
+
+def _worse(record: CollisionRecord, t: np.ndarray, force: np.ndarray, t_det: float | None) -> None:
+    """contact_rise_n and made_worse of a detected collision, from its contact force (N) at times t (s): managed
+    cables that exclude the touched one, its contact more than WORSE_RISE_N over its value at detection, and still
+    at RELIEF_FORCE_N or more WORSE_AFTER_S after the detection."""
+    if t_det is None or not force.size:
+        return
+    k = min(int(np.searchsorted(t, t_det)), force.size - 1)
+    rise = float(np.max(force[k:]) - force[k])
+    record.contact_rise_n = _f(rise, 2)
+    excluded = record.cable_true not in (record.cables_managed or ())
+    late = force[t >= t_det + WORSE_AFTER_S]
+    record.made_worse = bool(excluded and rise > WORSE_RISE_N and late.size and np.max(late) >= RELIEF_FORCE_N)
 
 
 def _managing_error_mm(rec: Rows, t0: float, t1: float) -> float | None:

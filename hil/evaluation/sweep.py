@@ -376,7 +376,9 @@ def format_report(rep: dict) -> str:
               f"contact while recovering {_s(mg['peak_contact_recovering_n'], 'N')}",
               f"probes of released cables before the end {mg['probes']}, the hand felt {mg['hands_felt']} (of them "
               f"by a managed cable's length not closing {mg['bends_felt']}); "
-              f"contact while probing {_s(mg['peak_contact_probing_n'], 'N')}"]
+              f"contact while probing {_s(mg['peak_contact_probing_n'], 'N')}",
+              f"never worse: of the {mg.get('wrong_managed', 0)} detected with the touched cable not managed, its "
+              f"contact rose over 1 N and was not under 5 N 1.5 s after detection in {mg.get('made_worse', 0)}"]
     sp = a.get("second_person")
     if sp and sp["collisions"]:
         lines.append(f"a second person (a hand arriving while another collision was handled): {sp['collisions']} "

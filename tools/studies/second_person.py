@@ -25,12 +25,12 @@ from hil.config import DEFAULT_CONFIG, load_config
 from hil.evaluation.chunks import RunRecord
 from hil.runtime.model import build_robot, igem
 from hil.runtime.pose import rotation
+from hil.safety.identification import twins
 from hil.safety.machine import JOINED_DURING, QUIET_EVERY, SafetyState
 from hil.safety.others import expected_errors, outside_pinv
 
 WINDOW = 20          # ticks of the pipeline's window (identify_window at 1 kHz)
 REGEOMETRY = 20      # ticks between geometry updates (the pose is held while a collision is handled)
-RAMP_BIN_S = 0.5     # s: the bins of the ramp's excess profile
 JOIN_LOOKBACK_S = 0.5  # s before a join in which a hand on an unmanaged cable makes it a second person
 
 
@@ -111,6 +111,14 @@ def excess(run: dict, robot, k0: int, k1: int, managed: np.ndarray, slack_n: flo
     return out
 
 
+def twin_pair_sourced(run: dict, robot, k0: int, k1: int, managed: np.ndarray, slack_n: float) -> np.ndarray:
+    """(k1 - k0,) bool: the sources (managed, or under slack_n) hold both cables of a twin pair (at the pose of k0,
+    held while a collision is handled): the six others then have no redundancy left (safety.others)."""
+    pair = twins(igem(robot, run["p"][k0], rotation(run["a"][k0])).w)
+    sources = managed | (run["tau_m"][k0:k1] < slack_n)
+    return (sources & sources[:, pair]).any(axis=1)
+
+
 def sustained(x: np.ndarray, h: int) -> np.ndarray:
     """Row j: the least of rows j - h + 1 .. j (per column; -inf before h rows); NaN counts as -inf."""
     x = np.nan_to_num(x, nan=-np.inf)
@@ -132,7 +140,7 @@ def main() -> None:
     hold = args.hold_ms or round(s.others_hold * cfg.control.rate_hz)
     quiet: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     seconds = []
-    profile: dict[int, list[float]] = defaultdict(list)
+    by_pair: dict[tuple[str, str], list[float]] = defaultdict(list)
     joins = {"with a hand": 0, "without": []}
     for d in args.dirs:
         for path in sorted(p for p in d.iterdir() if (p / "summary.json").exists()):
@@ -146,7 +154,7 @@ def main() -> None:
             for k0, k1, managed in handlings(events, t, len(robot.l_ref)):
                 x = sustained(excess(run, robot, k0, k1, managed, s.slack_tension), hold)
                 raw = sustained(np.where(managed, np.nan, run["mean"][k0:k1]), hold)
-                phase, since = phases(events, t[k0:k1], run["state"][k0:k1], t[k0], s.management_duration)
+                phase, _ = phases(events, t[k0:k1], run["state"][k0:k1], t[k0], s.management_duration)
                 c = run["contact"][k0:k1]
                 # a hand on a cable not managed at that tick: a second one (the first may still be on its cable)
                 second = (c & ~managed).any(axis=1)
@@ -156,16 +164,21 @@ def main() -> None:
                     if sel.any():
                         quiet[name]["excess"].append(float(x[sel].max()))
                         quiet[name]["raw"].append(float(raw[sel].max()))
-                ramp = clean & (phase == "ramp")
-                for b in np.unique(np.floor(since[ramp] / RAMP_BIN_S)).astype(int):
-                    in_bin = ramp & (np.floor(since / RAMP_BIN_S) == b)
-                    profile[int(b)].append(float(x[in_bin].max()))
+                paired = twin_pair_sourced(run, robot, k0, k1, managed, s.slack_tension)
+                first_on = (c & managed).any(axis=1)        # the first hand still on a managed cable
+                for name in ("ramp", "armed", "probing"):
+                    for split, rows in (("a twin pair among the sources", paired), ("no twin pair", ~paired),
+                                        ("a hand on a managed cable", first_on), ("no hand on it", ~first_on)):
+                        sel = clean & (phase == name) & rows
+                        if sel.any():
+                            by_pair[(name, split)].append(float(x[sel].max()))
                 if second.any():
                     ks = int(np.argmax(second))
                     b = int(np.flatnonzero(c[ks] & ~managed[ks])[0])
                     seconds.append({"run": path.name, "t": round(float(t[k0 + ks]), 3), "cable": b + 1,
                                     "managed": [int(i) + 1 for i in np.flatnonzero(managed[ks])], "phase": phase[ks],
                                     "excess_on_it": round(float(x[ks:, b].max()), 2),
+                                    "twin_pair_sourced": bool(paired[ks]),
                                     "excess_any": round(float(x[ks:].max()), 2)})
     print(f"no second hand, each handled collision's most (N) sustained over {hold} ms, per phase:")
     print("| phase | collisions | raw dtau p50 / p90 / max | excess p50 / p90 / max |")
@@ -175,12 +188,11 @@ def main() -> None:
             r, x = np.array(quiet[name]["raw"]), np.array(quiet[name]["excess"])
             print(f"| {name} | {len(x)} | " + " / ".join(f"{v:.2f}" for v in np.percentile(r, [50, 90, 100]))
                   + " | " + " / ".join(f"{v:.2f}" for v in np.percentile(x, [50, 90, 100])) + " |")
-    print(f"\nno second hand, the ramp's excess by time since the latest strategy start ({RAMP_BIN_S:g} s bins; each "
-          "collision's most in the bin), p50 / p90 / max (N):")
-    for b in sorted(profile):
-        v = np.array(profile[b])
-        print(f"  {b * RAMP_BIN_S:4.2f}-{(b + 1) * RAMP_BIN_S:4.2f} s  n {len(v):3d}  "
-              + " / ".join(f"{q:.2f}" for q in np.percentile(v, [50, 90, 100])))
+    print("\nno second hand, the excess while the sources (managed and slack cables) hold a twin pair or not, and "
+          "while a hand is on a managed cable or not (each collision's most), p50 / p90 / max (N):")
+    for (name, split), v in sorted(by_pair.items()):
+        q = np.percentile(v, [50, 90, 100])
+        print(f"  {name:8} {split:30} n {len(v):3d}  " + " / ".join(f"{x:.2f}" for x in q))
     print(f"\nsecond hands (a contact outside the handled collision): {len(seconds)}")
     for row in seconds:
         print(row)
