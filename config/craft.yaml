@@ -106,6 +106,9 @@ safety:
   ramp_excess: 11.0           # ours: N, the same during the management's ramp (its own motion: up to 9.7 N of excess
                               # with no second hand on the tuning sets, + 1 N; docs/safety.md "Every phase watched")
   probe_excess: 7.0           # ours: N, the same while a probe winds a release back (no second hand: up to 5.8 N)
+  visible_only: true          # ours: only a cable a press can show on joins (safety.others.visibility: for CRAFT the
+                              # other parity than the sources'): 0 false joins on seconds- and overlaps-tuning (1 and
+                              # 1 without), the same detections (docs/safety.md)
   slack_tension: 2.0          # ours: N, a cable under this carries no stiffness: taken as it is, like a managed one
   end_closure: true           # ours: the end waits while a managed taut cable's length does not close (a hand
                               # bends it: safety/closure.py, decisions.md point 20)

@@ -215,6 +215,7 @@ class Safety(Strict):
     managing_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] = 7.5  # N
     ramp_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] | None = None   # N; None: not watched
     probe_excess: Annotated[float, Field(gt=0, le=100.0, allow_inf_nan=False)] | None = None  # N; None: not watched
+    visible_only: bool = False
     slack_tension: Annotated[float, Field(ge=0, le=100.0, allow_inf_nan=False)] = 2.0    # N
     end_closure: bool = True             # the end waits while a managed cable's length does not close
     closure_threshold: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 0.0025   # m of path excess

@@ -578,7 +578,7 @@ def _run(cfg: Config, scenario: Scenario, out_dir: Path, clock: str, duration: f
             {"mode": rerun_mode, **telemetry_report},
             {"mode": plant, **({"process": plant_report} if plant_process is not None else plant_report)},
             {"applied": rt_state.applied, "warnings": rt_state.warnings} if rt_state is not None else None,
-            writer.as_dict(), log.epoch or None, sup.robot), writer.stats)
+            writer.as_dict(), log.epoch or None, sup.robot, cfg.safety.slack_tension), writer.stats)
         (out_dir / SUMMARY_RESERVE).unlink(missing_ok=True)     # the room kept for the summary, should the disk be full
         write_summary(out_dir / "summary.json", summary)
         if server is not None:

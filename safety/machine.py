@@ -57,7 +57,7 @@ from .identification import (
     twins,
 )
 from .management import CableAction, next_release, recovery_action, release_floor, release_length, strategy1_action
-from .others import expected_errors, outside_pinv
+from .others import VISIBLE_SHARE, expected_errors, outside_pinv, visibility
 from .signals_kernel import signals_into
 from .state import (
     TRANSITIONS,
@@ -86,6 +86,7 @@ PROBED_M = 5e-4     # m: a release wound back to within this is wound back (the 
 PROBE_SAMPLE_S = 0.05     # s between the probe's kept samples
 PROBE_LOOKBACK_S = 0.5    # s: a hand felt is a rise of probe_threshold within this (5 mm of wind-back at 10 mm/s)
 JOINED_DURING = ("another cable's management", "another cable's recovery")   # `during` of a press that joins
+SOURCES_KEPT = 16   # sets of sources whose pseudo-inverse and visible cables are kept (then all dropped)
 QUIET_EVERY = 250   # ticks between the kept quiet dtau (the model's own error, before a detection)
 
 
@@ -128,6 +129,8 @@ class CollisionSupervisor:
         self._hold_ticks = max(1, round(cfg.others_hold * rate_hz))
         self._pinv_key: tuple | None = None
         self._pinv = np.zeros((6, 6))
+        self._visible = np.ones(len(tau_min), np.bool_)   # the cables a press shows on, with the current sources
+        self._by_sources: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}   # (pinv, visible) per sources and pose
         self.residual = np.full(len(tau_min), np.nan)       # the last tick's outside excess (N), NaN when not watched
         # dtau's last RISE_WINDOW_S + RISE_BASE_S (a ring, row k % n), for the twins' rise times (twin_lead only).
         self.rate_hz = rate_hz
@@ -396,11 +399,24 @@ class CollisionSupervisor:
         stiffness = inp.stiffness / inp.l_u
         key = (sources.tobytes(), inp.w.tobytes())
         if key != self._pinv_key:
-            self._pinv, self._pinv_key = outside_pinv(inp.w, stiffness, sources), key
+            # (kept per sources while the pose stands: a cable near slack_tension flickers in and out of them)
+            cached = self._by_sources.get(key)
+            if cached is None:
+                visible = (np.nan_to_num(visibility(inp.w, stiffness, sources)) > VISIBLE_SHARE if cfg.visible_only
+                           else self._visible)
+                cached = (outside_pinv(inp.w, stiffness, sources), visible)
+                if len(self._by_sources) >= SOURCES_KEPT:
+                    self._by_sources.clear()
+                self._by_sources[key] = cached
+            (self._pinv, self._visible), self._pinv_key = cached, key
         # (the pseudo-inverse kept while the pose and the sources stand: the stiffness it was made with moves by
         # the drums' few mm over metres of cable, under 0.1 %, while the trajectory is held)
         drum = inp.drum_error if inp.drum_error is not None else np.zeros_like(mean)
         np.subtract(mean, expected_errors(inp.w, stiffness, mean, sources, c.model_error, drum, self._pinv), out=res)
+        if cfg.visible_only:
+            # a cable a press cannot show on (safety.others.visibility) carries no press of its own: its excess is
+            # the model's, largest where the sources leave the others nearly no redundancy
+            res[~self._visible] = np.nan
         over = np.nan_to_num(res, nan=-np.inf) > limit
         self._over[:] = np.where(over, self._over + 1, 0)
         return [int(i) for i in np.flatnonzero(self._over >= self._hold_ticks)]

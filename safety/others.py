@@ -67,11 +67,11 @@ def visibility(w: np.ndarray, stiffness: np.ndarray, sources: np.ndarray) -> np.
     pattern, the direction RCOND leaves out). A share over VISIBLE_SHARE is visible."""
     k = np.diag(stiffness)
     response = k - k @ w.T @ np.linalg.solve(w @ k @ w.T, w @ k)       # (m, m): column j, a unit press on cable j
-    pinv = outside_pinv(w, stiffness, sources)
+    o = ~sources
+    # expected_errors for every column at once (no model error, no drum error): linear in the sources' errors
+    expected = stiffness[o, None] * (w[:, o].T @ (outside_pinv(w, stiffness, sources) @ (-w[:, sources]
+                                                                                            @ response[sources])))
+    excess = response[o] - expected                                     # (|o|, m): on the cables outside
     out = np.full(w.shape[1], np.nan)
-    zeros = np.zeros(w.shape[1])
-    for j in np.flatnonzero(~sources):
-        dtau = response[:, j]
-        excess = dtau - expected_errors(w, stiffness, dtau, sources, np.zeros(w.shape[0]), zeros, pinv)
-        out[j] = float(np.nanmax(excess)) / float(dtau[j])
+    out[o] = excess[:, o].max(axis=0) / np.diag(response)[o]
     return out

@@ -96,6 +96,7 @@ class SafetyConfig:
     managing_excess: float = 7.5         # N: the excess that is a press while managing (T_h while recovering)
     ramp_excess: float | None = None     # N: ... during the management's ramp (None: the ramp not watched)
     probe_excess: float | None = None    # N: ... while a probe winds a release back (None: probes not watched)
+    visible_only: bool = False           # only the cables a press can show on may join (safety.others.visibility)
     slack_tension: float = 2.0           # N: a cable under this carries no stiffness (a source, safety.others)
     end_closure: bool = True             # the end waits while a managed taut cable's length does not close
     closure_threshold: float = 0.0025    # m of path excess (safety.closure) that is a hand's bend

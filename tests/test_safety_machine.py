@@ -624,6 +624,27 @@ def test_a_joining_press_whose_twin_shows_alike_brings_both_cables(robot):
     assert both["cables"] == [3, 7] and 1.0 < both["ratio"] < 1.5
 
 
+def test_with_visible_only_a_cable_no_press_can_show_on_never_joins(robot):
+    """Cable 6 managed (locked_drum_rig, every phase watched). 15 N more on cable 8 alone from 3.5 s, a pattern no
+    press makes: 8 is of cable 6's parity, where a press leaves under VISIBLE_SHARE of itself as excess. Without
+    visible_only it joins; with it, it does not, while the physical press on cable 3 (the other parity) still does,
+    as fast."""
+    lone = np.zeros(8)
+    lone[7] = 15.0
+
+    def on_8(t, _sup):
+        return lone if 3.5 <= t < 5.0 else 0.0
+
+    plain = locked_drum_rig(robot, 9000, on_8, **WATCHED)
+    assert _joins(plain.events)[0]["cable"] == 8
+    guarded = locked_drum_rig(robot, 9000, on_8, visible_only=True, **WATCHED)
+    assert not _joins(guarded.events)
+    press = locked_drum_rig(robot, 9000, _second_press(robot, 3.5), visible_only=True, **WATCHED)
+    unguarded = locked_drum_rig(robot, 9000, _second_press(robot, 3.5), **WATCHED)
+    (join,) = _joins(press.events)
+    assert join["cable"] == 3 and join["t"] == _joins(unguarded.events)[0]["t"]
+
+
 def test_the_first_cable_s_ramp_goes_on_when_another_joins(robot):
     """The bound of the first managed cable tick by tick: the same with a second press joining at 3.5 s as without
     it (the rig's noise is the same stream), until the first collision's ramp is over."""

@@ -322,10 +322,11 @@ CONTACT_TAIL_S = 2.0      # s: how long past its scheduled end a contact is look
 
 
 def collision_records(rec, scenario: Scenario, events: list[dict], period: float,
-                      robot=None) -> tuple[list[dict], int]:
+                      robot=None, slack_n: float = 2.0) -> tuple[list[dict], int]:
     """One record per injected collision (CollisionRecord, as dicts), and the number of detections that match no
     collision's window (false alarms). `rec`: a Recorder or a RunRecord, read collision by collision (`window`);
-    robot (hil.runtime.model's): where given, the `visible` class of a hand arriving while others are managed.
+    robot (hil.runtime.model's): where given, the `visible` class of a hand arriving while others are managed (the
+    managed cables and those measured under slack_n N taken as the sources, as the pipeline does).
     Hands may overlap in time on different cables: each collision reads its own cable's contact, up to the next
     collision on that cable, and takes the first unmatched detection in its window that names its cable (else the
     first that names no cable another hand touched then)."""
@@ -337,7 +338,7 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
     run_end = rec.t_end + period if rec.count else 0.0
     ordered = sorted((c for c in scenario.collisions if c.start < run_end), key=lambda c: c.start)
     phased = "safety_phase" in rec.shapes
-    keys = (*WINDOW_KEYS, "angles_des", *(("safety_phase",) if phased else ()))
+    keys = (*WINDOW_KEYS, "angles_des", "tau_m", *(("safety_phase",) if phased else ()))
     for n, c in enumerate(ordered):
         i = c.cable - 1
         # This collision's contact only: the same cable may be pressed again later in the run.
@@ -367,7 +368,7 @@ def collision_records(rec, scenario: Scenario, events: list[dict], period: float
             record.state_at_onset = STATE_NAMES.get(int(rows["safety_state"][k_on]))
             if phased and np.isfinite(rows["safety_phase"][k_on]):
                 record.phase_at_onset = PHASES[int(rows["safety_phase"][k_on])]
-            _class_at_onset(record, events, rows, k_on, robot)
+            _class_at_onset(record, events, rows, k_on, robot, slack_n)
         # Its contact and what follows for 1 s, on the truth's time, up to the next collision on its cable.
         t_truth = rows["t"] + period
         contact = (t_truth >= c.start) & (t_truth <= t_end_true + 1.0) & (t_truth < until_next)
@@ -407,10 +408,10 @@ def _matching_detection(detections: list[dict], matched: set[int], c, window, or
     return free[0] if free else None
 
 
-def _class_at_onset(record: CollisionRecord, events: list[dict], rows, k_on: int, robot) -> None:
+def _class_at_onset(record: CollisionRecord, events: list[dict], rows, k_on: int, robot, slack_n: float) -> None:
     """The cables another collision managed when this hand arrived (the strategies started since the last detection
     from monitoring), and with a robot, whether a press on this cable is visible then (safety.others.visibility at
-    the desired pose of that row)."""
+    the desired pose of that row, those cables and the ones measured under slack_n N its sources)."""
     if record.state_at_onset not in (SafetyState.MANAGING, SafetyState.RECOVERING):
         return
     t_on = record.t_onset
@@ -428,7 +429,7 @@ def _class_at_onset(record: CollisionRecord, events: list[dict], rows, k_on: int
         from hil.safety.others import VISIBLE_SHARE, visibility
 
         geo = igem(robot, rows["p_des"][k_on], rotation(rows["angles_des"][k_on]))
-        sources = np.zeros(len(geo.length), bool)
+        sources = rows["tau_m"][k_on] < slack_n
         sources[[k - 1 for k in managed]] = True
         share = visibility(geo.w, robot.stiffness / geo.length, sources)[record.cable_true - 1]
         record.visible = bool(share > VISIBLE_SHARE)
@@ -538,6 +539,7 @@ class RunFacts:
     record: dict | None = None         # the record on disk: parts, rows written and lost, the writer's error
     started_unix_s: float | None = None    # s, Unix time of loop time 0 (the CAN log's epoch)
     robot: object | None = None        # hil.runtime.model's robot: the collisions' `visible` class (None: not told)
+    slack_n: float = 2.0               # N: safety.slack_tension (a cable under it is a source, as the managed ones)
 
 
 def build_summary(rec, result: LoopResult, clock: str, scenario: Scenario, facts: RunFacts,
@@ -545,7 +547,8 @@ def build_summary(rec, result: LoopResult, clock: str, scenario: Scenario, facts
     """summary.json of one run, from its record (a Recorder, or the run's RunRows read part by part), its stats (read
     from the record when None) and facts (docs/decisions.md lists the contract's keys)."""
     stats = stats if stats is not None else run_stats(rec)
-    collisions, false_alarms = collision_records(rec, scenario, facts.events, facts.period, facts.robot)
+    collisions, false_alarms = collision_records(rec, scenario, facts.events, facts.period, facts.robot,
+                                                 facts.slack_n)
     simulated = result.ticks * facts.period
     return {
         "scenario": scenario.name, "seed": scenario.seed, "cables": rec.shapes["q"][0],

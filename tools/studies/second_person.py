@@ -27,22 +27,27 @@ from hil.runtime.model import build_robot, igem
 from hil.runtime.pose import rotation
 from hil.safety.identification import twins
 from hil.safety.machine import JOINED_DURING, QUIET_EVERY, SafetyState
-from hil.safety.others import expected_errors, outside_pinv
+from hil.safety.others import VISIBLE_SHARE, expected_errors, outside_pinv, visibility
 
 WINDOW = 20          # ticks of the pipeline's window (identify_window at 1 kHz)
 REGEOMETRY = 20      # ticks between geometry updates (the pose is held while a collision is handled)
 JOIN_LOOKBACK_S = 0.5  # s before a join in which a hand on an unmanaged cable makes it a second person
 
 
+POSE = "des"          # the pose the wrench matrix is taken at: des (the desired one, as the pipeline) or meas
+VISIBLE_ONLY = False  # the excess only on the cables a press can show on (safety.visible_only)
+
+
 def load(run: Path, robot) -> dict:
-    """A kept run's summary and the record columns the study needs (hil.evaluation.chunks.RunRecord)."""
+    """A kept run's summary and the record columns the study needs (hil.evaluation.chunks.RunRecord); the pose
+    (`p`, `a`) the desired one, or with POSE meas the measured one (the encoders' forward kinematics)."""
     rec = RunRecord(run / "record", len(robot.l_ref))
     tau_m, q = rec["tau_m"], rec["q"]
     dtau = tau_m - rec["tau_d"]
     kernel = np.ones(WINDOW) / WINDOW
     mean = np.column_stack([np.convolve(col, kernel)[: len(col)] for col in dtau.T])
     return {"summary": json.loads((run / "summary.json").read_text()), "t": rec["t"], "mean": mean,
-            "tau_m": tau_m, "p": rec["p_des"], "a": rec["angles_des"], "q": q,
+            "tau_m": tau_m, "p": rec[f"p_{POSE}"], "a": rec[f"angles_{POSE}"], "q": q,
             "drum": robot.drum_radius * (rec["q_d"] - q), "l_u": robot.l_ref - robot.drum_radius * q,
             "contact": np.isfinite(rec["contact_forces"]), "state": rec["safety_state"]}
 
@@ -108,6 +113,8 @@ def excess(run: dict, robot, k0: int, k1: int, managed: np.ndarray, slack_n: flo
         k_stiff = robot.stiffness / run["l_u"][k]
         pinv = outside_pinv(w, k_stiff, sources)
         out[k - k0] = run["mean"][k] - expected_errors(w, k_stiff, run["mean"][k], sources, e, run["drum"][k], pinv)
+        if VISIBLE_ONLY:
+            out[k - k0][~(np.nan_to_num(visibility(w, k_stiff, sources)) > VISIBLE_SHARE)] = np.nan
     return out
 
 
@@ -133,7 +140,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("dirs", nargs="+", type=Path)
     ap.add_argument("--hold-ms", type=int, default=None, help="the hold (default: the config's others_hold)")
+    ap.add_argument("--pose", choices=("des", "meas"), default="des",
+                    help="the wrench matrix at the desired pose (the pipeline's) or the measured one")
+    ap.add_argument("--visible-only", action="store_true", help="the excess on the visible cables only")
     args = ap.parse_args()
+    global POSE, VISIBLE_ONLY
+    POSE, VISIBLE_ONLY = args.pose, args.visible_only
     cfg = load_config(DEFAULT_CONFIG)
     s = cfg.safety
     robot = build_robot(cfg)
