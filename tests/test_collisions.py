@@ -186,14 +186,17 @@ def test_a_second_person_on_another_cable_during_the_management_is_detected_with
     """seconds-tuning-008's second pair (the set the rule was tuned on): cable 3 pressed at 35.9 s and managed with
     Strategy 2; its hand gone, cable 2 pressed at 41.5 s, after the management's ramp and before any probe. Cable 2 is
     detected while cable 3 is managed (`another cable's management`), within 0.5 s of its contact force reaching
-    5 N, joins the collision and is relieved; one end and one recovery for both, no false alarm."""
+    5 N, joins the collision with its twin 6 (their excesses within join_both_within) and is relieved; one end and
+    one recovery for both, no false alarm; it arrived armed (the ramp over) and was detected so (`during`)."""
     (sc,) = [s for s in load_scenarios(DATA / "scenarios" / "seconds-tuning.yaml", 8) if s.name == "seconds-tuning-008"]
     pair = [c for c in sc.collisions if 35.0 < c.start < 45.0]
     assert [c.cable for c in pair] == [3, 2]
-    _, s = run_case(cfg, tmp_path, sc.model_copy(update={"collisions": pair, "duration": 56.0}))
+    _, s = run_case(cfg, tmp_path, sc.model_copy(update={"collisions": pair, "duration": 60.0}))
     first, second = s["collisions"]
     assert first["cable_identified"] == 3 and first["state_at_onset"] == "monitoring"
-    assert second["state_at_onset"] == "managing" and second["cables_managed"] == [2]
+    assert second["state_at_onset"] == "managing" and second["cables_managed"] == [2, 6]
+    assert second["phase_at_onset"] == "armed" and second["during"] == "armed" and second["managed_at_onset"] == [3]
+    assert second["visible"] is True and second["made_worse"] is False
     assert second["detected_after_5n_s"] is not None and second["detected_after_5n_s"] <= 0.5
     joined = [e for e in s["events"] if e["kind"] == "detected" and e["during"] == "another cable's management"]
     assert [e["cable"] for e in joined] == [2]

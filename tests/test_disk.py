@@ -173,7 +173,8 @@ def test_a_full_disk_is_a_protective_stop_with_a_summary_and_a_log_that_reads_ba
         assert s["supervisor_mode"] == "protective_stop" and s["ticks"] == 10000     # the loop ran to its end
         assert s["can"]["frames_logged"] == _frames_in(out / "can.log") > 0
         assert s["can"]["frames_lost"] > 0
-        assert sorted(p.name for p in out.iterdir()) == ["can.log", "record", "summary.json"]   # no reserve, no temp
+        assert sorted(p.name for p in out.iterdir()) == [".lock", "can.log", "record", "summary.json"]   # no reserve
+        #                                                                                         nor temporary file
         # The record's parts could not be written either: said, counted, and the summary's figures still whole
         # (taken from the ring as the chunks went by).
         record = s["record"]
