@@ -65,13 +65,15 @@ def visibility(w: np.ndarray, stiffness: np.ndarray, sources: np.ndarray) -> np.
     (two null-space patterns, nearly on the odd and on the even cables), one managed cable leaves about 1 on the other
     parity and 0.03 (0.16 at most) on its own; a twin pair the same (its six others nearly keep the other parity's
     pattern, the direction RCOND leaves out). A share over VISIBLE_SHARE is visible."""
+    o = ~sources
+    out = np.full(w.shape[1], np.nan)
+    if not o.any():                     # every cable a source (all slack, say): none to show a press
+        return out
     k = np.diag(stiffness)
     response = k - k @ w.T @ np.linalg.solve(w @ k @ w.T, w @ k)       # (m, m): column j, a unit press on cable j
-    o = ~sources
     # expected_errors for every column at once (no model error, no drum error): linear in the sources' errors
     expected = stiffness[o, None] * (w[:, o].T @ (outside_pinv(w, stiffness, sources) @ (-w[:, sources]
                                                                                             @ response[sources])))
     excess = response[o] - expected                                     # (|o|, m): on the cables outside
-    out = np.full(w.shape[1], np.nan)
     out[o] = excess[:, o].max(axis=0) / np.diag(response)[o]
     return out

@@ -123,3 +123,17 @@ def test_a_cable_s_visibility_is_the_share_of_its_press_left_as_excess_and_split
             assert seen.all()
         else:
             assert list(seen) == [(j - managed[0]) % 2 == 1 for j in np.flatnonzero(~sources)], share
+
+
+def test_visibility_with_every_cable_a_source_or_all_but_one_is_nan_or_a_share_never_an_error(robot):
+    """Every cable slack (a stalled plant: all under slack_tension) leaves no cable to show a press: all NaN, no
+    error (a real-time run raised here); all but one a source: that one's share is finite."""
+    from safety.others import visibility
+
+    geo, _ = pose_geometry(robot, 2)
+    k = robot.stiffness / geo.length
+    assert np.isnan(visibility(geo.w, k, np.ones(8, bool))).all()
+    sources = np.ones(8, bool)
+    sources[4] = False
+    share = visibility(geo.w, k, sources)
+    assert np.isnan(share[sources]).all() and np.isfinite(share[4])
