@@ -172,10 +172,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def earlier_run_files(out: Path) -> list[Path]:
     """What a run leaves in its folder (docs/decisions.md, "A run's folder"), as far as it is there."""
-    names = ("summary.json", "can.log", "recording.rrd", "record", "plant-truth.npz", "plant-config.yaml",
-             "plant-scenario.yaml")
-    return [out / n for n in names if (out / n).exists()] + sorted(out.glob("can-[0-9]*.log")) + sorted(
-        out.glob("recording-[0-9]*.rrd"))
+    from hil.run import RUN_FILES, RUN_PATTERNS
+
+    return [out / n for n in RUN_FILES if (out / n).exists()] + [p for pattern in RUN_PATTERNS
+                                                                 for p in sorted(out.glob(pattern))]
 
 
 STOPPED_EXIT = 3      # the run went to its end but finished in a protective stop or a fault, or lost some of its record

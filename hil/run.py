@@ -389,9 +389,11 @@ def emulate_alone(cfg: Config, scenario: Scenario, duration: float, rt: bool = F
 SUMMARY_RESERVE = ".summary-reserve"
 SUMMARY_RESERVE_BYTES = 1 << 20      # room for summary.json (the demo's: 4.5 kB) should the disk fill up
 OUT_LOCK = ".lock"                   # held (flock) by the run writing in the folder
-OWN_NAMES = ("summary.json", "summary.tmp", "can.log", "recording.rrd", FOLDER, "plant-truth.npz",
-             "plant-config.yaml", "plant-scenario.yaml", SUMMARY_RESERVE)
-OWN_PATTERNS = ("can-[0-9]*.log", "recording-[0-9]*.rrd", ".recording*.optimized")
+RUN_FILES = ("summary.json", "can.log", "recording.rrd", FOLDER, "plant-truth.npz", "plant-config.yaml",
+             "plant-scenario.yaml")                     # what a run leaves in its folder (docs/decisions.md)
+RUN_PATTERNS = ("can-[0-9]*.log", "recording-[0-9]*.rrd")   # its rotated parts
+OWN_NAMES = (*RUN_FILES, "summary.tmp", SUMMARY_RESERVE)     # and what it writes on the way
+OWN_PATTERNS = (*RUN_PATTERNS, ".recording*.optimized")
 
 
 def claim_out_dir(out_dir: Path) -> int:

@@ -382,7 +382,10 @@ class CollisionSupervisor:
         cfg = self.cfg
         if not cfg.detect_in_management:
             return None
-        return {"ramp": cfg.ramp_excess, "probing": cfg.probe_excess, "armed": cfg.managing_excess}[self._phase(t)]
+        phase = self._phase(t)
+        if phase == "ramp":
+            return cfg.ramp_excess
+        return cfg.probe_excess if phase == "probing" else cfg.managing_excess
 
     def _pressed_elsewhere(self, inp: SafetyInputs, mean: np.ndarray, limit: float | None) -> list[int]:
         """The cables outside the collision pressed this tick: windowed dtau (m,) N over what they should carry

@@ -74,19 +74,25 @@ def sweep(seed: int, runs: int, quiet: int, name: str) -> list[dict]:
 AROUND_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, -135.0, -90.0, -45.0)   # across, diagonal up, up, ... (hil.scenario)
 
 
+FIRM_DEPTH_M = (0.08, 0.18)    # m: firm enough to pass 5 N without the sensor noise's help at most poses
+FIRM_RAMP_S = (0.1, 1.0)       # s, log-uniform
+
+
 def press_of_every_kind(rng: np.random.Generator, cable: int, start: float, around: float,
-                        hold: tuple[float, float]) -> dict:
+                        hold: tuple[float, float], depth: tuple[float, float] = FIRM_DEPTH_M,
+                        ramp: tuple[float, float] = FIRM_RAMP_S) -> dict:
     """One press of `presses`: on `cable` at `start` s, pushed `around` deg about the cable; its contact position
-    (0.15..0.85 of the free cable), depth (8..18 cm), press time (0.1..1 s, log-uniform) and hold (uniform in `hold`,
-    s) drawn from rng, in that order."""
+    (0.15..0.85 of the free cable), depth (uniform in `depth`, m), press time (log-uniform in `ramp`, s) and hold
+    (uniform in `hold`, s) drawn from rng, in that order."""
     return {"cable": cable, "start": round(start, 3), "position": round(float(rng.uniform(0.15, 0.85)), 3),
-            "depth": round(float(rng.uniform(0.08, 0.18)), 4),
-            "ramp": round(float(np.exp(rng.uniform(np.log(0.1), np.log(1.0)))), 3),
+            "depth": round(float(rng.uniform(*depth)), 4),
+            "ramp": round(float(np.exp(rng.uniform(np.log(ramp[0]), np.log(ramp[1])))), 3),
             "hold": round(float(rng.uniform(*hold)), 3), "release": 0.5, "around": around}
 
 
 def presses(seed: int, runs: int, name: str, hold: tuple[float, float] = (0.5, 3.0), per_run: int = PER_RUN,
-            spacing: float = SPACING_S, cables: int = 8) -> list[dict]:
+            spacing: float = SPACING_S, cables: int = 8, depth: tuple[float, float] = FIRM_DEPTH_M,
+            ramp: tuple[float, float] = FIRM_RAMP_S) -> list[dict]:
     """Presses of every kind (docs/safety.md, "Presses of every kind"): `runs` runs of `per_run`, every cable and
     every push direction about the cable (AROUND_DEG) equally often in shuffled order, press times 0.1..1 s
     (log-uniform), held `hold` s (uniform), contact positions 0.15..0.85 of the free cable, depths 8..18 cm (firm
@@ -102,7 +108,8 @@ def presses(seed: int, runs: int, name: str, hold: tuple[float, float] = (0.5, 3
         cols = []
         for k in range(per_run):
             j = r * per_run + k
-            cols.append(press_of_every_kind(rng, int(cables[j]), first + k * spacing, float(around[j]), hold))
+            cols.append(press_of_every_kind(rng, int(cables[j]), first + k * spacing, float(around[j]), hold, depth,
+                                            ramp))
         tail = 14.0 + max(0.0, hold[1] - 3.0)            # the last one's management, end and recovery
         out.append({"name": f"{name}-{r:03d}", "seed": seed + r, "duration": round(cols[-1]["start"] + tail, 3),
                     "collisions": cols})
@@ -112,84 +119,49 @@ def presses(seed: int, runs: int, name: str, hold: tuple[float, float] = (0.5, 3
 SECOND_AFTER_S = (0.3, 8.0)   # s after the first hand left: the first collision managed (5 s ramp, end) or recovering
 
 
-def seconds(seed: int, runs: int, name: str, per_run: int = 3, spacing: float = 30.0) -> list[dict]:
-    """A second person during a collision's management or recovery: `runs` runs of `per_run` pairs `spacing` s
-    apart. Each pair: a press of every kind (as `presses`, held 0.5..2 s), then a press of every kind on another
-    cable (every other cable equally likely, the twin included), SECOND_AFTER_S after the first hand left."""
+def pairs(seed: int, runs: int, name: str, first_hold: tuple[float, float], after: tuple[float, float],
+          after_it_left: bool, per_run: int = 3, spacing: float = 30.0) -> list[dict]:
+    """`runs` runs of `per_run` pairs `spacing` s apart. Each pair: a press of every kind (as `presses`) held
+    `first_hold` s, then a press of every kind on another cable (every other cable equally likely, the twin
+    included), held 0.5..3 s, `after` s (uniform) after the first hand left (`after_it_left`) or after its onset."""
     rng = np.random.default_rng(seed)
     n = runs * per_run
     firsts = balanced(np.arange(1, 9), n, rng)
     around = balanced(np.array(AROUND_DEG), 2 * n, rng)
-
     out = []
     for r in range(runs):
         t = float(rng.uniform(3.0, 13.0))
         cols = []
         for k in range(per_run):
             j = r * per_run + k
-            a = press_of_every_kind(rng, int(firsts[j]), t + k * spacing, float(around[2 * j]), (0.5, 2.0))
-            others = [c for c in range(1, 9) if c != a["cable"]]
-            gone = a["start"] + a["ramp"] + a["hold"] + a["release"]
-            second = int(rng.choice(others))
-            cols += [a, press_of_every_kind(rng, second, gone + float(rng.uniform(*SECOND_AFTER_S)),
+            a = press_of_every_kind(rng, int(firsts[j]), t + k * spacing, float(around[2 * j]), first_hold)
+            second = int(rng.choice([c for c in range(1, 9) if c != a["cable"]]))
+            since = a["start"] + (a["ramp"] + a["hold"] + a["release"] if after_it_left else 0.0)
+            cols += [a, press_of_every_kind(rng, second, since + float(rng.uniform(*after)),
                                             float(around[2 * j + 1]), (0.5, 3.0))]
         out.append({"name": f"{name}-{r:03d}", "seed": seed + r, "duration": round(cols[-1]["start"] + 20.0, 3),
                     "collisions": cols})
     return out
+
+
+def seconds(seed: int, runs: int, name: str) -> list[dict]:
+    """A second person during a collision's management or recovery: the first press held 0.5..2 s, the second
+    SECOND_AFTER_S after the first hand left."""
+    return pairs(seed, runs, name, (0.5, 2.0), SECOND_AFTER_S, after_it_left=True)
 
 
 LIGHT_DEPTH_M = (0.03, 0.08)   # m: from about the least that is detected to 8 cm (peak contact about 1-5 N)
 LIGHT_RAMP_S = (0.2, 1.5)      # s: slow presses as well as quick ones
 
 
-def light(seed: int, runs: int, name: str, per_run: int = PER_RUN, spacing: float = SPACING_S) -> list[dict]:
-    """Light touches: as `presses` (every cable and push direction equally often, shuffled; positions 0.15..0.85),
-    with depths LIGHT_DEPTH_M (uniform) and press times LIGHT_RAMP_S (log-uniform), held 0.5..3 s."""
-    rng = np.random.default_rng(seed)
-    n = runs * per_run
-    cables = balanced(np.arange(1, 9), n, rng)
-    around = balanced(np.array(AROUND_DEG), n, rng)
-    out = []
-    for r in range(runs):
-        first = float(rng.uniform(3.0, 13.0))
-        cols = []
-        for k in range(per_run):
-            j = r * per_run + k
-            cols.append({"cable": int(cables[j]), "start": round(first + k * spacing, 3),
-                         "position": round(float(rng.uniform(0.15, 0.85)), 3),
-                         "depth": round(float(rng.uniform(*LIGHT_DEPTH_M)), 4),
-                         "ramp": round(float(np.exp(rng.uniform(*np.log(LIGHT_RAMP_S)))), 3),
-                         "hold": round(float(rng.uniform(0.5, 3.0)), 3), "release": 0.5, "around": float(around[j])})
-        out.append({"name": f"{name}-{r:03d}", "seed": seed + r, "duration": round(cols[-1]["start"] + 14.0, 3),
-                    "collisions": cols})
-    return out
-
-
 OVERLAP_AFTER_S = (0.2, 3.0)   # s after the first hand's onset: it is still pressing (held 3..5 s)
 OVERLAP_HOLD_S = (3.0, 5.0)
 
 
-def overlaps(seed: int, runs: int, name: str, per_run: int = 3, spacing: float = 30.0) -> list[dict]:
-    """Two people at once: `runs` runs of `per_run` pairs `spacing` s apart. Each pair: a press of every kind held
-    OVERLAP_HOLD_S, and OVERLAP_AFTER_S after its onset, while that hand still presses, a press of every kind on
-    another cable (every other cable equally likely, the twin included), held 0.5..3 s."""
-    rng = np.random.default_rng(seed)
-    n = runs * per_run
-    firsts = balanced(np.arange(1, 9), n, rng)
-    around = balanced(np.array(AROUND_DEG), 2 * n, rng)
-    out = []
-    for r in range(runs):
-        t = float(rng.uniform(3.0, 13.0))
-        cols = []
-        for k in range(per_run):
-            j = r * per_run + k
-            a = press_of_every_kind(rng, int(firsts[j]), t + k * spacing, float(around[2 * j]), OVERLAP_HOLD_S)
-            second = int(rng.choice([c for c in range(1, 9) if c != a["cable"]]))
-            cols += [a, press_of_every_kind(rng, second, a["start"] + float(rng.uniform(*OVERLAP_AFTER_S)),
-                                            float(around[2 * j + 1]), (0.5, 3.0))]
-        out.append({"name": f"{name}-{r:03d}", "seed": seed + r, "duration": round(cols[-1]["start"] + 20.0, 3),
-                    "collisions": cols})
-    return out
+def overlaps(seed: int, runs: int, name: str) -> list[dict]:
+    """Two people at once: the first press held OVERLAP_HOLD_S, the second OVERLAP_AFTER_S after its onset, while
+    that hand still presses."""
+    return pairs(seed, runs, name, OVERLAP_HOLD_S, OVERLAP_AFTER_S, after_it_left=False)
 
 
 def write(path: Path, scenarios: list[dict], command: str) -> None:
@@ -233,7 +205,8 @@ def main() -> None:
               f"tools/make_sweep.py --seed {args.seed} --seconds {args.seconds} (overlaps-{name}.yaml: seed "
               f"{args.seed + offset})")
     for name, offset in (("tuning", 15000), ("heldout", 16000)):    # light touches
-        write(d / f"light-{name}.yaml", light(args.seed + offset, args.presses, f"light-{name}"),
+        write(d / f"light-{name}.yaml", presses(args.seed + offset, args.presses, f"light-{name}",
+                                                depth=LIGHT_DEPTH_M, ramp=LIGHT_RAMP_S),
               f"tools/make_sweep.py --seed {args.seed} --presses {args.presses} (light-{name}.yaml: seed "
               f"{args.seed + offset})")
     write(d / "craft-7-presses.yaml", presses(args.seed + 10000, args.presses_7, "craft7-presses", cables=7),
